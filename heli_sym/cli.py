@@ -1,0 +1,140 @@
+"""The ``heli-sym`` command line. Exit statuses are documented in docs/exit-status.md:
+0 ok, 1 unexpected internal error, 2 bad configuration or input, 3 simulation diverged,
+4 a solver did not converge, 5 C toolchain missing or failed, 6 corrupt or mismatched file.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from . import __version__
+from .errors import ConfigError
+from .errors import HeliSymError
+
+_MAIN_HELP = """Symbolic modelling, analysis and C code generation of the 3-DOF VARIO helicopter
+under the global RBF neural controller (Jiang, Yang, Dai, Ren)."""
+
+
+def _add_config_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--config", default="default", metavar="NAME|FILE",
+                   help="named configuration (default, printed) or a TOML file merged over default")
+    p.add_argument("--set", action="append", default=[], metavar="SECTION.FIELD=VALUE",
+                   help="override one field, e.g. --set plant.m11=7.2 (repeatable; a bare "
+                        "name such as m11=7.2 means plant.m11)")
+
+
+def _sets(args) -> list[str]:
+    return [s if "." in s.split("=", 1)[0] else f"plant.{s}" for s in args.set]
+
+
+def _load_cfg(args) -> dict:
+    from . import config
+
+    extra = {}
+    if getattr(args, "params", None):
+        raw = config._load_toml(Path(args.params))
+        extra = {"plant": raw.get("plant", raw)}
+        for k, v in raw.items():
+            if k != "plant" and isinstance(v, dict):
+                raise ConfigError(f"parameter file '{args.params}': unknown table [{k}] (use names or [plant])")
+    return config.load(args.config, _sets(args), overrides=extra)
+
+
+# --- subcommands --------------------------------------------------------------------------
+def cmd_analyze(args) -> int:
+    """Derive, check and report (issue 2)."""
+    from . import analysis
+    from .model import PARAMETERS, plant
+
+    cfg = _load_cfg(args)
+    P = plant(cfg["plant"]["d_variant"])
+    pvec = [cfg["plant"][k] for k in PARAMETERS]
+    import numpy as np
+
+    res = analysis.analyze(P, np.array(pvec), dq3_start=args.dq3_start)
+    doc = analysis.summary_json(res)
+    if args.out:
+        path = analysis.write_report(res, Path(args.out))
+        print(f"report: {path}")
+    if args.json:
+        analysis.write_json(res, Path(args.json))
+        print(f"json: {args.json}")
+    eq = doc["equilibrium"]
+    print(f"equilibrium q3'* = {eq['dq3']:.6f} rad/s, tau1* = {eq['tau1']:.6g}, residual {eq['residual']:.2g}")
+    print(f"zero-dynamics eigenvalue {doc['zero_dynamics']['eigenvalue']:.6f} 1/s "
+          f"(nearest transmission zero {doc['zero_dynamics']['nearest_transmission_zero']:.6f})")
+    print(f"minimum phase: {doc['linearization']['minimum_phase']} "
+          f"(zero at origin: {doc['linearization']['zero_at_origin']}, q3 cyclic)")
+    pr = doc["properties"]
+    print(f"Property 1 skew: symbolic {pr['skew_symmetry_symbolic']}, max abs {pr['skew_symmetry_max_abs']:.2g}; "
+          f"Property 2: symbolic {pr['m22dot_minus_2d22_symbolic']}, max abs {pr['m22dot_minus_2d22_max_abs']:.2g}")
+    print(f"decomposition max abs residual {doc['decomposition']['max_abs_residual']:.2g}")
+    return 0
+
+
+def cmd_config_show(args) -> int:
+    """Print the effective configuration."""
+    from . import config
+
+    cfg = _load_cfg(args)
+    if args.json:
+        print(json.dumps(cfg, indent=2))
+    else:
+        print(config.to_toml(cfg), end="")
+        print(f"# hash {config.config_hash(cfg)}")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="heli-sym", description=_MAIN_HELP,
+                                 epilog="Exit status: 0 ok, 2 bad input, 3 diverged, 4 no convergence, "
+                                        "5 C toolchain, 6 corrupt file, 1 internal error.")
+    ap.add_argument("--version", action="version", version=f"heli-sym {__version__}")
+    sub = ap.add_subparsers(dest="command", metavar="COMMAND")
+
+    a = sub.add_parser("analyze", help="derive the model's properties, decomposition, zero dynamics "
+                       "and hover linearization; write a stability report",
+                       description="Derive and check Properties 1-2, the subsystem decomposition, "
+                       "f1/f2, the zero dynamics and its equilibrium, and the python-control "
+                       "linearization with poles, transmission zeros and the minimum-phase verdict.")
+    _add_config_args(a)
+    a.add_argument("--params", metavar="FILE", help="TOML file of plant parameters (names or a [plant] table)")
+    a.add_argument("--out", metavar="DIR", help="write DIR/report.md and its PNG figures")
+    a.add_argument("--json", metavar="PATH", help="write the analysis numbers as JSON")
+    a.add_argument("--dq3-start", type=float, default=-120.0,
+                   help="rotor speed (rad/s) where the equilibrium rootfinder starts (default -120)")
+    a.set_defaults(func=cmd_analyze)
+
+    c = sub.add_parser("config", help="inspect configurations", description="Inspect configurations.")
+    csub = c.add_subparsers(dest="config_command", metavar="ACTION")
+    cs = csub.add_parser("show", help="print the effective configuration (after --config and --set)",
+                         description="Print the effective, validated configuration.")
+    _add_config_args(cs)
+    cs.add_argument("--json", action="store_true", help="print JSON instead of TOML")
+    cs.set_defaults(func=cmd_config_show)
+
+    return ap
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the console script; returns the exit status."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not getattr(args, "func", None):
+        parser.print_help()
+        return 2
+    try:
+        return int(args.func(args) or 0)
+    except HeliSymError as exc:
+        print(f"heli-sym: error: {exc}", file=sys.stderr)
+        return exc.exit_status
+    except KeyboardInterrupt:
+        print("heli-sym: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

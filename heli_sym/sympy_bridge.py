@@ -1,0 +1,59 @@
+"""Exact translation of CasADi SX expressions into SymPy, for proofs and readable equations.
+
+CasADi's own simplification cannot prove trigonometric or rational identities; SymPy can.
+The translation walks the SX function's instruction list, so nothing is re-typed.
+"""
+
+from __future__ import annotations
+
+import casadi as ca
+import sympy as sp
+
+_UNARY = {
+    ca.OP_NEG: lambda a: -a, ca.OP_SIN: sp.sin, ca.OP_COS: sp.cos, ca.OP_TAN: sp.tan,
+    ca.OP_EXP: sp.exp, ca.OP_LOG: sp.log, ca.OP_SQRT: sp.sqrt, ca.OP_SQ: lambda a: a**2,
+    ca.OP_TWICE: lambda a: 2 * a, ca.OP_INV: lambda a: 1 / a, ca.OP_FABS: sp.Abs,
+    ca.OP_SIGN: sp.sign, ca.OP_TANH: sp.tanh, ca.OP_ASSIGN: lambda a: a,
+}
+_BINARY = {
+    ca.OP_ADD: lambda a, b: a + b, ca.OP_SUB: lambda a, b: a - b,
+    ca.OP_MUL: lambda a, b: a * b, ca.OP_DIV: lambda a, b: a / b,
+    ca.OP_POW: lambda a, b: a**b, ca.OP_CONSTPOW: lambda a, b: a**b,
+}
+
+
+def to_sympy(expr: ca.SX, symbols: list[ca.SX]) -> tuple[sp.Matrix, dict[str, sp.Symbol]]:
+    """Translate an SX matrix whose free symbols are among ``symbols`` (vectors allowed).
+
+    Returns the SymPy matrix (same shape) and the name -> Symbol map. Floating constants
+    are kept as exact rationals of their binary value so that cancellations are exact.
+    """
+    flat = [s[i] for s in symbols for i in range(s.numel())]
+    names = {str(s): sp.Symbol(str(s), real=True) for s in flat}
+    f = ca.Function("to_sympy", flat, [ca.densify(expr)])
+    work: dict[int, sp.Expr] = {}
+    out = [sp.Integer(0)] * expr.numel()
+    for k in range(f.n_instructions()):
+        op = f.instruction_id(k)
+        o = f.instruction_output(k)
+        i = f.instruction_input(k)
+        if op == ca.OP_INPUT:
+            work[o[0]] = names[str(flat[i[0]])]
+        elif op == ca.OP_CONST:
+            work[o[0]] = sp.nsimplify(f.instruction_constant(k), rational=True)
+        elif op == ca.OP_OUTPUT:
+            out[o[1]] = work[i[0]]
+        elif op in _UNARY:
+            work[o[0]] = _UNARY[op](work[i[0]])
+        elif op in _BINARY:
+            work[o[0]] = _BINARY[op](work[i[0]], work[i[1]])
+        else:
+            raise NotImplementedError(f"CasADi operation {op} has no SymPy translation")
+    rows = expr.size1()  # CasADi stores column-major
+    return sp.Matrix(rows, expr.size2(), lambda i, j: out[j * rows + i]), names
+
+
+def is_identically_zero(expr: ca.SX, symbols: list[ca.SX]) -> bool:
+    """Symbolic proof that every entry of ``expr`` vanishes for all values of ``symbols``."""
+    m, _ = to_sympy(expr, symbols)
+    return all(sp.simplify(sp.expand_trig(sp.expand(e))) == 0 for e in m)
