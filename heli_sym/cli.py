@@ -88,6 +88,54 @@ def cmd_config_show(args) -> int:
     return 0
 
 
+def _sim_cfg(args) -> dict:
+    sets = list(args.set)
+    if getattr(args, "controller", None):
+        sets.append(f'controller.kind="{args.controller}"')
+    if getattr(args, "t_final", None) is not None:
+        sets.append(f"simulation.t_final={args.t_final!r}")
+    args.set = sets
+    return _load_cfg(args)
+
+
+def cmd_simulate(args) -> int:
+    """Run the closed loop and write results.h5 + summary.json (issue 3)."""
+    from . import simulate
+    from .errors import DivergedError
+
+    cfg = _sim_cfg(args)
+    knowledge = None
+    if cfg["controller"]["kind"] == "learned":
+        from . import knowledge as kn
+
+        if not args.knowledge:
+            raise ConfigError("--knowledge: required with --controller learned (a file written by heli-sym learn)")
+        knowledge = kn.load(Path(args.knowledge), cfg)
+    elif args.knowledge:
+        raise ConfigError("--knowledge: only used with --controller learned")
+    res = simulate.run(cfg, args.backend, knowledge=knowledge, progress=not args.quiet)
+    doc = simulate.write_results(res, Path(args.out))
+    m = doc["metrics"]
+    if not args.quiet:
+        print(f"{doc['status']}: {doc['steps']} steps in {doc['wall_s']:.2f} s ({args.backend}), "
+              f"e1 rms(t>=10) {m['e1']['rms']:.3g} m, e2 rms {m['e2']['rms']:.3g} rad, "
+              f"final q3' {doc['final']['dq3']:.4f} rad/s -> {args.out}")
+    if res.status != "ok":
+        raise DivergedError(f"simulation diverged at t = {res.t_reached:.6g} s ({res.reason}); "
+                            f"partial results written to {args.out}")
+    return 0
+
+
+def cmd_generate(args) -> int:
+    """Write the generated C sources, driver, main and Makefile for a configuration."""
+    from . import codegen
+
+    cfg = _load_cfg(args)
+    files = codegen.generate(Path(args.out), scenario=cfg)
+    print(f"wrote {len(files)} files to {args.out} (build: make -C {args.out})")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="heli-sym", description=_MAIN_HELP,
                                  epilog="Exit status: 0 ok, 2 bad input, 3 diverged, 4 no convergence, "
@@ -116,6 +164,27 @@ def build_parser() -> argparse.ArgumentParser:
     cs.add_argument("--json", action="store_true", help="print JSON instead of TOML")
     cs.set_defaults(func=cmd_config_show)
 
+    sm = sub.add_parser("simulate", help="integrate the closed loop; write results.h5 and summary.json",
+                        description="Integrate the closed loop (plant, filter, controller, weight laws) with "
+                        "the adaptive ROS34PW2 method and write DIR/results.h5 and DIR/summary.json. "
+                        "Exit 3 if the run diverges (partial results are still written).")
+    _add_config_args(sm)
+    sm.add_argument("--t-final", type=float, help="end time in s (default simulation.t_final, 78)")
+    sm.add_argument("--backend", choices=("c", "numpy"), default="c",
+                    help="c: generated and compiled (default); numpy: the independent plain implementation")
+    sm.add_argument("--controller", choices=("adaptive", "learned", "model-based"),
+                    help="override controller.kind")
+    sm.add_argument("--knowledge", metavar="FILE", help="stored weights for --controller learned")
+    sm.add_argument("--out", required=True, metavar="DIR", help="output directory")
+    sm.add_argument("--quiet", action="store_true", help="no progress bar or summary line")
+    sm.set_defaults(func=cmd_simulate)
+
+    g = sub.add_parser("generate", help="write the generated C closed loop, driver, main.c and Makefile",
+                       description="Generate the self-contained C sources of the closed loop and a "
+                       "scenario.h holding the configuration's numbers; build with make.")
+    _add_config_args(g)
+    g.add_argument("--out", default="generated", metavar="DIR", help="output directory (default generated)")
+    g.set_defaults(func=cmd_generate)
     return ap
 
 

@@ -17,3 +17,23 @@ def pvec(P):
 @pytest.fixture
 def rng():
     return np.random.default_rng(12345)
+
+
+@pytest.fixture(scope="session", autouse=True)
+def _cache_dir(tmp_path_factory):
+    """Compile the generated library once per test session into a private cache."""
+    import os
+    d = tmp_path_factory.mktemp("heli-cache")
+    old = os.environ.get("HELI_SYM_CACHE")
+    os.environ["HELI_SYM_CACHE"] = str(d)
+    yield d
+    if old is None:
+        os.environ.pop("HELI_SYM_CACHE", None)
+    else:
+        os.environ["HELI_SYM_CACHE"] = old
+
+
+@pytest.fixture(scope="session")
+def cbackend(_cache_dir):
+    from heli_sym.simulate import CBackend
+    return CBackend()

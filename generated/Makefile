@@ -1,0 +1,21 @@
+# Builds the standalone scenario runner and the shared library from the generated sources.
+# Needs only a C99 compiler and libm: the generated code has no CasADi runtime dependency.
+CC ?= cc
+CFLAGS ?= -O3 -std=c99
+SRC = closed_loop.c driver.c
+
+all: heli_sim libheli.so
+
+heli_sim: $(SRC) main.c closed_loop.h driver.h scenario.h
+	$(CC) $(CFLAGS) -o $@ $(SRC) main.c -lm
+
+libheli.so: $(SRC) closed_loop.h driver.h
+	$(CC) $(CFLAGS) -fPIC -shared -o $@ $(SRC) -lm
+
+run: heli_sim
+	./heli_sim 78 run.csv
+
+clean:
+	rm -f heli_sim libheli.so run.csv
+
+.PHONY: all run clean

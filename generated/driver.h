@@ -1,0 +1,26 @@
+/* heli-sym closed-loop driver: adaptive ROS34PW2 integration of the generated closed loop.
+   Part of the generated sources; see heli_sym/codegen.py. */
+#ifndef HELI_DRIVER_H
+#define HELI_DRIVER_H
+
+#define HELI_OK 0          /* reached t_end */
+#define HELI_DIVERGED 1    /* a state became NaN/inf or left its bound */
+#define HELI_STEP_FAIL 2   /* step size underflow or step budget exhausted */
+
+/* stats: [0] accepted steps, [1] rejected steps, [2] smallest accepted step,
+          [3] largest accepted step, [4] time reached, [5] failure code detail */
+int heli_advance(double t0, double t_end, double *x, double *h_io,
+                 const double *pp, const double *pc, const double *lat1, const double *lat2,
+                 const double *pm, const double *atol, double rtol, double h_max, double h_restart,
+                 const double *breaks, int n_breaks, const double *bounds, long long max_steps,
+                 double log_dt, double *log_last, int log_cap, int *log_n,
+                 double *log_t, double *log_xp, double *log_y, double *stats);
+
+int heli_rhs_eval(double t, const double *x, const double *pp, const double *pc, const double *lat1,
+                  const double *lat2, const double *pm, double *xdot, double *y);
+
+int heli_aux_eval(double t, const double *x, const double *pp, const double *pc, const double *lat1,
+                  const double *lat2, const double *pm, double *aux);
+
+long long heli_n_state(void);
+#endif

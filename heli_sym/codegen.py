@@ -1,0 +1,449 @@
+"""Generate the closed loop into self-contained C, compile it, cache it by content hash.
+
+The generated functions (CasADi MX, so the networks become loops, not straight-line code):
+
+- ``heli_step(t, h, x, pp, pc, lat1, lat2, pm, atol, rtol) -> (x_new, err, y)``: one step of
+  the Rosenbrock-W method ROS34PW2 (Rang & Angermann 2005: 4 stages, order 3, L-stable,
+  embedded order 2). Its approximate Jacobian keeps the structure of the problem: the
+  7 x 7 plant-controller block with the network outputs frozen, the diagonal weight block
+  ``-kappa sigma I``, and the rank-one couplings ``xp_dot <- y_i = W_i^T S_i`` and
+  ``W_i' <- kappa_i v_i S_i s_i(xp)``. The stage systems are solved by a Schur complement
+  onto the 7 plant states, so a step costs four network evaluations and O(N) vector work.
+- ``heli_rhs(t, x, ...) -> xdot``: the full right-hand side (for tests and the NumPy oracle).
+- ``heli_aux(t, x, ...) -> aux``: the logged signals (controller.AUX).
+
+The adaptive loop (step-size control, breakpoints, logging, divergence) is the C driver
+``templates/driver.c``; ``main`` in ``templates/main.c`` runs a scenario and writes CSV.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import shutil
+import subprocess
+from functools import lru_cache
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+
+from .controller import AUX, CTRL, DIMS, N_XP, NODES, ClosedLoop
+from .errors import BuildError
+from .model import PARAMETERS
+
+TEMPLATES = Path(__file__).parent / "templates"
+N_STATE = N_XP + NODES[0] + NODES[1]
+PREFIX = "heli_"
+
+# ROS34PW2 in the Hairer-Wanner form: Gamma (with diagonal gamma), alpha, b, b_hat.
+ROS_GAMMA = 0.435866521508459
+ROS_A = np.array([[0, 0, 0, 0], [8.7173304301691801e-01, 0, 0, 0],
+                  [8.4457060015369423e-01, -1.1299064236484185e-01, 0, 0], [0, 0, 1.0, 0]])
+ROS_G = np.array([[ROS_GAMMA, 0, 0, 0], [-8.7173304301691801e-01, ROS_GAMMA, 0, 0],
+                  [-9.0338057013044082e-01, 5.4180672388095326e-02, ROS_GAMMA, 0],
+                  [2.4212380706095346e-01, -1.2232505839045147e+00, 5.4526025533510214e-01, ROS_GAMMA]])
+ROS_B = np.array([2.4212380706095346e-01, -1.2232505839045147e+00, 1.5452602553351020e+00, ROS_GAMMA])
+ROS_BHAT = np.array([3.7810903145819369e-01, -9.6042292212423178e-02, 0.5, 2.1793326075422950e-01])
+
+
+def ros_transformed() -> dict[str, np.ndarray]:
+    """Coefficients of the transformed (J-product free) form: u_i = sum_j gamma_ij k_j.
+
+    ``(I/(h gamma) - J) u_i = f(t + alpha_i h, x + sum a'_ij u_j) + sum c'_ij u_j / h``,
+    ``x_new = x + sum m_i u_i``, error ``sum (m_i - mhat_i) u_i``.
+    """
+    Gi = np.linalg.inv(ROS_G)
+    return {"A": ROS_A @ Gi, "C": np.diag(np.diag(Gi)) - Gi, "m": ROS_B @ Gi, "mhat": ROS_BHAT @ Gi,
+            "alpha": ROS_A.sum(axis=1), "gamma": ROS_GAMMA}
+
+
+# --- networks as loops ---------------------------------------------------------------------
+def gaussians(z: ca.MX, lat: ca.MX, j: int) -> ca.MX:
+    """The 3 Gaussians of dimension j at input z_j (column vector)."""
+    k = ca.DM([0.0, 1.0, 2.0])
+    c = lat[j, 0] + k * lat[j, 1]
+    return ca.exp(-(((z[j] - c) / lat[j, 2]) ** 2))
+
+
+def regressor(z: ca.MX, lat: ca.MX, m: int) -> tuple[ca.MX, ca.MX]:
+    """S(z) = phi_0 (x) phi_1 (x) ... (x) phi_{m-1} (node index: first dimension slowest)
+    built by outer products (loops), and |S|^2 = prod |phi_j|^2."""
+    phis = [gaussians(z, lat, j) for j in range(m)]
+    S = kron(phis)
+    norm2 = 1
+    for ph in phis:
+        norm2 = norm2 * ca.sumsqr(ph)
+    return S, norm2
+
+
+def contract(W: ca.MX, phis: list[ca.MX]) -> ca.MX:
+    """W^T (phi_0 (x) ... (x) phi_{m-1}) without forming the product: contract the slowest
+    dimension first (column-major reshape to rest x 3, times phi); ~1.5 N flops, no copies."""
+    v = W
+    for ph in phis:
+        v = ca.mtimes(ca.reshape(v, -1, 3), ph)
+    return v
+
+
+def kron(phis: list[ca.MX]) -> ca.MX:
+    """S = phi_0 (x) ... (x) phi_{m-1} by outer products (node index: first dimension slowest)."""
+    S = phis[-1]
+    for ph in reversed(phis[:-1]):
+        S = ca.reshape(ca.mtimes(S, ph.T), -1, 1)
+    return S
+
+
+def split_dims(m: int) -> int:
+    """Number of leading (slow) dimensions in the outer factor: S = kron(A, B), A over them."""
+    return (m + 1) // 2
+
+
+def factors(phis: list[ca.MX]) -> tuple[ca.MX, ca.MX]:
+    """S = A (x) B with A = kron of the leading dimensions, B of the rest; as a column-major
+    matrix S_mat = B A^T (3^rest x 3^lead), the same memory as the node vector S."""
+    mo = split_dims(len(phis))
+    return kron(phis[:mo]), kron(phis[mo:])
+
+
+def vmax(a: ca.MX, b: ca.MX) -> ca.MX:
+    """Elementwise max as (a + b + |a - b|) / 2: exact, and vectorizes (C fmax() is a libm call)."""
+    return 0.5 * (a + b + ca.fabs(a - b))
+
+
+def _is_zero(c) -> bool:
+    return isinstance(c, (int, float)) and c == 0
+
+
+def _comb(weights, coefs: list[list], base: bool) -> list:
+    """Coefficients (over basis W, S0..S3) of [W if base] + sum_j weights_j U_j."""
+    out = [1 if base else 0, 0, 0, 0, 0]
+    for w, u in zip(weights, coefs):
+        if w != 0:
+            out = [a if _is_zero(b) else a + w * b for a, b in zip(out, u + [0] * (5 - len(u)))]
+    return out
+
+
+class Generator:
+    """Builds the MX functions from the symbolic closed loop."""
+
+    def __init__(self):
+        self.cl = ClosedLoop()
+        self.t = ca.MX.sym("t")
+        self.h = ca.MX.sym("h")
+        self.x = ca.MX.sym("x", N_STATE)
+        self.pp = ca.MX.sym("pp", len(PARAMETERS))
+        self.pc = ca.MX.sym("pc", len(CTRL))
+        self.lat1 = ca.MX.sym("lat1", DIMS[0], 3)
+        self.lat2 = ca.MX.sym("lat2", DIMS[1], 3)
+        self.pm = ca.MX.sym("pm", len(PARAMETERS))
+        self.atol = ca.MX.sym("atol", N_STATE)
+        self.rtol = ca.MX.sym("rtol")
+        self.cl.z1_fn, self.cl.z2_fn, self.cl.core_fn, self.cl.jac_fn  # build once
+
+    def pc_(self, name):
+        return self.pc[CTRL.index(name)]
+
+    def split(self, x):
+        return x[:N_XP], x[N_XP:N_XP + NODES[0]], x[N_XP + NODES[0]:]
+
+    def evaluate(self, t, x) -> dict:
+        """Right-hand side at (t, x) with the intermediate signals the Jacobian needs."""
+        cl = self.cl
+        xp, W1, W2 = self.split(x)
+        z1 = cl.z1_fn(t, xp, self.pc)
+        S1, n1 = regressor(z1, self.lat1, DIMS[0])
+        y1 = ca.dot(W1, S1)
+        z2 = cl.z2_fn(t, xp, y1, self.pc, self.lat1, self.pm)
+        S2, n2 = regressor(z2, self.lat2, DIMS[1])
+        y2 = ca.dot(W2, S2)
+        args = (t, xp, y1, y2, self.pp, self.pc, self.lat1, self.lat2, self.pm)
+        xp_dot, s1, s2, v1, v2 = cl.core_fn(*args)
+        k1 = self.pc_("adapt") * self.pc_("wsign") * self.pc_("Gamma1")
+        k2 = self.pc_("adapt") * self.pc_("wsign") * self.pc_("Gamma2")
+        W1_dot = k1 * (s1 * v1 * S1 - self.pc_("sigma1") * W1)
+        W2_dot = k2 * (s2 * v2 * S2 - self.pc_("sigma2") * W2)
+        return {"f": ca.vertcat(xp_dot, W1_dot, W2_dot), "args": args, "S": (S1, S2), "n2": (n1, n2),
+                "v": (v1, v2), "kappa": (k1, k2), "y": (y1, y2)}
+
+    def step(self) -> ca.Function:
+        """One ROS34PW2 step with the structured Jacobian; returns x_new, err (max-norm), y.
+
+        The weight dynamics are linear and the weights enter only through W^T S, so every
+        weight-space vector of the step lies in span{W, S(stage 0..3)}: the stages carry
+        5 coefficients per network instead of 21,870 numbers. Products W^T S are Kronecker
+        contractions (no S built), S_a^T S_b = prod_d phi_a,d^T phi_b,d costs 27 flops, and
+        the full vectors are formed once, for x_new and the error estimate.
+        """
+        co = ros_transformed()
+        t, h, x = self.t, self.h, self.x
+        xp, W = self.split(x)[0], self.split(x)[1:]
+        lats, dims = (self.lat1, self.lat2), DIMS
+        kap = [self.pc_("adapt") * self.pc_("wsign") * self.pc_(f"Gamma{i + 1}") for i in range(2)]
+        sig = [self.pc_(f"sigma{i + 1}") for i in range(2)]
+        phis = ([], [])        # per network: the per-dimension Gaussians of each stage
+        wdots = ([], [])       # per network: W . S(stage)
+
+        def gram(n, k, i):
+            """<basis_k, S(stage i)> for network n; basis 0 is W, basis k>=1 is S(stage k-1)."""
+            if k == 0:
+                return wdots[n][i]
+            out = 1
+            for a, b in zip(phis[n][k - 1], phis[n][i]):
+                out = out * ca.dot(a, b)
+            return out
+
+        Wmat = [ca.reshape(W[n], 3 ** (dims[n] - split_dims(dims[n])), -1) for n in range(2)]
+        fac = ([], [])         # per network: (A, B) Kronecker factors of each stage's S
+
+        def net_output(n, z, coef, i):
+            phis[n].append([gaussians(z, lats[n], j) for j in range(dims[n])])
+            A, B = factors(phis[n][-1])
+            fac[n].append((A, B))
+            wdots[n].append(ca.dot(B, ca.mtimes(Wmat[n], A)))  # W^T S = B^T W_mat A
+            return sum(coef[k] * gram(n, k, i) for k in range(len(coef)) if not _is_zero(coef[k]))
+
+        cl, hg = self.cl, 1 / (h * co["gamma"])
+        Up, UW = [], ([], [])
+        for i in range(4):
+            ti = t + co["alpha"][i] * h
+            Xp = xp + sum((co["A"][i, j] * Up[j] for j in range(i) if co["A"][i, j] != 0), ca.MX.zeros(N_XP))
+            XW = [_comb([co["A"][i, j] for j in range(i)], UW[n], base=True) for n in range(2)]
+            z1 = cl.z1_fn(ti, Xp, self.pc)
+            y1 = net_output(0, z1, XW[0], i)
+            z2 = cl.z2_fn(ti, Xp, y1, self.pc, self.lat1, self.pm)
+            y2 = net_output(1, z2, XW[1], i)
+            args = (ti, Xp, y1, y2, self.pp, self.pc, self.lat1, self.lat2, self.pm)
+            xp_dot, s1, s2, v1, v2 = cl.core_fn(*args)
+            if i == 0:
+                Jpp, g, c = self._jacobian(args)
+                y0, v0 = ca.vertcat(y1, y2), (v1, v2)
+                aw = [hg + kap[n] * sig[n] for n in range(2)]
+                nrm = [gram(n, 1, 0) for n in range(2)]
+                K = hg * ca.MX.eye(N_XP) - Jpp
+                for n in range(2):
+                    K = K - g[n] @ (kap[n] * v0[n] * nrm[n] / aw[n] * c[n].T)
+            # right-hand side of stage i in coefficients: F + sum C_ij / h U_j
+            rp = xp_dot + sum(((co["C"][i, j] / h) * Up[j] for j in range(i) if co["C"][i, j] != 0), ca.MX.zeros(N_XP))
+            rW = []
+            for n, (s_, v_) in enumerate(((s1, v1), (s2, v2))):
+                coef = [0 if _is_zero(a) else -kap[n] * sig[n] * a for a in XW[n]]
+                coef[i + 1] = coef[i + 1] + kap[n] * s_ * v_
+                for j in range(i):
+                    if co["C"][i, j] != 0:
+                        coef = [a if _is_zero(b) else a + (co["C"][i, j] / h) * b for a, b in zip(coef, UW[n][j])]
+                rW.append(coef)
+            rhs = rp
+            for n in range(2):
+                rhs = rhs + g[n] * (sum(rW[n][k] * gram(n, k, 0) for k in range(5) if not _is_zero(rW[n][k])) / aw[n])
+            up = ca.solve(K, rhs, "qr")
+            Up.append(up)
+            for n in range(2):
+                u = [0 if _is_zero(a) else a / aw[n] for a in rW[n]]
+                u[1] = u[1] + kap[n] * v0[n] * ca.dot(c[n], up) / aw[n]
+                UW[n].append(u)
+        xp_new = xp + sum(co["m"][i] * Up[i] for i in range(4))
+        err_p = sum((co["m"][i] - co["mhat"][i]) * Up[i] for i in range(4))
+        ap, aW = self.split(self.atol)[0], self.split(self.atol)[1:]
+        err = ca.norm_inf(err_p / (ap + self.rtol * vmax(ca.fabs(xp), ca.fabs(xp_new))))
+        W_new = []
+        for n in range(2):
+            # x_new and the error in the weights: W_mat + B diag(c) A^T, a rank-4 update
+            Am = ca.horzcat(*[a for a, _ in fac[n]])
+            Bm = ca.horzcat(*[b for _, b in fac[n]])
+            cn = _comb(list(co["m"]), UW[n], base=True)
+            ce = _comb(list(co["m"] - co["mhat"]), UW[n], base=False)
+            wn = ca.mac(ca.mtimes(Bm, ca.diag(ca.vertcat(*cn[1:]))), Am.T, cn[0] * Wmat[n])
+            we = ca.mac(ca.mtimes(Bm, ca.diag(ca.vertcat(*ce[1:]))), Am.T, ce[0] * Wmat[n])
+            scale = aW[n] + self.rtol * vmax(ca.fabs(W[n]), ca.fabs(ca.vec(wn)))
+            err = ca.fmax(err, ca.norm_inf(ca.vec(we) / scale))
+            W_new.append(ca.vec(wn))
+        return ca.Function("heli_step", [t, h, x, self.pp, self.pc, self.lat1, self.lat2, self.pm, self.atol, self.rtol],
+                           [ca.vertcat(xp_new, *W_new), err, y0],
+                           ["t", "h", "x", "pp", "pc", "lat1", "lat2", "pm", "atol", "rtol"], ["x_new", "err", "y"])
+
+    def _jacobian(self, args):
+        Jpp, g1, g2, c1, c2 = self.cl.jac_fn(*args)
+        return Jpp, (g1, g2), (c1, c2)
+
+    def rhs(self) -> ca.Function:
+        ev = self.evaluate(self.t, self.x)
+        return ca.Function("heli_rhs", [self.t, self.x, self.pp, self.pc, self.lat1, self.lat2, self.pm],
+                           [ev["f"], ca.vertcat(*ev["y"])], ["t", "x", "pp", "pc", "lat1", "lat2", "pm"], ["xdot", "y"])
+
+    def aux(self) -> ca.Function:
+        ev = self.evaluate(self.t, self.x)
+        a = self.cl.aux_fn(*ev["args"])
+        return ca.Function("heli_aux", [self.t, self.x, self.pp, self.pc, self.lat1, self.lat2, self.pm],
+                           [a], ["t", "x", "pp", "pc", "lat1", "lat2", "pm"], ["aux"])
+
+
+@lru_cache(maxsize=1)
+def functions() -> dict[str, ca.Function]:
+    """The MX functions (built once per process)."""
+    g = Generator()
+    return {"step": g.step(), "rhs": g.rhs(), "aux": g.aux()}
+
+
+def _header_defines() -> str:
+    lines = [f"#define HELI_N_STATE {N_STATE}", f"#define HELI_N_XP {N_XP}", f"#define HELI_N1 {NODES[0]}",
+             f"#define HELI_N2 {NODES[1]}", f"#define HELI_N_PP {len(PARAMETERS)}", f"#define HELI_N_PC {len(CTRL)}",
+             f"#define HELI_D1 {DIMS[0]}", f"#define HELI_D2 {DIMS[1]}", f"#define HELI_N_AUX {len(AUX)}"]
+    return "\n".join(lines) + "\n"
+
+
+def generate(out_dir: Path | str, scenario: dict | None = None) -> list[Path]:
+    """Write the generated C (closed_loop.c/.h), the driver, main.c and a Makefile to out_dir,
+    and scenario.h (the numbers main.c runs) for the configuration ``scenario`` if given.
+
+    The output depends only on the symbolic model and the lattice sizes, never on numeric
+    configuration values, so the same files serve every configuration.
+    """
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    fns = functions()
+    cg = ca.CodeGenerator("closed_loop.c", {"with_header": True, "casadi_real": "double", "casadi_int": "long long int",
+                                            "verbose": False, "indent": 2})
+    for f in fns.values():
+        cg.add(f)
+    tmp = out / ".gen"
+    tmp.mkdir(exist_ok=True)
+    cwd = os.getcwd()
+    try:
+        os.chdir(tmp)
+        cg.generate()
+    finally:
+        os.chdir(cwd)
+    written = []
+    for name in ("closed_loop.c", "closed_loop.h"):
+        text = (tmp / name).read_text()
+        if name.endswith(".h"):
+            text = text.replace("#ifdef __cplusplus\nextern \"C\" {", _header_defines() + "#ifdef __cplusplus\nextern \"C\" {", 1)
+        (out / name).write_text(text)
+        written.append(out / name)
+    shutil.rmtree(tmp)
+    for name in ("driver.c", "driver.h", "main.c", "Makefile"):
+        shutil.copyfile(TEMPLATES / name, out / name)
+        written.append(out / name)
+    if scenario is not None:
+        (out / "scenario.h").write_text(scenario_header(scenario))
+        written.append(out / "scenario.h")
+    return written
+
+
+def scenario_header(cfg: dict) -> str:
+    """scenario.h for main.c: the numeric inputs of one configuration (C arrays)."""
+    from .controller import breakpoints, initial_state, pack
+
+    inp, sim = pack(cfg), cfg["simulation"]
+    arr = lambda name, v: f"static const double {name}[{max(len(v), 1)}] = {{{', '.join(repr(float(a)) for a in v) or '0'}}};"  # noqa: E731
+    br = breakpoints(cfg, sim["t_final"])
+    lines = [f"/* scenario '{cfg['name']}' generated by heli-sym from its configuration */",
+             "#ifndef HELI_SCENARIO_H", "#define HELI_SCENARIO_H",
+             arr("scn_pp", inp["pp"]), arr("scn_pc", inp["pc"]),
+             arr("scn_lat1", inp["lat1"].T.ravel()), arr("scn_lat2", inp["lat2"].T.ravel()),  # column-major
+             arr("scn_pm", inp["pm"]), arr("scn_x0", initial_state(cfg)), arr("scn_breaks", br),
+             arr("scn_bounds", [sim["max_abs_q1"], sim["max_abs_q2"], sim["max_abs_dq3"]]),
+             f"#define SCN_N_BREAKS {len(br)}", f"#define SCN_T_FINAL {sim['t_final']!r}",
+             f"#define SCN_RTOL {sim['rtol']!r}", f"#define SCN_ATOL {sim['atol']!r}",
+             f"#define SCN_ATOL_DQ {sim['atol_dq']!r}", f"#define SCN_ATOL_W {sim['atol_w']!r}",
+             f"#define SCN_H0 {sim['h0']!r}", f"#define SCN_H_MAX {sim['h_max']!r}",
+             f"#define SCN_LOG_DT {sim['log_dt']!r}", f"#define SCN_MAX_STEPS {sim['max_steps']}LL", "#endif", ""]
+    return "\n".join(lines)
+
+
+def source_hash(files: list[Path]) -> str:
+    """SHA-256 over the generated sources (names and contents)."""
+    h = hashlib.sha256()
+    for f in sorted(files, key=lambda p: p.name):
+        h.update(f.name.encode())
+        h.update(f.read_bytes())
+    return h.hexdigest()
+
+
+# --- compile and cache ---------------------------------------------------------------------
+CFLAGS = ("-O3", "-march=native", "-fPIC", "-shared", "-std=c99", "-fno-semantic-interposition")
+
+
+def compiler() -> str:
+    """The system C compiler ($CC, else cc/gcc); BuildError if there is none."""
+    for cand in (os.environ.get("CC"), "cc", "gcc", "clang"):
+        if cand and shutil.which(cand):
+            return shutil.which(cand)
+    raise BuildError("no C compiler found (looked for $CC, cc, gcc, clang); install gcc or use --backend numpy")
+
+
+def compiler_id(cc: str) -> str:
+    try:
+        return subprocess.run([cc, "--version"], capture_output=True, text=True, timeout=30).stdout.splitlines()[0]
+    except (OSError, IndexError, subprocess.SubprocessError):
+        raise BuildError(f"C compiler '{cc}' does not run; install gcc or use --backend numpy") from None
+
+
+def cache_dir() -> Path:
+    """User cache directory for compiled libraries ($HELI_SYM_CACHE overrides)."""
+    env = os.environ.get("HELI_SYM_CACHE")
+    if env:
+        return Path(env)
+    import platformdirs
+
+    return Path(platformdirs.user_cache_dir("heli-sym"))
+
+
+def _sha256_file(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def build_library(src_dir: Path | None = None, quiet: bool = True) -> tuple[Path, dict]:
+    """Generate (if needed), compile and cache the shared library; return its path and info.
+
+    The cache key is SHA-256 of (generated sources, compiler identity, flags). A library
+    whose recorded checksum does not match (corrupt or truncated) is rebuilt. Builds are
+    serialized by a file lock and land by atomic rename, so concurrent runs are safe.
+    """
+    import json
+    import tempfile
+    import time
+
+    from filelock import FileLock
+
+    cc = compiler()
+    cid = compiler_id(cc)
+    t0 = time.perf_counter()
+    with tempfile.TemporaryDirectory(prefix="heli-gen-") as tmp:
+        files = generate(src_dir or tmp)
+        gen_s = time.perf_counter() - t0
+        key = hashlib.sha256((source_hash([f for f in files if f.suffix in (".c", ".h")]) + cid +
+                              " ".join(CFLAGS)).encode()).hexdigest()[:24]
+        root = cache_dir()
+        root.mkdir(parents=True, exist_ok=True)
+        lib = root / f"libheli-{key}.so"
+        meta = root / f"libheli-{key}.json"
+        info = {"key": key, "compiler": cid, "flags": list(CFLAGS), "generate_s": gen_s, "compile_s": 0.0,
+                "cached": True, "path": str(lib)}
+        with FileLock(str(root / f"libheli-{key}.lock"), timeout=600):
+            if lib.exists() and meta.exists():
+                try:
+                    ok = json.loads(meta.read_text()).get("sha256") == _sha256_file(lib)
+                except (ValueError, OSError):
+                    ok = False
+                if ok:
+                    return lib, info
+            t1 = time.perf_counter()
+            srcs = [str(f) for f in files if f.name in ("closed_loop.c", "driver.c")]
+            out_tmp = root / f".libheli-{key}.{os.getpid()}.so"
+            cmd = [cc, *CFLAGS, "-o", str(out_tmp), *srcs, "-lm"]
+            try:
+                proc = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
+            except (OSError, subprocess.SubprocessError) as exc:
+                raise BuildError(f"C compiler failed to run ({exc}); use --backend numpy") from None
+            if proc.returncode != 0:
+                out_tmp.unlink(missing_ok=True)
+                first = (proc.stderr.strip().splitlines() or ["?"])[0]
+                raise BuildError(f"C compilation failed: {first}; use --backend numpy")
+            os.replace(out_tmp, lib)
+            from .io import atomic_write_text
+
+            atomic_write_text(meta, json.dumps({"sha256": _sha256_file(lib), "compiler": cid, "flags": list(CFLAGS)}))
+            info |= {"compile_s": time.perf_counter() - t1, "cached": False}
+            return lib, info

@@ -1,0 +1,238 @@
+"""The global adaptive RBF neural controller closed around the plant (SPEC section 3).
+
+Split for speed: everything except the two networks is a small CasADi SX function of the
+plant state ``xp = [q (3), q' (3), xf]`` (``xf`` is the state of the q3'' derivative
+filter) and the network outputs ``y1 = W1^T S1(z1)``, ``y2 = W2^T S2(z2)``. The networks
+themselves are Kronecker products of per-dimension Gaussians, built in :mod:`codegen` as
+loops. All configuration enters as numeric parameters, so one generated library serves
+every configuration with the same lattice sizes.
+
+Controller kinds (runtime flags): adaptive (eqs. 25, 27, 43, 45 with the stable sign),
+learned (eq. 60: the same law, constant weights) and model-based (SPEC 6: the same
+feedback plus the derived f_i of a nominal model with a relative parameter error).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import cached_property
+
+import casadi as ca
+import numpy as np
+
+from .config import Z1, Z2
+from .derivations import UnknownFunctions
+from .model import PARAMETERS, plant
+from .reference import BREAKS, reference
+
+N_XP = 7  # q (3), dq (3), filter state
+CTRL = ("k1", "k2", "gamma1", "gamma2", "Gamma1", "Gamma2", "sigma1", "sigma2", "f1U", "f2U",
+        "omega1", "omega2", "r11", "r12", "r21", "r22", "wsign", "adapt", "model_based",
+        "tau_f", "q2d_scale", "q1d_phase", "smooth", "smooth_width", "phase_freq", "q3_phase",
+        "d_printed")
+DIMS = (len(Z1), len(Z2))
+NODES = (3 ** DIMS[0], 3 ** DIMS[1])
+AUX = ("q1d", "dq1d", "ddq1d", "q2d", "dq2d", "ddq2d", "e1", "e2", "s1", "s2", "tau1", "tau2",
+       "v1", "v2", "y1", "y2", "ddq3_hat")
+
+
+def switching_u(x: ca.SX, r1: ca.SX, r2: ca.SX) -> ca.SX:
+    """Eq. 13 with r1 < r2: 1 inside r1, the printed blend between, 0 beyond r2.
+
+    ``x`` is measured from the domain centre in half-widths. Continuous and monotone;
+    its slope jumps at r1 (the printed function is not C^1 there).
+    """
+    d = r2**2 - r1**2
+    a = (x**2 - r1**2) / d
+    mid = (r2**2 - x**2) / d * ca.exp(a**2)
+    return ca.if_else(ca.fabs(x) <= r1, 1.0, ca.if_else(ca.fabs(x) < r2, mid, 0.0))
+
+
+@dataclass(frozen=True)
+class Symbols:
+    """The symbolic inputs of the closed-loop core functions."""
+
+    t: ca.SX
+    xp: ca.SX
+    y1: ca.SX
+    y2: ca.SX
+    pp: ca.SX   # true plant parameters (16)
+    pc: ca.SX   # controller scalars, order CTRL
+    lat1: ca.SX  # 7 x 3: lo, spacing, Gaussian length per dimension of z1
+    lat2: ca.SX  # 9 x 3
+    pm: ca.SX   # model-based controller's plant parameters (16)
+
+
+class ClosedLoop:
+    """Symbolic closed loop: plant (christoffel and printed D, blended by a flag) + controller."""
+
+    def __init__(self):
+        self.plants = {v: plant(v) for v in ("christoffel", "printed")}
+        P = self.plants["christoffel"]
+        self.sym = Symbols(ca.SX.sym("t"), ca.SX.sym("xp", N_XP), ca.SX.sym("y1"), ca.SX.sym("y2"),
+                           ca.SX.sym("pp", len(PARAMETERS)), ca.SX.sym("pc", len(CTRL)),
+                           ca.SX.sym("lat1", DIMS[0], 3), ca.SX.sym("lat2", DIMS[1], 3),
+                           ca.SX.sym("pm", len(PARAMETERS)))
+        self._P = P
+        self._uf = UnknownFunctions(P)
+
+    def c(self, name: str) -> ca.SX:
+        return self.sym.pc[CTRL.index(name)]
+
+    # --- pieces ---------------------------------------------------------------------------
+    @cached_property
+    def pieces(self) -> dict[str, ca.SX]:
+        """All closed-loop signals as SX expressions of the symbols (y1, y2 as inputs)."""
+        S, c = self.sym, self.c
+        q, dq, xf = S.xp[0:3], S.xp[3:6], S.xp[6]
+        ddq3_hat = (dq[2] - xf) / c("tau_f")
+        r = reference(S.t, c("q2d_scale"), c("q1d_phase"), c("smooth"), c("smooth_width"))
+        e1, e2 = q[0] - r["q1d"], q[1] - r["q2d"]
+        de1, de2 = dq[0] - r["dq1d"], dq[1] - r["dq2d"]
+        s1, s2 = de1 + c("gamma1") * e1, de2 + c("gamma2") * e2
+        z1 = ca.vertcat(q[0], dq[0], dq[2], ddq3_hat, r["q1d"], r["dq1d"], r["ddq1d"])
+        v1 = self._v(z1, S.lat1, c("r11"), c("r12"))
+        mb = c("model_based")
+        f1m = self._uf.f1(z1, c("gamma1"), S.pm)
+        zeta_b1 = c("f1U") * ca.tanh(s1 * c("f1U") / c("omega1"))
+        nn1 = v1 * S.y1 + (1 - v1) * zeta_b1
+        tau1 = -c("k1") * s1 - ((1 - mb) * nn1 + mb * f1m)
+        q3in = c("q3_phase") * ca.cos(c("phase_freq") * q[2]) + (1 - c("q3_phase")) * q[2]
+        z2 = ca.vertcat(tau1, q[1], dq[1], r["dq2d"], r["ddq2d"], r["q2d"], q3in, dq[2], ddq3_hat)
+        z2_true = ca.vertcat(tau1, q[1], dq[1], r["dq2d"], r["ddq2d"], r["q2d"], q[2], dq[2], ddq3_hat)
+        v2 = self._v(z2, S.lat2, c("r21"), c("r22"))
+        f2m = self._uf.f2(z2_true, c("gamma2"), S.pm)
+        zeta_b2 = c("f2U") * ca.tanh(s2 * c("f2U") / c("omega2"))
+        nn2 = v2 * S.y2 + (1 - v2) * zeta_b2
+        tau2 = c("k2") * s2 + ((1 - mb) * nn2 + mb * f2m)
+        tau = ca.vertcat(tau1, tau2)
+        ddq = self._forward(q, dq, tau)
+        xp_dot = ca.vertcat(dq, ddq, ddq3_hat)
+        return {"xp_dot": xp_dot, "z1": z1, "z2": z2, "s1": s1, "s2": s2, "v1": v1, "v2": v2,
+                "tau1": tau1, "tau2": tau2, "e1": e1, "e2": e2, "ddq3_hat": ddq3_hat,
+                "f1_true": self._uf.f1(z1, c("gamma1"), S.pp), "f2_true": self._uf.f2(z2_true, c("gamma2"), S.pp),
+                **{k: r[k] for k in ("q1d", "dq1d", "ddq1d", "q2d", "dq2d", "ddq2d")}}
+
+    def _forward(self, q, dq, tau) -> ca.SX:
+        """Plant accelerations, D blended between christoffel (0) and printed (1)."""
+        fl = self.c("d_printed")
+        out = []
+        for v in ("christoffel", "printed"):
+            P = self.plants[v]
+            out.append(ca.substitute(P.ddq, ca.vertcat(P.q, P.dq, P.tau, P.p),
+                                     ca.vertcat(q, dq, tau, self.sym.pp)))
+        return (1 - fl) * out[0] + fl * out[1]
+
+    @staticmethod
+    def _v(z: ca.SX, lat: ca.SX, r1, r2) -> ca.SX:
+        """Switching function v(z) = prod u(x_j), x_j = (z_j - centre_j) / half-width_j."""
+        v = ca.SX(1)
+        for j in range(z.numel()):
+            half = lat[j, 1]  # centre spacing = half-width of the 3-centre range
+            x = (z[j] - (lat[j, 0] + half)) / half
+            v = v * switching_u(x, r1, r2)
+        return v
+
+    # --- functions ------------------------------------------------------------------------
+    def _fn(self, name: str, ins: list[str], outs: dict[str, ca.SX]) -> ca.Function:
+        S = self.sym
+        return ca.Function(name, [getattr(S, i) for i in ins], list(outs.values()), ins, list(outs))
+
+    @cached_property
+    def z1_fn(self) -> ca.Function:
+        """(t, xp, pc, lat1) -> z1."""
+        return self._fn("cl_z1", ["t", "xp", "pc"], {"z1": self.pieces["z1"]})
+
+    @cached_property
+    def z2_fn(self) -> ca.Function:
+        """(t, xp, y1, pc, lat1, pm) -> z2 (through tau1)."""
+        return self._fn("cl_z2", ["t", "xp", "y1", "pc", "lat1", "pm"], {"z2": self.pieces["z2"]})
+
+    @cached_property
+    def core_fn(self) -> ca.Function:
+        """(t, xp, y1, y2, pp, pc, lat1, lat2, pm) -> xp_dot and the weight-law factors."""
+        p = self.pieces
+        return self._fn("cl_core", ["t", "xp", "y1", "y2", "pp", "pc", "lat1", "lat2", "pm"],
+                        {"xp_dot": p["xp_dot"], "s1": p["s1"], "s2": p["s2"], "v1": p["v1"], "v2": p["v2"]})
+
+    @cached_property
+    def jac_fn(self) -> ca.Function:
+        """Jacobian pieces of the W-method: d xp_dot/d xp, /d y1, /d y2 and d s_i/d xp."""
+        p, S = self.pieces, self.sym
+        return self._fn("cl_jac", ["t", "xp", "y1", "y2", "pp", "pc", "lat1", "lat2", "pm"], {
+            "Jpp": ca.jacobian(p["xp_dot"], S.xp), "g1": ca.jacobian(p["xp_dot"], S.y1),
+            "g2": ca.jacobian(p["xp_dot"], S.y2), "c1": ca.jacobian(p["s1"], S.xp).T,
+            "c2": ca.jacobian(p["s2"], S.xp).T})
+
+    @cached_property
+    def aux_fn(self) -> ca.Function:
+        """Logged signals, order AUX."""
+        p = self.pieces
+        outs = {k: p[k] for k in AUX if k not in ("y1", "y2")} | {"y1": self.sym.y1, "y2": self.sym.y2}
+        outs = {k: outs[k] for k in AUX}
+        return self._fn("cl_aux", ["t", "xp", "y1", "y2", "pp", "pc", "lat1", "lat2", "pm"],
+                        {"aux": ca.vertcat(*outs.values())})
+
+    @cached_property
+    def truth_fn(self) -> ca.Function:
+        """True f1(z1), f2(z2) of the plant along the state (for the learning evidence)."""
+        p = self.pieces
+        return self._fn("cl_truth", ["t", "xp", "y1", "pp", "pc", "lat1", "pm"],
+                        {"f1": p["f1_true"], "f2": p["f2_true"]})
+
+
+# --- numeric parameters from a configuration ------------------------------------------------
+def lattice(ranges: list[list[float]], width: float, units: str) -> np.ndarray:
+    """Per-dimension [lo, spacing, Gaussian length] for 3 centres evenly over each range.
+
+    ``units='lattice'``: the Gaussian ``exp(-((z - c) / (width * spacing))^2)``, i.e. width
+    measured in centre spacings on normalized inputs. ``units='raw'``: ``exp(-((z - c) / width)^2)``
+    as printed (eq. 8 with the paper's width 1 in each input's own units).
+    """
+    out = []
+    for lo, hi in ranges:
+        sp_ = (hi - lo) / 2
+        out.append([lo, sp_, width * sp_ if units == "lattice" else width])
+    return np.array(out, dtype=float)
+
+
+def pack(cfg: dict) -> dict[str, np.ndarray]:
+    """Numeric inputs of the generated functions for a validated configuration."""
+    c, n, ref = cfg["controller"], cfg["network"], cfg["reference"]
+    pp = np.array([cfg["plant"][k] for k in PARAMETERS])
+    pm = pp * (1 + c["model_error"])
+    # The model-based controller knows the structure; its error scales every constant
+    # except the D variant switches and the azimuth frequency (geometry, known exactly).
+    for k in ("m22_k", "d_freq"):
+        pm[list(PARAMETERS).index(k)] = pp[list(PARAMETERS).index(k)]
+    vals = {k: c[k] for k in CTRL if k in c}
+    vals |= {
+        "wsign": 1.0 if c["weight_law"] == "stable" else -1.0,
+        "adapt": 1.0 if c["kind"] == "adaptive" else 0.0,
+        "model_based": 1.0 if c["kind"] == "model-based" else 0.0,
+        "tau_f": cfg["filter"]["tau_f"], "q2d_scale": ref["q2d_scale"], "q1d_phase": ref["q1d_phase"],
+        "smooth": 1.0 if ref["variant"] == "smoothed" else 0.0, "smooth_width": ref["smooth_width"],
+        "phase_freq": 2 * PARAMETERS["m22_k"][0],  # nominal rotor geometry, known to the designer
+        "q3_phase": 1.0 if n["q3_input"] == "phase" else 0.0,
+        "d_printed": 1.0 if cfg["plant"]["d_variant"] == "printed" else 0.0,
+    }
+    return {"pp": pp, "pc": np.array([float(vals[k]) for k in CTRL]),
+            "lat1": lattice(n["ranges1"], n["width1"], n["width_units"]),
+            "lat2": lattice(n["ranges2"], n["width2"], n["width_units"]), "pm": pm}
+
+
+def initial_state(cfg: dict) -> np.ndarray:
+    """Plant state at t = 0: q, q', and the filter state at q3'(0) (so q3''_hat(0) = 0)."""
+    q, dq = cfg["initial"]["q"], cfg["initial"]["dq"]
+    return np.array([*q, *dq, dq[2]], dtype=float)
+
+
+def breakpoints(cfg: dict, t_final: float) -> list[float]:
+    """Times the integrator must land on: the reference's non-smooth points."""
+    if cfg["reference"]["variant"] == "smoothed":
+        return []
+    return [b for b in BREAKS if b < t_final]
+
+
+__all__ = ["ClosedLoop", "pack", "initial_state", "breakpoints", "lattice", "CTRL", "AUX", "NODES",
+           "DIMS", "N_XP", "switching_u"]

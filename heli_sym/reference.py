@@ -1,0 +1,64 @@
+"""Reference trajectory of paper eq. 63 (SPEC section 4), symbolic in t with symbolic
+derivatives. The printed q2d is not C^3 (Assumption 1): its velocity jumps by about
+0.117 rad/s and its value by about 0.0032 rad at t = 12, 30, 48, 66 s. The 'smoothed'
+variant blends the segments with a C-infinity partition of unity of width ``smooth_width``.
+"""
+
+from __future__ import annotations
+
+import casadi as ca
+
+# (start, end) of each q2d segment and its expression in t
+BREAKS = (6.0, 12.0, 24.0, 30.0, 42.0, 48.0, 60.0, 66.0)
+T_END = 78.0
+
+
+def _q2d_segments(t: ca.SX) -> list[tuple[float, float, ca.SX]]:
+    rise = lambda t0: 1 - ca.exp(-((t - t0) ** 2) / 50)  # noqa: E731
+    fall = lambda t0: ca.exp(-((t - t0) ** 2) / 50) - 0.49  # noqa: E731
+    z = 0 * t
+    return [(-1e9, 6, z), (6, 12, rise(6)), (12, 24, z + 0.51), (24, 30, fall(24)), (30, 42, z),
+            (42, 48, rise(42)), (48, 60, z + 0.51), (60, 66, fall(60)), (66, 1e9, z)]
+
+
+def _window(t, a, b, width):
+    """Smooth indicator of [a, b): 1 inside, 0 outside, logistic edges of ``width`` s."""
+    sig = lambda x: 0.5 * (1 + ca.tanh(x / width))  # noqa: E731
+    return sig(t - a) - sig(t - b)
+
+
+def reference(t: ca.SX, q2d_scale, q1d_phase, smooth, width) -> dict[str, ca.SX]:
+    """q1d, q2d and their first two time derivatives as SX expressions of ``t`` (s).
+
+    ``smooth`` is 0 (paper, eq. 63) or 1 (smoothed); ``q2d_scale`` scales q2d and
+    ``q1d_phase`` (rad) shifts the cosine of q1d; both default to the paper's 1 and 0.
+    All four may be symbols so one generated function serves every variant.
+    """
+    q1d_after = 0.1 * ca.cos(0.1 * (t - 6) + q1d_phase) - 0.3
+    q1d_printed = ca.if_else(t <= 6, -0.2 + 0 * t, q1d_after)
+    q1d_smooth = -0.2 + (q1d_after + 0.2) * _window(t, 6, 1e9, width)
+    segs = _q2d_segments(t)
+    q2d_printed = 0 * t
+    for a, b, e in segs:
+        q2d_printed = q2d_printed + ca.if_else(ca.logic_and(t >= a, t < b), e, 0 * t)
+    q2d_smooth = 0 * t
+    for a, b, e in segs:
+        q2d_smooth = q2d_smooth + e * _window(t, a, b, width)
+    q1d = (1 - smooth) * q1d_printed + smooth * q1d_smooth
+    q2d = q2d_scale * ((1 - smooth) * q2d_printed + smooth * q2d_smooth)
+    out = {}
+    for name, e in (("q1d", q1d), ("q2d", q2d)):
+        d1 = ca.jacobian(e, t)
+        out[name] = e
+        out["d" + name] = d1
+        out["dd" + name] = ca.jacobian(d1, t)
+    return out
+
+
+def reference_function() -> ca.Function:
+    """CasADi Function (t, q2d_scale, q1d_phase, smooth, width) -> (q1d, dq1d, ddq1d, q2d, dq2d, ddq2d)."""
+    t, a, b, c, w = (ca.SX.sym(n) for n in ("t", "q2d_scale", "q1d_phase", "smooth", "width"))
+    r = reference(t, a, b, c, w)
+    names = ["q1d", "dq1d", "ddq1d", "q2d", "dq2d", "ddq2d"]
+    return ca.Function("reference", [t, a, b, c, w], [r[n] for n in names],
+                       ["t", "q2d_scale", "q1d_phase", "smooth", "width"], names)

@@ -1,0 +1,77 @@
+"""Generated C: committed copy is current, self-contained, cached by content hash."""
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from heli_sym import codegen, config
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_committed_generated_code_is_what_the_generator_produces(tmp_path):
+    codegen.generate(tmp_path, scenario=config.load())
+    committed = sorted(p.name for p in (ROOT / "generated").iterdir() if p.is_file() and p.name != "README.md")
+    produced = sorted(p.name for p in tmp_path.iterdir() if p.is_file())
+    assert committed == produced
+    for name in produced:
+        assert (ROOT / "generated" / name).read_bytes() == (tmp_path / name).read_bytes(), (
+            f"generated/{name} is stale: run `heli-sym generate --out generated`")
+
+
+def test_generated_code_has_no_casadi_runtime_and_uses_loops():
+    src = (ROOT / "generated" / "closed_loop.c").read_text()
+    assert "#include <casadi" not in src and "casadi/" not in src
+    assert src.count("for (") > 100          # loops, not straight-line code
+    assert len(src) < 2_000_000
+
+
+@pytest.mark.skipif(shutil.which("make") is None or shutil.which("cc") is None, reason="needs make and cc")
+def test_standalone_driver_builds_and_writes_csv(tmp_path):
+    for f in (ROOT / "generated").iterdir():
+        if f.is_file():
+            shutil.copy(f, tmp_path / f.name)
+    subprocess.run(["make", "-s", "heli_sim"], cwd=tmp_path, check=True, capture_output=True, timeout=300)
+    out = subprocess.run(["./heli_sim", "0.05", "run.csv"], cwd=tmp_path, capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    rows = (tmp_path / "run.csv").read_text().splitlines()
+    assert rows[0].startswith("t,q1,q2,q3") and len(rows) > 2
+    vals = np.array([float(v) for v in rows[1].split(",")])
+    assert vals[1] == pytest.approx(-0.15) and vals[6] == pytest.approx(-120.0)
+
+
+def test_second_build_is_cached_and_corruption_is_rebuilt(tmp_path, monkeypatch):
+    monkeypatch.setenv("HELI_SYM_CACHE", str(tmp_path))
+    lib, info = codegen.build_library()
+    assert not info["cached"] and info["compile_s"] > 0
+    lib2, info2 = codegen.build_library()
+    assert info2["cached"] and lib2 == lib
+    lib.write_bytes(lib.read_bytes()[: lib.stat().st_size // 2])  # truncate
+    lib3, info3 = codegen.build_library()
+    assert not info3["cached"] and lib3.stat().st_size > 0
+    meta = json.loads(lib3.with_suffix(".json").read_text())
+    assert meta["sha256"] == codegen._sha256_file(lib3)
+
+
+def test_missing_compiler_is_a_clear_error(tmp_path):
+    env = dict(os.environ, PATH=str(tmp_path), CC="", HELI_SYM_CACHE=str(tmp_path / "c"))
+    out = subprocess.run([sys.executable, "-m", "heli_sym.cli", "simulate", "--t-final", "0.01", "--out",
+                          str(tmp_path / "o"), "--quiet"], capture_output=True, text=True, env=env)
+    assert out.returncode == 5
+    assert "no C compiler" in out.stderr and "--backend numpy" in out.stderr
+    assert "Traceback" not in out.stderr
+
+
+def test_concurrent_builds_share_one_cache(tmp_path):
+    env = dict(os.environ, HELI_SYM_CACHE=str(tmp_path / "cache"))
+    code = "from heli_sym.codegen import build_library; import json; print(json.dumps(build_library()[1]))"
+    procs = [subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, env=env, text=True) for _ in range(2)]
+    infos = [json.loads(p.communicate(timeout=300)[0]) for p in procs]
+    assert sorted(i["cached"] for i in infos) == [False, True]  # one compiled, the other waited and reused
+    assert len(list((tmp_path / "cache").glob("*.so"))) == 1

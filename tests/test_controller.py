@@ -1,0 +1,149 @@
+"""Controller pieces against independent NumPy constructions."""
+
+import itertools
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from heli_sym import codegen, config
+from heli_sym.controller import ClosedLoop, lattice, pack, switching_u
+from heli_sym.reference import reference_function
+
+
+def test_switching_function_shape():
+    x, r1, r2 = ca.SX.sym("x"), 1.0, 2.0
+    f = ca.Function("u", [x], [switching_u(x, r1, r2)])
+    xs = np.linspace(-3, 3, 2001)
+    u = np.array([float(f(v)) for v in xs])
+    assert np.all(u[np.abs(xs) <= r1] == 1) and np.all(u[np.abs(xs) >= r2] == 0)
+    inner = (xs >= r1) & (xs <= r2)
+    assert np.all(np.diff(u[inner]) <= 1e-15)  # monotone between the radii
+    assert np.max(np.abs(np.diff(u))) < 0.02  # continuous: steps bounded by slope (<4) x grid (0.003)
+
+
+def _explicit_regressor(z, lat):
+    centres = np.array(list(itertools.product(*[lat[j, 0] + np.arange(3) * lat[j, 1] for j in range(len(z))])))
+    return np.exp(-np.sum(((z - centres) / lat[:, 2]) ** 2, axis=1))
+
+
+@pytest.mark.parametrize("m", [7, 9])
+def test_kronecker_regressor_and_contraction_match_explicit_centres(m, rng):
+    cfg = config.load()
+    ranges = cfg["network"]["ranges1" if m == 7 else "ranges2"]
+    lat = lattice(ranges, 1.0, "lattice")
+    z = np.array([lo + (hi - lo) * rng.uniform() for lo, hi in ranges])
+    zs, ls = ca.MX.sym("z", m), ca.MX.sym("lat", m, 3)
+    W = ca.MX.sym("W", 3**m)
+    phis = [codegen.gaussians(zs, ls, j) for j in range(m)]
+    A, B = codegen.factors(phis)
+    f = ca.Function("f", [zs, ls, W], [codegen.kron(phis), codegen.contract(W, phis), ca.vec(B @ A.T)])
+    w = rng.normal(size=3**m)
+    S, y, S2 = (np.asarray(v).ravel() for v in f(z, lat, w))
+    expect = _explicit_regressor(z, lat)
+    np.testing.assert_allclose(S, expect, rtol=1e-13, atol=1e-300)
+    np.testing.assert_allclose(S2, expect, rtol=1e-13, atol=1e-300)
+    assert y[0] == pytest.approx(w @ expect, rel=1e-12)
+
+
+def test_printed_lattice_in_raw_units_is_degenerate():
+    cfg = config.load("printed")
+    lat = lattice(cfg["network"]["ranges2"], 1.0, "raw")
+    z = np.array([(lo + hi) / 2 + 0.3 * (hi - lo) / 2 for lo, hi in cfg["network"]["ranges2"]])
+    S = _explicit_regressor(z, lat)
+    # the q2' range [-40000, 0] with raw width 1: every node but a vanishing few is zero
+    assert S.max() < 1e-100
+
+
+def test_reference_derivatives_against_finite_differences():
+    f = reference_function()
+    h = 1e-5
+    for t in (3.0, 7.3, 15.0, 26.0, 44.0, 61.5, 70.0):
+        v = [float(a) for a in f(t, 1.0, 0.0, 0.0, 0.5)]
+        vp = [float(a) for a in f(t + h, 1.0, 0.0, 0.0, 0.5)]
+        vm = [float(a) for a in f(t - h, 1.0, 0.0, 0.0, 0.5)]
+        for k in (0, 3):  # q1d, q2d: velocity and acceleration
+            assert v[k + 1] == pytest.approx((vp[k] - vm[k]) / (2 * h), abs=1e-7)
+            assert v[k + 2] == pytest.approx((vp[k + 1] - vm[k + 1]) / (2 * h), abs=1e-6)
+
+
+def test_reference_jumps_at_12s_and_smoothed_variant_is_continuous():
+    f = reference_function()
+    before = [float(a) for a in f(12 - 1e-9, 1.0, 0.0, 0.0, 0.5)]
+    after = [float(a) for a in f(12 + 1e-9, 1.0, 0.0, 0.0, 0.5)]
+    assert after[3] - before[3] == pytest.approx(0.51 - (1 - np.exp(-36 / 50)), abs=1e-6)  # 0.0032 rad
+    assert before[4] - after[4] == pytest.approx(6 / 25 * np.exp(-36 / 50), abs=1e-6)      # 0.117 rad/s
+    ts = np.linspace(11, 13, 4001)
+    q2 = np.array([float(f(t, 1.0, 0.0, 1.0, 0.5)[3]) for t in ts])
+    assert np.max(np.abs(np.diff(q2))) < 1e-3
+
+
+def test_structured_step_equals_full_vector_rosenbrock_step(rng):
+    """The generated step (coefficients over span{W, S_i}) against a plain full-vector
+    ROS34PW2 step built from the full right-hand side."""
+    cfg = config.load()
+    inp = pack(cfg)
+    from heli_sym.simulate import initial_full_state, tolerances
+    x = initial_full_state(cfg)
+    x[7:] = rng.normal(size=x.size - 7) * 1e-4
+    fns = codegen.functions()
+    cl = ClosedLoop()
+    P = (inp["pp"], inp["pc"], inp["lat1"], inp["lat2"], inp["pm"])
+    co = codegen.ros_transformed()
+    atol = tolerances(cfg)
+    for t, h in ((0.3, 1e-3), (7.0, 1e-2)):
+        F0, y = (np.asarray(v).ravel() for v in fns["rhs"](t, x, *P))
+        xp = x[:7]
+        Jpp, g1, g2, c1, c2 = (np.asarray(a) for a in cl.jac_fn(t, xp, y[0], y[1], *P))
+        core = cl.core_fn(t, xp, y[0], y[1], *P)
+        v1, v2 = float(core[3]), float(core[4])
+        z1 = np.asarray(cl.z1_fn(t, xp, inp["pc"])).ravel()
+        z2 = np.asarray(cl.z2_fn(t, xp, y[0], inp["pc"], inp["lat1"], inp["pm"])).ravel()
+        S1, S2 = _explicit_regressor(z1, inp["lat1"]), _explicit_regressor(z2, inp["lat2"])
+        pc = dict(zip(__import__("heli_sym.controller", fromlist=["CTRL"]).CTRL, inp["pc"]))
+        k1, k2 = pc["Gamma1"], pc["Gamma2"]
+        hg = 1 / (h * co["gamma"])
+        n1 = S1.size
+        # assemble the structured approximate Jacobian densely on the plant rows, apply by blocks
+        a1, a2 = hg + k1 * pc["sigma1"], hg + k2 * pc["sigma2"]
+
+        def solve(r):
+            rp, r1, r2 = r[:7], r[7:7 + n1], r[7 + n1:]
+            K = hg * np.eye(7) - Jpp - np.outer(g1, k1 * v1 * (S1 @ S1) / a1 * c1.ravel()) \
+                - np.outer(g2, k2 * v2 * (S2 @ S2) / a2 * c2.ravel())
+            up = np.linalg.solve(K, rp + g1.ravel() * (S1 @ r1) / a1 + g2.ravel() * (S2 @ r2) / a2)
+            return np.concatenate([up, (r1 + k1 * v1 * (c1.ravel() @ up) * S1) / a1,
+                                   (r2 + k2 * v2 * (c2.ravel() @ up) * S2) / a2])
+
+        U = []
+        for i in range(4):
+            xi = x + sum(co["A"][i, j] * U[j] for j in range(i)) if i else x
+            Fi = F0 if i == 0 else np.asarray(fns["rhs"](t + co["alpha"][i] * h, xi, *P)[0]).ravel()
+            if i:
+                Fi = Fi + sum(co["C"][i, j] / h * U[j] for j in range(i))
+            U.append(solve(Fi))
+        x_ref = x + sum(co["m"][i] * U[i] for i in range(4))
+        x_new = np.asarray(fns["step"](t, h, x, *P, atol, 1e-7)[0]).ravel()
+        np.testing.assert_allclose(x_new[:7], x_ref[:7], rtol=1e-11, atol=1e-13)
+        np.testing.assert_allclose(x_new[7:], x_ref[7:], rtol=1e-9, atol=1e-16)
+
+
+def test_ros34pw2_is_third_order_on_a_scalar_problem():
+    """The tableau integrates y' = -y + sin(t) with global error ~ h^3 (exact Jacobian)."""
+    co = codegen.ros_transformed()
+
+    def run(n):
+        h, y, t = 1.0 / n, 1.0, 0.0
+        for _ in range(n):
+            U = []
+            for i in range(4):
+                yi = y + sum(co["A"][i, j] * U[j] for j in range(i))
+                F = -yi + np.sin(t + co["alpha"][i] * h) + sum(co["C"][i, j] / h * U[j] for j in range(i))
+                U.append(F / (1 / (h * co["gamma"]) + 1))
+            y += sum(co["m"][i] * U[i] for i in range(4))
+            t += h
+        exact = 1.5 * np.exp(-1.0) + 0.5 * (np.sin(1.0) - np.cos(1.0))
+        return abs(y - exact)
+
+    e1, e2 = run(40), run(80)
+    assert 2.6 < np.log2(e1 / e2) < 4.2

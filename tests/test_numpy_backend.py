@@ -1,0 +1,222 @@
+"""The independent NumPy backend against the generated C, the symbolic derivations and SciPy."""
+
+import numpy as np
+import pytest
+
+from heli_sym import config
+from heli_sym.controller import N_XP, NODES, initial_state, pack
+from heli_sym.numpy_backend import NumpyBackend, f1_model, f2_model, reference
+from heli_sym.simulate import N_STATE, Log, initial_full_state, run, tolerances
+
+TIGHT = ["simulation.rtol=1e-10", "simulation.atol=1e-12", "simulation.atol_dq=1e-10", "simulation.atol_w=1e-12"]
+
+
+@pytest.fixture(scope="module")
+def cb():
+    from heli_sym.simulate import CBackend
+
+    return CBackend()
+
+
+@pytest.fixture(scope="module")
+def nb():
+    return NumpyBackend()
+
+
+def _advance(be, cfg, t0, t1, x, h, log, stats, breaks=(), log_dt=None):
+    sim = cfg["simulation"]
+    return be.advance(t0, t1, x, h, pack(cfg), tolerances(cfg), sim["rtol"], sim["h_max"], sim["h0"], list(breaks),
+                      [sim["max_abs_q1"], sim["max_abs_q2"], sim["max_abs_dq3"]], sim["max_steps"],
+                      log_dt or sim["log_dt"], log, stats)
+
+
+# --- reference -------------------------------------------------------------------------------
+@pytest.mark.parametrize("smooth", [0.0, 1.0])
+def test_reference_matches_symbolic(smooth):
+    from heli_sym.reference import BREAKS, reference_function
+
+    f = reference_function()
+    rng = np.random.default_rng(3)
+    ts = np.r_[rng.uniform(0, 78, 40), BREAKS, np.array(BREAKS) - 1e-9, 0.0, 78.0]
+    for t in ts:
+        for scale, phase in ((1.0, 0.0), (0.7, 0.3)):
+            want = np.array([float(v) for v in f(t, scale, phase, smooth, 0.5)])
+            got = np.array(reference(t, scale, phase, smooth, 0.5))
+            np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-14, err_msg=f"t={t}")
+
+
+# --- right-hand side -------------------------------------------------------------------------
+CASES = {
+    "default": ("default", []),
+    "model-based": ("default", ["controller.kind='model-based'"]),
+    "model-based-error": ("default", ["controller.kind='model-based'", "controller.model_error=0.1"]),
+    "d_printed": ("default", ["plant.d_variant='printed'"]),
+    "printed": ("printed", []),
+    "smoothed": ("default", ["reference.variant='smoothed'", "reference.q2d_scale=0.8"]),
+    "learned-printed-law": ("default", ["controller.kind='learned'", "controller.weight_law='printed'"]),
+}
+
+
+def _states(cfg, rng, n=10):
+    """Random (t, x): half near the operating point (networks active), half broadly scattered."""
+    tau_f = cfg["filter"]["tau_f"]
+    c = cfg["reference"]
+    out = []
+    for k in range(n):
+        t = rng.uniform(6.5, 75)
+        r = reference(t, c["q2d_scale"], c["q1d_phase"], 1.0 if c["variant"] == "smoothed" else 0.0, c["smooth_width"])
+        x = np.zeros(N_STATE)
+        if k % 2 == 0:
+            dq3, ddq3 = rng.uniform(-130, -120), rng.uniform(-20, 20)
+            x[:N_XP] = [r[0] + 1e-4 * rng.normal(), r[3] + 0.05 * rng.normal(), rng.uniform(-50, 50),
+                        r[1] + 1e-4 * rng.normal(), r[4] + 0.05 * rng.normal(), dq3, dq3 - tau_f * ddq3]
+        else:
+            t = rng.uniform(0, 78)
+            x[:N_XP] = initial_state(cfg) + rng.normal(size=N_XP) * [0.05, 0.3, 1, 0.05, 0.1, 3, 3]
+        x[N_XP:] = 1e-4 * rng.normal(size=N_STATE - N_XP)
+        out.append((t, x))
+    return out
+
+
+@pytest.mark.parametrize("case", list(CASES))
+def test_rhs_matches_c(cb, nb, case):
+    name, sets = CASES[case]
+    cfg = config.load(name, sets)
+    inp = pack(cfg)
+    rng = np.random.default_rng(7)
+    active = 0
+    for t, x in _states(cfg, rng):
+        fc, yc = cb.rhs(t, x, inp)
+        fn, yn = nb.rhs(t, x, inp)
+        assert fn.shape == (N_STATE,) and yn.shape == (2,)
+        np.testing.assert_allclose(fn[:N_XP], fc[:N_XP], rtol=1e-10, atol=1e-12, err_msg=f"{case} t={t}")
+        np.testing.assert_allclose(yn, yc, rtol=1e-10, atol=1e-290, err_msg=f"{case} t={t}")
+        for sl in (slice(N_XP, N_XP + NODES[0]), slice(N_XP + NODES[0], N_STATE)):
+            scale = max(np.max(np.abs(fc[sl])), 1e-300)
+            assert np.max(np.abs(fn[sl] - fc[sl])) <= 1e-10 * scale, f"{case} t={t}"
+        active += np.all(np.abs(yc) > 1e-12)
+    if name == "default":
+        assert active >= 3  # the comparison did exercise both networks
+
+
+# --- model-based terms against the symbolic derivations --------------------------------------
+def test_f_model_matches_derivations():
+    from heli_sym.derivations import UnknownFunctions
+    from heli_sym.model import plant
+
+    P = plant()
+    uf = UnknownFunctions(P)
+    rng = np.random.default_rng(11)
+    p0 = P.pvec()
+    for k in range(30):
+        p = p0 * (1 + 0.2 * rng.uniform(-1, 1, p0.size)) if k % 2 else p0
+        gamma = rng.uniform(0.5, 2.0)
+        dq3 = rng.uniform(-140, -100) if k % 3 else rng.uniform(50, 140)  # both signs of the rotor speed
+        z1 = np.array([rng.uniform(-0.4, -0.1), rng.normal(0, 0.05), dq3, rng.normal(0, 20),
+                       rng.uniform(-0.4, -0.2), rng.normal(0, 0.01), rng.normal(0, 0.001)])
+        z2 = np.array([rng.normal(0, 2e-4), rng.normal(0, 0.5), rng.normal(0, 0.2), rng.normal(0, 0.1),
+                       rng.normal(0, 0.03), rng.normal(0, 0.5), rng.uniform(-50, 50), dq3, rng.normal(0, 20)])
+        np.testing.assert_allclose(f1_model(z1, gamma, p), float(uf.f1(z1, gamma, p)), rtol=1e-10)
+        np.testing.assert_allclose(f2_model(z2, gamma, p), float(uf.f2(z2, gamma, p)), rtol=1e-10)
+
+
+# --- integration -----------------------------------------------------------------------------
+def test_run_matches_c(cb, nb):
+    """Tight-tolerance run over the initial transient: same steps, same end state, same log."""
+    cfg = config.load("default", TIGHT)
+    rc = run(cfg, cb, t_final=0.01)
+    rn = run(cfg, nb, t_final=0.01)
+    assert rc.status == rn.status == "ok"
+    assert abs(rn.steps - rc.steps) <= max(2, rc.steps // 200) and rn.steps > 100
+    np.testing.assert_allclose(rn.x_final[:N_XP], rc.x_final[:N_XP], rtol=1e-8, atol=1e-12)
+    W = rc.x_final[N_XP:]
+    assert np.max(np.abs(W)) > 0
+    assert np.max(np.abs(rn.x_final[N_XP:] - W)) <= 1e-8 * np.max(np.abs(W))
+    assert rn.t.shape == rc.t.shape
+    np.testing.assert_allclose(rn.t, rc.t, rtol=0, atol=1e-8)
+    np.testing.assert_allclose(rn.xp, rc.xp, rtol=1e-7, atol=1e-10)
+
+
+def test_breakpoint_landing_matches_c(cb, nb):
+    """Land on t = 6, restart there (also when a chunk starts on it), as the C driver does."""
+    cfg = config.load("default")
+    x0 = initial_full_state(cfg)
+    x0[0], x0[1] = -0.2, 0.0
+    x0[N_XP:] = 1e-4 * np.random.default_rng(0).normal(size=N_STATE - N_XP)
+    res = {}
+    for be in (cb, nb):
+        x, stats, log, h = x0.copy(), np.zeros(6), Log(), 1e-4
+        out = []
+        for a, b in ((5.99, 6.0), (6.0, 6.01)):
+            st, h = _advance(be, cfg, a, b, x, h, log, stats, breaks=[6.0, 12.0], log_dt=1e-3)
+            out.append((st, h, stats.copy()))
+        res[be.name] = (x, out, log)
+    (xc, oc, lc), (xn, on, ln) = res["c"], res["numpy"]
+    for (sc, hc, stc), (sn, hn, stn) in zip(oc, on):
+        assert sc == sn == 0
+        np.testing.assert_allclose(hn, hc, rtol=1e-6)
+        np.testing.assert_array_equal(stn[[0, 1, 4, 5]], stc[[0, 1, 4, 5]])
+        np.testing.assert_allclose(stn[2:4], stc[2:4], rtol=1e-6)
+    assert on[0][2][4] == 6.0  # landed exactly on the breakpoint
+    np.testing.assert_allclose(xn[:N_XP], xc[:N_XP], rtol=1e-8, atol=1e-12)
+    np.testing.assert_allclose(xn[N_XP:], xc[N_XP:], rtol=0, atol=1e-8 * np.max(np.abs(xc[N_XP:])))
+    for a, b in zip(ln.arrays(), lc.arrays()):
+        np.testing.assert_allclose(a, b, rtol=1e-7, atol=1e-9)
+    assert ln.last == pytest.approx(lc.last, abs=1e-9)
+
+
+def test_integrator_matches_scipy(nb):
+    """The ROS34PW2 loop against SciPy's BDF on the plant (learned kind: weights constant)."""
+    from scipy.integrate import solve_ivp
+
+    cfg = config.load("default", ["simulation.rtol=1e-9", "simulation.atol=1e-11", "simulation.atol_dq=1e-9",
+                                  "controller.kind='learned'"])
+    inp = pack(cfg)
+    x0 = initial_full_state(cfg)
+    x0[N_XP:] = 1e-3 * np.random.default_rng(5).normal(size=N_STATE - N_XP)
+    W = x0[N_XP:].copy()
+
+    def f(t, xp):
+        return nb.rhs(t, np.r_[xp, W], inp)[0][:N_XP]
+
+    T = 0.005
+    ref = solve_ivp(f, (0, T), x0[:N_XP], method="BDF", rtol=1e-12, atol=1e-14)
+    assert ref.success
+    x, stats = x0.copy(), np.zeros(6)
+    st, _ = _advance(nb, cfg, 0.0, T, x, cfg["simulation"]["h0"], Log(), stats)
+    assert st == 0 and stats[4] == T and stats[0] > 100
+    assert np.array_equal(x[N_XP:], W)  # no adaptation
+    xr = ref.y[:, -1]
+    assert np.all(np.abs(x[:N_XP] - xr) <= 1e-8 * np.maximum(np.abs(xr), 1.0)), (x[:N_XP], xr)
+
+
+# --- divergence and budget -------------------------------------------------------------------
+def test_divergence_bound_returns_1(cb, nb):
+    cfg = config.load("default", ["simulation.max_abs_q1=0.1505"])  # the initial transient leaves it
+    got = {}
+    for be in (cb, nb):
+        x, stats, log = initial_full_state(cfg), np.zeros(6), Log()
+        st, _ = _advance(be, cfg, 0.0, 0.5, x, cfg["simulation"]["h0"], log, stats)
+        assert st == 1
+        assert abs(x[0]) > 0.1505 and stats[4] < 0.5
+        got[be.name] = stats.copy()
+    assert got["numpy"][0] == got["c"][0]
+    assert got["numpy"][4] == pytest.approx(got["c"][4], rel=1e-9)
+
+
+def test_nan_state_returns_1(nb):
+    cfg = config.load("default")
+    x, stats = initial_full_state(cfg), np.zeros(6)
+    x[N_XP + 5] = np.nan
+    st, h = _advance(nb, cfg, 0.0, 0.1, x, 1e-6, Log(), stats)
+    assert st == 1 and stats[5] == 1 and stats[0] == 0 and stats[1] > 0 and h < 1e-14
+
+
+def test_step_budget_returns_2(nb):
+    cfg = config.load("default", ["simulation.max_steps=15"])
+    res = run(cfg, nb, t_final=0.5)
+    assert res.status == "diverged" and res.steps == 15 and "budget" in res.reason
+    x, stats = initial_full_state(cfg), np.zeros(6)
+    stats[0] = 15
+    st, _ = _advance(nb, cfg, 0.0, 0.1, x, 1e-6, Log(), stats)
+    assert st == 2 and stats[5] == 2

@@ -1,0 +1,101 @@
+"""Closed-loop runs: accuracy against a 10x finer tolerance, files, divergence, bad input."""
+
+import json
+import subprocess
+import sys
+
+import h5py
+import numpy as np
+import pytest
+
+from heli_sym import config, simulate
+from heli_sym.controller import AUX
+
+
+def _cli(*args, **kw):
+    return subprocess.run([sys.executable, "-m", "heli_sym.cli", *args], capture_output=True, text=True, **kw)
+
+
+@pytest.fixture(scope="module")
+def short_runs(cbackend):
+    cfg = config.load()
+    fine = config.load(sets=[f"simulation.{k}={cfg['simulation'][k] / 10!r}" for k in ("rtol", "atol", "atol_dq", "atol_w")])
+    return (simulate.run(cfg, cbackend, t_final=2.0, sync_dt=0.5), simulate.run(fine, cbackend, t_final=2.0, sync_dt=0.5))
+
+
+def test_default_tolerance_within_1e6_of_10x_finer(short_runs):
+    a, b = short_runs
+    # compare at the common landing points (multiples of sync_dt)
+    for k in np.arange(0, 2.01, 0.5):
+        ia, ib = np.argmin(np.abs(a.t - k)), np.argmin(np.abs(b.t - k))
+        assert abs(a.t[ia] - k) < 1e-12 and abs(b.t[ib] - k) < 1e-12
+        for name in ("e1", "e2"):
+            assert abs(a.aux[ia, AUX.index(name)] - b.aux[ib, AUX.index(name)]) <= 1e-6
+        assert abs(a.xp[ia, 5] - b.xp[ib, 5]) <= 1e-6 * abs(b.xp[ib, 5])
+    assert abs(np.max(np.abs(a.xp[:, 5])) - np.max(np.abs(b.xp[:, 5]))) <= 1e-6 * 125
+
+
+def test_errors_converge_and_rotor_settles(short_runs):
+    a, _ = short_runs
+    e2 = np.abs(a.sig("e2"))
+    assert e2[0] == pytest.approx(np.pi) and e2[-1] < 0.2 * np.pi  # gamma = 1: e2 ~ pi e^-t
+    assert abs(a.sig("e1")[-1]) < 0.01
+    assert -126 < a.xp[-1, 5] < -123
+
+
+def test_simulate_cli_writes_results_and_summary(tmp_path):
+    out = _cli("simulate", "--t-final", "0.5", "--out", str(tmp_path), "--quiet")
+    assert out.returncode == 0, out.stderr
+    doc = json.loads((tmp_path / "summary.json").read_text())
+    for k in ("status", "backend", "t_final", "steps", "wall_s", "compile_s", "metrics", "final"):
+        assert k in doc
+    assert doc["status"] == "ok" and doc["backend"] == "c" and doc["steps"] > 0
+    assert set(doc["metrics"]) == {"e1", "e2"} and "rms" in doc["metrics"]["e1"] and "max_abs_steady" in doc["metrics"]["e1"]
+    with h5py.File(tmp_path / "results.h5") as f:
+        for name in ("t", "q", "dq", "q_d", "e", "s", "tau", "v1", "v2", "nn1", "nn2", "weights/W1", "weights/W2"):
+            assert name in f
+        assert json.loads(f.attrs["config"])["name"] == "default"
+        assert len(f.attrs["config_hash"]) == 64 and "git_commit" in f.attrs
+        assert f["weights/W2"].shape[1] == 19683
+        np.testing.assert_allclose(f["e"][:, 0], f["q"][:, 0] - f["q_d"][:, 0], atol=1e-15)
+
+
+def test_divergence_writes_partial_results_and_exits_3(tmp_path):
+    # q1 starts at -0.15 and heads for q1d = -0.2: a bound of 0.16 m is crossed after ~0.2 s
+    out = _cli("simulate", "--t-final", "1", "--out", str(tmp_path), "--quiet", "--set", "simulation.max_abs_q1=0.16")
+    assert out.returncode == 3
+    assert "diverged at t =" in out.stderr and len(out.stderr.strip().splitlines()) == 1
+    doc = json.loads((tmp_path / "summary.json").read_text())
+    assert doc["status"] == "diverged" and doc["t_reached"] < 1.0
+    with h5py.File(tmp_path / "results.h5") as f:
+        assert f["t"].shape[0] > 0
+
+
+@pytest.mark.parametrize("args, fragment", [
+    (["--set", "controller.r11=3"], "controller.r11: must be below controller.r12"),
+    (["--set", "controller.k1=0.2"], "Remark 3"),
+    (["--set", "network.ranges1=[[0, 1]]"], "network.ranges1: must be a list of 7"),
+    (["--set", "network.ranges2=[[1,0],[0,1],[0,1],[0,1],[0,1],[0,1],[0,1],[0,1],[0,1]]"], "empty range"),
+    (["--set", "controller.Gamma1=-1"], "controller.Gamma1: must be positive"),
+    (["--set", "simulation.bogus=1"], "simulation.bogus: unknown field"),
+    (["--config", "/nonexistent.toml"], "not found"),
+])
+def test_bad_configuration_exit_2(tmp_path, args, fragment):
+    out = _cli("simulate", "--t-final", "0.01", "--out", str(tmp_path), "--quiet", *args)
+    assert out.returncode == 2, out.stderr
+    assert fragment in out.stderr and "Traceback" not in out.stderr
+    assert len(out.stderr.strip().splitlines()) == 1
+
+
+def test_config_show_prints_effective_configuration():
+    out = _cli("config", "show", "--json", "--set", "controller.k1=2.5")
+    cfg = json.loads(out.stdout)
+    assert cfg["controller"]["k1"] == 2.5 and cfg["plant"]["m11"] == 7.5
+    out = _cli("config", "show", "--config", "printed")
+    assert out.returncode == 0 and 'width_units = "raw"' in out.stdout
+
+
+def test_model_based_and_printed_sign_run(cbackend):
+    mb = simulate.run(config.load(sets=['controller.kind="model-based"']), cbackend, t_final=0.3)
+    assert mb.status == "ok"
+    assert np.all(mb.W2 == 0)  # no adaptation
