@@ -14,6 +14,10 @@
 #define HELI_D1 7
 #define HELI_D2 9
 #define HELI_N_AUX 17
+#define HELI_NO1 81
+#define HELI_NI1 27
+#define HELI_NO2 243
+#define HELI_NI2 81
 #ifdef __cplusplus
 extern "C" {
 #endif
@@ -41,9 +45,9 @@ const casadi_int* heli_step_sparsity_out(casadi_int i);
 int heli_step_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int heli_step_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 #define heli_step_SZ_ARG 19
-#define heli_step_SZ_RES 8
+#define heli_step_SZ_RES 14
 #define heli_step_SZ_IW 0
-#define heli_step_SZ_W 115004
+#define heli_step_SZ_W 2873
 int heli_rhs(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int heli_rhs_checkout(void);
 void heli_rhs_release(int mem);

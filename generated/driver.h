@@ -22,5 +22,9 @@ int heli_rhs_eval(double t, const double *x, const double *pp, const double *pc,
 int heli_aux_eval(double t, const double *x, const double *pp, const double *pc, const double *lat1,
                   const double *lat2, const double *pm, double *aux);
 
+int heli_step_full(double t, double h, const double *x, const double *pp, const double *pc,
+                   const double *lat1, const double *lat2, const double *pm, const double *atol,
+                   double rtol, double *x_new, double *err, double *y);
+
 long long heli_n_state(void);
 #endif

@@ -2,13 +2,15 @@
 
 The generated functions (CasADi MX, so the networks become loops, not straight-line code):
 
-- ``heli_step(t, h, x, pp, pc, lat1, lat2, pm, atol, rtol) -> (x_new, err, y)``: one step of
+- ``heli_step(t, h, x, pp, pc, lat1, lat2, pm, atol, rtol) -> (xp_new, err_p, y, factors)``: one step of
   the Rosenbrock-W method ROS34PW2 (Rang & Angermann 2005: 4 stages, order 3, L-stable,
   embedded order 2). Its approximate Jacobian keeps the structure of the problem: the
   7 x 7 plant-controller block with the network outputs frozen, the diagonal weight block
   ``-kappa sigma I``, and the rank-one couplings ``xp_dot <- y_i = W_i^T S_i`` and
   ``W_i' <- kappa_i v_i S_i s_i(xp)``. The stage systems are solved by a Schur complement
-  onto the 7 plant states, so a step costs four network evaluations and O(N) vector work.
+  onto the 7 plant states, so a step costs four network evaluations and O(N) vector work;
+  the weights' new values and error estimate come out as rank-4 Kronecker factors that the
+  driver expands in one fused pass.
 - ``heli_rhs(t, x, ...) -> xdot``: the full right-hand side (for tests and the NumPy oracle).
 - ``heli_aux(t, x, ...) -> aux``: the logged signals (controller.AUX).
 
@@ -244,23 +246,18 @@ class Generator:
                 UW[n].append(u)
         xp_new = xp + sum(co["m"][i] * Up[i] for i in range(4))
         err_p = sum((co["m"][i] - co["mhat"][i]) * Up[i] for i in range(4))
-        ap, aW = self.split(self.atol)[0], self.split(self.atol)[1:]
+        ap = self.split(self.atol)[0]
         err = ca.norm_inf(err_p / (ap + self.rtol * vmax(ca.fabs(xp), ca.fabs(xp_new))))
-        W_new = []
+        outs = [xp_new, err, y0]
         for n in range(2):
-            # x_new and the error in the weights: W_mat + B diag(c) A^T, a rank-4 update
-            Am = ca.horzcat(*[a for a, _ in fac[n]])
-            Bm = ca.horzcat(*[b for _, b in fac[n]])
+            # The weights' x_new and error are W_mat c0 + B diag(c) A^T (rank 4); the driver
+            # forms them in one fused pass (driver.c: weight_update) from these factors.
             cn = _comb(list(co["m"]), UW[n], base=True)
             ce = _comb(list(co["m"] - co["mhat"]), UW[n], base=False)
-            wn = ca.mac(ca.mtimes(Bm, ca.diag(ca.vertcat(*cn[1:]))), Am.T, cn[0] * Wmat[n])
-            we = ca.mac(ca.mtimes(Bm, ca.diag(ca.vertcat(*ce[1:]))), Am.T, ce[0] * Wmat[n])
-            scale = aW[n] + self.rtol * vmax(ca.fabs(W[n]), ca.fabs(ca.vec(wn)))
-            err = ca.fmax(err, ca.norm_inf(ca.vec(we) / scale))
-            W_new.append(ca.vec(wn))
+            outs += [ca.vertcat(*cn, *ce), ca.horzcat(*[a for a, _ in fac[n]]), ca.horzcat(*[b for _, b in fac[n]])]
+        names = ["xp_new", "err_p", "y", "c1", "A1", "B1", "c2", "A2", "B2"]
         return ca.Function("heli_step", [t, h, x, self.pp, self.pc, self.lat1, self.lat2, self.pm, self.atol, self.rtol],
-                           [ca.vertcat(xp_new, *W_new), err, y0],
-                           ["t", "h", "x", "pp", "pc", "lat1", "lat2", "pm", "atol", "rtol"], ["x_new", "err", "y"])
+                           outs, ["t", "h", "x", "pp", "pc", "lat1", "lat2", "pm", "atol", "rtol"], names)
 
     def _jacobian(self, args):
         Jpp, g1, g2, c1, c2 = self.cl.jac_fn(*args)
@@ -289,6 +286,9 @@ def _header_defines() -> str:
     lines = [f"#define HELI_N_STATE {N_STATE}", f"#define HELI_N_XP {N_XP}", f"#define HELI_N1 {NODES[0]}",
              f"#define HELI_N2 {NODES[1]}", f"#define HELI_N_PP {len(PARAMETERS)}", f"#define HELI_N_PC {len(CTRL)}",
              f"#define HELI_D1 {DIMS[0]}", f"#define HELI_D2 {DIMS[1]}", f"#define HELI_N_AUX {len(AUX)}"]
+    for n, m in enumerate(DIMS, start=1):
+        mo = split_dims(m)
+        lines += [f"#define HELI_NO{n} {3 ** mo}", f"#define HELI_NI{n} {3 ** (m - mo)}"]
     return "\n".join(lines) + "\n"
 
 

@@ -35,6 +35,7 @@ _PI = {k: i for i, k in enumerate(PARAMETERS)}
 _CI = {k: i for i, k in enumerate(CTRL)}
 _CS_H = 1e-30  # complex-step increment (relative derivatives exact to rounding)
 _FAR = 1e9     # open ends of the first and last reference segments
+_E_FLUSH = 280.0  # regressor entries exp(-E) with E beyond this are flushed to zero
 
 # the reference's non-smooth q2d segments: (start, end, kind, t0); kind 0 zero, 1 rise, 2 const 0.51, 3 fall
 _SEGMENTS = ((-_FAR, 6.0, 0, 0.0), (6.0, 12.0, 1, 6.0), (12.0, 24.0, 2, 0.0), (24.0, 30.0, 3, 24.0),
@@ -53,8 +54,8 @@ def _sign(x):
 
 
 def switching(z, lat: np.ndarray, r1: float, r2: float):
-    """v(z) = prod_j u(x_j), x_j = (z_j - (lo_j + spacing_j)) / spacing_j; z has shape (m, B)."""
-    lo, sp = lat[:, 0:1], lat[:, 1:2]
+    """v(z) = prod_j u(x_j), x_j = (z_j - (lo_j + spacing_j)) / spacing_j; z has shape (m,) or (m, B)."""
+    lo, sp = (lat[:, 0], lat[:, 1]) if np.ndim(z) == 1 else (lat[:, 0:1], lat[:, 1:2])
     x = (z - (lo + sp)) / sp
     ax = np.abs(np.real(x))
     xm = np.where(ax < r2, x, 0.0)  # keep the blend formula finite where it is not used
@@ -201,11 +202,12 @@ class _Problem:
         self.pm = np.asarray(inp["pm"], dtype=float).copy()
         pcv = np.asarray(inp["pc"], dtype=float)
         self.c = {k: float(pcv[i]) for k, i in _CI.items()}
-        self.lat1 = np.asarray(inp["lat1"], dtype=float).reshape(DIMS[0], 3).copy()
-        self.lat2 = np.asarray(inp["lat2"], dtype=float).reshape(DIMS[1], 3).copy()
-        for j, lat in ((0, self.lat1), (1, self.lat2)):
-            if lat.shape[0] != DIMS[j]:
-                raise ConfigError(f"lat{j + 1}: expected {DIMS[j]} rows")
+        for j in (0, 1):
+            shape = np.shape(inp[f"lat{j + 1}"])
+            if shape != (DIMS[j], 3):
+                raise ConfigError(f"lat{j + 1}: expected a {DIMS[j]} x 3 array, got shape {shape}")
+        self.lat1 = np.array(inp["lat1"], dtype=float)
+        self.lat2 = np.array(inp["lat2"], dtype=float)
         if self.c["smooth"] not in (0.0, 1.0):
             raise ConfigError(f"pc smooth: must be 0 or 1, got {self.c['smooth']}")
         self.inv_ell1 = 1.0 / self.lat1[:, 2]
@@ -232,8 +234,10 @@ class _Problem:
     def regressor(self, i: int, z: np.ndarray) -> np.ndarray:
         """S_n(z) = exp(-sum_j ((z_j - c_nj) / ell_j)^2) for every node n of network i (0 or 1).
 
-        Values below exp(-700) are flushed to zero (NumPy's exp is many times slower when
-        its results are subnormal; they contribute nothing to W^T S).
+        Values below exp(-280) (about 2.5e-122) are flushed to zero: they contribute nothing
+        to W^T S, and left alone they make NumPy's exp, and the products S_n r_n of the
+        stage solves, land in the subnormal range, where the arithmetic is about 20 times
+        slower.
         """
         Cn, inv = (self.C1n, self.inv_ell1) if i == 0 else (self.C2n, self.inv_ell2)
         E, d = self._E[i], self._tmp[i]
@@ -244,8 +248,8 @@ class _Problem:
             np.subtract(Cn[j], zn[j], out=d)
             d *= d
             E += d
-        np.less(E, 700.0, out=d)
-        np.minimum(E, 700.0, out=E)
+        np.less(E, _E_FLUSH, out=d)
+        np.minimum(E, _E_FLUSH, out=E)
         np.negative(E, out=E)
         S = np.exp(E)
         S *= d
@@ -253,7 +257,8 @@ class _Problem:
 
     # the plant-controller function: y1, y2 come from callbacks (networks, or frozen)
     def core(self, t: float, xp, net1, net2):
-        """xp_dot and (s1, s2, v1, v2, y1, y2); xp has shape (7, B) (real, or complex for the Jacobian)."""
+        """xp_dot and (s1, s2, v1, v2, y1, y2); xp has shape (7,) (real) or (7, B) (a batch, real or
+        complex for the complex-step Jacobian). The network callbacks get z as (m,) or (m, B)."""
         c, pp = self.c, self.pp
         q1d, dq1d, ddq1d, q2d, dq2d, ddq2d = self.ref(t)
         q1, q2, q3, dq1, dq2, dq3, xf = xp
@@ -261,9 +266,12 @@ class _Problem:
         e1, e2 = q1 - q1d, q2 - q2d
         s1 = (dq1 - dq1d) + c["gamma1"] * e1
         s2 = (dq2 - dq2d) + c["gamma2"] * e2
-        shape = np.shape(q1)
-        full = lambda v: np.full(shape, v)  # noqa: E731
-        z1 = np.stack([q1, dq1, dq3, ddq3h, full(q1d), full(dq1d), full(ddq1d)])
+        if np.ndim(q1) == 0:
+            stack, full = (lambda items: np.array(items, dtype=float)), (lambda v: v)
+        else:
+            shape = np.shape(q1)
+            stack, full = np.stack, (lambda v: np.full(shape, v))
+        z1 = stack([q1, dq1, dq3, ddq3h, full(q1d), full(dq1d), full(ddq1d)])
         v1 = switching(z1, self.lat1, c["r11"], c["r12"])
         y1 = net1(z1)
         nn1 = v1 * y1 + (1.0 - v1) * (c["f1U"] * np.tanh(s1 * c["f1U"] / c["omega1"]))
@@ -273,16 +281,16 @@ class _Problem:
         tau1 = -c["k1"] * s1 - nn1
         ph = c["q3_phase"]
         q3in = ph * np.cos(c["phase_freq"] * q3) + (1.0 - ph) * q3
-        z2 = np.stack([tau1, q2, dq2, full(dq2d), full(ddq2d), full(q2d), q3in, dq3, ddq3h])
+        z2 = stack([tau1, q2, dq2, full(dq2d), full(ddq2d), full(q2d), q3in, dq3, ddq3h])
         v2 = switching(z2, self.lat2, c["r21"], c["r22"])
         y2 = net2(z2)
         nn2 = v2 * y2 + (1.0 - v2) * (c["f2U"] * np.tanh(s2 * c["f2U"] / c["omega2"]))
         if mb != 0:
-            z2t = np.stack([tau1, q2, dq2, full(dq2d), full(ddq2d), full(q2d), q3, dq3, ddq3h])
+            z2t = stack([tau1, q2, dq2, full(dq2d), full(ddq2d), full(q2d), q3, dq3, ddq3h])
             nn2 = (1.0 - mb) * nn2 + mb * f2_model(z2t, c["gamma2"], self.pm)
         tau2 = c["k2"] * s2 + nn2
         ddq1, ddq2, ddq3 = forward(pp, (q1, q2, q3), (dq1, dq2, dq3), tau1, tau2, c["d_printed"])
-        xp_dot = np.stack([dq1, dq2, dq3, ddq1, ddq2, ddq3, ddq3h])
+        xp_dot = stack([dq1, dq2, dq3, ddq1, ddq2, ddq3, ddq3h])
         return xp_dot, (s1, s2, v1, v2, y1, y2)
 
     def evaluate(self, t: float, x: np.ndarray, out: np.ndarray | None = None):
@@ -293,16 +301,16 @@ class _Problem:
 
         def net(i, W):
             def f(z):
-                S = self.regressor(i, z[:, 0])
+                S = self.regressor(i, z)
                 store[i] = S
-                return np.array([W @ S])
+                return float(W @ S)
             return f
 
-        xp_dot, (s1, s2, v1, v2, y1, y2) = self.core(t, x[:N_XP].reshape(N_XP, 1), net(0, W1), net(1, W2))
-        s1, s2, v1, v2, y1, y2 = (float(a[0]) for a in (s1, s2, v1, v2, y1, y2))
+        xp_dot, (s1, s2, v1, v2, y1, y2) = self.core(t, x[:N_XP], net(0, W1), net(1, W2))
+        s1, s2, v1, v2 = float(s1), float(s2), float(v1), float(v2)
         if out is None:
             out = np.empty(N_STATE)
-        out[:N_XP] = xp_dot[:, 0]
+        out[:N_XP] = xp_dot
         c = self.c
         for (S, W, s, v, kap, sig, sl) in ((store[0], W1, s1, v1, self.kappa1, c["sigma1"], slice(N_XP, N_XP + n1)),
                                            (store[1], W2, s2, v2, self.kappa2, c["sigma2"], slice(N_XP + n1, N_STATE))):
@@ -349,9 +357,18 @@ class NumpyBackend:
             xdot, info = self.problem(inp).evaluate(float(t), x)
         return xdot, np.array(info["y"])
 
+    def step(self, t: float, h: float, x: np.ndarray, inp: dict, atol: np.ndarray, rtol: float):
+        """One ROS34PW2 step (as CBackend.step): returns (x_new, scaled error, y at t)."""
+        x = np.array(x, dtype=float)
+        x_new, U, Xs = np.empty(N_STATE), np.empty((4, N_STATE)), np.empty((2, N_STATE))
+        with np.errstate(all="ignore"):
+            err, y = self._step(self.problem(inp), float(t), float(h), x, np.asarray(atol, dtype=float), float(rtol),
+                                x_new, U, Xs)
+        return x_new, err, np.array(y)
+
     # --- one ROS34PW2 step ----------------------------------------------------------------
-    def step(self, P: _Problem, t: float, h: float, x: np.ndarray, atol: np.ndarray, rtol: float,
-             x_new: np.ndarray, U: np.ndarray, Xs: np.ndarray):
+    def _step(self, P: _Problem, t: float, h: float, x: np.ndarray, atol: np.ndarray, rtol: float,
+              x_new: np.ndarray, U: np.ndarray, Xs: np.ndarray):
         """One step from (t, x) with h into x_new; returns (errnorm, y at the start)."""
         co, n1 = self._co, NODES[0]
         F, ev = P.evaluate(t, x, out=Xs[1])
@@ -387,22 +404,15 @@ class NumpyBackend:
         for i in range(4):
             if i > 0:
                 Xi = Xs[0]
-                np.copyto(Xi, x)
-                for j in range(i):
-                    if A[i, j] != 0:
-                        Xi += A[i, j] * U[j]
+                np.dot(A[i, :i], U[:i], out=Xi)  # X_i = x + sum_j A_ij U_j
+                Xi += x
                 F, _ = P.evaluate(t + alpha[i] * h, Xi, out=Xs[1])
-            for j in range(i):
-                if C[i, j] != 0:
-                    F += (C[i, j] / h) * U[j]
+                F += (C[i, :i] / h) @ U[:i]
             solve(F, U[i])
-        np.copyto(x_new, x)
-        for i in range(4):
-            x_new += co["m"][i] * U[i]
+        np.dot(co["m"], U, out=x_new)
+        x_new += x
         err = Xs[0]
-        err.fill(0.0)
-        for i in range(4):
-            err += (co["m"][i] - co["mhat"][i]) * U[i]
+        np.dot(co["m"] - co["mhat"], U, out=err)
         scale = np.maximum(np.abs(x), np.abs(x_new))
         scale *= rtol
         scale += atol
@@ -446,7 +456,7 @@ class NumpyBackend:
                     h, hit_break = target - t, True
                 elif t + 2 * h > target:
                     h = 0.5 * (target - t)
-                err, y = self.step(P, t, h, x, atol, rtol, x_new, U, Xs)
+                err, y = self._step(P, t, h, x, atol, rtol, x_new, U, Xs)
                 if not np.isfinite(err):
                     err = 1e10
                 if err <= 1.0:

@@ -70,6 +70,8 @@ class CBackend:
                                           ctypes.POINTER(ctypes.c_int), _D, _D, _D, _D]
         self.lib.heli_rhs_eval.argtypes = [ctypes.c_double, _D, _D, _D, _D, _D, _D, _D, _D]
         self.lib.heli_aux_eval.argtypes = [ctypes.c_double, _D, _D, _D, _D, _D, _D, _D]
+        self.lib.heli_step_full.argtypes = [ctypes.c_double, ctypes.c_double, _D, _D, _D, _D, _D, _D, _D,
+                                            ctypes.c_double, _D, _D, _D]
         if self.lib.heli_n_state() != N_STATE:
             raise DataError(f"cached library {self.path} has {self.lib.heli_n_state()} states, expected {N_STATE}")
         self.info["load_s"] = time.perf_counter() - t0
@@ -87,6 +89,14 @@ class CBackend:
         args = self._inputs(inp)
         self.lib.heli_rhs_eval(t, _p(x), *map(_p, args), _p(xdot), _p(y))
         return xdot, y
+
+    def step(self, t: float, h: float, x: np.ndarray, inp: dict, atol: np.ndarray, rtol: float):
+        """One ROS34PW2 step (for tests): returns (x_new, scaled error, y at t)."""
+        x = np.ascontiguousarray(x, dtype=float)
+        xn, err, y = np.zeros(N_STATE), np.zeros(1), np.zeros(2)
+        self.lib.heli_step_full(t, h, _p(x), *map(_p, self._inputs(inp)), _p(np.ascontiguousarray(atol)), rtol,
+                                _p(xn), _p(err), _p(y))
+        return xn, float(err[0]), y
 
     def advance(self, t0, t1, x, h, inp, atol, rtol, h_max, h_restart, breaks, bounds, max_steps,
                 log_dt, log: Log, stats: np.ndarray):

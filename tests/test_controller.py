@@ -78,7 +78,7 @@ def test_reference_jumps_at_12s_and_smoothed_variant_is_continuous():
     assert np.max(np.abs(np.diff(q2))) < 1e-3
 
 
-def test_structured_step_equals_full_vector_rosenbrock_step(rng):
+def test_structured_step_equals_full_vector_rosenbrock_step(rng, cbackend):
     """The generated step (coefficients over span{W, S_i}) against a plain full-vector
     ROS34PW2 step built from the full right-hand side."""
     cfg = config.load()
@@ -123,9 +123,12 @@ def test_structured_step_equals_full_vector_rosenbrock_step(rng):
                 Fi = Fi + sum(co["C"][i, j] / h * U[j] for j in range(i))
             U.append(solve(Fi))
         x_ref = x + sum(co["m"][i] * U[i] for i in range(4))
-        x_new = np.asarray(fns["step"](t, h, x, *P, atol, 1e-7)[0]).ravel()
+        e_ref = sum((co["m"][i] - co["mhat"][i]) * U[i] for i in range(4))
+        err_ref = np.max(np.abs(e_ref) / (atol + 1e-7 * np.maximum(np.abs(x), np.abs(x_ref))))
+        x_new, err, _ = cbackend.step(t, h, x, inp, atol, 1e-7)  # generated step + fused C update
         np.testing.assert_allclose(x_new[:7], x_ref[:7], rtol=1e-11, atol=1e-13)
         np.testing.assert_allclose(x_new[7:], x_ref[7:], rtol=1e-9, atol=1e-16)
+        assert err == pytest.approx(err_ref, rel=1e-7)
 
 
 def test_ros34pw2_is_third_order_on_a_scalar_problem():

@@ -37,15 +37,62 @@ static int ensure_work(void) {
 
 long long heli_n_state(void) { return HELI_N_STATE; }
 
-static int call_step(double t, double h, const double *x, const double *pp, const double *pc,
-                     const double *lat1, const double *lat2, const double *pm, const double *atol,
-                     double rtol, double *x_new, double *err, double *y) {
-  const double **arg = g_arg;
-  double **res = g_res;
-  arg[0] = &t; arg[1] = &h; arg[2] = x; arg[3] = pp; arg[4] = pc; arg[5] = lat1; arg[6] = lat2;
-  arg[7] = pm; arg[8] = atol; arg[9] = &rtol;
-  res[0] = x_new; res[1] = err; res[2] = y;
-  return heli_step(arg, res, g_iw, g_w, 0);
+/* x_new = c0 W + sum_k c_k A[o,k] B[i,k] and its error estimate over the nodes of one
+   network (node = i + o * ni, W as a column-major ni x no matrix), in one pass; returns the
+   max over nodes of |error| / (atol + rtol * max(|W|, |W_new|)). */
+static double weight_update(const double *W, double *Wn, const double *atol, double rtol,
+                            const double *c, const double *A, const double *B, int no, int ni) {
+  static double r[HELI_NI2 > HELI_NI1 ? HELI_NI2 : HELI_NI1];
+  double emax = 0.0;
+  int o, i, k;
+  for (o = 0; o < no; o++) {
+    double a[4], b[4];
+    const double *w = W + (size_t)o * ni, *at = atol + (size_t)o * ni;
+    double *wn = Wn + (size_t)o * ni;
+    for (k = 0; k < 4; k++) { a[k] = c[1 + k] * A[o + k * no]; b[k] = c[6 + k] * A[o + k * no]; }
+    /* branch-free body so that the compiler vectorizes it; the max reduction is separate */
+    for (i = 0; i < ni; i++) {
+      double v = c[0] * w[i] + a[0] * B[i] + a[1] * B[i + ni] + a[2] * B[i + 2 * ni] + a[3] * B[i + 3 * ni];
+      double e = c[5] * w[i] + b[0] * B[i] + b[1] * B[i + ni] + b[2] * B[i + 2 * ni] + b[3] * B[i + 3 * ni];
+      double aw = fabs(w[i]), av = fabs(v);
+      wn[i] = v;
+      r[i] = fabs(e) / (at[i] + rtol * 0.5 * (aw + av + fabs(aw - av)));
+    }
+    {
+      /* max over r with 8 independent accumulators (no loop-carried latency chain);
+         a NaN poisons the sum, which is checked once */
+      double m[8] = {0, 0, 0, 0, 0, 0, 0, 0}, s = 0.0;
+      for (i = 0; i + 8 <= ni; i += 8)
+        for (k = 0; k < 8; k++) { m[k] = r[i + k] > m[k] ? r[i + k] : m[k]; s += r[i + k]; }
+      for (; i < ni; i++) { m[0] = r[i] > m[0] ? r[i] : m[0]; s += r[i]; }
+      for (k = 0; k < 8; k++) emax = m[k] > emax ? m[k] : emax;
+      if (s != s) emax = s;
+    }
+  }
+  return emax;
+}
+
+/* One ROS34PW2 step: the generated plant/coefficient part, then the fused weight update. */
+int heli_step_full(double t, double h, const double *x, const double *pp, const double *pc,
+                   const double *lat1, const double *lat2, const double *pm, const double *atol,
+                   double rtol, double *x_new, double *err, double *y) {
+  static double c1[10], A1[HELI_NO1 * 4], B1[HELI_NI1 * 4], c2[10], A2[HELI_NO2 * 4], B2[HELI_NI2 * 4];
+  double e1, e2;
+  int rc;
+  if (ensure_work()) return -1;
+  g_arg[0] = &t; g_arg[1] = &h; g_arg[2] = x; g_arg[3] = pp; g_arg[4] = pc; g_arg[5] = lat1;
+  g_arg[6] = lat2; g_arg[7] = pm; g_arg[8] = atol; g_arg[9] = &rtol;
+  g_res[0] = x_new; g_res[1] = err; g_res[2] = y; g_res[3] = c1; g_res[4] = A1; g_res[5] = B1;
+  g_res[6] = c2; g_res[7] = A2; g_res[8] = B2;
+  rc = heli_step(g_arg, g_res, g_iw, g_w, 0);
+  if (rc) return rc;
+  e1 = weight_update(x + HELI_N_XP, x_new + HELI_N_XP, atol + HELI_N_XP, rtol, c1, A1, B1, HELI_NO1, HELI_NI1);
+  e2 = weight_update(x + HELI_N_XP + HELI_N1, x_new + HELI_N_XP + HELI_N1, atol + HELI_N_XP + HELI_N1, rtol,
+                     c2, A2, B2, HELI_NO2, HELI_NI2);
+  if (e1 > *err) *err = e1;
+  if (e2 > *err) *err = e2;
+  if (e1 != e1 || e2 != e2) *err = e1 + e2; /* propagate NaN */
+  return 0;
 }
 
 int heli_rhs_eval(double t, const double *x, const double *pp, const double *pc, const double *lat1,
@@ -95,7 +142,7 @@ int heli_advance(double t0, double t_end, double *x, double *h_io,
     hit_break = 0;
     if (t + h >= target - 1e-13 * fabs(target)) { h = target - t; hit_break = 1; }
     else if (t + 2 * h > target) h = 0.5 * (target - t);
-    call_step(t, h, x, pp, pc, lat1, lat2, pm, atol, rtol, x_new, &err, y);
+    heli_step_full(t, h, x, pp, pc, lat1, lat2, pm, atol, rtol, x_new, &err, y);
     if (!isfinite(err)) err = 1e10;
     if (err <= 1.0) {
       /* log the state at the start of the accepted step (y was evaluated there) */
