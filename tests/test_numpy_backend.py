@@ -90,7 +90,7 @@ def test_rhs_matches_c(cb, nb, case):
         fn, yn = nb.rhs(t, x, inp)
         assert fn.shape == (N_STATE,) and yn.shape == (2,)
         np.testing.assert_allclose(fn[:N_XP], fc[:N_XP], rtol=1e-10, atol=1e-12, err_msg=f"{case} t={t}")
-        np.testing.assert_allclose(yn, yc, rtol=1e-10, atol=1e-290, err_msg=f"{case} t={t}")
+        np.testing.assert_allclose(yn, yc, rtol=1e-10, atol=1e-100, err_msg=f"{case} t={t}")  # S < 1e-121 is flushed
         for sl in (slice(N_XP, N_XP + NODES[0]), slice(N_XP + NODES[0], N_STATE)):
             scale = max(np.max(np.abs(fc[sl])), 1e-300)
             assert np.max(np.abs(fn[sl] - fc[sl])) <= 1e-10 * scale, f"{case} t={t}"
@@ -118,6 +118,30 @@ def test_f_model_matches_derivations():
                        rng.normal(0, 0.03), rng.normal(0, 0.5), rng.uniform(-50, 50), dq3, rng.normal(0, 20)])
         np.testing.assert_allclose(f1_model(z1, gamma, p), float(uf.f1(z1, gamma, p)), rtol=1e-10)
         np.testing.assert_allclose(f2_model(z2, gamma, p), float(uf.f2(z2, gamma, p)), rtol=1e-10)
+
+
+# --- one step --------------------------------------------------------------------------------
+@pytest.mark.parametrize("case", ["default", "model-based", "printed"])
+def test_step_matches_c(cb, nb, case):
+    """One ROS34PW2 step with the structured Jacobian: increments and error estimate."""
+    if not hasattr(cb, "step"):
+        pytest.skip("this C backend exposes no single step")
+    name, sets = CASES[case]
+    cfg = config.load(name, sets)
+    inp, atol, rtol = pack(cfg), tolerances(cfg), cfg["simulation"]["rtol"]
+    rng = np.random.default_rng(17)
+    for k, (t, x) in enumerate(_states(cfg, rng, 4)):
+        h = (1e-5, 1e-4, 1e-3, 3e-5)[k]
+        xc, ec, yc = cb.step(t, h, x, inp, atol, rtol)
+        xn, en, yn = nb.step(t, h, x, inp, atol, rtol)
+        np.testing.assert_allclose(yn, yc, rtol=1e-10, atol=1e-100)
+        np.testing.assert_allclose(en, ec, rtol=1e-7)
+        dc, dn = xc - x, xn - x  # increments, resolved down to the rounding of x
+        ulp = 8 * np.finfo(float).eps * np.abs(x)
+        tol_p = 1e-8 * np.max(np.abs(dc[:N_XP])) + ulp[:N_XP].max()
+        np.testing.assert_allclose(dn[:N_XP], dc[:N_XP], rtol=1e-8, atol=tol_p)
+        for sl in (slice(N_XP, N_XP + NODES[0]), slice(N_XP + NODES[0], N_STATE)):
+            assert np.all(np.abs(dn[sl] - dc[sl]) <= 1e-8 * np.max(np.abs(dc[sl])) + ulp[sl])
 
 
 # --- integration -----------------------------------------------------------------------------
