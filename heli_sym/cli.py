@@ -126,6 +126,35 @@ def cmd_simulate(args) -> int:
     return 0
 
 
+def cmd_learn(args) -> int:
+    """Run the adaptive loop and store W_bar (eq. 56) (issue 4)."""
+    from . import knowledge as kn
+
+    cfg = _sim_cfg(args)
+    if cfg["controller"]["kind"] != "adaptive":
+        raise ConfigError("controller.kind: heli-sym learn runs the adaptive controller")
+    windows = kn.parse_window(args.window, cfg["simulation"]["t_final"])
+    W1, W2, res = kn.learn(cfg, windows, args.backend, progress=not args.quiet)
+    kn.save(Path(args.out), W1, W2, cfg, windows)
+    if not args.quiet:
+        print(f"stored W1_bar over [{windows[0][0]:.2f}, {windows[0][1]:.2f}] s and W2_bar over "
+              f"[{windows[1][0]:.2f}, {windows[1][1]:.2f}] s (|W1_bar| {abs(W1).max():.3g}, "
+              f"|W2_bar| {abs(W2).max():.3g}) -> {args.out}")
+    return 0
+
+
+def cmd_paper(args) -> int:
+    """The reproduction of the paper: DIR/REPORT.md, DIR/claims.json, figures (issue 4)."""
+    from . import paper
+
+    claims = paper.reproduce(Path(args.out), workers=args.workers, progress=not args.quiet)
+    if not args.quiet:
+        r = claims["reuse"]["same"]
+        print(f"report: {Path(args.out) / 'REPORT.md'} ({claims['wall_s']:.0f} s); e1 RMS adaptive "
+              f"{r['e1_rms']['adaptive']:.3g}, learned {r['e1_rms']['learned']:.3g} m")
+    return 0
+
+
 def cmd_generate(args) -> int:
     """Write the generated C sources, driver, main and Makefile for a configuration."""
     from . import codegen
@@ -178,6 +207,27 @@ def build_parser() -> argparse.ArgumentParser:
     sm.add_argument("--out", required=True, metavar="DIR", help="output directory")
     sm.add_argument("--quiet", action="store_true", help="no progress bar or summary line")
     sm.set_defaults(func=cmd_simulate)
+
+    ln = sub.add_parser("learn", help="run the adaptive loop and store the mean weights W_bar (eq. 56)",
+                        description="Run the adaptive closed loop and store W_bar, the mean of the weights "
+                        "over a window of the steady stage, with the lattice, configuration and a content hash.")
+    _add_config_args(ln)
+    ln.add_argument("--t-final", type=float, help="end time in s (default simulation.t_final, 78)")
+    ln.add_argument("--window", metavar="TB:TC", help="averaging window in s for both networks (default: the last "
+                    "full period of each network's reference: 62.8 s for W1, 36 s for W2)")
+    ln.add_argument("--backend", choices=("c", "numpy"), default="c", help="integration backend")
+    ln.add_argument("--out", required=True, metavar="FILE", help="knowledge file to write (HDF5)")
+    ln.add_argument("--quiet", action="store_true", help="no progress bar or summary line")
+    ln.set_defaults(func=cmd_learn, controller=None)
+
+    pp = sub.add_parser("paper", help="reproduce the paper: REPORT.md with Figures 2-8, the evidence and the claims table",
+                        description="Run every closed loop of the reproduction (adaptive, learned, model-based, similar "
+                        "trajectory, far initial states, printed setup and sign, gain study) on a process pool and write "
+                        "DIR/REPORT.md, DIR/claims.json, DIR/knowledge.h5 and the figures.")
+    pp.add_argument("--out", required=True, metavar="DIR", help="output directory")
+    pp.add_argument("--workers", type=int, default=2, help="worker processes (default 2)")
+    pp.add_argument("--quiet", action="store_true", help="no progress display")
+    pp.set_defaults(func=cmd_paper)
 
     g = sub.add_parser("generate", help="write the generated C closed loop, driver, main.c and Makefile",
                        description="Generate the self-contained C sources of the closed loop and a "

@@ -275,4 +275,18 @@ def to_toml(cfg: dict) -> str:
     return "\n".join(lines)
 
 
+def schema_markdown() -> str:
+    """The field table of docs/configuration.md, generated from SCHEMA and default.toml."""
+    d = load("default")
+    lines = ["| field | default | constraint | meaning |", "|---|---|---|---|"]
+    for sec, fields in SCHEMA.items():
+        for k, (_typ, (why, _ok), desc) in fields.items():
+            v = d[sec][k]
+            shown = json.dumps(v) if not isinstance(v, float) else f"{v:g}"
+            if isinstance(v, list) and len(shown) > 40:
+                shown = "(see default.toml)"
+            lines.append(f"| `{sec}.{k}` | `{shown}` | {why} | {desc} |")
+    return "\n".join(lines) + "\n"
+
+
 __all__ = ["load", "validate", "parse_set", "config_hash", "to_toml", "default_parameters", "Z1", "Z2"]

@@ -99,3 +99,10 @@ def test_model_based_and_printed_sign_run(cbackend):
     mb = simulate.run(config.load(sets=['controller.kind="model-based"']), cbackend, t_final=0.3)
     assert mb.status == "ok"
     assert np.all(mb.W2 == 0)  # no adaptation
+
+
+def test_configuration_doc_lists_every_field():
+    from pathlib import Path
+    from heli_sym.config import schema_markdown
+    doc = (Path(__file__).resolve().parents[1] / "docs" / "configuration.md").read_text()
+    assert schema_markdown() in doc, "docs/configuration.md is stale: regenerate its table from config.schema_markdown()"

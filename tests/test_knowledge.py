@@ -1,0 +1,84 @@
+"""Stored knowledge: format, verification, mismatch; the learned controller uses it."""
+
+import subprocess
+import sys
+
+import h5py
+import numpy as np
+import pytest
+
+from heli_sym import config, knowledge
+from heli_sym.controller import NODES
+from heli_sym.errors import ConfigError, DataError
+
+
+@pytest.fixture
+def kfile(tmp_path, rng):
+    cfg = config.load()
+    W1, W2 = rng.normal(size=NODES[0]) * 1e-5, rng.normal(size=NODES[1]) * 1e-5
+    p = knowledge.save(tmp_path / "k.h5", W1, W2, cfg, knowledge.default_windows(78.0))
+    return p, W1, W2, cfg
+
+
+def test_roundtrip(kfile):
+    p, W1, W2, cfg = kfile
+    k = knowledge.load(p, cfg)
+    np.testing.assert_array_equal(k["W1"], W1)
+    np.testing.assert_array_equal(k["W2"], W2)
+    assert k["config"]["plant"]["m11"] == 7.5
+    assert k["windows"][1] == [42.0, 78.0]
+
+
+def test_altered_file_is_detected(kfile):
+    p, *_ = kfile
+    with h5py.File(p, "r+") as f:
+        f["W2_bar"][5] += 1e-9
+    with pytest.raises(DataError, match="hash mismatch"):
+        knowledge.load(p)
+
+
+def test_truncated_file_is_detected(kfile):
+    p, *_ = kfile
+    data = p.read_bytes()
+    p.write_bytes(data[: len(data) // 3])
+    with pytest.raises(DataError, match="corrupt or truncated"):
+        knowledge.load(p)
+
+
+def test_other_lattice_is_refused(kfile):
+    p, _, _, _ = kfile
+    other = config.load(sets=["network.ranges1=[[-0.5, -0.1], [-0.1, 0.1], [-135.0, -115.0], [-30.0, 30.0], "
+                              "[-0.45, -0.15], [-0.015, 0.015], [-0.0015, 0.0015]]"])
+    with pytest.raises(ConfigError, match="another lattice.*network 1, input 0"):
+        knowledge.load(p, other)
+    with pytest.raises(ConfigError, match="q3_input"):
+        knowledge.load(p, config.load(sets=['network.q3_input="raw"']))
+
+
+def test_window_mean_is_the_time_average():
+    t = np.linspace(0, 10, 21)
+    W = np.column_stack([t, t**2])          # means over [2.3, 7.7]: linear exact, quadratic to O(dt^2)
+    m = knowledge.window_mean(t, W, 2.3, 7.7)
+    assert m[0] == pytest.approx(5.0, rel=1e-12)
+    assert m[1] == pytest.approx((7.7**3 - 2.3**3) / 3 / 5.4, rel=2e-3)
+    with pytest.raises(ConfigError):
+        knowledge.window_mean(t, W, -1, 5)
+
+
+def test_learn_and_reuse_cli(tmp_path):
+    k = tmp_path / "k.h5"
+    run = lambda *a: subprocess.run([sys.executable, "-m", "heli_sym.cli", *a], capture_output=True, text=True)  # noqa: E731
+    out = run("learn", "--t-final", "1.0", "--window", "0.5:1.0", "--out", str(k), "--quiet")
+    assert out.returncode == 0, out.stderr
+    kn = knowledge.load(k, config.load())
+    assert np.abs(kn["W1"]).max() > 0
+    out = run("simulate", "--t-final", "0.2", "--controller", "learned", "--knowledge", str(k), "--out", str(tmp_path / "s"), "--quiet")
+    assert out.returncode == 0, out.stderr
+    with h5py.File(tmp_path / "s" / "results.h5") as f:
+        np.testing.assert_array_equal(f["weights/W1"][-1], kn["W1"])  # constant weights, no adaptation
+    bad = tmp_path / "bad.h5"
+    bad.write_bytes(b"not hdf5")
+    out = run("simulate", "--t-final", "0.2", "--controller", "learned", "--knowledge", str(bad), "--out", str(tmp_path / "s2"), "--quiet")
+    assert out.returncode == 6 and "corrupt" in out.stderr
+    out = run("simulate", "--t-final", "0.2", "--controller", "learned", "--out", str(tmp_path / "s3"), "--quiet")
+    assert out.returncode == 2 and "--knowledge" in out.stderr
