@@ -49,7 +49,7 @@ SCHEMA: dict[str, dict[str, tuple]] = {
                        "sign of the weight law: stable W' = Gamma(s v S - sigma W) or the printed opposite"),
         "remark3_strict": (bool, ("true or false", lambda v: True),
                            "enforce Remark 3 (k_i > 1/2); false allows the gain study below it"),
-        "model_error": (float, ("> -1", lambda v: v > -1), "model-based controller: relative error of its plant constants"),
+        "model_error": (float, ("in (-1, 1)", lambda v: -1 < v < 1), "model-based controller: relative error of its nominal model (+ on inertias, gravity, friction; - on input gains)"),
     },
     "network": {
         "width1": (float, _POS, "Gaussian width of network 1"),

@@ -196,15 +196,20 @@ def lattice(ranges: list[list[float]], width: float, units: str) -> np.ndarray:
     return np.array(out, dtype=float)
 
 
+MODEL_ERROR_SIGNS = {"m11": 1, "m22_0": 1, "m23": 1, "m33": 1, "g1": 1, "g3": 1, "h1": 1, "h3": 1,
+                     "c11": -1, "c22": -1, "c31_1": -1, "c31_0": -1}
+
+
 def pack(cfg: dict) -> dict[str, np.ndarray]:
     """Numeric inputs of the generated functions for a validated configuration."""
     c, n, ref = cfg["controller"], cfg["network"], cfg["reference"]
     pp = np.array([cfg["plant"][k] for k in PARAMETERS])
-    pm = pp * (1 + c["model_error"])
-    # The model-based controller knows the structure; its error scales every constant
-    # except the D variant switches and the azimuth frequency (geometry, known exactly).
-    for k in ("m22_k", "d_freq"):
-        pm[list(PARAMETERS).index(k)] = pp[list(PARAMETERS).index(k)]
+    pm = pp.copy()
+    # The model-based controller's nominal model: inertias and the gravity/friction terms
+    # off by +model_error, the input gains by -model_error (a uniform scaling of all
+    # constants would leave f_i unchanged: f_i is homogeneous of degree 0 in them).
+    for k, sgn in MODEL_ERROR_SIGNS.items():
+        pm[list(PARAMETERS).index(k)] *= 1 + sgn * c["model_error"]
     vals = {k: c[k] for k in CTRL if k in c}
     vals |= {
         "wsign": 1.0 if c["weight_law"] == "stable" else -1.0,

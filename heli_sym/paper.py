@@ -23,7 +23,9 @@ from .controller import AUX, DIMS, NODES, ClosedLoop, pack
 from .io import atomic_write_text, savefig_atomic
 from .knowledge import default_windows, window_mean
 
-ON_REF = ["initial.q=[-0.2, 0.0, -3.141592653589793]", "initial.dq=[0.0, 0.0, -124.711]"]
+# Runs that isolate the network: start on the reference (no initial transient) and use the
+# smoothed reference (the printed one jumps by 0.0032 rad, which dominates e2 for every controller).
+ON_REF = ["initial.q=[-0.2, 0.0, -3.141592653589793]", "initial.dq=[0.0, 0.0, -124.711]", 'reference.variant="smoothed"']
 SIMILAR = ["reference.q2d_scale=0.8", "reference.q1d_phase=0.7853981633974483"]
 GAINS = (1.0, 0.1, 0.01, 0.001)
 FAR = {"q2=+3pi": "initial.q=[-0.15, 9.42477796076938, -3.141592653589793]",
@@ -508,8 +510,10 @@ def report(runs: dict, c: dict, ana: dict) -> str:
                 L.append(f"| {'paper' if traj == 'same' else 'similar (q2d x 0.8, q1d phase +pi/4)'} | {e} {met.upper()} | "
                          f"{_f(d['adaptive'])} | {_f(d['learned'])} | {_f(d['model_based'])} |")
     L += ["", "![reuse](reuse.png)", "", "### Where learning matters: feedback gains", "",
-          "Runs that start on the reference (no initial transient), adaptive from zero, learned (W_bar of the adaptive "
-          "run at the same gain) and the feedback alone (the same law with zero weights). RMS over t >= 10 s.", "",
+          "Runs that start on the reference (no initial transient) and follow the smoothed reference (the printed one "
+          "jumps by 0.0032 rad at t = 12, 30, 48, 66 s, which dominates e2 for every controller): adaptive from zero, "
+          "learned (W_bar of the adaptive run at the same gain) and the feedback alone (the same law with zero "
+          "weights). RMS over t >= 10 s.", "",
           "| k1 = k2 | e1 adaptive | e1 learned | e1 feedback only | e2 adaptive | e2 learned | e2 feedback only | NN share of tau1 (adaptive) |",
           "|---|---|---|---|---|---|---|---|"]
     for g in c["gain_study"]:
