@@ -147,7 +147,7 @@ def cmd_paper(args) -> int:
     """The reproduction of the paper: DIR/REPORT.md, DIR/claims.json, figures (issue 4)."""
     from . import paper
 
-    claims = paper.reproduce(Path(args.out), workers=args.workers, progress=not args.quiet)
+    claims = paper.reproduce(Path(args.out), workers=args.workers, progress=not args.quiet, quick=args.quick)
     if not args.quiet:
         r = claims["reuse"]["same"]
         print(f"report: {Path(args.out) / 'REPORT.md'} ({claims['wall_s']:.0f} s); e1 RMS adaptive "
@@ -227,6 +227,8 @@ def build_parser() -> argparse.ArgumentParser:
     pp.add_argument("--out", required=True, metavar="DIR", help="output directory")
     pp.add_argument("--workers", type=int, default=2, help="worker processes (default 2)")
     pp.add_argument("--quiet", action="store_true", help="no progress display")
+    pp.add_argument("--quick", action="store_true", help="smoke check: the same plan on 14 s horizons with two gains "
+                    "(not the reproduction)")
     pp.set_defaults(func=cmd_paper)
 
     g = sub.add_parser("generate", help="write the generated C closed loop, driver, main.c and Makefile",

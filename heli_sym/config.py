@@ -88,6 +88,7 @@ SCHEMA: dict[str, dict[str, tuple]] = {
         "max_abs_q1": (float, _POS, "divergence bound on |q1| (m)"),
         "max_abs_q2": (float, _POS, "divergence bound on |q2| (rad)"),
         "max_abs_dq3": (float, _POS, "divergence bound on |q3'| (rad/s)"),
+        "max_abs_w": (float, _POS, "divergence bound on any network weight, checked every weight_log_dt (default runs stay near 1e-5)"),
         "max_steps": (int, _POS, "step budget before the run is declared diverged"),
     },
 }

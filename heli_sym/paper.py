@@ -144,7 +144,8 @@ def job(spec: dict) -> dict:
 
 
 # --- the plan -------------------------------------------------------------------------------
-def phase1() -> list[dict]:
+def phase1(tf: float | None = None, gains=GAINS, far_tf: float = 30.0) -> list[dict]:
+    """Adaptive and independent runs; ``tf`` None means the configuration's 78 s."""
     jobs = [
         {"name": "adaptive", "learn": True, "approximation": True, "sync": 0.5},
         {"name": "model-based", "sets": ['controller.kind="model-based"']},
@@ -155,20 +156,22 @@ def phase1() -> list[dict]:
         {"name": "printed-config", "config": "printed"},
         {"name": "printed-sign", "sets": ['controller.weight_law="printed"']},
     ]
-    jobs += [{"name": f"global/{k}", "sets": [v], "t_final": 30.0} for k, v in FAR.items()]
     jobs += [{"name": f"gain/{k:g}/adaptive", "sets": ON_REF + _gain_sets(k), "learn": True, "sync": 0.5, "series": False}
-             for k in GAINS if k != 1.0]
+             for k in gains if k != 1.0]
+    for j in jobs:
+        j["t_final"] = tf
+    jobs += [{"name": f"global/{k}", "sets": [v], "t_final": far_tf} for k, v in FAR.items()]
     return jobs
 
 
-def phase2(p1: dict) -> list[dict]:
+def phase2(p1: dict, tf: float | None = None, gains=GAINS) -> list[dict]:
     kn = p1["adaptive"]["knowledge"]
     zero = {"W1": np.zeros(NODES[0]), "W2": np.zeros(NODES[1])}
     jobs = [
         {"name": "learned", "sets": ['controller.kind="learned"'], "knowledge": kn},
         {"name": "similar/learned", "sets": SIMILAR + ['controller.kind="learned"'], "knowledge": kn},
     ]
-    for k in GAINS:
+    for k in gains:
         src = p1["onref/adaptive"] if k == 1.0 else p1.get(f"gain/{k:g}/adaptive")
         sets = ON_REF + (_gain_sets(k) if k != 1.0 else [])
         if src is not None and "knowledge" in src:
@@ -176,10 +179,14 @@ def phase2(p1: dict) -> list[dict]:
                          "knowledge": src["knowledge"], "series": False})
         jobs.append({"name": f"gain/{k:g}/feedback", "sets": sets + ['controller.kind="learned"'],
                      "knowledge": zero, "series": False})
+    for j in jobs:
+        j["t_final"] = tf
     return jobs
 
 
 def _run_all(jobs: list[dict], pool, bar) -> dict:
+    # the low-gain runs take the most steps: start them first so the two workers stay busy
+    jobs = sorted(jobs, key=lambda j: not j["name"].startswith("gain/"))
     futs = {pool.submit(job, j): j["name"] for j in jobs}
     out = {}
     for f in as_completed(futs):
@@ -194,18 +201,22 @@ def _run_all(jobs: list[dict], pool, bar) -> dict:
     return out
 
 
-def reproduce(out_dir: Path, workers: int = 2, progress: bool = True) -> dict:
-    """Run everything, write the report; return claims.json as a dict."""
+def reproduce(out_dir: Path, workers: int = 2, progress: bool = True, quick: bool = False) -> dict:
+    """Run everything, write the report; return claims.json as a dict.
+
+    ``quick`` runs the same plan on 14 s horizons with two gains: a smoke check of the
+    pipeline, not the reproduction."""
     from .codegen import build_library
 
     out_dir.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     build_library()  # compile once before the workers start; they load the cached library
-    j1 = phase1()
+    tf, gains, far_tf = (14.0, (1.0, 0.01), 3.0) if quick else (None, GAINS, 30.0)
+    j1 = phase1(tf, gains, far_tf)
     bar = None
     if progress and sys.stderr.isatty():
         from tqdm import tqdm
-        bar = tqdm(total=len(j1) + 2 + 2 * len(GAINS), desc="paper", unit="run", file=sys.stderr)
+        bar = tqdm(total=len(j1) + 2 + 2 * len(gains), desc="paper", unit="run", file=sys.stderr)
     ctx = None
     try:
         import multiprocessing as mp
@@ -217,7 +228,7 @@ def reproduce(out_dir: Path, workers: int = 2, progress: bool = True) -> dict:
         if r1.get("adaptive", {}).get("status") != "ok" or "knowledge" not in r1["adaptive"]:
             from .errors import DivergedError
             raise DivergedError(f"the adaptive run of the reproduction did not finish: {r1.get('adaptive', {}).get('reason', r1.get('adaptive', {}).get('status'))}")
-        r2 = _run_all(phase2(r1), pool, bar)
+        r2 = _run_all(phase2(r1, tf, gains), pool, bar)
     if bar is not None:
         bar.close()
     runs = r1 | r2
@@ -226,12 +237,13 @@ def reproduce(out_dir: Path, workers: int = 2, progress: bool = True) -> dict:
 
     P = plant()
     ana = analyze(P, P.pvec())
-    claims = build_claims(runs, ana)
+    claims = build_claims(runs, ana, gains)
+    claims["quick"] = quick
     claims["wall_s"] = time.perf_counter() - t0
     from .knowledge import save
     kn = runs["adaptive"]["knowledge"]
     save(out_dir / "knowledge.h5", kn["W1"], kn["W2"], load(), kn["windows"])
-    figures(runs, out_dir)
+    figures(runs, out_dir, claims)
     from .simulate import finite_or_none
     atomic_write_text(out_dir / "claims.json", json.dumps(finite_or_none(claims), indent=2) + "\n")
     atomic_write_text(out_dir / "REPORT.md", report(runs, claims, ana))
@@ -247,7 +259,7 @@ def _m(runs, name, key, sub="rms"):
     return v[sub] if isinstance(v, dict) else v
 
 
-def build_claims(runs: dict, ana: dict) -> dict:
+def build_claims(runs: dict, ana: dict, gains=GAINS) -> dict:
     reuse = {}
     for traj, pre in (("same", ""), ("similar", "similar/")):
         reuse[traj] = {}
@@ -258,7 +270,7 @@ def build_claims(runs: dict, ana: dict) -> dict:
                                        "learned": _m(runs, pre + "learned", e, "iae"),
                                        "model_based": _m(runs, pre + "model-based", e, "iae")}
     gain = []
-    for k in GAINS:
+    for k in gains:
         src = "onref/adaptive" if k == 1.0 else f"gain/{k:g}/adaptive"
         gain.append({"k": k, "e1_rms_adaptive": _m(runs, src, "e1"), "e1_rms_learned": _m(runs, f"gain/{k:g}/learned", "e1"),
                      "e2_rms_adaptive": _m(runs, src, "e2"), "e2_rms_learned": _m(runs, f"gain/{k:g}/learned", "e2"),
@@ -299,7 +311,7 @@ def build_claims(runs: dict, ana: dict) -> dict:
 
 
 # --- figures -----------------------------------------------------------------------------------
-def figures(runs: dict, out: Path) -> None:
+def figures(runs: dict, out: Path, claims: dict) -> None:
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -386,7 +398,7 @@ def figures(runs: dict, out: Path) -> None:
         ax.legend(fontsize=7)
     savefig_atomic(f, out / "global.png")
     # gain study
-    g = build_claims_gain(runs)
+    g = claims["gain_study"]
     f, axs = plt.subplots(1, 2, figsize=(9, 3.6))
     for ax, e in zip(axs, ("e1", "e2")):
         for lab, key, sty in (("adaptive", f"{e}_rms_adaptive", "C0o-"), ("learned", f"{e}_rms_learned", "C2s-"),
@@ -413,15 +425,6 @@ def figures(runs: dict, out: Path) -> None:
         ax.grid(alpha=0.3, axis="y")
     axs[0].set_title("Reuse of the stored knowledge")
     savefig_atomic(f, out / "reuse.png")
-
-
-def build_claims_gain(runs):
-    return [{"k": k,
-             "e1_rms_adaptive": _m(runs, "onref/adaptive" if k == 1.0 else f"gain/{k:g}/adaptive", "e1"),
-             "e2_rms_adaptive": _m(runs, "onref/adaptive" if k == 1.0 else f"gain/{k:g}/adaptive", "e2"),
-             "e1_rms_learned": _m(runs, f"gain/{k:g}/learned", "e1"), "e2_rms_learned": _m(runs, f"gain/{k:g}/learned", "e2"),
-             "e1_rms_feedback_only": _m(runs, f"gain/{k:g}/feedback", "e1"),
-             "e2_rms_feedback_only": _m(runs, f"gain/{k:g}/feedback", "e2")} for k in GAINS]
 
 
 # --- the report ----------------------------------------------------------------------------

@@ -218,6 +218,11 @@ def run(cfg: dict, backend="c", t_final: float | None = None, knowledge: dict | 
         if status != 0:
             reason = ("state NaN or outside its bound" if status == 1 else "step size underflow or step budget exhausted")
             break
+        wmax = float(np.max(np.abs(x[N_XP:]))) if x.size > N_XP else 0.0
+        if not wmax <= sim["max_abs_w"]:
+            status, reason = 1, f"a network weight reached {wmax:.3g} (bound simulation.max_abs_w = {sim['max_abs_w']:g})"
+            stats[4] = b
+            break
         w_t.append(b)
         W1.append(x[N_XP:N_XP + NODES[0]].copy())
         W2.append(x[N_XP + NODES[0]:].copy())

@@ -180,8 +180,8 @@ def _resolve_config(name: str, sweep_dir: Path) -> str:
     if name in NAMED:
         return name
     p = Path(name).expanduser()
-    if not p.is_absolute() and not p.exists() and (sweep_dir / p).exists():
-        p = sweep_dir / p
+    if not p.is_absolute() and (sweep_dir / p).exists():
+        p = sweep_dir / p     # relative to the sweep file first, then to the working directory
     return str(p)
 
 
@@ -202,7 +202,8 @@ def _targets(path: Path, number: int, spec: Any, exclude: list, base: dict) -> l
     sec, name, idx = m.group(1), m.group(2), m.group(3)
     sections = [k for k in base if isinstance(base[k], dict)]
     if sec not in sections:
-        raise ConfigError(_where(path, f"{where}: field '{spec}': unknown section '{sec}' (known: {', '.join(sections)})"))
+        raise ConfigError(_where(path, f"{where}: field '{spec}': unknown section '{sec}' "
+                                       f"(known: {', '.join(sections)})"))
     if name == "*":
         if sec != "plant" or idx is not None:
             raise ConfigError(_where(path, f"{where}: field '{spec}': a wildcard is only supported as plant.* "
@@ -221,7 +222,8 @@ def _targets(path: Path, number: int, spec: Any, exclude: list, base: dict) -> l
         raise ConfigError(_where(path, f"{where}: exclude: only with field = 'plant.*'"))
     known = _known_fields(base, sec)
     if name not in known:
-        raise ConfigError(_where(path, f"{where}: field '{spec}': unknown field '{sec}.{name}' (known: {', '.join(known)})"))
+        raise ConfigError(_where(path, f"{where}: field '{spec}': unknown field "
+                                       f"(known in [{sec}]: {', '.join(known)})"))
     if idx is not None:
         val = base[sec][name]
         if not isinstance(val, list):
@@ -292,14 +294,16 @@ def _param(path: Path, number: int, raw: Any, mode: str, base: dict) -> Param:
             if isinstance(nom, bool) or not isinstance(nom, (int, float)):
                 raise ConfigError(_where(path, f"{where}: {key}: {t.label} is not a number ({nom!r}); use values"))
             if p.relative and nom == 0:
-                raise ConfigError(_where(path, f"{where}: relative: {t.label} is 0 in the base configuration; use range"))
+                raise ConfigError(_where(path, f"{where}: relative: {t.label} is 0 in the base configuration; "
+                                               "use range"))
     if mode == "grid":
         for k in ("distribution", "std", "cross", "scaled"):
             if k in raw:
                 raise ConfigError(_where(path, f"{where}: {k}: only for mode = 'monte-carlo'"))
         if p.values is None:
             if "num" not in raw:
-                raise ConfigError(_where(path, f"{where}: num: missing (a grid over a range needs its number of points)"))
+                raise ConfigError(_where(path, f"{where}: num: missing "
+                                               "(a grid over a range needs its number of points)"))
             p.num = _integer(path, f"{where}: num", raw["num"], minimum=1)
         elif "num" in raw:
             raise ConfigError(_where(path, f"{where}: num: only with range or relative"))
@@ -594,14 +598,13 @@ def _attach_knowledge(runs: list[PlannedRun]) -> None:
     try:
         from . import knowledge as kn
     except ImportError:
-        raise ConfigError("knowledge: this heli-sym has no learned controller yet (heli_sym.knowledge is missing)") from None
+        raise ConfigError("knowledge: this heli-sym has no learned controller yet "
+                          "(heli_sym.knowledge is missing)") from None
     cache: dict[str, Any] = {}
     for r in learned:
-        # the stored weights must match each run's lattice; one check per distinct network section
-        sig = json.dumps(r.cfg["network"], sort_keys=True)
-        if sig not in cache:
-            cache[sig] = kn.load(Path(r.knowledge), r.cfg)
-        r.knowledge_data = cache[sig]
+        # checked against every run's configuration; one copy kept per distinct network section
+        data = kn.load(Path(r.knowledge), r.cfg)
+        r.knowledge_data = cache.setdefault(json.dumps(r.cfg["network"], sort_keys=True), data)
 
 
 # --- a run, on a worker ------------------------------------------------------------------
@@ -771,6 +774,51 @@ def worker_env() -> dict[str, str]:
             "HELI_SYM_CACHE": str(cache_dir()), "MPLBACKEND": "Agg"}
 
 
+def default_workers() -> int:
+    """One worker per core available to this process."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # pragma: no cover - not Linux
+        return max(1, os.cpu_count() or 1)
+
+
+def check_scheduler_address(address: str) -> None:
+    """ConfigError unless ``address`` is a dask address (tcp://host:port, host:port, tls://...)."""
+    try:
+        from distributed.comm.addressing import parse_address, parse_host_port
+        from distributed.comm.registry import backends
+
+        scheme, loc = parse_address(address)
+        if scheme not in backends:
+            raise ValueError(f"unknown protocol '{scheme}' (known: {', '.join(sorted(backends))})")
+        if scheme in ("tcp", "tls"):
+            parse_host_port(loc)
+    except (ValueError, TypeError) as exc:
+        raise ConfigError(f"--scheduler {address}: not a scheduler address such as tcp://host:8786 "
+                          f"({_one_line(exc)})") from None
+
+
+def _probe(address: str) -> None:
+    """Open and close one connection to the scheduler (with the dask handshake), so that an
+    unreachable or wrong address fails within CONNECT_TIMEOUT_S with one clear line, before a
+    Client exists (a Client that failed to start can hang the interpreter's exit)."""
+    import asyncio
+
+    from distributed.comm import connect as comm_connect
+
+    async def once():
+        comm = await comm_connect(address, timeout=CONNECT_TIMEOUT_S)
+        await comm.close()
+
+    try:
+        asyncio.run(asyncio.wait_for(once(), CONNECT_TIMEOUT_S + 1))
+    except (OSError, TimeoutError, asyncio.TimeoutError) as exc:
+        raise ConfigError(f"--scheduler {address}: cannot reach the scheduler within {CONNECT_TIMEOUT_S:g} s "
+                          f"({_one_line(exc)})") from None
+    except Exception as exc:  # something answers, but not a dask scheduler
+        raise ConfigError(f"--scheduler {address}: not a dask scheduler ({_one_line(exc)})") from None
+
+
 @contextlib.contextmanager
 def connect(scheduler: str | None, workers: int):
     """A dask Client: to ``scheduler`` if given (ConfigError within ~8 s if unreachable),
@@ -782,13 +830,12 @@ def connect(scheduler: str | None, workers: int):
 
     with dask.config.set({"distributed.worker.daemon": True, "distributed.admin.tick.limit": "30s"}):
         if scheduler:
+            _probe(scheduler)
             try:
                 client = Client(scheduler, timeout=f"{CONNECT_TIMEOUT_S:g}s", set_as_default=False)
-            except (OSError, TimeoutError) as exc:
-                raise ConfigError(f"--scheduler {scheduler}: cannot reach the scheduler "
-                                  f"within {CONNECT_TIMEOUT_S:g} s ({_one_line(exc)})") from None
-            except (ValueError, TypeError) as exc:
-                raise ConfigError(f"--scheduler {scheduler}: not a scheduler address ({_one_line(exc)})") from None
+            except Exception as exc:
+                raise ConfigError(f"--scheduler {scheduler}: cannot connect to the scheduler "
+                                  f"({_one_line(exc)})") from None
             try:
                 try:
                     client.wait_for_workers(1, timeout=WORKER_WAIT_S)
@@ -890,6 +937,8 @@ def execute(sweep: Sweep, out: Path, scheduler: str | None = None, workers: int 
     from .io import atomic_write_text
 
     t_start = time.perf_counter()
+    if scheduler:
+        check_scheduler_address(scheduler)
     out = Path(out)
     runs = plan(sweep)
     if limit is not None:
@@ -903,7 +952,7 @@ def execute(sweep: Sweep, out: Path, scheduler: str | None = None, workers: int 
             docs[r.key] = d
     todo = [r for r in runs if r.key not in docs]
     skipped = len(runs) - len(todo)
-    workers = workers or max(1, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1)
+    workers = workers or default_workers()
     say = (lambda *a: None) if quiet else log
     n_w = 0
     phases = {"plan_s": time.perf_counter() - t_start, "start_s": 0.0, "runs_s": 0.0}
@@ -960,7 +1009,12 @@ def _submit_and_collect(client, sweep, out, runs, todo, docs, progress, task_fn)
 
     token = uuid.uuid4().hex[:8]
     by_key = {r.key: r for r in todo}
-    tasks = [{"key": r.key, "cfg": r.cfg, "knowledge": r.knowledge_data, "steady_from": sweep.steady_from}
+    shipped: dict[int, Any] = {}   # each distinct knowledge object goes to the cluster once
+    for r in todo:
+        if r.knowledge_data is not None and id(r.knowledge_data) not in shipped:
+            shipped[id(r.knowledge_data)] = client.scatter([r.knowledge_data])[0]
+    tasks = [{"key": r.key, "cfg": r.cfg, "steady_from": sweep.steady_from,
+              "knowledge": shipped.get(id(r.knowledge_data)) if r.knowledge_data is not None else None}
              for r in todo]
     futures = client.map(task_fn, tasks, key=[f"heli-run-{r.key[:20]}-{token}" for r in todo], retries=2, pure=False)
     fut_run = {f.key: by_key[t["key"]] for f, t in zip(futures, tasks)}
@@ -1156,7 +1210,8 @@ def write_report(out: Path, sweep: Sweep, runs: list[PlannedRun], docs: dict[str
         d = x["doc"]
         L.append(f"| {x['run'].index} | [`{d['key'][:12]}`](runs/{d['key']}.json) | {x['kind']} | {d['status']} | "
                  f"{_fmt(x['e1'])} | {_fmt(x['e2'])} | {_fmt((d.get('summary') or {}).get('t_reached'))} | "
-                 f"{_md_escape(describe_inputs(d.get('inputs') or {}, d.get('relative') or {}, sweep.params))} | {_md_escape(d.get('reason') or '')} |")
+                 f"{_md_escape(describe_inputs(d.get('inputs') or {}, d.get('relative') or {}, sweep.params))} | "
+                 f"{_md_escape(d.get('reason') or '')} |")
     L.append("")
     return atomic_write_text(out / "report.md", "\n".join(L))
 
@@ -1165,8 +1220,11 @@ def _param_text(p: Param) -> str:
     if p.values is not None:
         return "values " + ", ".join(map(str, p.values)) + (" (crossed)" if p.cross else "")
     rng = f"{100 * p.lo:+g} % to {100 * p.hi:+g} %" if p.relative else f"{p.lo:g} to {p.hi:g}"
-    how = f", {p.num} points" if p.num else f", {p.distribution}" + (", scaled by a size uniform in [0, 1]" if p.scaled else "")
-    return f"{'relative ' if p.relative else ''}{rng}{how}" + (f", {len(p.targets)} fields" if len(p.targets) > 1 else "")
+    how = f", {p.num} points" if p.num else f", {p.distribution}"
+    if p.scaled:
+        how += ", scaled by a size uniform in [0, 1]"
+    many = f", {len(p.targets)} fields" if len(p.targets) > 1 else ""
+    return f"{'relative ' if p.relative else ''}{rng}{how}{many}"
 
 
 def _colors(kinds):
@@ -1202,7 +1260,8 @@ def _plot_convergence(path: Path, rows: list[dict], kinds: list[str]):
         share, n = [], []
         for b in range(nb):
             lo_, hi_ = edges[b], edges[b + 1]
-            xs = [x for x in rows if x["kind"] == k and (lo_ <= x["perr"] <= hi_ if b == nb - 1 else lo_ <= x["perr"] < hi_)]
+            xs = [x for x in rows if x["kind"] == k
+                  and (lo_ <= x["perr"] <= hi_ if b == nb - 1 else lo_ <= x["perr"] < hi_)]
             share.append(100 * sum(x["conv"] for x in xs) / len(xs) if xs else np.nan)
             n.append(len(xs))
         pos = 100 * (centres + (j - (len(kinds) - 1) / 2) * w)
@@ -1296,8 +1355,8 @@ def _plot_kinds(path: Path, rows: list[dict], kinds: list[str], thr: dict):
     for ax, key, what, unit, line in ((axes[1], "e1", "max |e1|", "m", thr["e1"]),
                                       (axes[2], "e2", "max |e2|", "rad", thr["e2"]),
                                       (axes[3], "e2rms", "rms e2", "rad", None)):
-        data = [[x[key] for x in rows if x["kind"] == k and x["status"] == "ok" and math.isfinite(x[key]) and x[key] > 0]
-                for k in kinds]
+        data = [[x[key] for x in rows
+                 if x["kind"] == k and x["status"] == "ok" and math.isfinite(x[key]) and x[key] > 0] for k in kinds]
         if not any(data):
             ax.set_visible(False)
             continue
@@ -1345,6 +1404,12 @@ def register(subparsers, add_config_args) -> argparse.ArgumentParser:
                    help="worker processes of the LocalCluster (default: the number of cores)")
     add_config_args(p)
     p.set_defaults(config=None)  # None: the base configuration named in the sweep file
+    for action in p._actions:
+        if action.dest == "config":
+            action.help = "base configuration of every run, instead of the sweep file's 'config'"
+        elif action.dest == "set":
+            action.help = ("set one field in every run, e.g. --set simulation.rtol=1e-6 (repeatable; a bare "
+                           "name such as m11=7.2 means plant.m11; not a field the sweep varies)")
     p.add_argument("--t-final", metavar="T", help="end time of every run in s (default: the sweep file's t_final)")
     p.add_argument("--retry-failed", action="store_true", help="run again the runs recorded as failed")
     p.add_argument("--dry-run", action="store_true", help="check the sweep file and print the plan; run nothing")
@@ -1367,6 +1432,11 @@ def _positive_int(name: str, v: str | None) -> int | None:
 
 def cmd_sweep(args) -> int:
     workers = _positive_int("--workers", args.workers)
+    if not args.dry_run:
+        try:
+            import distributed  # noqa: F401
+        except ImportError:
+            raise SweepError("heli-sym sweep needs dask.distributed: pip install 'heli-sym[sweep]'") from None
     if workers is not None and args.scheduler:
         raise ConfigError("--workers: only for a LocalCluster (the cluster of --scheduler has its own workers)")
     t_final = None

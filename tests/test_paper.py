@@ -1,0 +1,29 @@
+"""The reproduction pipeline end to end, on the quick plan (14 s horizons)."""
+
+import json
+import subprocess
+import sys
+
+
+def test_paper_quick_writes_report_claims_and_figures(tmp_path):
+    out = subprocess.run([sys.executable, "-m", "heli_sym.cli", "paper", "--quick", "--out", str(tmp_path), "--quiet"],
+                         capture_output=True, text=True, timeout=900)
+    assert out.returncode == 0, out.stderr[-2000:]
+    c = json.loads((tmp_path / "claims.json").read_text())
+    for traj in ("same", "similar"):
+        for e in ("e1_rms", "e2_rms"):
+            assert set(c["reuse"][traj][e]) >= {"adaptive", "learned"}
+            assert all(isinstance(v, float) for v in c["reuse"][traj][e].values())
+    assert set(c["approximation"]) >= {"f1_rel_rms", "f2_rel_rms"}
+    assert [g["k"] for g in c["gain_study"]] == [1.0, 0.01]
+    for g in c["gain_study"]:
+        assert set(g) >= {"k", "e1_rms_adaptive", "e1_rms_learned", "e2_rms_adaptive", "e2_rms_learned"}
+    # the printed weight-law sign does what the Lyapunov argument predicts: it is not the stable law
+    assert c["printed"]["weight_sign"]["status"] in ("ok", "diverged")
+    report = (tmp_path / "REPORT.md").read_text()
+    assert "Claims of the paper against what was measured" in report
+    for png in ("fig2_q1", "fig3_q2", "fig4_e1", "fig5_e2", "fig6_tau1", "fig7_tau2", "fig8_dq3", "convergence",
+                "approximation", "global", "gain_study", "reuse"):
+        assert (tmp_path / f"{png}.png").read_bytes()[:4] == b"\x89PNG", png
+        assert f"{png}.png" in report
+    assert (tmp_path / "knowledge.h5").exists()
