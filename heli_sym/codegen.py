@@ -202,7 +202,8 @@ class Generator:
             phis[n].append([gaussians(z, lats[n], j) for j in range(dims[n])])
             A, B = factors(phis[n][-1])
             fac[n].append((A, B))
-            wdots[n].append(ca.dot(B, ca.mtimes(Wmat[n], A)))  # W^T S = B^T W_mat A
+            # W^T S = B^T W_mat A, row vector first: the generated loop then runs along memory
+            wdots[n].append(ca.dot(ca.mtimes(B.T, Wmat[n]).T, A))
             return sum(coef[k] * gram(n, k, i) for k in range(len(coef)) if not _is_zero(coef[k]))
 
         cl, hg = self.cl, 1 / (h * co["gamma"])

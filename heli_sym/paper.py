@@ -33,6 +33,8 @@ FAR = {"q2=+3pi": "initial.q=[-0.15, 9.42477796076938, -3.141592653589793]",
        "q1=+1": "initial.q=[1.0, -3.141592653589793, -3.141592653589793]",
        "q1=-1": "initial.q=[-1.0, -3.141592653589793, -3.141592653589793]"}
 MODEL_ERROR = 0.2
+GAIN_TF = 42.0   # the gain study runs one period of q2d after the 6 s hold (W_bar over [6, 42] s)
+FAR_TF = 15.0    # far initial states: the hand-over happens within the first seconds
 STEADY = 10.0
 
 _BACKEND = None
@@ -144,7 +146,7 @@ def job(spec: dict) -> dict:
 
 
 # --- the plan -------------------------------------------------------------------------------
-def phase1(tf: float | None = None, gains=GAINS, far_tf: float = 30.0) -> list[dict]:
+def phase1(tf: float | None = None, gains=GAINS, far_tf: float = FAR_TF, gain_tf: float | None = GAIN_TF) -> list[dict]:
     """Adaptive and independent runs; ``tf`` None means the configuration's 78 s."""
     jobs = [
         {"name": "adaptive", "learn": True, "approximation": True, "sync": 0.5},
@@ -152,35 +154,34 @@ def phase1(tf: float | None = None, gains=GAINS, far_tf: float = 30.0) -> list[d
         {"name": "model-based-error", "sets": ['controller.kind="model-based"', f"controller.model_error={MODEL_ERROR}"]},
         {"name": "similar/adaptive", "sets": SIMILAR},
         {"name": "similar/model-based", "sets": SIMILAR + ['controller.kind="model-based"']},
-        {"name": "onref/adaptive", "sets": ON_REF, "learn": True, "sync": 0.5},
         {"name": "printed-config", "config": "printed"},
         {"name": "printed-sign", "sets": ['controller.weight_law="printed"']},
     ]
-    jobs += [{"name": f"gain/{k:g}/adaptive", "sets": ON_REF + _gain_sets(k), "learn": True, "sync": 0.5, "series": False}
-             for k in gains if k != 1.0]
     for j in jobs:
         j["t_final"] = tf
+    jobs += [{"name": f"gain/{k:g}/adaptive", "sets": ON_REF + _gain_sets(k), "learn": True, "sync": 0.5, "series": False,
+              "t_final": gain_tf} for k in gains]
     jobs += [{"name": f"global/{k}", "sets": [v], "t_final": far_tf} for k, v in FAR.items()]
     return jobs
 
 
-def phase2(p1: dict, tf: float | None = None, gains=GAINS) -> list[dict]:
+def phase2(p1: dict, tf: float | None = None, gains=GAINS, gain_tf: float | None = GAIN_TF) -> list[dict]:
     kn = p1["adaptive"]["knowledge"]
     zero = {"W1": np.zeros(NODES[0]), "W2": np.zeros(NODES[1])}
     jobs = [
         {"name": "learned", "sets": ['controller.kind="learned"'], "knowledge": kn},
         {"name": "similar/learned", "sets": SIMILAR + ['controller.kind="learned"'], "knowledge": kn},
     ]
-    for k in gains:
-        src = p1["onref/adaptive"] if k == 1.0 else p1.get(f"gain/{k:g}/adaptive")
-        sets = ON_REF + (_gain_sets(k) if k != 1.0 else [])
-        if src is not None and "knowledge" in src:
-            jobs.append({"name": f"gain/{k:g}/learned", "sets": sets + ['controller.kind="learned"'],
-                         "knowledge": src["knowledge"], "series": False})
-        jobs.append({"name": f"gain/{k:g}/feedback", "sets": sets + ['controller.kind="learned"'],
-                     "knowledge": zero, "series": False})
     for j in jobs:
         j["t_final"] = tf
+    for k in gains:
+        src = p1.get(f"gain/{k:g}/adaptive")
+        sets = ON_REF + _gain_sets(k)
+        if src is not None and "knowledge" in src:
+            jobs.append({"name": f"gain/{k:g}/learned", "sets": sets + ['controller.kind="learned"'],
+                         "knowledge": src["knowledge"], "series": False, "t_final": gain_tf})
+        jobs.append({"name": f"gain/{k:g}/feedback", "sets": sets + ['controller.kind="learned"'],
+                     "knowledge": zero, "series": False, "t_final": gain_tf})
     return jobs
 
 
@@ -211,8 +212,8 @@ def reproduce(out_dir: Path, workers: int = 2, progress: bool = True, quick: boo
     out_dir.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     build_library()  # compile once before the workers start; they load the cached library
-    tf, gains, far_tf = (14.0, (1.0, 0.01), 3.0) if quick else (None, GAINS, 30.0)
-    j1 = phase1(tf, gains, far_tf)
+    tf, gains, far_tf, gain_tf = (14.0, (1.0, 0.01), 3.0, 14.0) if quick else (None, GAINS, FAR_TF, GAIN_TF)
+    j1 = phase1(tf, gains, far_tf, gain_tf)
     bar = None
     if progress and sys.stderr.isatty():
         from tqdm import tqdm
@@ -228,7 +229,7 @@ def reproduce(out_dir: Path, workers: int = 2, progress: bool = True, quick: boo
         if r1.get("adaptive", {}).get("status") != "ok" or "knowledge" not in r1["adaptive"]:
             from .errors import DivergedError
             raise DivergedError(f"the adaptive run of the reproduction did not finish: {r1.get('adaptive', {}).get('reason', r1.get('adaptive', {}).get('status'))}")
-        r2 = _run_all(phase2(r1, tf, gains), pool, bar)
+        r2 = _run_all(phase2(r1, tf, gains, gain_tf), pool, bar)
     if bar is not None:
         bar.close()
     runs = r1 | r2
@@ -271,7 +272,7 @@ def build_claims(runs: dict, ana: dict, gains=GAINS) -> dict:
                                        "model_based": _m(runs, pre + "model-based", e, "iae")}
     gain = []
     for k in gains:
-        src = "onref/adaptive" if k == 1.0 else f"gain/{k:g}/adaptive"
+        src = f"gain/{k:g}/adaptive"
         gain.append({"k": k, "e1_rms_adaptive": _m(runs, src, "e1"), "e1_rms_learned": _m(runs, f"gain/{k:g}/learned", "e1"),
                      "e2_rms_adaptive": _m(runs, src, "e2"), "e2_rms_learned": _m(runs, f"gain/{k:g}/learned", "e2"),
                      "e1_rms_feedback_only": _m(runs, f"gain/{k:g}/feedback", "e1"),
@@ -516,7 +517,8 @@ def report(runs: dict, c: dict, ana: dict) -> str:
           "Runs that start on the reference (no initial transient) and follow the smoothed reference (the printed one "
           "jumps by 0.0032 rad at t = 12, 30, 48, 66 s, which dominates e2 for every controller): adaptive from zero, "
           "learned (W_bar of the adaptive run at the same gain) and the feedback alone (the same law with zero "
-          "weights). RMS over t >= 10 s.", "",
+          f"weights). {GAIN_TF:g} s runs (one period of q2d after the hold; W_bar over [6, {GAIN_TF:g}] s for W2 and "
+          f"[10, {GAIN_TF:g}] s for W1). RMS over t >= 10 s.", "",
           "| k1 = k2 | e1 adaptive | e1 learned | e1 feedback only | e2 adaptive | e2 learned | e2 feedback only | NN share of tau1 (adaptive) |",
           "|---|---|---|---|---|---|---|---|"]
     for g in c["gain_study"]:

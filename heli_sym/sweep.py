@@ -570,7 +570,7 @@ def plan(sweep: Sweep, load_knowledge: bool = True) -> list[PlannedRun]:
         try:
             cfg = cfgmod.load(sweep.config, sweep.sets, overrides=over)
         except ConfigError as exc:
-            desc = ", ".join(f"{t.label}={v!r}" for t, v, _ in assign[:4]) + (", ..." if len(assign) > 4 else "")
+            desc = _short({t.label: v for t, v, _ in assign})
             raise ConfigError(_where(sweep.path, f"run {i + 1} ({desc}): {exc}")) from None
         cfg["name"] = f"{sweep.name}-{i}"
         learned = cfg["controller"]["kind"] == "learned"
@@ -591,6 +591,11 @@ def plan(sweep: Sweep, load_knowledge: bool = True) -> list[PlannedRun]:
     return runs
 
 
+def _short(inputs: dict, n: int = 4) -> str:
+    items = list(inputs.items())
+    return ", ".join(f"{k}={v!r}" for k, v in items[:n]) + (", ..." if len(items) > n else "")
+
+
 def _attach_knowledge(runs: list[PlannedRun]) -> None:
     learned = [r for r in runs if r.knowledge is not None]
     if not learned:
@@ -603,7 +608,10 @@ def _attach_knowledge(runs: list[PlannedRun]) -> None:
     cache: dict[str, Any] = {}
     for r in learned:
         # checked against every run's configuration; one copy kept per distinct network section
-        data = kn.load(Path(r.knowledge), r.cfg)
+        try:
+            data = kn.load(Path(r.knowledge), r.cfg)
+        except HeliSymError as exc:   # name the run; keep the class (and so the exit status)
+            raise type(exc)(f"run {r.index + 1} ({_short(r.inputs)}): {exc}") from None
         r.knowledge_data = cache.setdefault(json.dumps(r.cfg["network"], sort_keys=True), data)
 
 
@@ -1172,7 +1180,7 @@ def write_report(out: Path, sweep: Sweep, runs: list[PlannedRun], docs: dict[str
         bins = _plot_convergence(out / "convergence.png", rows, kinds)
         L += ["The parameter error of a run is the largest relative deviation of a plant constant from the base "
               "configuration, max_k |p_k / p_k,base - 1|. The model-based controller's own model is the "
-              "plant scaled by 1 + `controller.model_error`"
+              "true (perturbed) plant with `controller.model_error` applied"
               + (" (its share against |model_error| is the right panel)" if merr and max(merr) > 0 else "") + ".", "",
               "![converged share against parameter error](convergence.png)", "",
               "| parameter error | " + " | ".join(f"{k}: converged / runs" for k in kinds) + " |",

@@ -125,7 +125,7 @@ int heli_advance(double t0, double t_end, double *x, double *h_io,
                  double log_dt, double *log_last, int log_cap, int *log_n,
                  double *log_t, double *log_xp, double *log_y, double *stats) {
   double t = t0, h = *h_io, err, y[2], h_keep;
-  double *x_new;
+  double *x_new, *x_cur = x, *tmp;
   int status = HELI_OK, rejected_last = 0, k, hit_break;
   if (ensure_work()) return -1;
   x_new = (double *)malloc(HELI_N_STATE * sizeof(double));
@@ -142,23 +142,23 @@ int heli_advance(double t0, double t_end, double *x, double *h_io,
     hit_break = 0;
     if (t + h >= target - 1e-13 * fabs(target)) { h = target - t; hit_break = 1; }
     else if (t + 2 * h > target) h = 0.5 * (target - t);
-    heli_step_full(t, h, x, pp, pc, lat1, lat2, pm, atol, rtol, x_new, &err, y);
+    heli_step_full(t, h, x_cur, pp, pc, lat1, lat2, pm, atol, rtol, x_new, &err, y);
     if (!isfinite(err)) err = 1e10;
     if (err <= 1.0) {
       /* log the state at the start of the accepted step (y was evaluated there) */
       if (*log_n < log_cap && (t >= *log_last + log_dt * (1 - 1e-9) || *log_n == 0)) {
         log_t[*log_n] = t;
-        memcpy(log_xp + (size_t)(*log_n) * HELI_N_XP, x, HELI_N_XP * sizeof(double));
+        memcpy(log_xp + (size_t)(*log_n) * HELI_N_XP, x_cur, HELI_N_XP * sizeof(double));
         log_y[2 * (*log_n)] = y[0]; log_y[2 * (*log_n) + 1] = y[1];
         (*log_n)++;
         *log_last = t;
       }
       t = hit_break ? target : t + h;
-      memcpy(x, x_new, HELI_N_STATE * sizeof(double));
+      tmp = x_cur; x_cur = x_new; x_new = tmp;  /* swap buffers instead of copying 21,877 states */
       stats[0] += 1;
       if (stats[2] == 0 || h < stats[2]) stats[2] = h;
       if (h > stats[3]) stats[3] = h;
-      if (out_of_bounds(x, bounds)) { status = HELI_DIVERGED; break; }
+      if (out_of_bounds(x_cur, bounds)) { status = HELI_DIVERGED; break; }
       {
         /* elementary controller, exponent 1/(embedded order + 1); a predictive (Gustafsson)
            controller and smaller safety factors were measured: more work here, because the
@@ -188,6 +188,7 @@ int heli_advance(double t0, double t_end, double *x, double *h_io,
   }
   stats[4] = t;
   *h_io = h;
+  if (x_cur != x) { memcpy(x, x_cur, HELI_N_STATE * sizeof(double)); x_new = x_cur; }
   free(x_new);
   return status;
 }
