@@ -1,0 +1,235 @@
+"""Study: the lattice ranges network.ranges1 / ranges2 (coverage diagnostic).
+
+For the default and the printed configuration (and the default ranges narrowed to half and
+widened to twice their width about their centres; the phase input cos(2 m22_k q3) keeps its
+full range [-1, 1]), run the paper's 78 s scenario and measure, for every input z_j of both
+networks, the share of time it spends inside its range [lo, hi] (= |x_j| <= 1 half-width
+from the range centre, where the network has full authority with r_i1 = 1) and inside the
+blend |x_j| < r_i2, over the whole run and over t >= 10 s; together with the switching
+functions, tracking, and how well W_bar^T S reproduces the true f_i along [42, 78] s.
+
+    python studies/study_ranges.py
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import _common as C  # noqa: E402
+import numpy as np  # noqa: E402
+
+from heli_sym.config import Z1, Z2  # noqa: E402
+
+NAME = "ranges"
+T_FINAL = 78.0
+VARIANTS = ("default", "printed", "default x0.5", "default x2", "default x4")
+PHASE_INDEX = Z2.index("q3")
+
+
+def scaled_sets(scale: float) -> list[str]:
+    cfg = C.load_cfg("default")
+    out = []
+    for key in ("ranges1", "ranges2"):
+        rr = []
+        for j, (lo, hi) in enumerate(cfg["network"][key]):
+            if key == "ranges2" and j == PHASE_INDEX:
+                rr.append([lo, hi])
+                continue
+            c, h = (lo + hi) / 2, (hi - lo) / 2 * scale
+            rr.append([c - h, c + h])
+        out.append(f"network.{key}=[" + ", ".join(f"[{a!r}, {b!r}]" for a, b in rr) + "]")
+    return out
+
+
+def load_variant(name: str) -> dict:
+    if name == "printed":
+        return C.load_cfg("printed")
+    if name == "default":
+        return C.load_cfg("default")
+    return C.load_cfg("default", scaled_sets(float(name.split("x")[1])))
+
+
+def work(name):
+    cfg = load_variant(name)
+    res = C.run(cfg, T_FINAL)
+    out = {"variant": name, "q3_input": cfg["network"]["q3_input"], "width_units": cfg["network"]["width_units"],
+           "ranges1": cfg["network"]["ranges1"], "ranges2": cfg["network"]["ranges2"]} | C.tracking(res)
+    if res.t.size < 3:
+        return out
+    t = res.t
+    z1, z2 = C.z_inputs(res)
+    steady = t >= C.T_STEADY
+    cov = {}
+    for net, z, names, key, r2 in ((1, z1, Z1, "ranges1", cfg["controller"]["r12"]),
+                                   (2, z2, Z2, "ranges2", cfg["controller"]["r22"])):
+        for j, nm in enumerate(names):
+            lo, hi = cfg["network"][key][j]
+            c, h = (lo + hi) / 2, (hi - lo) / 2
+            x = np.abs(z[:, j] - c) / h
+            label = "cos(2 m22_k q3)" if (net == 2 and nm == "q3" and cfg["network"]["q3_input"] == "phase") else nm
+            cov[f"z{net}.{nm}"] = {"input": label, "range": [lo, hi], "inside": C.share(x <= 1, t),
+                                   "inside_steady": C.share(x <= 1, t, steady), "within_r2": C.share(x < r2, t),
+                                   "within_r2_steady": C.share(x < r2, t, steady),
+                                   "min": float(np.min(z[:, j])), "max": float(np.max(z[:, j])),
+                                   "min_steady": float(np.min(z[steady, j])), "max_steady": float(np.max(z[steady, j]))}
+    out["coverage"] = cov
+    for i in (1, 2):
+        v = res.sig(f"v{i}")
+        out |= {f"v{i}_one_share": C.share(v >= 1 - 1e-12, t), f"v{i}_one_share_steady": C.share(v >= 1 - 1e-12, t, steady),
+                f"v{i}_zero_share_steady": C.share(v <= 1e-12, t, steady)}
+    # what the networks learned (W_bar over the default windows) against the true f_i on [42, 78]
+    from heli_sym.controller import pack
+    from heli_sym.knowledge import default_windows
+
+    inp = pack(cfg)
+    wins = default_windows(T_FINAL)
+    Wb = (C.window_mean(res, *wins[0])[0], C.window_mean(res, *wins[1])[1])
+    f1, f2 = C.true_f(res)
+    m = C.steady_mask(t, 42.0, C.S_CLEAN_S)
+    for i, (W, lat, z, f) in enumerate(((Wb[0], inp["lat1"], z1, f1), (Wb[1], inp["lat2"], z2, f2)), start=1):
+        yb = C.net_output(W, lat, z[m])
+        out[f"approx{i}_rel_rms"] = C.rms(yb - f[m], t[m]) / C.rms(f[m], t[m])
+        out[f"online{i}_rel_rms"] = C.rms(res.sig(f"y{i}")[m] - f[m], t[m]) / C.rms(f[m], t[m])
+    return out
+
+
+def plots(rows, d):
+    by = {r["variant"]: r for r in rows}
+    fig, axs = C.figure(1, 2, figsize=(13, 4.5))
+    names = [("z1", Z1), ("z2", Z2)]
+    w = 0.8 / len(VARIANTS)
+    for ax, (zn, nms) in zip(axs, names):
+        for k, v in enumerate(VARIANTS):
+            r = by.get(v)
+            if not r or "coverage" not in r:
+                continue
+            vals = [r["coverage"][f"{zn}.{nm}"]["inside_steady"] for nm in nms]
+            ax.bar(np.arange(len(nms)) + (k - (len(VARIANTS) - 1) / 2) * w, vals, w, label=v)
+        ax.set_xticks(np.arange(len(nms)))
+        ax.set_xticklabels([("q3 or cos(..q3)" if nm == "q3" and zn == "z2" else nm) for nm in nms], rotation=45)
+        ax.set(ylim=(0, 1.05), ylabel="share of t >= 10 s inside the range", title=f"coverage of {zn}")
+    axs[0].legend(fontsize=8, loc="lower left", framealpha=0.9)
+    C.savefig(fig, d / "coverage.png")
+
+
+def readme(rows, wall, d):
+    by = {r["variant"]: r for r in rows}
+    sections = []
+    for v in ("default", "printed"):
+        r = by.get(v)
+        if not r or "coverage" not in r:
+            sections.append(f"### {v}\n\nrun {r and r.get('status')}\n")
+            continue
+        tab = C.table(["net", "input", "range [lo, hi]", "observed [min, max] (t >= 10)", "observed [min, max] (all)",
+                       "inside (all)", "inside (t >= 10)", "within r2 (all)"],
+                      [[k.split(".")[0], c["input"], f"[{C.g(c['range'][0])}, {C.g(c['range'][1])}]",
+                        f"[{C.g(c['min_steady'])}, {C.g(c['max_steady'])}]", f"[{C.g(c['min'])}, {C.g(c['max'])}]",
+                        C.pct(c["inside"]), C.pct(c["inside_steady"]), C.pct(c["within_r2"])]
+                       for k, c in r["coverage"].items()])
+        sections.append(f"### {v} (q3 input: {r['q3_input']}, widths in {r['width_units']} units)\n\n{tab}\n")
+    summ = C.table(["variant", "status", "steps", "v1 = 1 (all)", "v1 = 1 (t >= 10)", "v2 = 1 (all)", "v2 = 1 (t >= 10)",
+                    "v2 = 0 (t >= 10)", "e1 RMS", "e2 RMS clean", "s1 RMS", "s2 RMS", "net share 1", "net share 2",
+                    "W1_bar S - f1 / RMS f1", "W2_bar S - f2 / RMS f2", "online W2 S - f2 / RMS f2"],
+                   [[r["variant"], r["status"], r["steps"], C.pct(r.get("v1_one_share")),
+                     C.pct(r.get("v1_one_share_steady")), C.pct(r.get("v2_one_share")),
+                     C.pct(r.get("v2_one_share_steady")), C.pct(r.get("v2_zero_share_steady")),
+                     r.get("e1_rms"), r.get("e2_rms_clean"), r.get("s1_rms_clean"), r.get("s2_rms_clean"),
+                     r.get("share_net1"), r.get("share_net2"), r.get("approx1_rel_rms"), r.get("approx2_rel_rms"),
+                     r.get("online2_rel_rms")] for r in (by[v] for v in VARIANTS if v in by)])
+    nl = "\n"
+    text = f"""# Study: lattice ranges (coverage diagnostic)
+
+Rerun: `python studies/study_ranges.py` (about {wall:.0f} s on 2 cores).
+
+**What was varied.** The lattice ranges: the default configuration's, the paper's as
+printed (`--config printed`: printed order, raw q3, raw Gaussian widths), and the default
+ranges narrowed to x0.5 and widened to x2 and x4 their width about their centres (the phase input
+keeps [-1, 1], all cos can take). The paper's 78 s run for each.
+
+**Measured.** For every network input: its range, the interval it actually visits, and the
+time share inside the range (|x| <= 1 half-width from the centre, full network authority
+with r_i1 = 1) and inside the blend (|x| < r_i2 = 2); the switching functions; tracking
+(`studies/_common.py`); and, as in the adaptation study, RMS(W_bar^T S - f_i) / RMS(f_i) along
+[42, 78] s with W_bar over the default knowledge windows.
+
+## Coverage per input
+
+{nl.join(sections)}
+## Switching functions, tracking, learning
+
+{summ}
+
+Figure: `coverage.png` (share of t >= 10 s inside the range, every input, every variant).
+
+## Conclusion
+
+{conclusion(by)}
+"""
+    C.write_text(d / "README.md", text)
+
+
+def conclusion(by) -> str:
+    g, pct = C.g, C.pct
+    D, P = by["default"], by["printed"]
+    N, W2, W4 = by.get("default x0.5", {}), by.get("default x2", {}), by.get("default x4", {})
+    cd, cp = D["coverage"], P["coverage"]
+    worst_all = min(cd.values(), key=lambda c: c["inside"])
+    full_steady = all(c["inside_steady"] == 1 for c in cd.values())
+    missed = {k: c for k, c in cp.items() if c["inside_steady"] < 0.99}
+    margins = {c["input"]: min(c["min_steady"] - c["range"][0], c["range"][1] - c["max_steady"]) /
+               (c["range"][1] - c["range"][0]) for c in cd.values() if not c["input"].startswith("cos")}
+    margin_in = min(margins, key=margins.get)
+    margin = margins[margin_in]
+    lines = [
+        f"- **Default: the orbit is covered.** After the initial transient every one of the 16 inputs stays inside "
+        f"its range ({'100 % of t >= 10 s for all' if full_steady else 'not all at 100 %'}); over the whole run the "
+        f"least covered is {worst_all['input']} ({pct(worst_all['inside'])}, during the initial yaw transient from "
+        "q2 = -pi); q3'' leaves its range only in the kick of the first 20 ms. "
+        f"v1 = 1 for {pct(D['v1_one_share_steady'])} and v2 = 1 for "
+        f"{pct(D['v2_one_share_steady'])} of t >= 10 s; the network supplies {pct(D['share_net1'])} of tau1 (RMS).",
+        f"- **Printed: the networks never act.** {len(missed)} inputs spend less than 99 % of t >= 10 s inside their "
+        "printed ranges: " + "; ".join(f"{k.split('.')[0]} {c['input']} {pct(c['inside_steady'])} (range [{g(c['range'][0])}, "
+        f"{g(c['range'][1])}], visits [{g(c['min_steady'])}, {g(c['max_steady'])}])" for k, c in missed.items()) +
+        f". Hence v1 = 1 for {pct(P['v1_one_share_steady'])} and v2 = 0 for {pct(P['v2_zero_share_steady'])} of t >= 10 s: "
+        f"the loop is feedback plus robust term, e1 RMS {g(P['e1_rms'])} m ({g(P['e1_rms'] / D['e1_rms'])}x the default), "
+        "i.e. the hover collective left to the feedback.",
+        f"- **Narrower is worse:** at x0.5 the orbit leaves the ranges (v1 = 1 for {pct(N.get('v1_one_share_steady'))}, "
+        f"v2 = 1 for {pct(N.get('v2_one_share_steady'))} of t >= 10 s) and e1 RMS rises to {g(N.get('e1_rms'))} m "
+        f"({g(N.get('e1_rms', float('nan')) / D['e1_rms'])}x).",
+        f"- **Wider is better for network 1 on this orbit, so the default ranges are not the best choice:** x2 and x4 "
+        f"keep the full coverage and lower e1 RMS to {g(W2.get('e1_rms'))} and {g(W4.get('e1_rms'))} m (default "
+        f"{g(D['e1_rms'])}), s1 RMS to {g(W2.get('s1_rms_clean'))} and {g(W4.get('s1_rms_clean'))} (default "
+        f"{g(D['s1_rms_clean'])}), and the error of the stored W1_bar^T S1 against f1 along [42, 78] s from "
+        f"{g(100 * D['approx1_rel_rms'])} % to {g(100 * W2.get('approx1_rel_rms', float('nan')))} % and "
+        f"{g(100 * W4.get('approx1_rel_rms', float('nan')))} %. The reason: f1 is almost the constant hover collective "
+        "along the orbit; with three centres per input a wider lattice makes S1 vary less along the orbit, so what is "
+        "learned at one point holds at the next. Network 2 is indifferent (s2 RMS "
+        f"{g(D['s2_rms_clean'])}, {g(W2.get('s2_rms_clean'))}, {g(W4.get('s2_rms_clean'))} rad/s; W2_bar reproduces f2 "
+        f"no better than zero in every variant, {g(min(r.get('approx2_rel_rms', 9) for r in (D, W2, W4)))} to "
+        f"{g(max(r.get('approx2_rel_rms', 0) for r in (D, W2, W4)))} of RMS f2, see the adaptation study).",
+        "- **Chosen for now: the default ranges** (they satisfy the coverage requirement of SPEC 3; after 10 s the orbit keeps at least "
+        f"{g(100 * margin)} % of a range's width from either edge, {margin_in}). **Recommendation:** widen `network.ranges1` "
+        "(x2 to x4 about the same centres) - measured better tracking and a stored W1_bar that reproduces f1 "
+        "several times better - and keep `ranges2`. Left to the maintainer, since it changes the knowledge files.",
+    ]
+    return "\n".join(lines)
+
+
+def main():
+    t0 = time.perf_counter()
+    d = C.out_dir(NAME)
+    with C.pool() as ex:
+        rows = list(ex.map(work, VARIANTS))
+    wall = time.perf_counter() - t0
+    plots(rows, d)
+    C.write_json(d / "summary.json", {"study": NAME, "wall_s": wall, "variants": VARIANTS, "t_final": T_FINAL,
+                                      "env": C.header_info(), "runs": rows})
+    readme(rows, wall, d)
+    print(f"{NAME}: {len(rows)} runs in {wall:.1f} s -> {d}")
+
+
+if __name__ == "__main__":
+    main()
