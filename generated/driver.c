@@ -4,6 +4,17 @@
 #include <math.h>
 #include <stdlib.h>
 #include <string.h>
+#if defined(__SSE2__)
+#include <xmmintrin.h>
+/* Flush subnormals to zero inside the integration: products of tiny Gaussians (exp(-x^2)
+   far from a centre) otherwise become subnormal numbers that cost ~100x per operation.
+   The caller's floating-point mode is restored on return. */
+#define HELI_FTZ_ON(saved) do { saved = _mm_getcsr(); _mm_setcsr(saved | 0x8040); } while (0)
+#define HELI_FTZ_OFF(saved) _mm_setcsr(saved)
+#else
+#define HELI_FTZ_ON(saved) do { saved = 0; } while (0)
+#define HELI_FTZ_OFF(saved) do { (void)saved; } while (0)
+#endif
 #include "closed_loop.h"
 #include "driver.h"
 
@@ -127,9 +138,11 @@ int heli_advance(double t0, double t_end, double *x, double *h_io,
   double t = t0, h = *h_io, err, y[2], h_keep;
   double *x_new, *x_cur = x, *tmp;
   int status = HELI_OK, rejected_last = 0, k, hit_break;
+  unsigned int fpmode;
   if (ensure_work()) return -1;
   x_new = (double *)malloc(HELI_N_STATE * sizeof(double));
   if (!x_new) return -1;
+  HELI_FTZ_ON(fpmode);
   for (k = 0; k < n_breaks; k++)
     if (fabs(t0 - breaks[k]) <= 1e-12 * (1 + fabs(t0)) && h > h_restart) h = h_restart;
   while (t < t_end) {
@@ -190,5 +203,6 @@ int heli_advance(double t0, double t_end, double *x, double *h_io,
   *h_io = h;
   if (x_cur != x) { memcpy(x, x_cur, HELI_N_STATE * sizeof(double)); x_new = x_cur; }
   free(x_new);
+  HELI_FTZ_OFF(fpmode);
   return status;
 }

@@ -1,3 +1,10 @@
+import os
+
+# One BLAS thread: the suite runs several processes on 2 cores, and OpenBLAS's spinning
+# worker threads then slow every NumPy call by an order of magnitude.
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
 import numpy as np
 import pytest
 

@@ -9,6 +9,10 @@ from heli_sym.numpy_backend import NumpyBackend, f1_model, f2_model, reference
 from heli_sym.simulate import N_STATE, Log, initial_full_state, run, tolerances
 
 TIGHT = ["simulation.rtol=1e-10", "simulation.atol=1e-12", "simulation.atol_dq=1e-10", "simulation.atol_w=1e-12"]
+# A soft robust term (slope f^2/omega = 0.04) keeps the tight-tolerance runs short: with the
+# default slope of 40 the start, off network 2's domain, is 40x stiffer. The comparison is
+# between backends, so any valid configuration serves.
+SOFT = ["controller.f1U=2e-4", "controller.f2U=1e-4", "controller.omega1=1e-6", "controller.omega2=1e-6"]
 
 
 @pytest.fixture(scope="module")
@@ -147,7 +151,7 @@ def test_step_matches_c(cb, nb, case):
 # --- integration -----------------------------------------------------------------------------
 def test_run_matches_c(cb, nb):
     """Tight-tolerance run over the initial transient: same steps, same end state, same log."""
-    cfg = config.load("default", TIGHT)
+    cfg = config.load("default", TIGHT + SOFT)
     rc = run(cfg, cb, t_final=0.01)
     rn = run(cfg, nb, t_final=0.01)
     assert rc.status == rn.status == "ok"
@@ -193,7 +197,7 @@ def test_integrator_matches_scipy(nb):
     """The ROS34PW2 loop against SciPy's BDF on the plant (learned kind: weights constant)."""
     from scipy.integrate import solve_ivp
 
-    cfg = config.load("default", ["simulation.rtol=1e-9", "simulation.atol=1e-11", "simulation.atol_dq=1e-9",
+    cfg = config.load("default", SOFT + ["simulation.rtol=1e-9", "simulation.atol=1e-11", "simulation.atol_dq=1e-9",
                                   "controller.kind='learned'"])
     inp = pack(cfg)
     x0 = initial_full_state(cfg)
