@@ -95,7 +95,7 @@ def job(spec: dict) -> dict:
         kn = {"W1": np.asarray(kn["W1"]), "W2": np.asarray(kn["W2"])}
     t0 = time.perf_counter()
     res = run(cfg, _backend(), t_final=spec.get("t_final"), knowledge=kn, sync_dt=spec.get("sync", 1.0))
-    out = {"name": spec["name"], "status": res.status, "t_reached": res.t_reached, "steps": res.steps,
+    out = {"name": spec["name"], "status": res.status, "reason": res.reason, "t_reached": res.t_reached, "steps": res.steps,
            "wall_s": res.wall_s, "job_s": 0.0, "kind": cfg["controller"]["kind"]}
     t, e1, e2 = res.t, res.sig("e1"), res.sig("e2")
     tau1, tau2 = res.sig("tau1"), res.sig("tau2")
@@ -301,6 +301,9 @@ def build_claims(runs: dict, ana: dict, gains=GAINS) -> dict:
                                "e2_rms": _m(runs, "printed-config", "e2"), "v1_mean": _m(runs, "printed-config", "v1_mean"),
                                "v2_mean": _m(runs, "printed-config", "v2_mean")},
                     "weight_sign": {"status": runs["printed-sign"]["status"], "t_reached": runs["printed-sign"].get("t_reached"),
+                                    "reason": runs["printed-sign"].get("reason", ""),
+                                    "max_abs_e1": float(np.max(np.abs(runs["printed-sign"].get("series", {}).get("e1", [np.nan])))),
+                                    "max_abs_y1": float(np.max(np.abs(runs["printed-sign"].get("series", {}).get("y1", [np.nan])))),
                                     "e1_rms": _m(runs, "printed-sign", "e1"), "e2_rms": _m(runs, "printed-sign", "e2")}},
         "tracking": {"e1_rms": _m(runs, "adaptive", "e1"), "e2_rms": _m(runs, "adaptive", "e2"),
                      "e1_max_steady": _m(runs, "adaptive", "e1", "max_abs_steady"),
@@ -482,16 +485,15 @@ def report(runs: dict, c: dict, ana: dict) -> str:
              f"{_f(m_['e2_rms']['adaptive'])} | e1 learned {_better(s_['e1_rms']['learned'], s_['e1_rms']['adaptive'])}, "
              f"e2 {_better(s_['e2_rms']['learned'], s_['e2_rms']['adaptive'])} than adaptive |")
     ps = c["printed"]
-    L.append(f"| 10 | the printed weight law (eq. 27) is stable | printed sign: {ps['weight_sign']['status']} "
-             f"(reached t = {_f(ps['weight_sign']['t_reached'], '.4g')} s), e1 {_f(ps['weight_sign']['e1_rms'])}, e2 {_f(ps['weight_sign']['e2_rms'])} | "
-             f"see note |")
+    ws = ps["weight_sign"]
+    L.append(f"| 10 | the printed weight law (eq. 27) is stable | printed sign: {ws['status']} at t = {_f(ws['t_reached'], '.4g')} s "
+             f"({ws.get('reason') or 'no reason recorded'}); until then max abs e1 {_f(ws.get('max_abs_e1'))} m, max abs W1^T S1 "
+             f"{_f(ws.get('max_abs_y1'))} (the hover collective is 4.6e-5) | "
+             f"{'does not hold: the printed sign drives the weights away from the error (SPEC 3)' if ws['status'] != 'ok' else 'ran 78 s; see the numbers'} |")
     L.append(f"| 11 | the printed simulation setup (ranges, widths, q3 raw) | {ps['config']['status']}; network 1 active "
              f"{_f(ps['config']['v1_mean'], '.0%')}, network 2 active {_f(ps['config']['v2_mean'], '.0%')} of the time; e1 "
              f"{_f(ps['config']['e1_rms'])}, e2 {_f(ps['config']['e2_rms'])} | the networks do almost nothing |")
-    L += ["", "Note on 10: with the paper's gains the feedback `k s` dominates (loop rate about k1 c11/m11 = 7000 1/s) "
-          "and the sigma-modification bounds the weights, so the printed sign is not necessarily unstable over 78 s; "
-          "it makes the weights move against the error (see the numbers), which is what the Lyapunov argument forbids.", "",
-          "## Figures 2-8 of the paper, redrawn", "",
+    L += ["", "## Figures 2-8 of the paper, redrawn", "",
           "![q1](fig2_q1.png)", "![q2](fig3_q2.png)", "![e1](fig4_e1.png)", "![e2](fig5_e2.png)",
           "![e1 zoom](fig4_e1_zoom.png)", "![e2 zoom](fig5_e2_zoom.png)",
           "![tau1](fig6_tau1.png)", "![tau2](fig7_tau2.png)", "![rotor](fig8_dq3.png)", "",
