@@ -231,6 +231,10 @@ def build_parser() -> argparse.ArgumentParser:
                     "(not the reproduction)")
     pp.set_defaults(func=cmd_paper)
 
+    from . import sweep
+
+    sweep.register(sub, _add_config_args)
+
     g = sub.add_parser("generate", help="write the generated C closed loop, driver, main.c and Makefile",
                        description="Generate the self-contained C sources of the closed loop and a "
                        "scenario.h holding the configuration's numbers; build with make.")

@@ -651,6 +651,7 @@ def run_task(task: dict) -> dict:
     from . import simulate
 
     be = _worker_backend()   # a missing compiler or a corrupt library is the worker's fault: raise
+    cpu0 = time.process_time()
     try:
         res = simulate.run(task["cfg"], be, knowledge=task.get("knowledge"))
         doc = simulate.summary(res)
@@ -664,6 +665,7 @@ def run_task(task: dict) -> dict:
     except Exception as exc:  # a run that raises is a recorded result, not a crash of the sweep
         rec.update(status="failed", reason=_one_line(exc), traceback=traceback.format_exc(limit=8))
     rec["task_wall_s"] = time.perf_counter() - t0
+    rec["task_cpu_s"] = time.process_time() - cpu0   # < task_wall_s when the core was shared
     return rec
 
 
