@@ -474,10 +474,12 @@ def report(runs: dict, c: dict, ana: dict) -> str:
     L.append(f"| 6 | control inputs bounded (Figs. 6, 7) | max abs tau1 {_f(c['inputs']['max_abs_tau'][0])}, tau2 "
              f"{_f(c['inputs']['max_abs_tau'][1])} (initial transient) | holds |")
     L.append(f"| 7 | Theorem 2: weights converge along the recurrent orbit | change of W_bar from [6, 42] to [42, 78] s: "
-             f"{_f(pc[0])} (W1), {_f(pc[1])} (W2), relative | {'holds' if max(pc) < 0.1 else 'partly: the weights still drift'} (convergence.png) |")
+             f"{_f(pc[0])} (W1), {_f(pc[1])} (W2), relative | "
+             + ", ".join(f"W{i + 1} {'converges' if pc[i] < 0.1 else 'still drifts'}" for i in range(2)) + " (convergence.png) |")
     L.append(f"| 8 | eq. 55: W_bar^T S approximates f_i along the orbit | relative RMS error f1 {_f(ap.get('f1_rel_rms'))}, "
              f"f2 {_f(ap.get('f2_rel_rms'))} (adaptive W(t): {_f(ap.get('f1_rel_rms_adaptive'))}, {_f(ap.get('f2_rel_rms_adaptive'))}) | "
-             f"{'holds' if max(ap.get('f1_rel_rms', 9), ap.get('f2_rel_rms', 9)) < 0.2 else 'does not hold to a useful accuracy'} (approximation.png) |")
+             + ", ".join(f"f{i}: {'holds' if ap.get(f'f{i}_rel_rms', 9) < 0.2 else 'does not hold'}" for i in (1, 2))
+             + " (approximation.png; f2's part odd in sin(2 m22_k q3) is invisible to the cos phase input) |")
     s_, m_ = ru["same"], ru["similar"]
     L.append(f"| 9 | the learned controller (eq. 60) improves tracking | paper trajectory: e1 learned {_f(s_['e1_rms']['learned'])} vs "
              f"adaptive {_f(s_['e1_rms']['adaptive'])}; e2 {_f(s_['e2_rms']['learned'])} vs {_f(s_['e2_rms']['adaptive'])}. Similar "

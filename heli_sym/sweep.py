@@ -838,7 +838,9 @@ def connect(scheduler: str | None, workers: int):
     import dask
     from distributed import Client, LocalCluster
 
-    with dask.config.set({"distributed.worker.daemon": True, "distributed.admin.tick.limit": "30s"}):
+    # no dashboard is served, so the workers' statistical profiler would only cost CPU
+    with dask.config.set({"distributed.worker.daemon": True, "distributed.admin.tick.limit": "30s",
+                          "distributed.worker.profile.enabled": False}):
         if scheduler:
             _probe(scheduler)
             try:
@@ -1009,6 +1011,12 @@ def execute(sweep: Sweep, out: Path, scheduler: str | None = None, workers: int 
                    wall_s=wall, workers=n_w, index=index, report=rep, docs=docs, phases=phases)
 
 
+def expected_cost(cfg: dict) -> float:
+    """Rough relative cost of a run: its length, times ~10 for the adaptive controller, whose
+    21,870 weights evolve (learned and model-based keep them constant)."""
+    return float(cfg["simulation"]["t_final"]) * (1.0 if cfg["controller"]["kind"] == "adaptive" else 0.1)
+
+
 def _submit_and_collect(client, sweep, out, runs, todo, docs, progress, task_fn) -> None:
     from distributed import as_completed
 
@@ -1018,6 +1026,9 @@ def _submit_and_collect(client, sweep, out, runs, todo, docs, progress, task_fn)
         from distributed.scheduler import KilledWorker
 
     token = uuid.uuid4().hex[:8]
+    # Longest expected runs first, so that the last runs in flight are short ones and no worker
+    # idles long at the end (the weight updates of the adaptive controller are most of a run's cost).
+    todo = sorted(todo, key=lambda r: -expected_cost(r.cfg))
     by_key = {r.key: r for r in todo}
     shipped: dict[int, Any] = {}   # each distinct knowledge object goes to the cluster once
     for r in todo:
