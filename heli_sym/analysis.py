@@ -264,8 +264,8 @@ def write_report(res: dict, out: Path) -> Path:
            "the rotor angle drifts with any constant speed error; it is the integral of the rotor "
            "speed, not a dynamic of its own, and does not make the system non-minimum phase in the "
            "sense that matters (the rotor speed). " if lin["zero_at_origin"].size else "")
-        + (f"The other zero(s) lie in the open left half-plane: the rotor-speed zero dynamics is "
-           f"**minimum phase**. " if lin["minimum_phase"] else "A zero lies in the right half-plane: **non-minimum phase**. ")
+        + ("The other zero(s) lie in the open left half-plane: the rotor-speed zero dynamics is "
+           "**minimum phase**. " if lin["minimum_phase"] else "A zero lies in the right half-plane: **non-minimum phase**. ")
         + f"The nonzero transmission zero {_fmt_c(res['zd_vs_zero']['zero'])} and the zero-dynamics "
           f"eigenvalue {res['eigenvalue']:.6g} are two routes to one number; they differ by "
           f"{res['zd_vs_zero']['abs_diff']:.2g}.", "",

@@ -19,7 +19,7 @@ import numpy as np
 
 from . import __version__
 from .config import load
-from .controller import AUX, DIMS, NODES, ClosedLoop, pack
+from .controller import NODES, ClosedLoop, pack
 from .io import atomic_write_text, savefig_atomic
 from .knowledge import default_windows, window_mean
 
@@ -447,7 +447,7 @@ def _better(a, b):
 def report(runs: dict, c: dict, ana: dict) -> str:
     ru, ap, tr = c["reuse"], c["approximation"], c["tracking"]
     pc = c["convergence"].get("period_change") or [float("nan")] * 2
-    L = [f"# heli-sym reproduction of Jiang, Yang, Dai, Ren", "",
+    L = ["# heli-sym reproduction of Jiang, Yang, Dai, Ren", "",
          f"heli-sym {__version__}; {len(runs)} closed-loop runs in {c['wall_s']:.0f} s. Default configuration "
          "(`heli-sym config show`): the paper's gains k1 = k2 = 1, gamma1 = gamma2 = 1, its initial state and "
          "reference; our choices for what the paper leaves open (see `studies/README.md`) and the corrections "
@@ -459,7 +459,7 @@ def report(runs: dict, c: dict, ana: dict) -> str:
              f"q3'* = {eq['dq3']:.3f} rad/s, eigenvalue {eq['eigenvalue']:.3f} 1/s (= nonzero transmission zero) | holds |")
     L.append(f"| 2 | Theorem 1: e1, e2 converge to a small neighbourhood of zero (Figs. 4, 5) | e1 RMS {_f(tr['e1_rms'])} m, "
              f"e2 RMS {_f(tr['e2_rms'])} rad (max {_f(tr['e2_max_steady'])} rad, set by the reference's 0.0032 rad jumps) | holds |")
-    L.append(f"| 3 | global stability: valid for any initial condition (switching to the robust term) | "
+    L.append("| 3 | global stability: valid for any initial condition (switching to the robust term) | "
              + "; ".join(f"{k}: {v['status']}, min v1 {_f(v['v1_min'], '.2f')}, min v2 {_f(v['v2_min'], '.2f')}"
                          for k, v in c["global_stability"].items())
              + f" | {'holds' if all(v['status'] == 'ok' for v in c['global_stability'].values()) else 'does not hold'} (figure global.png) |")

@@ -145,7 +145,6 @@ def readme(rows, wall, d):
                     r.get("share_fb1"), r.get("W1bar_change"), r.get("W2bar_change"), r.get("W1_dist_t42"),
                     r.get("W2_dist_t42"), r.get("approx1_rel_rms"), r.get("online1_rel_rms"),
                     r.get("approx2_rel_rms"), r.get("approx2_rel_even"), r.get("online2_rel_rms")])
-    D = by[DEFAULT]
     text = f"""# Study: adaptation gains Gamma_i and sigma-modification sigma_i
 
 Rerun: `python studies/study_adaptation.py` (about {wall:.0f} s on 2 cores).

@@ -71,7 +71,6 @@ def work(tau):
     st = C.steady_mask(t, C.T_STEADY, 1.0)            # steady, 1 s after each reference jump left out
     delays = np.r_[0.0, np.geomspace(1e-4, 0.4, 160)]
     d_fit, e_fit = best_delay(t, hat, true, (t > KICK_END + 0.4) & (t <= 10.0), delays)
-    dq3 = res.xp[:, 5]
     # the kick, resolved: a separate 0.2 s run logged every 0.1 ms
     fine = C.run(C.load_cfg("default", [f"filter.tau_f={tau!r}", "simulation.log_dt=1e-4"]), KICK_END)
     fh, ft = fine.sig("ddq3_hat"), C.true_ddq3(fine)

@@ -208,7 +208,6 @@ def conclusion(off, far, nom, rows) -> str:
     none = off.get((0.1, 1e-5), {})
     stiff = [r for r in off.values() if r["status"] != "ok"]
     fars = list(far.values())
-    all_bounded = all(r["far_bounded"] for r in fars)
     fr = [far[k] for k in far if (k[0], k[1]) == DEFAULT]
     t1 = max(r["far_t_in1"] for r in fr)
     t2 = max(r["far_t_in2"] for r in fr)
