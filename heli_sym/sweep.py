@@ -1248,6 +1248,23 @@ def _param_text(p: Param) -> str:
     return f"{'relative ' if p.relative else ''}{rng}{how}{many}"
 
 
+def _scale_axis(ax, which: str, values) -> bool:
+    """Log scale when the values span a decade or more, else linear; plain-text tick labels
+    (1e-05), since mathtext labels cost most of the report's time. True if logarithmic."""
+    from matplotlib.ticker import LogFormatter
+
+    v = [x for x in values if x > 0 and math.isfinite(x)]
+    log = bool(v) and max(v) >= 10 * min(v)
+    axis = ax.xaxis if which == "x" else ax.yaxis
+    if log:
+        (ax.set_xscale if which == "x" else ax.set_yscale)("log")
+        axis.set_major_formatter(LogFormatter())
+        axis.set_minor_formatter(LogFormatter())   # labels some minor ticks when little of a decade shows
+    else:
+        axis.get_major_formatter().set_powerlimits((-2, 3))
+    return log
+
+
 def _colors(kinds):
     return {k: f"C{i}" for i, k in enumerate(kinds)}
 
@@ -1334,17 +1351,18 @@ def _plot_steady(path: Path, rows: list[dict], kinds: list[str], thr: dict):
         if allv.size == 0:
             ax.set_visible(False)
             continue
-        lo, hi = np.log10(allv.min()), np.log10(max(allv.max(), line or 0))
-        if hi - lo < 0.5:
-            lo, hi = lo - 0.25, hi + 0.25
-        bins = np.logspace(lo, hi, 25)
+        ends = [allv.min(), max(allv.max(), line or 0)]
+        if _scale_axis(ax, "x", ends):
+            bins = np.logspace(np.log10(ends[0]), np.log10(ends[1]), 25)
+        else:
+            pad = 0.05 * (ends[1] - ends[0]) or 0.05 * ends[1]
+            bins = np.linspace(ends[0] - pad, ends[1] + pad, 25)
         for k in kinds:
             v = [x[key] for x in rows if x["kind"] == k and math.isfinite(x[key]) and x[key] > 0]
             if v:
                 ax.hist(v, bins=bins, alpha=0.55, color=col[k], label=f"{k} ({len(v)})")
         if line:
             ax.axvline(line, color="k", ls="--", lw=1, label="converged threshold")
-        ax.set_xscale("log")
         ax.set_xlabel(f"{what} over the steady window ({unit})")
         ax.set_ylabel("runs")
         ax.legend(fontsize=8)
@@ -1372,7 +1390,7 @@ def _plot_kinds(path: Path, rows: list[dict], kinds: list[str], thr: dict):
     ax.set_ylim(0, 1.3 * max(bottom + [1]))
     ax.set_ylabel("runs")
     ax.set_title("Outcome by controller kind")
-    ax.legend(fontsize=8, ncol=2, loc="upper center")
+    ax.legend(fontsize=8, ncol=2, loc="upper center", markerscale=0.3)
     for ax, key, what, unit, line in ((axes[1], "e1", "max |e1|", "m", thr["e1"]),
                                       (axes[2], "e2", "max |e2|", "rad", thr["e2"]),
                                       (axes[3], "e2rms", "rms e2", "rad", None)):
@@ -1389,7 +1407,7 @@ def _plot_kinds(path: Path, rows: list[dict], kinds: list[str], thr: dict):
         ax.set_xticks(range(len(kinds)), kinds)
         if line:
             ax.axhline(line, color="k", ls="--", lw=1)
-        ax.set_yscale("log")
+        _scale_axis(ax, "y", [v for d in data for v in d] + ([line] if line else []))
         ax.set_ylabel(f"{what}, steady window ({unit})")
         ax.set_title(f"{what} by controller kind")
         ax.grid(alpha=0.3)
