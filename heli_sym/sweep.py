@@ -859,7 +859,7 @@ def connect(scheduler: str | None, workers: int):
                 client.close()
         else:
             cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None,
-                                   silence_logs=logging.ERROR, env=worker_env())
+                                   silence_logs=logging.ERROR, env=worker_env(), preload=[__name__])
             try:
                 client = Client(cluster, set_as_default=False)
                 try:
@@ -868,6 +868,15 @@ def connect(scheduler: str | None, workers: int):
                     client.close()
             finally:
                 cluster.close()
+
+
+def dask_setup(worker) -> None:
+    """Preload of the LocalCluster's worker processes (dask calls it at worker start, in the
+    process's main thread): Ctrl-C at a terminal reaches the whole process group, and the
+    ``heli-sym sweep`` process shuts the workers down itself, so they ignore SIGINT instead of
+    each printing a KeyboardInterrupt traceback."""
+    with contextlib.suppress(ValueError):   # not the main thread: leave it
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
 def n_workers(client) -> int:
@@ -1499,27 +1508,11 @@ def cmd_sweep(args) -> int:
     return 0
 
 
-def build_parser() -> argparse.ArgumentParser:
-    """A parser with only the sweep subcommand (``heli-sym sweep`` before it is wired in cli.py)."""
-    from .cli import _add_config_args
-
-    ap = argparse.ArgumentParser(prog="heli-sym")
-    sub = ap.add_subparsers(dest="command", metavar="COMMAND")
-    register(sub, _add_config_args)
-    return ap
-
-
 def main(argv: list[str] | None = None) -> int:
     """``heli-sym sweep ARGS`` (argv without the word 'sweep'); returns the exit status."""
-    args = build_parser().parse_args(["sweep", *(sys.argv[1:] if argv is None else argv)])
-    try:
-        return int(args.func(args) or 0)
-    except HeliSymError as exc:
-        print(f"heli-sym: error: {exc}", file=sys.stderr)
-        return exc.exit_status
-    except KeyboardInterrupt:
-        print("heli-sym: interrupted", file=sys.stderr)
-        return 130
+    from .cli import main as cli_main
+
+    return cli_main(["sweep", *(sys.argv[1:] if argv is None else argv)])
 
 
 if __name__ == "__main__":  # pragma: no cover
