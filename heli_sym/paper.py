@@ -87,7 +87,6 @@ def network_output(W: np.ndarray, Z: np.ndarray, lat: np.ndarray, chunk: int = 4
 
 def job(spec: dict) -> dict:
     """Run one closed loop and reduce it to what the report needs (runs in a worker)."""
-    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     from .simulate import run
     cfg = load(spec.get("config", "default"), spec.get("sets", []))
     kn = spec.get("knowledge")
@@ -212,6 +211,8 @@ def reproduce(out_dir: Path, workers: int = 2, progress: bool = True, quick: boo
     out_dir.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     build_library()  # compile once before the workers start; they load the cached library
+    # spawned workers inherit the environment: one BLAS thread each, so two workers share two cores
+    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     tf, gains, far_tf, gain_tf = (14.0, (1.0, 0.01), 3.0, 14.0) if quick else (None, GAINS, FAR_TF, GAIN_TF)
     j1 = phase1(tf, gains, far_tf, gain_tf)
     bar = None
