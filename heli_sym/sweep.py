@@ -1484,7 +1484,7 @@ def cmd_sweep(args) -> int:
         try:
             import distributed  # noqa: F401
         except ImportError:
-            raise SweepError("heli-sym sweep needs dask.distributed: pip install 'heli-sym[sweep]'") from None
+            raise SweepError("heli-sym sweep needs dask.distributed (a dependency of heli-sym): reinstall with pip install .") from None
     if workers is not None and args.scheduler:
         raise ConfigError("--workers: only for a LocalCluster (the cluster of --scheduler has its own workers)")
     t_final = None
