@@ -11,8 +11,7 @@ import sys
 from pathlib import Path
 
 from . import __version__
-from .errors import ConfigError
-from .errors import HeliSymError
+from .errors import ConfigError, HeliSymError
 
 _MAIN_HELP = """Symbolic modelling, analysis and C code generation of the 3-DOF VARIO helicopter
 under the global RBF neural controller (Jiang, Yang, Dai, Ren)."""

@@ -58,13 +58,22 @@ def _rms(t, e, t0=STEADY):
     return error_metrics(t, e, t0)
 
 
-def _orbit_outputs(res, W1, W2):
-    """W^T S(z) and the true f_i along the logged samples of a run (chunked NumPy)."""
+def orbit_inputs(res) -> tuple[np.ndarray, np.ndarray]:
+    """z1 (N x 7) and z2 (N x 9) at the logged samples of a run, from the symbolic controller."""
     cl = ClosedLoop()
     inp = pack(res.cfg)
     n = res.t.size
     z1 = np.asarray(cl.z1_fn.map(n)(res.t[None, :], res.xp.T, inp["pc"])).T
     z2 = np.asarray(cl.z2_fn.map(n)(res.t[None, :], res.xp.T, res.y[:, 0][None, :], inp["pc"], inp["lat1"], inp["pm"])).T
+    return z1, z2
+
+
+def _orbit_outputs(res, W1, W2):
+    """W^T S(z) and the true f_i along the logged samples of a run (chunked NumPy)."""
+    cl = ClosedLoop()
+    inp = pack(res.cfg)
+    n = res.t.size
+    z1, z2 = orbit_inputs(res)
     f = cl.truth_fn.map(n)(res.t[None, :], res.xp.T, res.y[:, 0][None, :], inp["pp"], inp["pc"], inp["lat1"], inp["pm"])
     f1, f2 = (np.asarray(v).ravel() for v in f)
     return network_output(W1, z1, inp["lat1"]), network_output(W2, z2, inp["lat2"]), f1, f2

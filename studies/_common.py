@@ -39,16 +39,14 @@ from heli_sym import config as hconfig  # noqa: E402
 from heli_sym import simulate  # noqa: E402
 from heli_sym.controller import AUX, pack  # noqa: E402
 from heli_sym.io import atomic_write_text  # noqa: E402
-from heli_sym.model import PARAMETERS  # noqa: E402
-from heli_sym.reference import BREAKS  # noqa: E402
+from heli_sym.reference import BREAKS
 
 STUDIES = Path(__file__).resolve().parent
 RESULTS = STUDIES / "results"
 T_STEADY = simulate.STEADY_T
-JUMPS = (12.0, 30.0, 48.0, 66.0)   # q2d value and velocity jumps (docs/deviations.md row 12)
+JUMPS = BREAKS[1::2]              # 12, 30, 48, 66 s: q2d value and velocity jumps (docs/deviations.md row 12)
 E_CLEAN_S = 8.0                    # e decays as exp(-gamma t): exclude 8 s after a jump
 S_CLEAN_S = 0.2                    # s settles in ms: exclude 0.2 s after a jump
-PHASE_FREQ = 2 * PARAMETERS["m22_k"][0]
 FAR_STARTS = {                     # initial q far outside the networks' domain
     "q2=+3pi": [-0.15, 3 * np.pi, -np.pi],
     "q2=-3pi": [-0.15, -3 * np.pi, -np.pi],
@@ -163,31 +161,16 @@ def tracking(res, t_from=T_STEADY) -> dict:
 
 
 # --- network inputs, outputs and the true unknown functions -------------------------------------
-def z_inputs(res, cfg=None) -> tuple[np.ndarray, np.ndarray]:
-    """z1 (N x 7) and z2 (N x 9) from the logged samples, exactly as the controller forms them."""
-    cfg = cfg or res.cfg
-    xp, sig = res.xp, res.sig
-    q3in = np.cos(PHASE_FREQ * xp[:, 2]) if cfg["network"]["q3_input"] == "phase" else xp[:, 2]
-    ddq3 = sig("ddq3_hat")
-    z1 = np.column_stack([xp[:, 0], xp[:, 3], xp[:, 5], ddq3, sig("q1d"), sig("dq1d"), sig("ddq1d")])
-    z2 = np.column_stack([sig("tau1"), xp[:, 1], xp[:, 4], sig("dq2d"), sig("ddq2d"), sig("q2d"), q3in,
-                          xp[:, 5], ddq3])
-    return z1, z2
+def z_inputs(res) -> tuple[np.ndarray, np.ndarray]:
+    """z1 (N x 7) and z2 (N x 9) from the logged samples, formed by the symbolic controller."""
+    from heli_sym.paper import orbit_inputs
+    return orbit_inputs(res)
 
 
 def net_output(W: np.ndarray, lat: np.ndarray, Z: np.ndarray, chunk: int = 400) -> np.ndarray:
-    """W^T S(z) for every row z of Z (Kronecker Gaussians, first dimension slowest)."""
-    m = lat.shape[0]
-    k = np.arange(3.0)
-    out = np.empty(Z.shape[0])
-    for a in range(0, Z.shape[0], chunk):
-        z = Z[a:a + chunk]
-        phis = [np.exp(-(((z[:, j:j + 1] - (lat[j, 0] + k * lat[j, 1])) / lat[j, 2]) ** 2)) for j in range(m)]
-        v = phis[0] @ W.reshape(3, -1)                     # B x 3^(m-1)
-        for j in range(1, m):
-            v = np.einsum("bkr,bk->br", v.reshape(v.shape[0], 3, -1), phis[j])
-        out[a:a + chunk] = v[:, 0]
-    return out
+    """W^T S(z) for every row z of Z (heli_sym.paper.network_output)."""
+    from heli_sym.paper import network_output
+    return network_output(W, Z, lat, chunk)
 
 
 def _fn(name):
