@@ -49,44 +49,53 @@ static int ensure_work(void) {
 long long heli_n_state(void) { return HELI_N_STATE; }
 
 /* x_new = c0 W + sum_k c_k A[o,k] B[i,k] and its error estimate over the nodes of one
-   network (node = i + o * ni, W as a column-major ni x no matrix), in one pass; returns the
-   max over nodes of |error| / (atol + rtol * max(|W|, |W_new|)). */
-static double weight_update(const double *W, double *Wn, const double *atol, double rtol,
-                            const double *c, const double *A, const double *B, int no, int ni) {
-  static double r[HELI_NI2 > HELI_NI1 ? HELI_NI2 : HELI_NI1];
-  double emax = 0.0;
+   network (node = i + o * ni, W as a column-major ni x no matrix), in one pass; returns
+   max(m, max over nodes of |error| / (atol + rtol * max(|W|, |W_new|))), NaN if an error is NaN.
+   Only the step's overall max matters, so m starts at the plant's ratio and a row's ratios are
+   divided out only if |error| > m * atmin somewhere in it (atmin, the smallest atol of the
+   network, bounds every denominator from below, so no row that matters is skipped): the hot
+   loop is multiply-compare on W, B and W_new only, with no division and no floating-point
+   reduction, and vectorizes. */
+static double weight_update(const double *W, double *Wn, const double *atol, double atmin, double rtol,
+                            const double *c, const double *A, const double *B, int no, int ni, double m) {
   int o, i, k;
   for (o = 0; o < no; o++) {
     double a[4], b[4];
     const double *w = W + (size_t)o * ni, *at = atol + (size_t)o * ni;
     double *wn = Wn + (size_t)o * ni;
+    int over = 0;
     for (k = 0; k < 4; k++) { a[k] = c[1 + k] * A[o + k * no]; b[k] = c[6 + k] * A[o + k * no]; }
-    /* branch-free body so that the compiler vectorizes it; the max reduction is separate */
     for (i = 0; i < ni; i++) {
       double v = c[0] * w[i] + a[0] * B[i] + a[1] * B[i + ni] + a[2] * B[i + 2 * ni] + a[3] * B[i + 3 * ni];
       double e = c[5] * w[i] + b[0] * B[i] + b[1] * B[i + ni] + b[2] * B[i + 2 * ni] + b[3] * B[i + 3 * ni];
-      double aw = fabs(w[i]), av = fabs(v);
       wn[i] = v;
-      r[i] = fabs(e) / (at[i] + rtol * 0.5 * (aw + av + fabs(aw - av)));
+      /* a conservative filter: atol <= the true denominator; NaN counts as over */
+      over |= !(fabs(e) <= m * atmin);
     }
-    {
-      /* max over r with 8 independent accumulators (no loop-carried latency chain);
-         a NaN poisons the sum, which is checked once */
-      double m[8] = {0, 0, 0, 0, 0, 0, 0, 0}, s = 0.0;
-      for (i = 0; i + 8 <= ni; i += 8)
-        for (k = 0; k < 8; k++) { m[k] = r[i + k] > m[k] ? r[i + k] : m[k]; s += r[i + k]; }
-      for (; i < ni; i++) { m[0] = r[i] > m[0] ? r[i] : m[0]; s += r[i]; }
-      for (k = 0; k < 8; k++) emax = m[k] > emax ? m[k] : emax;
-      if (s != s) emax = s;
+    if (!over) continue;
+    for (i = 0; i < ni; i++) {
+      double e = c[5] * w[i] + b[0] * B[i] + b[1] * B[i + ni] + b[2] * B[i + 2 * ni] + b[3] * B[i + 3 * ni];
+      double aw = fabs(w[i]), av = fabs(wn[i]);
+      double r = fabs(e) / (at[i] + rtol * 0.5 * (aw + av + fabs(aw - av)));
+      if (r != r) return r;   /* the step is rejected; the rest of Wn does not matter */
+      if (r > m) m = r;
     }
   }
-  return emax;
+  return m;
 }
 
-/* One ROS34PW2 step: the generated plant/coefficient part, then the fused weight update. */
-int heli_step_full(double t, double h, const double *x, const double *pp, const double *pc,
-                   const double *lat1, const double *lat2, const double *pm, const double *atol,
-                   double rtol, double *x_new, double *err, double *y) {
+static double min_of(const double *a, int n) {
+  double m = a[0];
+  int i;
+  for (i = 1; i < n; i++) m = a[i] < m ? a[i] : m;
+  return m;
+}
+
+/* One ROS34PW2 step: the generated plant/coefficient part, then the fused weight update;
+   atmin[2] are the smallest absolute tolerances of the two networks' weights. */
+static int step_core(double t, double h, const double *x, const double *pp, const double *pc,
+                     const double *lat1, const double *lat2, const double *pm, const double *atol,
+                     const double *atmin, double rtol, double *x_new, double *err, double *y) {
   static double c1[10], A1[HELI_NO1 * 4], B1[HELI_NI1 * 4], c2[10], A2[HELI_NO2 * 4], B2[HELI_NI2 * 4];
   double e1, e2;
   int rc;
@@ -97,13 +106,26 @@ int heli_step_full(double t, double h, const double *x, const double *pp, const 
   g_res[6] = c2; g_res[7] = A2; g_res[8] = B2;
   rc = heli_step(g_arg, g_res, g_iw, g_w, 0);
   if (rc) return rc;
-  e1 = weight_update(x + HELI_N_XP, x_new + HELI_N_XP, atol + HELI_N_XP, rtol, c1, A1, B1, HELI_NO1, HELI_NI1);
-  e2 = weight_update(x + HELI_N_XP + HELI_N1, x_new + HELI_N_XP + HELI_N1, atol + HELI_N_XP + HELI_N1, rtol,
-                     c2, A2, B2, HELI_NO2, HELI_NI2);
-  if (e1 > *err) *err = e1;
-  if (e2 > *err) *err = e2;
-  if (e1 != e1 || e2 != e2) *err = e1 + e2; /* propagate NaN */
+  e1 = weight_update(x + HELI_N_XP, x_new + HELI_N_XP, atol + HELI_N_XP, atmin[0], rtol, c1, A1, B1,
+                     HELI_NO1, HELI_NI1, *err);
+  if (e1 != e1) { *err = e1; return 0; }  /* NaN: rejected */
+  e2 = weight_update(x + HELI_N_XP + HELI_N1, x_new + HELI_N_XP + HELI_N1, atol + HELI_N_XP + HELI_N1, atmin[1],
+                     rtol, c2, A2, B2, HELI_NO2, HELI_NI2, e1);
+  *err = e2;
   return 0;
+}
+
+static void weight_atmin(const double *atol, double *atmin) {
+  atmin[0] = min_of(atol + HELI_N_XP, HELI_N1);
+  atmin[1] = min_of(atol + HELI_N_XP + HELI_N1, HELI_N2);
+}
+
+int heli_step_full(double t, double h, const double *x, const double *pp, const double *pc,
+                   const double *lat1, const double *lat2, const double *pm, const double *atol,
+                   double rtol, double *x_new, double *err, double *y) {
+  double atmin[2];
+  weight_atmin(atol, atmin);
+  return step_core(t, h, x, pp, pc, lat1, lat2, pm, atol, atmin, rtol, x_new, err, y);
 }
 
 int heli_rhs_eval(double t, const double *x, const double *pp, const double *pc, const double *lat1,
@@ -135,7 +157,7 @@ int heli_advance(double t0, double t_end, double *x, double *h_io,
                  const double *breaks, int n_breaks, const double *bounds, long long max_steps,
                  double log_dt, double *log_last, int log_cap, int *log_n,
                  double *log_t, double *log_xp, double *log_y, double *stats) {
-  double t = t0, h = *h_io, err, y[2], h_keep;
+  double t = t0, h = *h_io, err, y[2], h_keep, atmin[2];
   double *x_new, *x_cur = x, *tmp;
   int status = HELI_OK, rejected_last = 0, k, hit_break;
   unsigned int fpmode;
@@ -143,6 +165,7 @@ int heli_advance(double t0, double t_end, double *x, double *h_io,
   x_new = (double *)malloc(HELI_N_STATE * sizeof(double));
   if (!x_new) return -1;
   HELI_FTZ_ON(fpmode);
+  weight_atmin(atol, atmin);
   for (k = 0; k < n_breaks; k++)
     if (fabs(t0 - breaks[k]) <= 1e-12 * (1 + fabs(t0)) && h > h_restart) h = h_restart;
   while (t < t_end) {
@@ -155,7 +178,7 @@ int heli_advance(double t0, double t_end, double *x, double *h_io,
     hit_break = 0;
     if (t + h >= target - 1e-13 * fabs(target)) { h = target - t; hit_break = 1; }
     else if (t + 2 * h > target) h = 0.5 * (target - t);
-    heli_step_full(t, h, x_cur, pp, pc, lat1, lat2, pm, atol, rtol, x_new, &err, y);
+    step_core(t, h, x_cur, pp, pc, lat1, lat2, pm, atol, atmin, rtol, x_new, &err, y);
     if (!isfinite(err)) err = 1e10;
     if (err <= 1.0) {
       /* log the state at the start of the accepted step (y was evaluated there) */

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import hashlib
 import os
+import platform
 import shutil
 import subprocess
 from functools import lru_cache
@@ -94,6 +95,33 @@ def kron(phis: list[ca.MX]) -> ca.MX:
     for ph in reversed(phis[:-1]):
         S = ca.reshape(ca.mtimes(S, ph.T), -1, 1)
     return S
+
+
+_CONTRACT_BODY = """/* r = B^T W_mat A with W_mat column-major NI x NO: acc = W_mat A as axpys along contiguous
+   columns, three at a time (NO is a power of 3), so the loop vectorizes; then r = B . acc */
+casadi_real acc[NI], s = 0;
+casadi_int i, o;
+for (i = 0; i < NI; ++i) acc[i] = 0;
+for (o = 0; o < NO; o += 3) {
+  const casadi_real a0 = fa[o], a1 = fa[o + 1], a2 = fa[o + 2];
+  const casadi_real *w0 = wm + o * NI, *w1 = w0 + NI, *w2 = w1 + NI;
+  for (i = 0; i < NI; ++i) acc[i] += a0 * w0[i] + a1 * w1[i] + a2 * w2[i];
+}
+for (i = 0; i < NI; ++i) s += fb[i] * acc[i];
+r[0] = s;
+"""
+
+
+@lru_cache(maxsize=None)
+def contraction(m: int) -> ca.Function:
+    """``(W, A, B) -> W^T (A (x) B)`` for a network over m dimensions, as a C kernel that CasADi
+    inlines into the generated code (unbuffered: W is read in place). CasADi's own dense
+    ``mtimes`` loops through sparsity indices and stores per element; this one vectorizes."""
+    no, ni = 3 ** split_dims(m), 3 ** (m - split_dims(m))
+    body = _CONTRACT_BODY.replace("NI", str(ni)).replace("NO", str(no))
+    sp = [ca.Sparsity.dense(no * ni, 1), ca.Sparsity.dense(no, 1), ca.Sparsity.dense(ni, 1)]
+    return ca.Function.jit(f"{PREFIX}contract{m}", body, ["wm", "fa", "fb"], ["r"], sp, [ca.Sparsity.dense(1, 1)],
+                           {"buffered": False})
 
 
 def split_dims(m: int) -> int:
@@ -195,15 +223,13 @@ class Generator:
                 out = out * ca.dot(a, b)
             return out
 
-        Wmat = [ca.reshape(W[n], 3 ** (dims[n] - split_dims(dims[n])), -1) for n in range(2)]
         fac = ([], [])         # per network: (A, B) Kronecker factors of each stage's S
 
         def net_output(n, z, coef, i):
             phis[n].append([gaussians(z, lats[n], j) for j in range(dims[n])])
             A, B = factors(phis[n][-1])
             fac[n].append((A, B))
-            # W^T S = B^T W_mat A, row vector first: the generated loop then runs along memory
-            wdots[n].append(ca.dot(ca.mtimes(B.T, Wmat[n]).T, A))
+            wdots[n].append(contraction(dims[n])(W[n], A, B))
             return sum(coef[k] * gram(n, k, i) for k in range(len(coef)) if not _is_zero(coef[k]))
 
         cl, hg = self.cl, 1 / (h * co["gamma"])
@@ -363,7 +389,10 @@ def source_hash(files: list[Path]) -> str:
 
 
 # --- compile and cache ---------------------------------------------------------------------
-CFLAGS = ("-O3", "-march=native", "-fPIC", "-shared", "-std=c99", "-fno-semantic-interposition")
+# -ffp-contract=fast: fused multiply-adds (ISO C mode turns them off); on x86-64, 512-bit
+# vectors where the CPU has them (measured 9 % faster per step than the 256-bit default).
+CFLAGS = ("-O3", "-march=native", "-fPIC", "-shared", "-std=c99", "-fno-semantic-interposition", "-ffp-contract=fast",
+          *(("-mprefer-vector-width=512",) if platform.machine().lower() in ("x86_64", "amd64") else ()))
 
 
 def compiler() -> str:
