@@ -14,10 +14,12 @@
 #define HELI_D1 7
 #define HELI_D2 9
 #define HELI_N_AUX 17
-#define HELI_NO1 81
-#define HELI_NI1 27
-#define HELI_NO2 243
-#define HELI_NI2 81
+#define HELI_NO1 27
+#define HELI_NI1 81
+#define HELI_CONTRACT1 heli_contract7
+#define HELI_NO2 81
+#define HELI_NI2 243
+#define HELI_CONTRACT2 heli_contract9
 #ifdef __cplusplus
 extern "C" {
 #endif
@@ -44,10 +46,10 @@ const casadi_int* heli_step_sparsity_in(casadi_int i);
 const casadi_int* heli_step_sparsity_out(casadi_int i);
 int heli_step_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int heli_step_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define heli_step_SZ_ARG 19
-#define heli_step_SZ_RES 14
+#define heli_step_SZ_ARG 20
+#define heli_step_SZ_RES 13
 #define heli_step_SZ_IW 0
-#define heli_step_SZ_W 2630
+#define heli_step_SZ_W 2362
 int heli_rhs(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int heli_rhs_checkout(void);
 void heli_rhs_release(int mem);
@@ -84,6 +86,78 @@ int heli_aux_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_i
 #define heli_aux_SZ_RES 2
 #define heli_aux_SZ_IW 0
 #define heli_aux_SZ_W 38307
+int heli_fac1(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int heli_fac1_checkout(void);
+void heli_fac1_release(int mem);
+void heli_fac1_incref(void);
+void heli_fac1_decref(void);
+casadi_int heli_fac1_n_in(void);
+casadi_int heli_fac1_n_out(void);
+casadi_real heli_fac1_default_in(casadi_int i);
+const char* heli_fac1_name_in(casadi_int i);
+const char* heli_fac1_name_out(casadi_int i);
+const casadi_int* heli_fac1_sparsity_in(casadi_int i);
+const casadi_int* heli_fac1_sparsity_out(casadi_int i);
+int heli_fac1_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int heli_fac1_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define heli_fac1_SZ_ARG 7
+#define heli_fac1_SZ_RES 3
+#define heli_fac1_SZ_IW 0
+#define heli_fac1_SZ_W 164
+int heli_fac2(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int heli_fac2_checkout(void);
+void heli_fac2_release(int mem);
+void heli_fac2_incref(void);
+void heli_fac2_decref(void);
+casadi_int heli_fac2_n_in(void);
+casadi_int heli_fac2_n_out(void);
+casadi_real heli_fac2_default_in(casadi_int i);
+const char* heli_fac2_name_in(casadi_int i);
+const char* heli_fac2_name_out(casadi_int i);
+const casadi_int* heli_fac2_sparsity_in(casadi_int i);
+const casadi_int* heli_fac2_sparsity_out(casadi_int i);
+int heli_fac2_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int heli_fac2_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define heli_fac2_SZ_ARG 13
+#define heli_fac2_SZ_RES 3
+#define heli_fac2_SZ_IW 0
+#define heli_fac2_SZ_W 463
+int heli_contract7(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int heli_contract7_checkout(void);
+void heli_contract7_release(int mem);
+void heli_contract7_incref(void);
+void heli_contract7_decref(void);
+casadi_int heli_contract7_n_in(void);
+casadi_int heli_contract7_n_out(void);
+casadi_real heli_contract7_default_in(casadi_int i);
+const char* heli_contract7_name_in(casadi_int i);
+const char* heli_contract7_name_out(casadi_int i);
+const casadi_int* heli_contract7_sparsity_in(casadi_int i);
+const casadi_int* heli_contract7_sparsity_out(casadi_int i);
+int heli_contract7_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int heli_contract7_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define heli_contract7_SZ_ARG 3
+#define heli_contract7_SZ_RES 1
+#define heli_contract7_SZ_IW 0
+#define heli_contract7_SZ_W 0
+int heli_contract9(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int heli_contract9_checkout(void);
+void heli_contract9_release(int mem);
+void heli_contract9_incref(void);
+void heli_contract9_decref(void);
+casadi_int heli_contract9_n_in(void);
+casadi_int heli_contract9_n_out(void);
+casadi_real heli_contract9_default_in(casadi_int i);
+const char* heli_contract9_name_in(casadi_int i);
+const char* heli_contract9_name_out(casadi_int i);
+const casadi_int* heli_contract9_sparsity_in(casadi_int i);
+const casadi_int* heli_contract9_sparsity_out(casadi_int i);
+int heli_contract9_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int heli_contract9_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define heli_contract9_SZ_ARG 3
+#define heli_contract9_SZ_RES 1
+#define heli_contract9_SZ_IW 0
+#define heli_contract9_SZ_W 0
 void closed_loop_casadi_version(int* major, int* minor, int* patch);
 int closed_loop_casadi_int_size(void);
 int closed_loop_casadi_real_size(void);

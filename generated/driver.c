@@ -18,6 +18,9 @@
 #include "closed_loop.h"
 #include "driver.h"
 
+#define HELI_WORK_(f) f##_work
+#define HELI_WORK(f) HELI_WORK_(f)
+
 static double *g_w = NULL;
 static casadi_int *g_iw = NULL;
 static const double **g_arg = NULL;
@@ -28,10 +31,12 @@ static int ensure_work(void) {
   /* one work area large enough for every generated function (arg/res are scratch too) */
   casadi_int a, r, i, w;
   size_t need_w = 0, need_iw = 0, need_arg = 0, need_res = 0;
-  int (*work[3])(casadi_int *, casadi_int *, casadi_int *, casadi_int *) = {heli_step_work, heli_rhs_work, heli_aux_work};
+  int (*work[7])(casadi_int *, casadi_int *, casadi_int *, casadi_int *) = {
+      heli_step_work, heli_rhs_work, heli_aux_work, heli_fac1_work, heli_fac2_work, HELI_WORK(HELI_CONTRACT1),
+      HELI_WORK(HELI_CONTRACT2)};
   int k;
   if (g_w) return 0;
-  for (k = 0; k < 3; k++) {
+  for (k = 0; k < 7; k++) {
     work[k](&a, &r, &i, &w);
     if ((size_t)a > need_arg) need_arg = (size_t)a;
     if ((size_t)r > need_res) need_res = (size_t)r;
@@ -48,40 +53,214 @@ static int ensure_work(void) {
 
 long long heli_n_state(void) { return HELI_N_STATE; }
 
-/* x_new = c0 W + sum_k c_k A[o,k] B[i,k] and its error estimate over the nodes of one
-   network (node = i + o * ni, W as a column-major ni x no matrix), in one pass; returns
-   max(m, max over nodes of |error| / (atol + rtol * max(|W|, |W_new|))), NaN if an error is NaN.
-   Only the step's overall max matters, so m starts at the plant's ratio and a row's ratios are
-   divided out only if |error| > m * atmin somewhere in it (atmin, the smallest atol of the
-   network, bounds every denominator from below, so no row that matters is skipped): the hot
-   loop is multiply-compare on W, B and W_new only, with no division and no floating-point
-   reduction, and vectorizes. */
-static double weight_update(const double *W, double *Wn, const double *atol, double atmin, double rtol,
-                            const double *c, const double *A, const double *B, int no, int ni, double m) {
-  int o, i, k;
+/* The weights of a step (per network, W a column-major ni x no matrix, node = i + o * ni):
+   W_new = c0 W + sum_k c_{1+k} A[o,k] B[i,k] and error estimate e = c5 W + sum_k c_{6+k} A[o,k] B[i,k],
+   from the generated step's coefficients c[10] and the Kronecker factors A (no x 4), B (ni x 4)
+   of the four stage regressors. */
+typedef struct {
+  double c[10];
+  double *A, *B;
+  int no, ni;
+} heli_wstep;
+
+/* max |a| (NaN-free input). "omp simd" lets the max reduction vectorize (with -fopenmp-simd;
+   elsewhere the pragma is ignored and the loop is plain C). */
+static double absmax(const double *a, int n) {
+  double m = 0.0;
+  int i;
+#pragma omp simd reduction(max : m)
+  for (i = 0; i < n; i++) m = fabs(a[i]) > m ? fabs(a[i]) : m;
+  return m;
+}
+
+/* max over nodes of |c5 w + eps| (with_w) or of |eps|, eps the rank-4 part of the error; the max
+   runs down the rows elementwise (vectorized, one horizontal max per network). */
+static double error_max(const heli_wstep *s, const double *W, int with_w) {
+  static double col_[HELI_NI2 > HELI_NI1 ? HELI_NI2 : HELI_NI1];
+  double *restrict col = col_;
+  const double *c = s->c, *A = s->A, *restrict B = s->B;
+  const int no = s->no, ni = s->ni;
+  const double c5 = with_w ? c[5] : 0.0;
+  int o, i;
+  for (i = 0; i < ni; i++) col[i] = 0.0;
   for (o = 0; o < no; o++) {
-    double a[4], b[4];
-    const double *w = W + (size_t)o * ni, *at = atol + (size_t)o * ni;
-    double *wn = Wn + (size_t)o * ni;
-    int over = 0;
-    for (k = 0; k < 4; k++) { a[k] = c[1 + k] * A[o + k * no]; b[k] = c[6 + k] * A[o + k * no]; }
-    for (i = 0; i < ni; i++) {
-      double v = c[0] * w[i] + a[0] * B[i] + a[1] * B[i + ni] + a[2] * B[i + 2 * ni] + a[3] * B[i + 3 * ni];
-      double e = c[5] * w[i] + b[0] * B[i] + b[1] * B[i + ni] + b[2] * B[i + 2 * ni] + b[3] * B[i + 3 * ni];
-      wn[i] = v;
-      /* a conservative filter: atol <= the true denominator; NaN counts as over */
-      over |= !(fabs(e) <= m * atmin);
-    }
-    if (!over) continue;
-    for (i = 0; i < ni; i++) {
-      double e = c[5] * w[i] + b[0] * B[i] + b[1] * B[i + ni] + b[2] * B[i + 2 * ni] + b[3] * B[i + 3 * ni];
-      double aw = fabs(w[i]), av = fabs(wn[i]);
-      double r = fabs(e) / (at[i] + rtol * 0.5 * (aw + av + fabs(aw - av)));
-      if (r != r) return r;   /* the step is rejected; the rest of Wn does not matter */
-      if (r > m) m = r;
+    const double b0 = c[6] * A[o], b1 = c[7] * A[o + no], b2 = c[8] * A[o + 2 * no], b3 = c[9] * A[o + 3 * no];
+    const double *restrict w = W + (size_t)o * ni;
+    if (with_w) {
+#pragma omp simd
+      for (i = 0; i < ni; i++) {
+        double e = fabs(c5 * w[i] + b0 * B[i] + b1 * B[i + ni] + b2 * B[i + 2 * ni] + b3 * B[i + 3 * ni]);
+        col[i] = e > col[i] ? e : col[i];
+      }
+    } else {
+#pragma omp simd
+      for (i = 0; i < ni; i++) {
+        double e = fabs(b0 * B[i] + b1 * B[i + ni] + b2 * B[i + 2 * ni] + b3 * B[i + 3 * ni]);
+        col[i] = e > col[i] ? e : col[i];
+      }
     }
   }
-  return m;
+  return absmax(col, ni);
+}
+
+/* max over nodes i of row o of |eps| = |sum_k b_k B[i,k]| (vectorized). */
+static double row_max(const double *restrict B, const double *b, int ni) {
+  const double b0 = b[0], b1 = b[1], b2 = b[2], b3 = b[3];
+  double r = 0.0;
+  int i;
+#pragma omp simd reduction(max : r)
+  for (i = 0; i < ni; i++) {
+    double e = fabs(b0 * B[i] + b1 * B[i + ni] + b2 * B[i + 2 * ni] + b3 * B[i + 3 * ni]);
+    r = e > r ? e : r;
+  }
+  return r;
+}
+
+/* max over nodes of |eps|, eps = the rank-4 part of the weights' error, by bounds: a row's
+   max |eps| is at most its 2-norm, sqrt(b^T G b) with G = B^T B (4 x 4) and b = c_{6..9} A[o,:]
+   (plus a rounding margin, since the stages nearly cancel), so only rows whose 2-norm exceeds
+   the largest max found so far are scanned, the row with the largest 2-norm first. */
+static double eps_max(const heli_wstep *s) {
+  static double q[HELI_NO2 > HELI_NO1 ? HELI_NO2 : HELI_NO1];
+  const double *c = s->c, *A = s->A, *restrict B = s->B;
+  const int no = s->no, ni = s->ni;
+  double G[4][4], Ga[4][4], best = 0.0, emax = 0.0;
+  int o, k, l, i, obest = 0;
+  for (k = 0; k < 4; k++)
+    for (l = k; l < 4; l++) {
+      double g = 0.0;
+#pragma omp simd reduction(+ : g)
+      for (i = 0; i < ni; i++) g += B[i + k * ni] * B[i + l * ni];
+      G[k][l] = G[l][k] = g;
+      Ga[k][l] = Ga[l][k] = fabs(g);
+    }
+  for (o = 0; o < no; o++) {
+    double b[4], q2 = 0.0, qa = 0.0;
+    for (k = 0; k < 4; k++) b[k] = c[6 + k] * A[o + k * no];
+    for (k = 0; k < 4; k++)
+      for (l = 0; l < 4; l++) { q2 += b[k] * G[k][l] * b[l]; qa += fabs(b[k]) * Ga[k][l] * fabs(b[l]); }
+    q2 += 1e-13 * qa;  /* >= the rounding error of the sum (16 terms, |G| from ni products) */
+    q[o] = q2 > 0.0 ? sqrt(q2) * (1.0 + 1e-14) : 0.0;
+    if (q[o] > best) { best = q[o]; obest = o; }
+    if (!(q[o] == q[o])) return q[o];
+  }
+  {
+    double b[4];
+    for (k = 0; k < 4; k++) b[k] = c[6 + k] * A[obest + k * no];
+    emax = row_max(B, b, ni);
+  }
+  for (o = 0; o < no; o++) {
+    double b[4], r;
+    if (q[o] <= emax || o == obest) continue;
+    for (k = 0; k < 4; k++) b[k] = c[6 + k] * A[o + k * no];
+    r = row_max(B, b, ni);
+    if (r > emax) emax = r;
+  }
+  return emax;
+}
+
+/* max(m, max over nodes of |e| / atmin), NaN if m is NaN: the weights are controlled in absolute
+   terms (docs/integration.md: |W| <= max_abs_w, so rtol |W| would stay below atol_w anyway).
+   e = c5 W + eps, where eps, the rank-4 part, needs no W, and |c5 W| <= |c5| wmax: c5 comes from
+   the weights' slow linear decay (~1e-18), so W is read only if that bound could change the
+   result by more than 1e-12 relative. */
+static double weight_error(const heli_wstep *s, const double *W, double atmin, double wmax, double m) {
+  const double bw = fabs(s->c[5]) * wmax;
+  double emax;
+  if (m != m) return m;
+  emax = eps_max(s);
+  if (!(bw <= 1e-12 * (emax > m * atmin ? emax : m * atmin))) emax = error_max(s, W, 1);
+  emax /= atmin;
+  if (emax != emax) return emax;
+  return emax > m ? emax : m;
+}
+
+/* Accept: W <- W_new in place, and in the same pass W_new^T (An (x) Bn), the next step's stage-0
+   network output (An, Bn: the factors of S at the new state). *wmax is advanced to a bound on
+   max |W_new|: |c0| wmax + sum_k |c_{1+k}| (the Gaussians are <= 1). */
+static double weight_apply(const heli_wstep *s, double *W, const double *An, const double *Bn, double *wmax) {
+  static double acc_[HELI_NI2 > HELI_NI1 ? HELI_NI2 : HELI_NI1];
+  double *restrict acc = acc_;  /* restrict: W, acc and B never overlap */
+  const double *c = s->c, *A = s->A, *restrict B = s->B;
+  const int no = s->no, ni = s->ni;
+  const double c0 = c[0];  /* a local: the stores to W cannot change it */
+  double r = 0.0;
+  int o, i;
+  *wmax = fabs(c0) * *wmax + fabs(c[1]) + fabs(c[2]) + fabs(c[3]) + fabs(c[4]);
+  for (i = 0; i < ni; i++) acc[i] = 0.0;
+  for (o = 0; o < no; o++) {
+    const double a0 = c[1] * A[o], a1 = c[2] * A[o + no], a2 = c[3] * A[o + 2 * no], a3 = c[4] * A[o + 3 * no];
+    const double an = An[o];
+    double *restrict w = W + (size_t)o * ni;
+#pragma omp simd
+    for (i = 0; i < ni; i++) {
+      double v = c0 * w[i] + a0 * B[i] + a1 * B[i + ni] + a2 * B[i + 2 * ni] + a3 * B[i + 3 * ni];
+      w[i] = v;
+      acc[i] += an * v;
+    }
+  }
+  for (i = 0; i < ni; i++) r += Bn[i] * acc[i];
+  return r;
+}
+
+static int call_fac(int n, double t, const double *xp, double y1, const double *pc, const double *lat1,
+                    const double *lat2, const double *pm, double *A, double *B) {
+  if (n == 0) {
+    g_arg[0] = &t; g_arg[1] = xp; g_arg[2] = pc; g_arg[3] = lat1;
+    g_res[0] = A; g_res[1] = B;
+    return heli_fac1(g_arg, g_res, g_iw, g_w, 0);
+  }
+  g_arg[0] = &t; g_arg[1] = xp; g_arg[2] = &y1; g_arg[3] = pc; g_arg[4] = lat1; g_arg[5] = lat2; g_arg[6] = pm;
+  g_res[0] = A; g_res[1] = B;
+  return heli_fac2(g_arg, g_res, g_iw, g_w, 0);
+}
+
+static double call_contract(int n, const double *W, const double *A, const double *B) {
+  double r = 0.0;
+  g_arg[0] = W; g_arg[1] = A; g_arg[2] = B; g_res[0] = &r;
+  if (n == 0) HELI_CONTRACT1(g_arg, g_res, g_iw, g_w, 0);
+  else HELI_CONTRACT2(g_arg, g_res, g_iw, g_w, 0);
+  return r;
+}
+
+/* Stage-0 network outputs y = W^T S at (t, x) (S2 needs y1 first). */
+static void first_stage(double t, const double *x, const double *pc, const double *lat1, const double *lat2,
+                        const double *pm, double *ws) {
+  static double A1[HELI_NO1], B1[HELI_NI1], A2[HELI_NO2], B2[HELI_NI2];
+  call_fac(0, t, x, 0.0, pc, lat1, lat2, pm, A1, B1);
+  ws[0] = call_contract(0, x + HELI_N_XP, A1, B1);
+  call_fac(1, t, x, ws[0], pc, lat1, lat2, pm, A2, B2);
+  ws[1] = call_contract(1, x + HELI_N_XP + HELI_N1, A2, B2);
+}
+
+/* One step attempt: the generated ROS34PW2 step (plant, stages, coefficients) and the weights'
+   error; x is not changed. ws: stage-0 network outputs at (t, x); wmax: bounds on max |W|. */
+static int attempt(double t, double h, const double *x, const double *ws, const double *pp, const double *pc,
+                   const double *lat1, const double *lat2, const double *pm, const double *atol,
+                   const double *atmin, const double *wmax, double rtol, double *xp_new, double *err,
+                   heli_wstep *w1, heli_wstep *w2) {
+  int rc;
+  g_arg[0] = &t; g_arg[1] = &h; g_arg[2] = x; g_arg[3] = ws; g_arg[4] = pp; g_arg[5] = pc; g_arg[6] = lat1;
+  g_arg[7] = lat2; g_arg[8] = pm; g_arg[9] = atol; g_arg[10] = &rtol;
+  g_res[0] = xp_new; g_res[1] = err; g_res[2] = w1->c; g_res[3] = w1->A; g_res[4] = w1->B;
+  g_res[5] = w2->c; g_res[6] = w2->A; g_res[7] = w2->B;
+  rc = heli_step(g_arg, g_res, g_iw, g_w, 0);
+  if (rc) return rc;
+  *err = weight_error(w1, x + HELI_N_XP, atmin[0], wmax[0], *err);
+  *err = weight_error(w2, x + HELI_N_XP + HELI_N1, atmin[1], wmax[1], *err);
+  return 0;
+}
+
+/* Move x to the step's new state in place and compute the next stage-0 outputs ws at (t_new, x). */
+static void accept(double t_new, double *x, const double *xp_new, const heli_wstep *w1, const heli_wstep *w2,
+                   const double *pc, const double *lat1, const double *lat2, const double *pm, double *ws,
+                   double *wmax) {
+  static double A1[HELI_NO1], B1[HELI_NI1], A2[HELI_NO2], B2[HELI_NI2];
+  memcpy(x, xp_new, HELI_N_XP * sizeof(double));
+  call_fac(0, t_new, x, 0.0, pc, lat1, lat2, pm, A1, B1);
+  ws[0] = weight_apply(w1, x + HELI_N_XP, A1, B1, &wmax[0]);
+  call_fac(1, t_new, x, ws[0], pc, lat1, lat2, pm, A2, B2);
+  ws[1] = weight_apply(w2, x + HELI_N_XP + HELI_N1, A2, B2, &wmax[1]);
 }
 
 static double min_of(const double *a, int n) {
@@ -91,41 +270,38 @@ static double min_of(const double *a, int n) {
   return m;
 }
 
-/* One ROS34PW2 step: the generated plant/coefficient part, then the fused weight update;
-   atmin[2] are the smallest absolute tolerances of the two networks' weights. */
-static int step_core(double t, double h, const double *x, const double *pp, const double *pc,
-                     const double *lat1, const double *lat2, const double *pm, const double *atol,
-                     const double *atmin, double rtol, double *x_new, double *err, double *y) {
-  static double c1[10], A1[HELI_NO1 * 4], B1[HELI_NI1 * 4], c2[10], A2[HELI_NO2 * 4], B2[HELI_NI2 * 4];
-  double e1, e2;
-  int rc;
+static heli_wstep g_w1 = {{0}, NULL, NULL, HELI_NO1, HELI_NI1}, g_w2 = {{0}, NULL, NULL, HELI_NO2, HELI_NI2};
+
+/* Per-call setup: work areas, factor buffers, the weights' smallest atol and max |W|. */
+static int setup(const double *x, const double *atol, double *atmin, double *wmax) {
+  static double A1[HELI_NO1 * 4], B1[HELI_NI1 * 4], A2[HELI_NO2 * 4], B2[HELI_NI2 * 4];
   if (ensure_work()) return -1;
-  g_arg[0] = &t; g_arg[1] = &h; g_arg[2] = x; g_arg[3] = pp; g_arg[4] = pc; g_arg[5] = lat1;
-  g_arg[6] = lat2; g_arg[7] = pm; g_arg[8] = atol; g_arg[9] = &rtol;
-  g_res[0] = x_new; g_res[1] = err; g_res[2] = y; g_res[3] = c1; g_res[4] = A1; g_res[5] = B1;
-  g_res[6] = c2; g_res[7] = A2; g_res[8] = B2;
-  rc = heli_step(g_arg, g_res, g_iw, g_w, 0);
-  if (rc) return rc;
-  e1 = weight_update(x + HELI_N_XP, x_new + HELI_N_XP, atol + HELI_N_XP, atmin[0], rtol, c1, A1, B1,
-                     HELI_NO1, HELI_NI1, *err);
-  if (e1 != e1) { *err = e1; return 0; }  /* NaN: rejected */
-  e2 = weight_update(x + HELI_N_XP + HELI_N1, x_new + HELI_N_XP + HELI_N1, atol + HELI_N_XP + HELI_N1, atmin[1],
-                     rtol, c2, A2, B2, HELI_NO2, HELI_NI2, e1);
-  *err = e2;
+  g_w1.A = A1; g_w1.B = B1; g_w2.A = A2; g_w2.B = B2;
+  atmin[0] = min_of(atol + HELI_N_XP, HELI_N1);
+  atmin[1] = min_of(atol + HELI_N_XP + HELI_N1, HELI_N2);
+  wmax[0] = absmax(x + HELI_N_XP, HELI_N1);
+  wmax[1] = absmax(x + HELI_N_XP + HELI_N1, HELI_N2);
   return 0;
 }
 
-static void weight_atmin(const double *atol, double *atmin) {
-  atmin[0] = min_of(atol + HELI_N_XP, HELI_N1);
-  atmin[1] = min_of(atol + HELI_N_XP + HELI_N1, HELI_N2);
-}
-
+/* One step (for tests): x_new, the scaled error and the network outputs y at (t, x); the new
+   state is formed whatever the error. */
 int heli_step_full(double t, double h, const double *x, const double *pp, const double *pc,
                    const double *lat1, const double *lat2, const double *pm, const double *atol,
                    double rtol, double *x_new, double *err, double *y) {
-  double atmin[2];
-  weight_atmin(atol, atmin);
-  return step_core(t, h, x, pp, pc, lat1, lat2, pm, atol, atmin, rtol, x_new, err, y);
+  double atmin[2], wmax[2], xp_new[HELI_N_XP], ws[2];
+  int rc;
+  unsigned int fpmode;
+  if (setup(x, atol, atmin, wmax)) return -1;
+  HELI_FTZ_ON(fpmode);
+  first_stage(t, x, pc, lat1, lat2, pm, y);
+  rc = attempt(t, h, x, y, pp, pc, lat1, lat2, pm, atol, atmin, wmax, rtol, xp_new, err, &g_w1, &g_w2);
+  if (!rc) {
+    memcpy(x_new, x, HELI_N_STATE * sizeof(double));
+    accept(t + h, x_new, xp_new, &g_w1, &g_w2, pc, lat1, lat2, pm, ws, wmax);
+  }
+  HELI_FTZ_OFF(fpmode);
+  return rc;
 }
 
 int heli_rhs_eval(double t, const double *x, const double *pp, const double *pc, const double *lat1,
@@ -157,15 +333,14 @@ int heli_advance(double t0, double t_end, double *x, double *h_io,
                  const double *breaks, int n_breaks, const double *bounds, long long max_steps,
                  double log_dt, double *log_last, int log_cap, int *log_n,
                  double *log_t, double *log_xp, double *log_y, double *stats) {
-  double t = t0, h = *h_io, err, y[2], h_keep, atmin[2];
-  double *x_new, *x_cur = x, *tmp;
+  double t = t0, h = *h_io, err, h_keep, atmin[2], wmax[2], ws[2], xp_new[HELI_N_XP];
   int status = HELI_OK, rejected_last = 0, k, hit_break;
   unsigned int fpmode;
-  if (ensure_work()) return -1;
-  x_new = (double *)malloc(HELI_N_STATE * sizeof(double));
-  if (!x_new) return -1;
+  if (setup(x, atol, atmin, wmax)) return -1;
   HELI_FTZ_ON(fpmode);
-  weight_atmin(atol, atmin);
+  /* stage 0 is at (t, x) whatever h: computed once, reused by a retry, and for the next
+     step fused into the weight update (accept) */
+  first_stage(t, x, pc, lat1, lat2, pm, ws);
   for (k = 0; k < n_breaks; k++)
     if (fabs(t0 - breaks[k]) <= 1e-12 * (1 + fabs(t0)) && h > h_restart) h = h_restart;
   while (t < t_end) {
@@ -178,23 +353,23 @@ int heli_advance(double t0, double t_end, double *x, double *h_io,
     hit_break = 0;
     if (t + h >= target - 1e-13 * fabs(target)) { h = target - t; hit_break = 1; }
     else if (t + 2 * h > target) h = 0.5 * (target - t);
-    step_core(t, h, x_cur, pp, pc, lat1, lat2, pm, atol, atmin, rtol, x_new, &err, y);
+    if (attempt(t, h, x, ws, pp, pc, lat1, lat2, pm, atol, atmin, wmax, rtol, xp_new, &err, &g_w1, &g_w2)) err = 1e10;
     if (!isfinite(err)) err = 1e10;
     if (err <= 1.0) {
-      /* log the state at the start of the accepted step (y was evaluated there) */
+      /* log the state at the start of the accepted step (ws are its network outputs) */
       if (*log_n < log_cap && (t >= *log_last + log_dt * (1 - 1e-9) || *log_n == 0)) {
         log_t[*log_n] = t;
-        memcpy(log_xp + (size_t)(*log_n) * HELI_N_XP, x_cur, HELI_N_XP * sizeof(double));
-        log_y[2 * (*log_n)] = y[0]; log_y[2 * (*log_n) + 1] = y[1];
+        memcpy(log_xp + (size_t)(*log_n) * HELI_N_XP, x, HELI_N_XP * sizeof(double));
+        log_y[2 * (*log_n)] = ws[0]; log_y[2 * (*log_n) + 1] = ws[1];
         (*log_n)++;
         *log_last = t;
       }
       t = hit_break ? target : t + h;
-      tmp = x_cur; x_cur = x_new; x_new = tmp;  /* swap buffers instead of copying 21,877 states */
+      accept(t, x, xp_new, &g_w1, &g_w2, pc, lat1, lat2, pm, ws, wmax);
       stats[0] += 1;
       if (stats[2] == 0 || h < stats[2]) stats[2] = h;
       if (h > stats[3]) stats[3] = h;
-      if (out_of_bounds(x_cur, bounds)) { status = HELI_DIVERGED; break; }
+      if (out_of_bounds(x, bounds)) { status = HELI_DIVERGED; break; }
       {
         /* elementary controller, exponent 1/(embedded order + 1); a predictive (Gustafsson)
            controller and smaller safety factors were measured: more work here, because the
@@ -224,8 +399,6 @@ int heli_advance(double t0, double t_end, double *x, double *h_io,
   }
   stats[4] = t;
   *h_io = h;
-  if (x_cur != x) { memcpy(x, x_cur, HELI_N_STATE * sizeof(double)); x_new = x_cur; }
-  free(x_new);
   HELI_FTZ_OFF(fpmode);
   return status;
 }

@@ -126,7 +126,7 @@ def contraction(m: int) -> ca.Function:
 
 def split_dims(m: int) -> int:
     """Number of leading (slow) dimensions in the outer factor: S = kron(A, B), A over them."""
-    return (m + 1) // 2
+    return m // 2
 
 
 def factors(phis: list[ca.MX]) -> tuple[ca.MX, ca.MX]:
@@ -168,6 +168,7 @@ class Generator:
         self.lat2 = ca.MX.sym("lat2", DIMS[1], 3)
         self.pm = ca.MX.sym("pm", len(PARAMETERS))
         self.atol = ca.MX.sym("atol", N_STATE)
+        self.ws0 = ca.MX.sym("ws0", 2)
         self.rtol = ca.MX.sym("rtol")
         self.cl.z1_fn, self.cl.z2_fn, self.cl.core_fn, self.cl.jac_fn  # build once
 
@@ -229,7 +230,8 @@ class Generator:
             phis[n].append([gaussians(z, lats[n], j) for j in range(dims[n])])
             A, B = factors(phis[n][-1])
             fac[n].append((A, B))
-            wdots[n].append(contraction(dims[n])(W[n], A, B))
+            # stage 0 is at (t, x) for every attempt: its W^T S comes in (driver: first_stage)
+            wdots[n].append(self.ws0[n] if i == 0 else contraction(dims[n])(W[n], A, B))
             return sum(coef[k] * gram(n, k, i) for k in range(len(coef)) if not _is_zero(coef[k]))
 
         cl, hg = self.cl, 1 / (h * co["gamma"])
@@ -246,12 +248,14 @@ class Generator:
             xp_dot, s1, s2, v1, v2 = cl.core_fn(*args)
             if i == 0:
                 Jpp, g, c = self._jacobian(args)
-                y0, v0 = ca.vertcat(y1, y2), (v1, v2)
+                v0 = (v1, v2)
                 aw = [hg + kap[n] * sig[n] for n in range(2)]
                 nrm = [gram(n, 1, 0) for n in range(2)]
                 K = hg * ca.MX.eye(N_XP) - Jpp
                 for n in range(2):
                     K = K - g[n] @ (kap[n] * v0[n] * nrm[n] / aw[n] * c[n].T)
+                # a W-method keeps K for all stages: factor it once (7 x 7)
+                Kinv = ca.solve(K, ca.MX.eye(N_XP), "qr")
             # right-hand side of stage i in coefficients: F + sum C_ij / h U_j
             rp = xp_dot + sum(((co["C"][i, j] / h) * Up[j] for j in range(i) if co["C"][i, j] != 0), ca.MX.zeros(N_XP))
             rW = []
@@ -265,7 +269,7 @@ class Generator:
             rhs = rp
             for n in range(2):
                 rhs = rhs + g[n] * (sum(rW[n][k] * gram(n, k, 0) for k in range(5) if not _is_zero(rW[n][k])) / aw[n])
-            up = ca.solve(K, rhs, "qr")
+            up = ca.mtimes(Kinv, rhs)
             Up.append(up)
             for n in range(2):
                 u = [0 if _is_zero(a) else a / aw[n] for a in rW[n]]
@@ -275,16 +279,30 @@ class Generator:
         err_p = sum((co["m"][i] - co["mhat"][i]) * Up[i] for i in range(4))
         ap = self.split(self.atol)[0]
         err = ca.norm_inf(err_p / (ap + self.rtol * vmax(ca.fabs(xp), ca.fabs(xp_new))))
-        outs = [xp_new, err, y0]
+        outs = [xp_new, err]
         for n in range(2):
             # The weights' x_new and error are W_mat c0 + B diag(c) A^T (rank 4); the driver
             # forms them in one fused pass (driver.c: weight_update) from these factors.
             cn = _comb(list(co["m"]), UW[n], base=True)
             ce = _comb(list(co["m"] - co["mhat"]), UW[n], base=False)
             outs += [ca.vertcat(*cn, *ce), ca.horzcat(*[a for a, _ in fac[n]]), ca.horzcat(*[b for _, b in fac[n]])]
-        names = ["xp_new", "err_p", "y", "c1", "A1", "B1", "c2", "A2", "B2"]
-        return ca.Function("heli_step", [t, h, x, self.pp, self.pc, self.lat1, self.lat2, self.pm, self.atol, self.rtol],
-                           outs, ["t", "h", "x", "pp", "pc", "lat1", "lat2", "pm", "atol", "rtol"], names)
+        names = ["xp_new", "err_p", "c1", "A1", "B1", "c2", "A2", "B2"]
+        return ca.Function("heli_step", [t, h, x, self.ws0, self.pp, self.pc, self.lat1, self.lat2, self.pm, self.atol,
+                                          self.rtol],
+                           outs, ["t", "h", "x", "ws0", "pp", "pc", "lat1", "lat2", "pm", "atol", "rtol"], names)
+
+    def first_factors(self) -> tuple[ca.Function, ca.Function]:
+        """Kronecker factors (A, B) of S1 and S2 at (t, xp) (S2 also needs y1 = W1^T S1): the
+        driver contracts the weights with them for the next step's stage 0, fused into the
+        pass that updates the weights."""
+        xp, y1 = ca.MX.sym("xp", N_XP), ca.MX.sym("y1")
+        z1 = self.cl.z1_fn(self.t, xp, self.pc)
+        z2 = self.cl.z2_fn(self.t, xp, y1, self.pc, self.lat1, self.pm)
+        A1, B1 = factors([gaussians(z1, self.lat1, j) for j in range(DIMS[0])])
+        A2, B2 = factors([gaussians(z2, self.lat2, j) for j in range(DIMS[1])])
+        return (ca.Function("heli_fac1", [self.t, xp, self.pc, self.lat1], [A1, B1], ["t", "xp", "pc", "lat1"], ["A", "B"]),
+                ca.Function("heli_fac2", [self.t, xp, y1, self.pc, self.lat1, self.lat2, self.pm], [A2, B2],
+                            ["t", "xp", "y1", "pc", "lat1", "lat2", "pm"], ["A", "B"]))
 
     def _jacobian(self, args):
         Jpp, g1, g2, c1, c2 = self.cl.jac_fn(*args)
@@ -306,7 +324,9 @@ class Generator:
 def functions() -> dict[str, ca.Function]:
     """The MX functions (built once per process)."""
     g = Generator()
-    return {"step": g.step(), "rhs": g.rhs(), "aux": g.aux()}
+    fac1, fac2 = g.first_factors()
+    return {"step": g.step(), "rhs": g.rhs(), "aux": g.aux(), "fac1": fac1, "fac2": fac2,
+            "contract1": contraction(DIMS[0]), "contract2": contraction(DIMS[1])}
 
 
 def _header_defines() -> str:
@@ -315,7 +335,8 @@ def _header_defines() -> str:
              f"#define HELI_D1 {DIMS[0]}", f"#define HELI_D2 {DIMS[1]}", f"#define HELI_N_AUX {len(AUX)}"]
     for n, m in enumerate(DIMS, start=1):
         mo = split_dims(m)
-        lines += [f"#define HELI_NO{n} {3 ** mo}", f"#define HELI_NI{n} {3 ** (m - mo)}"]
+        lines += [f"#define HELI_NO{n} {3 ** mo}", f"#define HELI_NI{n} {3 ** (m - mo)}",
+                  f"#define HELI_CONTRACT{n} {contraction(m).name()}"]
     return "\n".join(lines) + "\n"
 
 
@@ -389,9 +410,11 @@ def source_hash(files: list[Path]) -> str:
 
 
 # --- compile and cache ---------------------------------------------------------------------
-# -ffp-contract=fast: fused multiply-adds (ISO C mode turns them off); on x86-64, 512-bit
+# -ffp-contract=fast: fused multiply-adds (ISO C mode turns them off); -fopenmp-simd: the
+# driver's "omp simd" max reductions vectorize (no threads, no OpenMP runtime); on x86-64, 512-bit
 # vectors where the CPU has them (measured 9 % faster per step than the 256-bit default).
 CFLAGS = ("-O3", "-march=native", "-fPIC", "-shared", "-std=c99", "-fno-semantic-interposition", "-ffp-contract=fast",
+          "-fopenmp-simd",
           *(("-mprefer-vector-width=512",) if platform.machine().lower() in ("x86_64", "amd64") else ()))
 
 

@@ -416,6 +416,9 @@ class NumpyBackend:
         scale = np.maximum(np.abs(x), np.abs(x_new))
         scale *= rtol
         scale += atol
+        # the weights: absolute error, one atol per network (driver.c, docs/integration.md)
+        scale[sl1] = atol[sl1].min()
+        scale[sl2] = atol[sl2].min()
         np.abs(err, out=err)
         err /= scale
         e = float(np.max(err))

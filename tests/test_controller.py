@@ -124,11 +124,19 @@ def test_structured_step_equals_full_vector_rosenbrock_step(rng, cbackend):
             U.append(solve(Fi))
         x_ref = x + sum(co["m"][i] * U[i] for i in range(4))
         e_ref = sum((co["m"][i] - co["mhat"][i]) * U[i] for i in range(4))
-        err_ref = np.max(np.abs(e_ref) / (atol + 1e-7 * np.maximum(np.abs(x), np.abs(x_ref))))
-        x_new, err, _ = cbackend.step(t, h, x, inp, atol, 1e-7)  # generated step + fused C update
+        # error norm: plant states mixed absolute/relative; weights absolute, one atol per network
+        scale = atol + 1e-7 * np.maximum(np.abs(x), np.abs(x_ref))
+        scale[7:7 + n1], scale[7 + n1:] = atol[7:7 + n1].min(), atol[7 + n1:].min()
+        err_ref = np.max(np.abs(e_ref) / scale)
+        x_new, err, _ = cbackend.step(t, h, x, inp, atol, 1e-7)  # generated step + C weight passes
         np.testing.assert_allclose(x_new[:7], x_ref[:7], rtol=1e-11, atol=1e-13)
         np.testing.assert_allclose(x_new[7:], x_ref[7:], rtol=1e-9, atol=1e-16)
         assert err == pytest.approx(err_ref, rel=1e-7)
+        # the weights' error alone (the driver finds its max by row bounds, not a full scan)
+        loose = atol.copy()
+        loose[:7] = 1e6
+        w_err = np.max(np.abs(e_ref[7:]) / scale[7:])
+        assert cbackend.step(t, h, x, inp, loose, 1e-7)[1] == pytest.approx(w_err, rel=1e-9)
 
 
 def test_ros34pw2_is_third_order_on_a_scalar_problem():
