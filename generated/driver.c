@@ -1,6 +1,9 @@
 /* heli-sym closed-loop driver: the adaptive loop around the generated ROS34PW2 step.
    Step-size control with the embedded order-2 solution (max-norm, err <= 1 accepted),
-   landing exactly on the reference's breakpoints, thinned logging, divergence checks. */
+   landing exactly on the reference's breakpoints, thinned logging, divergence checks; and
+   the passes over the weights, which the generated step leaves to it: the weights' error
+   (from the factors, no W read), and on acceptance the in-place update fused with the next
+   step's stage-0 contraction (docs/integration.md). */
 #include <math.h>
 #include <stdlib.h>
 #include <string.h>
@@ -157,6 +160,16 @@ static double eps_max(const heli_wstep *s) {
     if (r > emax) emax = r;
   }
   return emax;
+}
+
+/* eps_max for tests: c[10] as from the step, A no x 4, B ni x 4 (column-major). */
+double heli_eps_max(const double *c, const double *A, const double *B, int no, int ni) {
+  heli_wstep s;
+  int k;
+  for (k = 0; k < 10; k++) s.c[k] = c[k];
+  s.A = (double *)A; s.B = (double *)B; s.no = no; s.ni = ni;
+  if (no > (HELI_NO2 > HELI_NO1 ? HELI_NO2 : HELI_NO1)) return -1.0;
+  return eps_max(&s);
 }
 
 /* max(m, max over nodes of |e| / atmin), NaN if m is NaN: the weights are controlled in absolute

@@ -27,4 +27,7 @@ int heli_step_full(double t, double h, const double *x, const double *pp, const 
                    double rtol, double *x_new, double *err, double *y);
 
 long long heli_n_state(void);
+
+/* for tests: max over the nodes of |sum_k c[6+k] A[o,k] B[i,k]| as the driver finds it */
+double heli_eps_max(const double *c, const double *A, const double *B, int no, int ni);
 #endif

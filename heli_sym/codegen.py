@@ -2,15 +2,17 @@
 
 The generated functions (CasADi MX, so the networks become loops, not straight-line code):
 
-- ``heli_step(t, h, x, pp, pc, lat1, lat2, pm, atol, rtol) -> (xp_new, err_p, y, factors)``: one step of
-  the Rosenbrock-W method ROS34PW2 (Rang & Angermann 2005: 4 stages, order 3, L-stable,
-  embedded order 2). Its approximate Jacobian keeps the structure of the problem: the
+- ``heli_step(t, h, x, ws0, pp, pc, lat1, lat2, pm, atol, rtol) -> (xp_new, err_p, c1, A1, B1, c2, A2, B2)``:
+  one step of the Rosenbrock-W method ROS34PW2 (Rang & Angermann 2005: 4 stages, order 3,
+  L-stable, embedded order 2). Its approximate Jacobian keeps the structure of the problem: the
   7 x 7 plant-controller block with the network outputs frozen, the diagonal weight block
   ``-kappa sigma I``, and the rank-one couplings ``xp_dot <- y_i = W_i^T S_i`` and
   ``W_i' <- kappa_i v_i S_i s_i(xp)``. The stage systems are solved by a Schur complement
-  onto the 7 plant states, so a step costs four network evaluations and O(N) vector work;
-  the weights' new values and error estimate come out as rank-4 Kronecker factors that the
-  driver expands in one fused pass.
+  onto the 7 plant states, so a step costs three network contractions (stage 0's outputs
+  ``ws0`` come in) and O(1) coefficient algebra; the weights' new values and error estimate
+  come out as coefficients ``c`` and rank-4 Kronecker factors ``A, B`` for the driver.
+- ``heli_fac1/heli_fac2(t, xp, ...) -> (A, B)``: the Kronecker factors of S1, S2 at a state
+  (the driver's stage-0 contractions), and ``heli_contract7/9``: the contraction kernel.
 - ``heli_rhs(t, x, ...) -> xdot``: the full right-hand side (for tests and the NumPy oracle).
 - ``heli_aux(t, x, ...) -> aux``: the logged signals (controller.AUX).
 
@@ -116,12 +118,14 @@ r[0] = s;
 def contraction(m: int) -> ca.Function:
     """``(W, A, B) -> W^T (A (x) B)`` for a network over m dimensions, as a C kernel that CasADi
     inlines into the generated code (unbuffered: W is read in place). CasADi's own dense
-    ``mtimes`` loops through sparsity indices and stores per element; this one vectorizes."""
+    ``mtimes`` loops through sparsity indices and stores per element; this one vectorizes.
+    ``jit: False``: CasADi only generates it (no compiler at creation, no files in the working
+    directory); it cannot be evaluated from Python, and nothing here does."""
     no, ni = 3 ** split_dims(m), 3 ** (m - split_dims(m))
     body = _CONTRACT_BODY.replace("NI", str(ni)).replace("NO", str(no))
     sp = [ca.Sparsity.dense(no * ni, 1), ca.Sparsity.dense(no, 1), ca.Sparsity.dense(ni, 1)]
     return ca.Function.jit(f"{PREFIX}contract{m}", body, ["wm", "fa", "fb"], ["r"], sp, [ca.Sparsity.dense(1, 1)],
-                           {"buffered": False})
+                           {"buffered": False, "jit": False})
 
 
 def split_dims(m: int) -> int:

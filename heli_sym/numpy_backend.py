@@ -13,6 +13,8 @@ ROS34PW2 coefficients are shared with the rest of the package.
   plant block with the network outputs frozen (here by complex-step differentiation, exact
   to rounding), the rank-one couplings through ``y_i = W_i^T S_i`` and ``s_i(xp)``, and the
   diagonal weight block; the stage systems are solved by a Schur complement onto the plant.
+  The error norm is the driver's: mixed absolute/relative on the plant states, absolute on the
+  weights.
 
 The regressors are built straight from the (N, m) matrix of lattice centres (node ``n`` is
 the multi-index of ``itertools.product``, first dimension slowest), not as Kronecker

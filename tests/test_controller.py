@@ -78,20 +78,24 @@ def test_reference_jumps_at_12s_and_smoothed_variant_is_continuous():
     assert np.max(np.abs(np.diff(q2))) < 1e-3
 
 
-def test_structured_step_equals_full_vector_rosenbrock_step(rng, cbackend):
+@pytest.mark.parametrize("sets", [[], ["controller.sigma1=50", "controller.sigma2=50"]],
+                         ids=["default", "fast-decay"])
+def test_structured_step_equals_full_vector_rosenbrock_step(rng, cbackend, sets):
     """The generated step (coefficients over span{W, S_i}) against a plain full-vector
-    ROS34PW2 step built from the full right-hand side."""
-    cfg = config.load()
+    ROS34PW2 step built from the full right-hand side. With fast weight decay the error's
+    W term is no longer negligible and the driver must read W for it (its other branch)."""
+    cfg = config.load(sets=sets)
     inp = pack(cfg)
-    from heli_sym.simulate import initial_full_state, tolerances
-    x = initial_full_state(cfg)
-    x[7:] = rng.normal(size=x.size - 7) * 1e-4
+    from heli_sym.simulate import run, tolerances
     fns = codegen.functions()
     cl = ClosedLoop()
     P = (inp["pp"], inp["pc"], inp["lat1"], inp["lat2"], inp["pm"])
     co = codegen.ros_transformed()
     atol = tolerances(cfg)
     for t, h in ((0.3, 1e-3), (7.0, 1e-2)):
+        # a state on the trajectory (both networks active at 7 s), weights perturbed
+        x = run(cfg, cbackend, t_final=t).x_final
+        x[7:] += rng.normal(size=x.size - 7) * 1e-4
         F0, y = (np.asarray(v).ravel() for v in fns["rhs"](t, x, *P))
         xp = x[:7]
         Jpp, g1, g2, c1, c2 = (np.asarray(a) for a in cl.jac_fn(t, xp, y[0], y[1], *P))
@@ -158,3 +162,38 @@ def test_ros34pw2_is_third_order_on_a_scalar_problem():
 
     e1, e2 = run(40), run(80)
     assert 2.6 < np.log2(e1 / e2) < 4.2
+
+
+def _eps_max_c(cbackend, c, A, B):
+    import ctypes
+    lib = cbackend.lib
+    lib.heli_eps_max.restype = ctypes.c_double
+    p = [np.ascontiguousarray(a, dtype=float) for a in (c, A.T.ravel(), B.T.ravel())]  # column-major
+    return lib.heli_eps_max(*(a.ctypes.data_as(ctypes.POINTER(ctypes.c_double)) for a in p),
+                            A.shape[0], B.shape[0])
+
+
+def test_weight_error_max_by_row_bounds_equals_a_full_scan(rng, cbackend):
+    """The driver finds max |eps| (the weights' error without W) by row 2-norm bounds; a plain
+    scan over all nodes is the reference, on random data, on a row whose 2-norm is the largest
+    but whose max is not, and on stages that nearly cancel."""
+    no, ni = 81, 243
+
+    def scan(c, A, B):
+        return np.max(np.abs(B @ (c[6:10][:, None] * A.T)))
+
+    c = rng.normal(size=10)
+    A, B = rng.uniform(0, 1, (no, 4)), rng.uniform(0, 1, (ni, 4))
+    assert _eps_max_c(cbackend, c, A, B) == pytest.approx(scan(c, A, B), rel=1e-12)
+    # row 0: spread (2-norm 1.56, max 0.1); row 1: a spike (2-norm 0.5, max 0.5)
+    A, B = np.zeros((no, 4)), np.zeros((ni, 4))
+    B[:, 0], B[0, 1] = 0.1, 1.0
+    A[0, 0], A[1, 1] = 1.0, 0.5
+    c = np.r_[np.zeros(6), 1.0, 1.0, 0.0, 0.0]
+    assert _eps_max_c(cbackend, c, A, B) == pytest.approx(0.5, rel=1e-14)
+    # nearly cancelling stages, as in an error estimate: |eps| ~ 1e-9 of the terms
+    B0 = rng.uniform(0.1, 1, ni)
+    B = np.stack([B0 * (1 + 1e-9 * rng.normal(size=ni)) for _ in range(4)], axis=1)
+    A = np.tile(rng.uniform(0.1, 1, (no, 1)), (1, 4))
+    c = np.r_[np.zeros(6), 1.0, -1.0, 0.5, -0.5]
+    assert _eps_max_c(cbackend, c, A, B) == pytest.approx(scan(c, A, B), rel=1e-6)
