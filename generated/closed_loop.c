@@ -9121,269 +9121,32 @@ static int casadi_f9(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   return 0;
 }
 
-/* heli_aux:(t,x[21877],pp[16],pc[27],lat1[7x3],lat2[9x3],pm[16])->(aux[17]) */
+/* heli_aux:(t,xp[7],y[2],pp[16],pc[27],lat1[7x3],lat2[9x3],pm[16])->(aux[17]) */
 static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
-  casadi_int i;
-  casadi_real **res1=res+1, *rr, w00, *w03=w+6561, *w04=w+8748, *w05=w+10935, *w06=w+11664, *w07=w+11907, *w08=w+11988, *w09=w+12015, *w11=w+12024, w12;
-  casadi_real w14, *w15=w+12031, w16, *w17=w+12034, *w19=w+12037, *w20=w+31720, *w22=w+38281, w24, *w26=w+38290;
-  const casadi_real **arg1=arg+7, *cs, *wr01, *wr02, *wr03, *wr10, *wr13, *wr18, *wr21, *wr23, *wr25;
+  casadi_real **res1=res+1, *rr, w00, *w01=w+60, *w02=w+67, w03, w04, *w10=w+69;
+  const casadi_real **arg1=arg+8, *cs, *wr05, *wr06, *wr07, *wr08, *wr09;
   w00 = arg[0] ? arg[0][0] : 0;
-  wr01 = arg[1] ? arg[1] : casadi_zeros;
-  wr02 = wr01+0;
-  wr03 = wr01+7;
-  casadi_clear(w04, 2187);
-  casadi_clear(w05, 729);
-  casadi_clear(w06, 243);
-  casadi_clear(w07, 81);
-  casadi_clear(w08, 27);
-  casadi_clear(w09, 9);
-  wr10 = arg[3] ? arg[3] : casadi_zeros;
+  casadi_copy(arg[1], 7, w01);
+  casadi_copy(arg[2], 2, w02);
+  for (rr=(&w03), cs=w02+0; cs!=w02+1; cs+=1) *rr++ = *cs;
+  for (rr=(&w04), cs=w02+1; cs!=w02+2; cs+=1) *rr++ = *cs;
+  wr05 = arg[3] ? arg[3] : casadi_zeros;
+  wr06 = arg[4] ? arg[4] : casadi_zeros;
+  wr07 = arg[5] ? arg[5] : casadi_zeros;
+  wr08 = arg[6] ? arg[6] : casadi_zeros;
+  wr09 = arg[7] ? arg[7] : casadi_zeros;
   arg1[0]=(&w00);
-  arg1[1]=wr02;
-  arg1[2]=wr10;
-  res1[0]=w11;
-  if (casadi_f3(arg1, res1, iw, w, 0)) return 1;
-  for (rr=(&w12), cs=w11+6; cs!=w11+7; cs+=1) *rr++ = *cs;
-  wr13 = arg[4] ? arg[4] : casadi_zeros;
-  w14 = wr13[6];
-  casadi_copy(casadi_c1, 3, w15);
-  w16 = wr13[13];
-  for (i=0, rr=w15; i<3; ++i) (*rr++) *= w16;
-  for (i=0, rr=w15, cs=w15; i<3; ++i) (*rr++)  = (w14+(*cs++));
-  for (i=0, rr=w15, cs=w15; i<3; ++i) (*rr++)  = (w12-(*cs++));
-  w12 = wr13[20];
-  for (i=0, rr=w15; i<3; ++i) (*rr++) /= w12;
-  for (i=0, rr=w15, cs=w15; i<3; ++i) *rr++ = casadi_sq( *cs++ );
-  for (i=0, rr=w15, cs=w15; i<3; ++i) *rr++ = (- *cs++ );
-  for (i=0, rr=w15, cs=w15; i<3; ++i) *rr++ = exp( *cs++ );
-  for (rr=(&w12), cs=w11+5; cs!=w11+6; cs+=1) *rr++ = *cs;
-  w14 = wr13[5];
-  casadi_copy(casadi_c1, 3, w17);
-  w16 = wr13[12];
-  for (i=0, rr=w17; i<3; ++i) (*rr++) *= w16;
-  for (i=0, rr=w17, cs=w17; i<3; ++i) (*rr++)  = (w14+(*cs++));
-  for (i=0, rr=w17, cs=w17; i<3; ++i) (*rr++)  = (w12-(*cs++));
-  w12 = wr13[19];
-  for (i=0, rr=w17; i<3; ++i) (*rr++) /= w12;
-  for (i=0, rr=w17, cs=w17; i<3; ++i) *rr++ = casadi_sq( *cs++ );
-  for (i=0, rr=w17, cs=w17; i<3; ++i) *rr++ = (- *cs++ );
-  for (i=0, rr=w17, cs=w17; i<3; ++i) *rr++ = exp( *cs++ );
-  casadi_mtimes_dense(w15, 3, 1, w17, 3, w09, 0);
-  for (rr=(&w12), cs=w11+4; cs!=w11+5; cs+=1) *rr++ = *cs;
-  w14 = wr13[4];
-  casadi_copy(casadi_c1, 3, w15);
-  w16 = wr13[11];
-  for (i=0, rr=w15; i<3; ++i) (*rr++) *= w16;
-  for (i=0, rr=w15, cs=w15; i<3; ++i) (*rr++)  = (w14+(*cs++));
-  for (i=0, rr=w15, cs=w15; i<3; ++i) (*rr++)  = (w12-(*cs++));
-  w12 = wr13[18];
-  for (i=0, rr=w15; i<3; ++i) (*rr++) /= w12;
-  for (i=0, rr=w15, cs=w15; i<3; ++i) *rr++ = casadi_sq( *cs++ );
-  for (i=0, rr=w15, cs=w15; i<3; ++i) *rr++ = (- *cs++ );
-  for (i=0, rr=w15, cs=w15; i<3; ++i) *rr++ = exp( *cs++ );
-  casadi_mtimes_dense(w09, 9, 1, w15, 3, w08, 0);
-  for (rr=(&w12), cs=w11+3; cs!=w11+4; cs+=1) *rr++ = *cs;
-  w14 = wr13[3];
-  casadi_copy(casadi_c1, 3, w15);
-  w16 = wr13[10];
-  for (i=0, rr=w15; i<3; ++i) (*rr++) *= w16;
-  for (i=0, rr=w15, cs=w15; i<3; ++i) (*rr++)  = (w14+(*cs++));
-  for (i=0, rr=w15, cs=w15; i<3; ++i) (*rr++)  = (w12-(*cs++));
-  w12 = wr13[17];
-  for (i=0, rr=w15; i<3; ++i) (*rr++) /= w12;
-  for (i=0, rr=w15, cs=w15; i<3; ++i) *rr++ = casadi_sq( *cs++ );
-  for (i=0, rr=w15, cs=w15; i<3; ++i) *rr++ = (- *cs++ );
-  for (i=0, rr=w15, cs=w15; i<3; ++i) *rr++ = exp( *cs++ );
-  casadi_mtimes_dense(w08, 27, 1, w15, 3, w07, 0);
-  for (rr=(&w12), cs=w11+2; cs!=w11+3; cs+=1) *rr++ = *cs;
-  w14 = wr13[2];
-  casadi_copy(casadi_c1, 3, w15);
-  w16 = wr13[9];
-  for (i=0, rr=w15; i<3; ++i) (*rr++) *= w16;
-  for (i=0, rr=w15, cs=w15; i<3; ++i) (*rr++)  = (w14+(*cs++));
-  for (i=0, rr=w15, cs=w15; i<3; ++i) (*rr++)  = (w12-(*cs++));
-  w12 = wr13[16];
-  for (i=0, rr=w15; i<3; ++i) (*rr++) /= w12;
-  for (i=0, rr=w15, cs=w15; i<3; ++i) *rr++ = casadi_sq( *cs++ );
-  for (i=0, rr=w15, cs=w15; i<3; ++i) *rr++ = (- *cs++ );
-  for (i=0, rr=w15, cs=w15; i<3; ++i) *rr++ = exp( *cs++ );
-  casadi_mtimes_dense(w07, 81, 1, w15, 3, w06, 0);
-  for (rr=(&w12), cs=w11+1; cs!=w11+2; cs+=1) *rr++ = *cs;
-  w14 = wr13[1];
-  casadi_copy(casadi_c1, 3, w15);
-  w16 = wr13[8];
-  for (i=0, rr=w15; i<3; ++i) (*rr++) *= w16;
-  for (i=0, rr=w15, cs=w15; i<3; ++i) (*rr++)  = (w14+(*cs++));
-  for (i=0, rr=w15, cs=w15; i<3; ++i) (*rr++)  = (w12-(*cs++));
-  w12 = wr13[15];
-  for (i=0, rr=w15; i<3; ++i) (*rr++) /= w12;
-  for (i=0, rr=w15, cs=w15; i<3; ++i) *rr++ = casadi_sq( *cs++ );
-  for (i=0, rr=w15, cs=w15; i<3; ++i) *rr++ = (- *cs++ );
-  for (i=0, rr=w15, cs=w15; i<3; ++i) *rr++ = exp( *cs++ );
-  casadi_mtimes_dense(w06, 243, 1, w15, 3, w05, 0);
-  for (rr=(&w12), cs=w11+0; cs!=w11+1; cs+=1) *rr++ = *cs;
-  w14 = wr13[0];
-  casadi_copy(casadi_c1, 3, w15);
-  w16 = wr13[7];
-  for (i=0, rr=w15; i<3; ++i) (*rr++) *= w16;
-  for (i=0, rr=w15, cs=w15; i<3; ++i) (*rr++)  = (w14+(*cs++));
-  for (i=0, rr=w15, cs=w15; i<3; ++i) (*rr++)  = (w12-(*cs++));
-  w12 = wr13[14];
-  for (i=0, rr=w15; i<3; ++i) (*rr++) /= w12;
-  for (i=0, rr=w15, cs=w15; i<3; ++i) *rr++ = casadi_sq( *cs++ );
-  for (i=0, rr=w15, cs=w15; i<3; ++i) *rr++ = (- *cs++ );
-  for (i=0, rr=w15, cs=w15; i<3; ++i) *rr++ = exp( *cs++ );
-  casadi_mtimes_dense(w05, 729, 1, w15, 3, w04, 0);
-  w12 = casadi_dot(2187, wr03, w04);
-  wr18 = wr01+2194;
-  casadi_clear(w19, 19683);
-  casadi_clear(w20, 6561);
-  casadi_clear(w03, 2187);
-  casadi_clear(w05, 729);
-  casadi_clear(w06, 243);
-  casadi_clear(w07, 81);
-  casadi_clear(w08, 27);
-  casadi_clear(w09, 9);
-  wr21 = arg[6] ? arg[6] : casadi_zeros;
-  arg1[0]=(&w00);
-  arg1[1]=wr02;
-  arg1[2]=(&w12);
-  arg1[3]=wr10;
-  arg1[4]=wr13;
-  arg1[5]=wr21;
-  res1[0]=w22;
-  if (casadi_f4(arg1, res1, iw, w, 0)) return 1;
-  for (rr=(&w14), cs=w22+8; cs!=w22+9; cs+=1) *rr++ = *cs;
-  wr23 = arg[5] ? arg[5] : casadi_zeros;
-  w16 = wr23[8];
-  casadi_copy(casadi_c1, 3, w15);
-  w24 = wr23[17];
-  for (i=0, rr=w15; i<3; ++i) (*rr++) *= w24;
-  for (i=0, rr=w15, cs=w15; i<3; ++i) (*rr++)  = (w16+(*cs++));
-  for (i=0, rr=w15, cs=w15; i<3; ++i) (*rr++)  = (w14-(*cs++));
-  w14 = wr23[26];
-  for (i=0, rr=w15; i<3; ++i) (*rr++) /= w14;
-  for (i=0, rr=w15, cs=w15; i<3; ++i) *rr++ = casadi_sq( *cs++ );
-  for (i=0, rr=w15, cs=w15; i<3; ++i) *rr++ = (- *cs++ );
-  for (i=0, rr=w15, cs=w15; i<3; ++i) *rr++ = exp( *cs++ );
-  for (rr=(&w14), cs=w22+7; cs!=w22+8; cs+=1) *rr++ = *cs;
-  w16 = wr23[7];
-  casadi_copy(casadi_c1, 3, w17);
-  w24 = wr23[16];
-  for (i=0, rr=w17; i<3; ++i) (*rr++) *= w24;
-  for (i=0, rr=w17, cs=w17; i<3; ++i) (*rr++)  = (w16+(*cs++));
-  for (i=0, rr=w17, cs=w17; i<3; ++i) (*rr++)  = (w14-(*cs++));
-  w14 = wr23[25];
-  for (i=0, rr=w17; i<3; ++i) (*rr++) /= w14;
-  for (i=0, rr=w17, cs=w17; i<3; ++i) *rr++ = casadi_sq( *cs++ );
-  for (i=0, rr=w17, cs=w17; i<3; ++i) *rr++ = (- *cs++ );
-  for (i=0, rr=w17, cs=w17; i<3; ++i) *rr++ = exp( *cs++ );
-  casadi_mtimes_dense(w15, 3, 1, w17, 3, w09, 0);
-  for (rr=(&w14), cs=w22+6; cs!=w22+7; cs+=1) *rr++ = *cs;
-  w16 = wr23[6];
-  casadi_copy(casadi_c1, 3, w15);
-  w24 = wr23[15];
-  for (i=0, rr=w15; i<3; ++i) (*rr++) *= w24;
-  for (i=0, rr=w15, cs=w15; i<3; ++i) (*rr++)  = (w16+(*cs++));
-  for (i=0, rr=w15, cs=w15; i<3; ++i) (*rr++)  = (w14-(*cs++));
-  w14 = wr23[24];
-  for (i=0, rr=w15; i<3; ++i) (*rr++) /= w14;
-  for (i=0, rr=w15, cs=w15; i<3; ++i) *rr++ = casadi_sq( *cs++ );
-  for (i=0, rr=w15, cs=w15; i<3; ++i) *rr++ = (- *cs++ );
-  for (i=0, rr=w15, cs=w15; i<3; ++i) *rr++ = exp( *cs++ );
-  casadi_mtimes_dense(w09, 9, 1, w15, 3, w08, 0);
-  for (rr=(&w14), cs=w22+5; cs!=w22+6; cs+=1) *rr++ = *cs;
-  w16 = wr23[5];
-  casadi_copy(casadi_c1, 3, w15);
-  w24 = wr23[14];
-  for (i=0, rr=w15; i<3; ++i) (*rr++) *= w24;
-  for (i=0, rr=w15, cs=w15; i<3; ++i) (*rr++)  = (w16+(*cs++));
-  for (i=0, rr=w15, cs=w15; i<3; ++i) (*rr++)  = (w14-(*cs++));
-  w14 = wr23[23];
-  for (i=0, rr=w15; i<3; ++i) (*rr++) /= w14;
-  for (i=0, rr=w15, cs=w15; i<3; ++i) *rr++ = casadi_sq( *cs++ );
-  for (i=0, rr=w15, cs=w15; i<3; ++i) *rr++ = (- *cs++ );
-  for (i=0, rr=w15, cs=w15; i<3; ++i) *rr++ = exp( *cs++ );
-  casadi_mtimes_dense(w08, 27, 1, w15, 3, w07, 0);
-  for (rr=(&w14), cs=w22+4; cs!=w22+5; cs+=1) *rr++ = *cs;
-  w16 = wr23[4];
-  casadi_copy(casadi_c1, 3, w15);
-  w24 = wr23[13];
-  for (i=0, rr=w15; i<3; ++i) (*rr++) *= w24;
-  for (i=0, rr=w15, cs=w15; i<3; ++i) (*rr++)  = (w16+(*cs++));
-  for (i=0, rr=w15, cs=w15; i<3; ++i) (*rr++)  = (w14-(*cs++));
-  w14 = wr23[22];
-  for (i=0, rr=w15; i<3; ++i) (*rr++) /= w14;
-  for (i=0, rr=w15, cs=w15; i<3; ++i) *rr++ = casadi_sq( *cs++ );
-  for (i=0, rr=w15, cs=w15; i<3; ++i) *rr++ = (- *cs++ );
-  for (i=0, rr=w15, cs=w15; i<3; ++i) *rr++ = exp( *cs++ );
-  casadi_mtimes_dense(w07, 81, 1, w15, 3, w06, 0);
-  for (rr=(&w14), cs=w22+3; cs!=w22+4; cs+=1) *rr++ = *cs;
-  w16 = wr23[3];
-  casadi_copy(casadi_c1, 3, w15);
-  w24 = wr23[12];
-  for (i=0, rr=w15; i<3; ++i) (*rr++) *= w24;
-  for (i=0, rr=w15, cs=w15; i<3; ++i) (*rr++)  = (w16+(*cs++));
-  for (i=0, rr=w15, cs=w15; i<3; ++i) (*rr++)  = (w14-(*cs++));
-  w14 = wr23[21];
-  for (i=0, rr=w15; i<3; ++i) (*rr++) /= w14;
-  for (i=0, rr=w15, cs=w15; i<3; ++i) *rr++ = casadi_sq( *cs++ );
-  for (i=0, rr=w15, cs=w15; i<3; ++i) *rr++ = (- *cs++ );
-  for (i=0, rr=w15, cs=w15; i<3; ++i) *rr++ = exp( *cs++ );
-  casadi_mtimes_dense(w06, 243, 1, w15, 3, w05, 0);
-  for (rr=(&w14), cs=w22+2; cs!=w22+3; cs+=1) *rr++ = *cs;
-  w16 = wr23[2];
-  casadi_copy(casadi_c1, 3, w15);
-  w24 = wr23[11];
-  for (i=0, rr=w15; i<3; ++i) (*rr++) *= w24;
-  for (i=0, rr=w15, cs=w15; i<3; ++i) (*rr++)  = (w16+(*cs++));
-  for (i=0, rr=w15, cs=w15; i<3; ++i) (*rr++)  = (w14-(*cs++));
-  w14 = wr23[20];
-  for (i=0, rr=w15; i<3; ++i) (*rr++) /= w14;
-  for (i=0, rr=w15, cs=w15; i<3; ++i) *rr++ = casadi_sq( *cs++ );
-  for (i=0, rr=w15, cs=w15; i<3; ++i) *rr++ = (- *cs++ );
-  for (i=0, rr=w15, cs=w15; i<3; ++i) *rr++ = exp( *cs++ );
-  casadi_mtimes_dense(w05, 729, 1, w15, 3, w03, 0);
-  for (rr=(&w14), cs=w22+1; cs!=w22+2; cs+=1) *rr++ = *cs;
-  w16 = wr23[1];
-  casadi_copy(casadi_c1, 3, w15);
-  w24 = wr23[10];
-  for (i=0, rr=w15; i<3; ++i) (*rr++) *= w24;
-  for (i=0, rr=w15, cs=w15; i<3; ++i) (*rr++)  = (w16+(*cs++));
-  for (i=0, rr=w15, cs=w15; i<3; ++i) (*rr++)  = (w14-(*cs++));
-  w14 = wr23[19];
-  for (i=0, rr=w15; i<3; ++i) (*rr++) /= w14;
-  for (i=0, rr=w15, cs=w15; i<3; ++i) *rr++ = casadi_sq( *cs++ );
-  for (i=0, rr=w15, cs=w15; i<3; ++i) *rr++ = (- *cs++ );
-  for (i=0, rr=w15, cs=w15; i<3; ++i) *rr++ = exp( *cs++ );
-  casadi_mtimes_dense(w03, 2187, 1, w15, 3, w20, 0);
-  for (rr=(&w14), cs=w22+0; cs!=w22+1; cs+=1) *rr++ = *cs;
-  w16 = wr23[0];
-  casadi_copy(casadi_c1, 3, w15);
-  w24 = wr23[9];
-  for (i=0, rr=w15; i<3; ++i) (*rr++) *= w24;
-  for (i=0, rr=w15, cs=w15; i<3; ++i) (*rr++)  = (w16+(*cs++));
-  for (i=0, rr=w15, cs=w15; i<3; ++i) (*rr++)  = (w14-(*cs++));
-  w14 = wr23[18];
-  for (i=0, rr=w15; i<3; ++i) (*rr++) /= w14;
-  for (i=0, rr=w15, cs=w15; i<3; ++i) *rr++ = casadi_sq( *cs++ );
-  for (i=0, rr=w15, cs=w15; i<3; ++i) *rr++ = (- *cs++ );
-  for (i=0, rr=w15, cs=w15; i<3; ++i) *rr++ = exp( *cs++ );
-  casadi_mtimes_dense(w20, 6561, 1, w15, 3, w19, 0);
-  w14 = casadi_dot(19683, wr18, w19);
-  wr25 = arg[2] ? arg[2] : casadi_zeros;
-  arg1[0]=(&w00);
-  arg1[1]=wr02;
-  arg1[2]=(&w12);
-  arg1[3]=(&w14);
-  arg1[4]=wr25;
-  arg1[5]=wr10;
-  arg1[6]=wr13;
-  arg1[7]=wr23;
-  arg1[8]=wr21;
-  res1[0]=w26;
+  arg1[1]=w01;
+  arg1[2]=(&w03);
+  arg1[3]=(&w04);
+  arg1[4]=wr05;
+  arg1[5]=wr06;
+  arg1[6]=wr07;
+  arg1[7]=wr08;
+  arg1[8]=wr09;
+  res1[0]=w10;
   if (casadi_f9(arg1, res1, iw, w, 0)) return 1;
-  casadi_copy(w26, 17, res[0]);
+  casadi_copy(w10, 17, res[0]);
   return 0;
 }
 
@@ -9404,7 +9167,7 @@ CASADI_SYMBOL_EXPORT void heli_aux_incref(void) {
 CASADI_SYMBOL_EXPORT void heli_aux_decref(void) {
 }
 
-CASADI_SYMBOL_EXPORT casadi_int heli_aux_n_in(void) { return 7;}
+CASADI_SYMBOL_EXPORT casadi_int heli_aux_n_in(void) { return 8;}
 
 CASADI_SYMBOL_EXPORT casadi_int heli_aux_n_out(void) { return 1;}
 
@@ -9417,12 +9180,13 @@ CASADI_SYMBOL_EXPORT casadi_real heli_aux_default_in(casadi_int i) {
 CASADI_SYMBOL_EXPORT const char* heli_aux_name_in(casadi_int i) {
   switch (i) {
     case 0: return "t";
-    case 1: return "x";
-    case 2: return "pp";
-    case 3: return "pc";
-    case 4: return "lat1";
-    case 5: return "lat2";
-    case 6: return "pm";
+    case 1: return "xp";
+    case 2: return "y";
+    case 3: return "pp";
+    case 4: return "pc";
+    case 5: return "lat1";
+    case 6: return "lat2";
+    case 7: return "pm";
     default: return 0;
   }
 }
@@ -9437,12 +9201,13 @@ CASADI_SYMBOL_EXPORT const char* heli_aux_name_out(casadi_int i) {
 CASADI_SYMBOL_EXPORT const casadi_int* heli_aux_sparsity_in(casadi_int i) {
   switch (i) {
     case 0: return casadi_s14;
-    case 1: return casadi_s15;
-    case 2: return casadi_s17;
-    case 3: return casadi_s18;
-    case 4: return casadi_s19;
-    case 5: return casadi_s20;
-    case 6: return casadi_s17;
+    case 1: return casadi_s21;
+    case 2: return casadi_s16;
+    case 3: return casadi_s17;
+    case 4: return casadi_s18;
+    case 5: return casadi_s19;
+    case 6: return casadi_s20;
+    case 7: return casadi_s17;
     default: return 0;
   }
 }
@@ -9455,18 +9220,18 @@ CASADI_SYMBOL_EXPORT const casadi_int* heli_aux_sparsity_out(casadi_int i) {
 }
 
 CASADI_SYMBOL_EXPORT int heli_aux_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
-  if (sz_arg) *sz_arg = 16;
+  if (sz_arg) *sz_arg = 17;
   if (sz_res) *sz_res = 2;
   if (sz_iw) *sz_iw = 0;
-  if (sz_w) *sz_w = 38307;
+  if (sz_w) *sz_w = 86;
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int heli_aux_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
-  if (sz_arg) *sz_arg = 16*sizeof(const casadi_real*);
+  if (sz_arg) *sz_arg = 17*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 2*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
-  if (sz_w) *sz_w = 38307*sizeof(casadi_real);
+  if (sz_w) *sz_w = 86*sizeof(casadi_real);
   return 0;
 }
 

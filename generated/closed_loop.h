@@ -82,10 +82,10 @@ const casadi_int* heli_aux_sparsity_in(casadi_int i);
 const casadi_int* heli_aux_sparsity_out(casadi_int i);
 int heli_aux_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int heli_aux_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define heli_aux_SZ_ARG 16
+#define heli_aux_SZ_ARG 17
 #define heli_aux_SZ_RES 2
 #define heli_aux_SZ_IW 0
-#define heli_aux_SZ_W 38307
+#define heli_aux_SZ_W 86
 int heli_fac1(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int heli_fac1_checkout(void);
 void heli_fac1_release(int mem);

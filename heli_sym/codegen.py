@@ -14,7 +14,7 @@ The generated functions (CasADi MX, so the networks become loops, not straight-l
 - ``heli_fac1/heli_fac2(t, xp, ...) -> (A, B)``: the Kronecker factors of S1, S2 at a state
   (the driver's stage-0 contractions), and ``heli_contract7/9``: the contraction kernel.
 - ``heli_rhs(t, x, ...) -> xdot``: the full right-hand side (for tests and the NumPy oracle).
-- ``heli_aux(t, x, ...) -> aux``: the logged signals (controller.AUX).
+- ``heli_aux(t, xp, y, ...) -> aux``: the logged signals (controller.AUX) of a logged sample.
 
 The adaptive loop (step-size control, breakpoints, logging, divergence) is the C driver
 ``templates/driver.c``; ``main`` in ``templates/main.c`` runs a scenario and writes CSV.
@@ -318,10 +318,12 @@ class Generator:
                            [ev["f"], ca.vertcat(*ev["y"])], ["t", "x", "pp", "pc", "lat1", "lat2", "pm"], ["xdot", "y"])
 
     def aux(self) -> ca.Function:
-        ev = self.evaluate(self.t, self.x)
-        a = self.cl.aux_fn(*ev["args"])
-        return ca.Function("heli_aux", [self.t, self.x, self.pp, self.pc, self.lat1, self.lat2, self.pm],
-                           [a], ["t", "x", "pp", "pc", "lat1", "lat2", "pm"], ["aux"])
+        """The logged signals (controller.AUX) from a logged sample (t, xp, y): the driver's
+        heli_aux_series runs it over a whole log."""
+        xp, y = ca.MX.sym("xp", N_XP), ca.MX.sym("y", 2)
+        a = self.cl.aux_fn(self.t, xp, y[0], y[1], self.pp, self.pc, self.lat1, self.lat2, self.pm)
+        return ca.Function("heli_aux", [self.t, xp, y, self.pp, self.pc, self.lat1, self.lat2, self.pm],
+                           [a], ["t", "xp", "y", "pp", "pc", "lat1", "lat2", "pm"], ["aux"])
 
 
 @lru_cache(maxsize=1)

@@ -69,7 +69,7 @@ class CBackend:
                                           _D, ctypes.c_longlong, ctypes.c_double, _D, ctypes.c_int,
                                           ctypes.POINTER(ctypes.c_int), _D, _D, _D, _D]
         self.lib.heli_rhs_eval.argtypes = [ctypes.c_double, _D, _D, _D, _D, _D, _D, _D, _D]
-        self.lib.heli_aux_eval.argtypes = [ctypes.c_double, _D, _D, _D, _D, _D, _D, _D]
+        self.lib.heli_aux_series.argtypes = [ctypes.c_int, _D, _D, _D, _D, _D, _D, _D, _D, _D]
         self.lib.heli_step_full.argtypes = [ctypes.c_double, ctypes.c_double, _D, _D, _D, _D, _D, _D, _D,
                                             ctypes.c_double, _D, _D, _D]
         if self.lib.heli_n_state() != N_STATE:
@@ -89,6 +89,14 @@ class CBackend:
         args = self._inputs(inp)
         self.lib.heli_rhs_eval(t, _p(x), *map(_p, args), _p(xdot), _p(y))
         return xdot, y
+
+    def aux(self, t: np.ndarray, xp: np.ndarray, y: np.ndarray, inp: dict) -> np.ndarray:
+        """The logged signals (controller.AUX) of logged samples, in C (as :func:`aux_signals`)."""
+        t, xp, y = (np.ascontiguousarray(a, dtype=float) for a in (t, xp, y))
+        out = np.zeros((t.size, len(AUX)))
+        if t.size and self.lib.heli_aux_series(t.size, _p(t), _p(xp), _p(y), *map(_p, self._inputs(inp)), _p(out)):
+            raise RuntimeError("heli_aux_series failed")
+        return out
 
     def step(self, t: float, h: float, x: np.ndarray, inp: dict, atol: np.ndarray, rtol: float):
         """One ROS34PW2 step (for tests): returns (x_new, scaled error, y at t)."""
@@ -238,7 +246,8 @@ def run(cfg: dict, backend="c", t_final: float | None = None, knowledge: dict | 
         # final sample at the end state (its network outputs from one RHS evaluation)
         _, yf = _rhs_y(be, t_end, x, inp)
         t, xp, y = np.r_[t, t_end], np.vstack([xp, x[:N_XP]]), np.vstack([y, yf])
-    aux = aux_signals(t, xp, y, inp)
+    # in C where the backend has it (a CasADi map costs ~70 ms for a 78 s log)
+    aux = be.aux(t, xp, y, inp) if hasattr(be, "aux") else aux_signals(t, xp, y, inp)
     return Result(cfg=cfg, backend=be.name, status=STATUS[status], t_final=tf, t_reached=t_end,
                   steps=int(stats[0]), rejected=int(stats[1]), wall_s=wall,
                   compile_s=float(getattr(be, "info", {}).get("compile_s", 0.0)), t=t, xp=xp, y=y, aux=aux,

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from heli_sym import config, simulate
-from heli_sym.controller import AUX
+from heli_sym.controller import AUX, pack
 
 
 def _cli(*args, **kw):
@@ -33,6 +33,15 @@ def test_default_tolerance_within_1e6_of_10x_finer(short_runs):
             assert abs(a.aux[ia, AUX.index(name)] - b.aux[ib, AUX.index(name)]) <= 1e-6
         assert abs(a.xp[ia, 5] - b.xp[ib, 5]) <= 1e-6 * abs(b.xp[ib, 5])
     assert abs(np.max(np.abs(a.xp[:, 5])) - np.max(np.abs(b.xp[:, 5]))) <= 1e-6 * 125
+
+
+def test_logged_signals_in_c_equal_the_symbolic_map(short_runs, cbackend):
+    """The run's aux signals come from the generated C (heli_aux_series); the CasADi map of the
+    same symbolic function is the reference."""
+    r = short_runs[0]
+    ref = simulate.aux_signals(r.t, r.xp, r.y, pack(r.cfg))
+    np.testing.assert_allclose(r.aux, ref, rtol=1e-12, atol=1e-15)
+    assert r.aux.shape == (r.t.size, len(AUX)) and r.t.size > 100
 
 
 def test_errors_converge_and_rotor_settles(short_runs):

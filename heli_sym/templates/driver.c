@@ -325,12 +325,21 @@ int heli_rhs_eval(double t, const double *x, const double *pp, const double *pc,
   return heli_rhs(g_arg, g_res, g_iw, g_w, 0);
 }
 
-int heli_aux_eval(double t, const double *x, const double *pp, const double *pc, const double *lat1,
-                  const double *lat2, const double *pm, double *aux) {
+/* The logged signals (controller.AUX, HELI_N_AUX each) of n logged samples: t[n], xp[n][7], y[n][2]. */
+int heli_aux_series(int n, const double *t, const double *xp, const double *y, const double *pp, const double *pc,
+                    const double *lat1, const double *lat2, const double *pm, double *aux) {
+  int k, rc = 0;
+  unsigned int fpmode;
   if (ensure_work()) return -1;
-  g_arg[0] = &t; g_arg[1] = x; g_arg[2] = pp; g_arg[3] = pc; g_arg[4] = lat1; g_arg[5] = lat2; g_arg[6] = pm;
-  g_res[0] = aux;
-  return heli_aux(g_arg, g_res, g_iw, g_w, 0);
+  HELI_FTZ_ON(fpmode);
+  for (k = 0; k < n && !rc; k++) {
+    g_arg[0] = t + k; g_arg[1] = xp + (size_t)k * HELI_N_XP; g_arg[2] = y + 2 * (size_t)k; g_arg[3] = pp;
+    g_arg[4] = pc; g_arg[5] = lat1; g_arg[6] = lat2; g_arg[7] = pm;
+    g_res[0] = aux + (size_t)k * HELI_N_AUX;
+    rc = heli_aux(g_arg, g_res, g_iw, g_w, 0);
+  }
+  HELI_FTZ_OFF(fpmode);
+  return rc;
 }
 
 static int out_of_bounds(const double *x, const double *bounds) {

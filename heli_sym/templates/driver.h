@@ -19,8 +19,9 @@ int heli_advance(double t0, double t_end, double *x, double *h_io,
 int heli_rhs_eval(double t, const double *x, const double *pp, const double *pc, const double *lat1,
                   const double *lat2, const double *pm, double *xdot, double *y);
 
-int heli_aux_eval(double t, const double *x, const double *pp, const double *pc, const double *lat1,
-                  const double *lat2, const double *pm, double *aux);
+/* the logged signals (HELI_N_AUX each) of n logged samples t[n], xp[n][HELI_N_XP], y[n][2] */
+int heli_aux_series(int n, const double *t, const double *xp, const double *y, const double *pp, const double *pc,
+                    const double *lat1, const double *lat2, const double *pm, double *aux);
 
 int heli_step_full(double t, double h, const double *x, const double *pp, const double *pc,
                    const double *lat1, const double *lat2, const double *pm, const double *atol,
