@@ -76,31 +76,23 @@ static double absmax(const double *a, int n) {
   return m;
 }
 
-/* max over nodes of |c5 w + eps| (with_w) or of |eps|, eps the rank-4 part of the error; the max
-   runs down the rows elementwise (vectorized, one horizontal max per network). */
-static double error_max(const heli_wstep *s, const double *W, int with_w) {
+/* max over nodes of |c5 w + eps|, eps the rank-4 part of the error, by a full scan (the case
+   where the W term matters); the max runs down the rows elementwise (vectorized). */
+static double error_max_with_w(const heli_wstep *s, const double *W) {
   static double col_[HELI_NI2 > HELI_NI1 ? HELI_NI2 : HELI_NI1];
   double *restrict col = col_;
   const double *c = s->c, *A = s->A, *restrict B = s->B;
   const int no = s->no, ni = s->ni;
-  const double c5 = with_w ? c[5] : 0.0;
+  const double c5 = c[5];
   int o, i;
   for (i = 0; i < ni; i++) col[i] = 0.0;
   for (o = 0; o < no; o++) {
     const double b0 = c[6] * A[o], b1 = c[7] * A[o + no], b2 = c[8] * A[o + 2 * no], b3 = c[9] * A[o + 3 * no];
     const double *restrict w = W + (size_t)o * ni;
-    if (with_w) {
 #pragma omp simd
-      for (i = 0; i < ni; i++) {
-        double e = fabs(c5 * w[i] + b0 * B[i] + b1 * B[i + ni] + b2 * B[i + 2 * ni] + b3 * B[i + 3 * ni]);
-        col[i] = e > col[i] ? e : col[i];
-      }
-    } else {
-#pragma omp simd
-      for (i = 0; i < ni; i++) {
-        double e = fabs(b0 * B[i] + b1 * B[i + ni] + b2 * B[i + 2 * ni] + b3 * B[i + 3 * ni]);
-        col[i] = e > col[i] ? e : col[i];
-      }
+    for (i = 0; i < ni; i++) {
+      double e = fabs(c5 * w[i] + b0 * B[i] + b1 * B[i + ni] + b2 * B[i + 2 * ni] + b3 * B[i + 3 * ni]);
+      col[i] = e > col[i] ? e : col[i];
     }
   }
   return absmax(col, ni);
@@ -131,18 +123,18 @@ static double eps_max(const heli_wstep *s) {
   int o, k, l, i, obest = 0;
   for (k = 0; k < 4; k++)
     for (l = k; l < 4; l++) {
-      double g = 0.0;
-#pragma omp simd reduction(+ : g)
-      for (i = 0; i < ni; i++) g += B[i + k * ni] * B[i + l * ni];
+      double g = 0.0, ga = 0.0;
+#pragma omp simd reduction(+ : g, ga)
+      for (i = 0; i < ni; i++) { g += B[i + k * ni] * B[i + l * ni]; ga += fabs(B[i + k * ni] * B[i + l * ni]); }
       G[k][l] = G[l][k] = g;
-      Ga[k][l] = Ga[l][k] = fabs(g);
+      Ga[k][l] = Ga[l][k] = ga;
     }
   for (o = 0; o < no; o++) {
     double b[4], q2 = 0.0, qa = 0.0;
     for (k = 0; k < 4; k++) b[k] = c[6 + k] * A[o + k * no];
     for (k = 0; k < 4; k++)
       for (l = 0; l < 4; l++) { q2 += b[k] * G[k][l] * b[l]; qa += fabs(b[k]) * Ga[k][l] * fabs(b[l]); }
-    q2 += 1e-13 * qa;  /* >= the rounding error of the sum (16 terms, |G| from ni products) */
+    q2 += 1e-13 * qa;  /* >= the rounding error of G (ni <= 729 products) and of this 16-term sum */
     q[o] = q2 > 0.0 ? sqrt(q2) * (1.0 + 1e-14) : 0.0;
     if (q[o] > best) { best = q[o]; obest = o; }
     if (!(q[o] == q[o])) return q[o];
@@ -182,7 +174,7 @@ static double weight_error(const heli_wstep *s, const double *W, double atmin, d
   double emax;
   if (m != m) return m;
   emax = eps_max(s);
-  if (!(bw <= 1e-12 * (emax > m * atmin ? emax : m * atmin))) emax = error_max(s, W, 1);
+  if (!(bw <= 1e-12 * (emax > m * atmin ? emax : m * atmin))) emax = error_max_with_w(s, W);
   emax /= atmin;
   if (emax != emax) return emax;
   return emax > m ? emax : m;
