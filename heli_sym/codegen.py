@@ -82,15 +82,6 @@ def regressor(z: ca.MX, lat: ca.MX, m: int) -> tuple[ca.MX, ca.MX]:
     return S, norm2
 
 
-def contract(W: ca.MX, phis: list[ca.MX]) -> ca.MX:
-    """W^T (phi_0 (x) ... (x) phi_{m-1}) without forming the product: contract the slowest
-    dimension first (column-major reshape to rest x 3, times phi); ~1.5 N flops, no copies."""
-    v = W
-    for ph in phis:
-        v = ca.mtimes(ca.reshape(v, -1, 3), ph)
-    return v
-
-
 def kron(phis: list[ca.MX]) -> ca.MX:
     """S = phi_0 (x) ... (x) phi_{m-1} by outer products (node index: first dimension slowest)."""
     S = phis[-1]
@@ -129,7 +120,8 @@ def contraction(m: int) -> ca.Function:
 
 
 def split_dims(m: int) -> int:
-    """Number of leading (slow) dimensions in the outer factor: S = kron(A, B), A over them."""
+    """Number of leading (slow) dimensions in the outer factor: S = kron(A, B), A over them
+    (3^4 x 3^5 for W2 measured fastest, against 3^5 x 3^4 and 3^3 x 3^6)."""
     return m // 2
 
 
@@ -202,13 +194,15 @@ class Generator:
                 "v": (v1, v2), "kappa": (k1, k2), "y": (y1, y2)}
 
     def step(self) -> ca.Function:
-        """One ROS34PW2 step with the structured Jacobian; returns x_new, err (max-norm), y.
+        """One ROS34PW2 step with the structured Jacobian: the new plant state, the plant's
+        error (max-norm) and, per network, the coefficients and factors of the new weights and
+        their error (formed by the driver).
 
         The weight dynamics are linear and the weights enter only through W^T S, so every
         weight-space vector of the step lies in span{W, S(stage 0..3)}: the stages carry
         5 coefficients per network instead of 21,870 numbers. Products W^T S are Kronecker
-        contractions (no S built), S_a^T S_b = prod_d phi_a,d^T phi_b,d costs 27 flops, and
-        the full vectors are formed once, for x_new and the error estimate.
+        contractions (no S built; stage 0's come in as ``ws0``), and
+        S_a^T S_b = prod_d phi_a,d^T phi_b,d costs 27 flops.
         """
         co = ros_transformed()
         t, h, x = self.t, self.h, self.x
@@ -286,7 +280,7 @@ class Generator:
         outs = [xp_new, err]
         for n in range(2):
             # The weights' x_new and error are W_mat c0 + B diag(c) A^T (rank 4); the driver
-            # forms them in one fused pass (driver.c: weight_update) from these factors.
+            # forms them from these factors (driver.c: weight_error, weight_apply).
             cn = _comb(list(co["m"]), UW[n], base=True)
             ce = _comb(list(co["m"] - co["mhat"]), UW[n], base=False)
             outs += [ca.vertcat(*cn, *ce), ca.horzcat(*[a for a, _ in fac[n]]), ca.horzcat(*[b for _, b in fac[n]])]

@@ -28,7 +28,10 @@ def _explicit_regressor(z, lat):
 
 
 @pytest.mark.parametrize("m", [7, 9])
-def test_kronecker_regressor_and_contraction_match_explicit_centres(m, rng):
+def test_kronecker_regressor_and_contraction_match_explicit_centres(m, rng, cbackend):
+    """S by outer products, S as the factor pair (A, B), and the generated C contraction
+    kernel W^T (A (x) B), against the regressor built from the explicit lattice centres."""
+    import ctypes
     cfg = config.load()
     ranges = cfg["network"]["ranges1" if m == 7 else "ranges2"]
     lat = lattice(ranges, 1.0, "lattice")
@@ -37,13 +40,16 @@ def test_kronecker_regressor_and_contraction_match_explicit_centres(m, rng):
     W = ca.MX.sym("W", 3**m)
     phis = [codegen.gaussians(zs, ls, j) for j in range(m)]
     A, B = codegen.factors(phis)
-    f = ca.Function("f", [zs, ls, W], [codegen.kron(phis), codegen.contract(W, phis), ca.vec(B @ A.T)])
+    f = ca.Function("f", [zs, ls], [codegen.kron(phis), ca.vec(B @ A.T), A, B])
     w = rng.normal(size=3**m)
-    S, y, S2 = (np.asarray(v).ravel() for v in f(z, lat, w))
+    S, S2, a, b = (np.asarray(v).ravel() for v in f(z, lat))
     expect = _explicit_regressor(z, lat)
     np.testing.assert_allclose(S, expect, rtol=1e-13, atol=1e-300)
     np.testing.assert_allclose(S2, expect, rtol=1e-13, atol=1e-300)
-    assert y[0] == pytest.approx(w @ expect, rel=1e-12)
+    fn = cbackend.lib.heli_contract_net
+    fn.restype = ctypes.c_double
+    ptr = [np.ascontiguousarray(v).ctypes.data_as(ctypes.POINTER(ctypes.c_double)) for v in (w, a, b)]
+    assert fn(0 if m == 7 else 1, *ptr) == pytest.approx(w @ expect, rel=1e-12)
 
 
 def test_printed_lattice_in_raw_units_is_degenerate():

@@ -228,6 +228,12 @@ static double call_contract(int n, const double *W, const double *A, const doubl
   return r;
 }
 
+/* W^T (A (x) B) for network n (0, 1) by the generated kernel (for tests). */
+double heli_contract_net(int n, const double *W, const double *A, const double *B) {
+  if (ensure_work()) return NAN;
+  return call_contract(n, W, A, B);
+}
+
 /* Stage-0 network outputs y = W^T S at (t, x) (S2 needs y1 first). */
 static void first_stage(double t, const double *x, const double *pc, const double *lat1, const double *lat2,
                         const double *pm, double *ws) {

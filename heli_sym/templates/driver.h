@@ -29,6 +29,9 @@ int heli_step_full(double t, double h, const double *x, const double *pp, const 
 
 long long heli_n_state(void);
 
+/* for tests: W^T (A (x) B) for network n (0, 1) by the generated contraction kernel */
+double heli_contract_net(int n, const double *W, const double *A, const double *B);
+
 /* for tests: max over the nodes of |sum_k c[6+k] A[o,k] B[i,k]| as the driver finds it */
 double heli_eps_max(const double *c, const double *A, const double *B, int no, int ni);
 #endif
