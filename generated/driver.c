@@ -174,6 +174,7 @@ static double weight_error(const heli_wstep *s, const double *W, double atmin, d
   double emax;
   if (m != m) return m;
   emax = eps_max(s);
+  if (emax != emax) return emax;
   if (!(bw <= 1e-12 * (emax > m * atmin ? emax : m * atmin))) emax = error_max_with_w(s, W);
   emax /= atmin;
   if (emax != emax) return emax;
