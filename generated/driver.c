@@ -167,8 +167,8 @@ double heli_eps_max(const double *c, const double *A, const double *B, int no, i
 /* max(m, max over nodes of |e| / atmin), NaN if m is NaN: the weights are controlled in absolute
    terms (docs/integration.md: |W| <= max_abs_w, so rtol |W| would stay below atol_w anyway).
    e = c5 W + eps, where eps, the rank-4 part, needs no W, and |c5 W| <= |c5| wmax: c5 comes from
-   the weights' slow linear decay (~1e-18), so W is read only if that bound could change the
-   result by more than 1e-12 relative. */
+   the weights' slow linear decay (4e-17 at h = 10 ms by default), so W is read only if that
+   bound could change the result by more than 1e-12 relative. */
 static double weight_error(const heli_wstep *s, const double *W, double atmin, double wmax, double m) {
   const double bw = fabs(s->c[5]) * wmax;
   double emax;

@@ -66,7 +66,6 @@ def _init_worker():
 
 
 def backend():
-    global _BE
     if _BE is None:
         _init_worker()
     return _BE
@@ -246,6 +245,21 @@ def write_json(path: Path, doc: dict) -> None:
 
 def write_text(path: Path, text: str) -> None:
     atomic_write_text(path, text)
+
+
+def run_study(name: str, work, cases, plots, readme, meta: dict) -> None:
+    """Run ``work`` over ``cases`` on the pool, then write the figures, ``summary.json`` (``meta``,
+    the wall time, the environment and every run without its time series) and the README."""
+    t0 = time.perf_counter()
+    d = out_dir(name)
+    with pool() as ex:
+        rows = list(ex.map(work, cases))
+    wall = time.perf_counter() - t0
+    plots(rows, d)
+    write_json(d / "summary.json", {"study": name, "wall_s": wall, **meta, "env": header_info(),
+                                    "runs": [{k: v for k, v in r.items() if k != "series"} for r in rows]})
+    readme(rows, wall, d)
+    print(f"{name}: {len(rows)} runs in {wall:.1f} s -> {d}")
 
 
 def g(x, digits: int = 3) -> str:

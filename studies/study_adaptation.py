@@ -13,7 +13,6 @@ tau, weight convergence (||W(t) - W_bar|| / ||W_bar||; change of W_bar from [6, 
 from __future__ import annotations
 
 import sys
-import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -243,20 +242,10 @@ def conclusion(by) -> str:
 
 
 def main():
-    t0 = time.perf_counter()
-    d = C.out_dir(NAME)
-    with C.pool() as ex:
-        rows = list(ex.map(work, cases()))
-    wall = time.perf_counter() - t0
-    plots(rows, d)
-    C.write_json(d / "summary.json", {"study": NAME, "varied": {"Gamma1=Gamma2 at sigma=1e-3": GAMMAS,
-                                                                 "sigma1=sigma2 at Gamma=1": SIGMAS,
-                                                                 "corners (Gamma, sigma)": CORNERS},
-                                      "default": {"Gamma": DEFAULT[0], "sigma": DEFAULT[1]},
-                                      "t_final": T_FINAL, "wall_s": wall, "env": C.header_info(),
-                                      "runs": [{k: v for k, v in r.items() if k != "series"} for r in rows]})
-    readme(rows, wall, d)
-    print(f"{NAME}: {len(rows)} runs in {wall:.1f} s -> {d}")
+    C.run_study(NAME, work, cases(), plots, readme,
+                {"varied": {"Gamma1=Gamma2 at sigma=1e-3": GAMMAS, "sigma1=sigma2 at Gamma=1": SIGMAS,
+                            "corners (Gamma, sigma)": CORNERS},
+                 "default": {"Gamma": DEFAULT[0], "sigma": DEFAULT[1]}, "t_final": T_FINAL})
 
 
 if __name__ == "__main__":

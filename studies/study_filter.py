@@ -18,7 +18,6 @@ standard deviation of q3''_hat caused by white noise on a sampled q3' measuremen
 from __future__ import annotations
 
 import sys
-import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -201,19 +200,9 @@ def conclusion(by) -> str:
 
 
 def main():
-    t0 = time.perf_counter()
-    d = C.out_dir(NAME)
-    with C.pool() as ex:
-        rows = list(ex.map(work, TAUS))
-    wall = time.perf_counter() - t0
-    plots(rows, d)
-    C.write_json(d / "summary.json", {"study": NAME, "wall_s": wall, "varied": {"filter.tau_f": TAUS},
-                                      "default": DEFAULT, "t_final": T_FINAL,
-                                      "noise_model": {"sigma_dq3": NOISE_SIGMA, "dt": NOISE_DT},
-                                      "env": C.header_info(),
-                                      "runs": [{k: v for k, v in r.items() if k != "series"} for r in rows]})
-    readme(rows, wall, d)
-    print(f"{NAME}: {len(rows)} runs in {wall:.1f} s -> {d}")
+    C.run_study(NAME, work, TAUS, plots, readme,
+                {"varied": {"filter.tau_f": TAUS}, "default": DEFAULT, "t_final": T_FINAL,
+                 "noise_model": {"sigma_dq3": NOISE_SIGMA, "dt": NOISE_DT}})
 
 
 if __name__ == "__main__":

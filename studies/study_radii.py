@@ -14,7 +14,6 @@ states (q2(0) = +-3 pi, q1(0) = +-1; 20 s): bounded?, when the networks take ove
 from __future__ import annotations
 
 import sys
-import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -185,19 +184,9 @@ def conclusion(nom, far) -> str:
 
 
 def main():
-    t0 = time.perf_counter()
-    d = C.out_dir(NAME)
-    cs = cases()
-    with C.pool() as ex:
-        rows = list(ex.map(work, cs))
-    wall = time.perf_counter() - t0
-    plots(rows, d)
-    C.write_json(d / "summary.json", {"study": NAME, "wall_s": wall, "varied": {"(r_i1, r_i2)": PAIRS},
-                                      "default": DEFAULT, "t_nominal": T_NOMINAL, "t_far": T_FAR,
-                                      "far_starts": C.FAR_STARTS, "env": C.header_info(),
-                                      "runs": [{k: v for k, v in r.items() if k != "series"} for r in rows]})
-    readme(rows, wall, d)
-    print(f"{NAME}: {len(rows)} runs in {wall:.1f} s -> {d}")
+    C.run_study(NAME, work, cases(), plots, readme,
+                {"varied": {"(r_i1, r_i2)": PAIRS}, "default": DEFAULT, "t_nominal": T_NOMINAL, "t_far": T_FAR,
+                 "far_starts": C.FAR_STARTS})
 
 
 if __name__ == "__main__":

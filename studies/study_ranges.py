@@ -14,7 +14,6 @@ functions, tracking, and how well W_bar^T S reproduces the true f_i along [42, 7
 from __future__ import annotations
 
 import sys
-import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -219,16 +218,7 @@ def conclusion(by) -> str:
 
 
 def main():
-    t0 = time.perf_counter()
-    d = C.out_dir(NAME)
-    with C.pool() as ex:
-        rows = list(ex.map(work, VARIANTS))
-    wall = time.perf_counter() - t0
-    plots(rows, d)
-    C.write_json(d / "summary.json", {"study": NAME, "wall_s": wall, "variants": VARIANTS, "t_final": T_FINAL,
-                                      "env": C.header_info(), "runs": rows})
-    readme(rows, wall, d)
-    print(f"{NAME}: {len(rows)} runs in {wall:.1f} s -> {d}")
+    C.run_study(NAME, work, VARIANTS, plots, readme, {"variants": VARIANTS, "t_final": T_FINAL})
 
 
 if __name__ == "__main__":

@@ -25,7 +25,6 @@ where v_i < 1).
 from __future__ import annotations
 
 import sys
-import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -262,21 +261,12 @@ def conclusion(off, far, nom, rows) -> str:
 
 
 def main():
-    t0 = time.perf_counter()
-    d = C.out_dir(NAME)
-    with C.pool() as ex:
-        rows = list(ex.map(work, cases()))
-    wall = time.perf_counter() - t0
-    plots(rows, d)
-    C.write_json(d / "summary.json", {"study": NAME, "t_final": T_FINAL, "wall_s": wall,
-                                      "varied": {"scale of (f1U, f2U) = (2e-4, 1e-4)": SCALES, "omega1=omega2": OMEGAS,
-                                                 "pairs for far/nominal": PAIRS},
-                                      "default": {"f1U": F1U, "f2U": F2U, "omega": DEFAULT[1]},
-                                      "off_domain_ranges": OFF_RANGE, "far_starts": C.FAR_STARTS,
-                                      "env": C.header_info(),
-                                      "runs": [{k: v for k, v in r.items() if k != "series"} for r in rows]})
-    readme(rows, wall, d)
-    print(f"{NAME}: {len(rows)} runs in {wall:.1f} s -> {d}")
+    C.run_study(NAME, work, cases(), plots, readme,
+                {"t_final": T_FINAL,
+                 "varied": {"scale of (f1U, f2U) = (2e-4, 1e-4)": SCALES, "omega1=omega2": OMEGAS,
+                            "pairs for far/nominal": PAIRS},
+                 "default": {"f1U": F1U, "f2U": F2U, "omega": DEFAULT[1]},
+                 "off_domain_ranges": OFF_RANGE, "far_starts": C.FAR_STARTS})
 
 
 if __name__ == "__main__":
