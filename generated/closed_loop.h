@@ -17,9 +17,11 @@
 #define HELI_NO1 27
 #define HELI_NI1 81
 #define HELI_CONTRACT1 heli_contract7
+#define HELI_GAUSS1 heli_gauss7
 #define HELI_NO2 81
 #define HELI_NI2 243
 #define HELI_CONTRACT2 heli_contract9
+#define HELI_GAUSS2 heli_gauss9
 #ifdef __cplusplus
 extern "C" {
 #endif
@@ -49,7 +51,7 @@ int heli_step_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_
 #define heli_step_SZ_ARG 20
 #define heli_step_SZ_RES 13
 #define heli_step_SZ_IW 0
-#define heli_step_SZ_W 2362
+#define heli_step_SZ_W 2432
 int heli_rhs(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int heli_rhs_checkout(void);
 void heli_rhs_release(int mem);
@@ -67,7 +69,7 @@ int heli_rhs_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_i
 #define heli_rhs_SZ_ARG 16
 #define heli_rhs_SZ_RES 7
 #define heli_rhs_SZ_IW 0
-#define heli_rhs_SZ_W 60160
+#define heli_rhs_SZ_W 60208
 int heli_aux(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int heli_aux_checkout(void);
 void heli_aux_release(int mem);
@@ -103,7 +105,7 @@ int heli_fac1_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_
 #define heli_fac1_SZ_ARG 7
 #define heli_fac1_SZ_RES 3
 #define heli_fac1_SZ_IW 0
-#define heli_fac1_SZ_W 164
+#define heli_fac1_SZ_W 185
 int heli_fac2(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int heli_fac2_checkout(void);
 void heli_fac2_release(int mem);
@@ -121,7 +123,7 @@ int heli_fac2_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_
 #define heli_fac2_SZ_ARG 13
 #define heli_fac2_SZ_RES 3
 #define heli_fac2_SZ_IW 0
-#define heli_fac2_SZ_W 463
+#define heli_fac2_SZ_W 490
 int heli_contract7(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int heli_contract7_checkout(void);
 void heli_contract7_release(int mem);
@@ -158,6 +160,42 @@ int heli_contract9_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int
 #define heli_contract9_SZ_RES 1
 #define heli_contract9_SZ_IW 0
 #define heli_contract9_SZ_W 0
+int heli_gauss7(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int heli_gauss7_checkout(void);
+void heli_gauss7_release(int mem);
+void heli_gauss7_incref(void);
+void heli_gauss7_decref(void);
+casadi_int heli_gauss7_n_in(void);
+casadi_int heli_gauss7_n_out(void);
+casadi_real heli_gauss7_default_in(casadi_int i);
+const char* heli_gauss7_name_in(casadi_int i);
+const char* heli_gauss7_name_out(casadi_int i);
+const casadi_int* heli_gauss7_sparsity_in(casadi_int i);
+const casadi_int* heli_gauss7_sparsity_out(casadi_int i);
+int heli_gauss7_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int heli_gauss7_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define heli_gauss7_SZ_ARG 2
+#define heli_gauss7_SZ_RES 1
+#define heli_gauss7_SZ_IW 0
+#define heli_gauss7_SZ_W 0
+int heli_gauss9(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int heli_gauss9_checkout(void);
+void heli_gauss9_release(int mem);
+void heli_gauss9_incref(void);
+void heli_gauss9_decref(void);
+casadi_int heli_gauss9_n_in(void);
+casadi_int heli_gauss9_n_out(void);
+casadi_real heli_gauss9_default_in(casadi_int i);
+const char* heli_gauss9_name_in(casadi_int i);
+const char* heli_gauss9_name_out(casadi_int i);
+const casadi_int* heli_gauss9_sparsity_in(casadi_int i);
+const casadi_int* heli_gauss9_sparsity_out(casadi_int i);
+int heli_gauss9_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int heli_gauss9_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define heli_gauss9_SZ_ARG 2
+#define heli_gauss9_SZ_RES 1
+#define heli_gauss9_SZ_IW 0
+#define heli_gauss9_SZ_W 0
 void closed_loop_casadi_version(int* major, int* minor, int* patch);
 int closed_loop_casadi_int_size(void);
 int closed_loop_casadi_real_size(void);

@@ -64,17 +64,61 @@ def ros_transformed() -> dict[str, np.ndarray]:
 
 
 # --- networks as loops ---------------------------------------------------------------------
-def gaussians(z: ca.MX, lat: ca.MX, j: int) -> ca.MX:
-    """The 3 Gaussians of dimension j at input z_j (column vector)."""
-    k = ca.DM([0.0, 1.0, 2.0])
-    c = lat[j, 0] + k * lat[j, 1]
-    return ca.exp(-(((z[j] - c) / lat[j, 2]) ** 2))
+_GAUSS_BODY = """/* phi[3 j + k] = exp(-((z_j - c_jk) / w_j)^2), c_jk = lat(j, 0) + k lat(j, 1), w_j = lat(j, 2):
+   the arguments first, then exp in one loop that vectorizes (libm's exp is a call per value).
+   exp(x) for x <= 0: x = k ln2 + r, |r| <= ln2 / 2 (Cody-Waite, two-part ln2), e^r by its
+   Taylor polynomial of degree 13 (remainder < 5e-18), times 2^k built in the exponent bits;
+   relative error <= 2 ulp on [-708, 0] (tests/test_controller.py); 0 below -708, where e^x
+   is subnormal (flushed to zero during the integration anyway); NaN stays NaN. */
+casadi_real a[3 * M];
+casadi_int i, j, k;
+for (j = 0; j < M; ++j) {
+  const casadi_real iw = 1 / lat[j + 2 * M];
+  for (k = 0; k < 3; ++k) {
+    const casadi_real u = (z[j] - (lat[j] + k * lat[j + M])) * iw;
+    a[3 * j + k] = -u * u;
+  }
+}
+#pragma omp simd
+for (i = 0; i < 3 * M; ++i) {
+  const casadi_real x0 = a[i], x = x0 >= -708.0 ? x0 : -708.0, sh = 6755399441055744.0; /* 1.5 2^52 */
+  const casadi_real kd = (x * 1.4426950408889634 + sh) - sh;                        /* round(x / ln2) */
+  const casadi_real r = (x - kd * 6.93147180369123816490e-01) - kd * 1.90821492927058770002e-10;
+  casadi_real p = 1.0 / 6227020800.0;
+  union { casadi_real d; long long i; } sc;
+  p = p * r + 1.0 / 479001600.0; p = p * r + 1.0 / 39916800.0; p = p * r + 1.0 / 3628800.0;
+  p = p * r + 1.0 / 362880.0; p = p * r + 1.0 / 40320.0; p = p * r + 1.0 / 5040.0; p = p * r + 1.0 / 720.0;
+  p = p * r + 1.0 / 120.0; p = p * r + 1.0 / 24.0; p = p * r + 1.0 / 6.0; p = p * r + 0.5;
+  p = p * r + 1.0; p = p * r + 1.0;
+  sc.i = ((long long)kd + 1023) << 52;
+  phi[i] = x0 >= -708.0 ? p * sc.d : (x0 == x0 ? 0.0 : x0);
+}
+"""
+
+
+@lru_cache(maxsize=None)
+def gauss_kernel(m: int) -> ca.Function:
+    """``(z[m], lat[m x 3]) -> phi[3m]``: the 3 Gaussians of each dimension (phi[3j:3j+3] for
+    dimension j) as a C kernel that CasADi inlines (like ``contraction``): the exponentials in
+    one vectorized loop. Generated only: it cannot be evaluated from Python (the tests check
+    the compiled kernel against NumPy through the driver hook ``heli_gauss_net``)."""
+    body = _GAUSS_BODY.replace("3 * M", str(3 * m)).replace("2 * M", str(2 * m)).replace("+ M]", f"+ {m}]")
+    body = body.replace("j < M", f"j < {m}")
+    return ca.Function.jit(f"{PREFIX}gauss{m}", body, ["z", "lat"], ["phi"],
+                           [ca.Sparsity.dense(m, 1), ca.Sparsity.dense(m, 3)], [ca.Sparsity.dense(3 * m, 1)],
+                           {"buffered": False, "jit": False})
+
+
+def gaussians(z: ca.MX, lat: ca.MX, m: int) -> list[ca.MX]:
+    """The 3 Gaussians of each of the m dimensions at input z (a list of m column vectors)."""
+    phi = gauss_kernel(m)(z, lat)
+    return [phi[3 * j:3 * j + 3] for j in range(m)]
 
 
 def regressor(z: ca.MX, lat: ca.MX, m: int) -> tuple[ca.MX, ca.MX]:
     """S(z) = phi_0 (x) phi_1 (x) ... (x) phi_{m-1} (node index: first dimension slowest)
     built by outer products (loops), and |S|^2 = prod |phi_j|^2."""
-    phis = [gaussians(z, lat, j) for j in range(m)]
+    phis = gaussians(z, lat, m)
     S = kron(phis)
     norm2 = 1
     for ph in phis:
@@ -117,6 +161,15 @@ def contraction(m: int) -> ca.Function:
     sp = [ca.Sparsity.dense(no * ni, 1), ca.Sparsity.dense(no, 1), ca.Sparsity.dense(ni, 1)]
     return ca.Function.jit(f"{PREFIX}contract{m}", body, ["wm", "fa", "fb"], ["r"], sp, [ca.Sparsity.dense(1, 1)],
                            {"buffered": False, "jit": False})
+
+
+@lru_cache(maxsize=1)
+def inverse_7() -> ca.Function:
+    """K -> K^-1 for the 7 x 7 plant matrix of a step, as straight-line SX (CasADi's symbolic
+    QR, 1,155 operations): the runtime sparse QR of an MX ``solve`` loops over sparsity indices,
+    which dominates at this size."""
+    K = ca.SX.sym("K", N_XP, N_XP)
+    return ca.Function(f"{PREFIX}inv7", [K], [ca.solve(K, ca.SX.eye(N_XP))], ["K"], ["Kinv"])
 
 
 def split_dims(m: int) -> int:
@@ -225,7 +278,7 @@ class Generator:
         fac = ([], [])         # per network: (A, B) Kronecker factors of each stage's S
 
         def net_output(n, z, coef, i):
-            phis[n].append([gaussians(z, lats[n], j) for j in range(dims[n])])
+            phis[n].append(gaussians(z, lats[n], dims[n]))
             A, B = factors(phis[n][-1])
             fac[n].append((A, B))
             # stage 0 is at (t, x) for every attempt: its W^T S comes in (driver: first_stage)
@@ -252,8 +305,8 @@ class Generator:
                 K = hg * ca.MX.eye(N_XP) - Jpp
                 for n in range(2):
                     K = K - g[n] @ (kap[n] * v0[n] * nrm[n] / aw[n] * c[n].T)
-                # a W-method keeps K for all stages: factor it once (7 x 7)
-                Kinv = ca.solve(K, ca.MX.eye(N_XP), "qr")
+                # a W-method keeps K for all stages: invert it once (7 x 7)
+                Kinv = inverse_7()(ca.densify(K))
             # right-hand side of stage i in coefficients: F + sum C_ij / h U_j
             rp = xp_dot + sum(((co["C"][i, j] / h) * Up[j] for j in range(i) if co["C"][i, j] != 0), ca.MX.zeros(N_XP))
             rW = []
@@ -296,8 +349,8 @@ class Generator:
         xp, y1 = ca.MX.sym("xp", N_XP), ca.MX.sym("y1")
         z1 = self.cl.z1_fn(self.t, xp, self.pc)
         z2 = self.cl.z2_fn(self.t, xp, y1, self.pc, self.lat1, self.pm)
-        A1, B1 = factors([gaussians(z1, self.lat1, j) for j in range(DIMS[0])])
-        A2, B2 = factors([gaussians(z2, self.lat2, j) for j in range(DIMS[1])])
+        A1, B1 = factors(gaussians(z1, self.lat1, DIMS[0]))
+        A2, B2 = factors(gaussians(z2, self.lat2, DIMS[1]))
         return (ca.Function("heli_fac1", [self.t, xp, self.pc, self.lat1], [A1, B1], ["t", "xp", "pc", "lat1"], ["A", "B"]),
                 ca.Function("heli_fac2", [self.t, xp, y1, self.pc, self.lat1, self.lat2, self.pm], [A2, B2],
                             ["t", "xp", "y1", "pc", "lat1", "lat2", "pm"], ["A", "B"]))
@@ -326,7 +379,8 @@ def functions() -> dict[str, ca.Function]:
     g = Generator()
     fac1, fac2 = g.first_factors()
     return {"step": g.step(), "rhs": g.rhs(), "aux": g.aux(), "fac1": fac1, "fac2": fac2,
-            "contract1": contraction(DIMS[0]), "contract2": contraction(DIMS[1])}
+            "contract1": contraction(DIMS[0]), "contract2": contraction(DIMS[1]),
+            "gauss1": gauss_kernel(DIMS[0]), "gauss2": gauss_kernel(DIMS[1])}
 
 
 def _header_defines() -> str:
@@ -336,7 +390,7 @@ def _header_defines() -> str:
     for n, m in enumerate(DIMS, start=1):
         mo = split_dims(m)
         lines += [f"#define HELI_NO{n} {3 ** mo}", f"#define HELI_NI{n} {3 ** (m - mo)}",
-                  f"#define HELI_CONTRACT{n} {contraction(m).name()}"]
+                  f"#define HELI_CONTRACT{n} {contraction(m).name()}", f"#define HELI_GAUSS{n} {gauss_kernel(m).name()}"]
     return "\n".join(lines) + "\n"
 
 

@@ -27,29 +27,57 @@ def _explicit_regressor(z, lat):
     return np.exp(-np.sum(((z - centres) / lat[:, 2]) ** 2, axis=1))
 
 
+def _ptr(a):
+    import ctypes
+    return np.ascontiguousarray(a).ctypes.data_as(ctypes.POINTER(ctypes.c_double))
+
+
 @pytest.mark.parametrize("m", [7, 9])
 def test_kronecker_regressor_and_contraction_match_explicit_centres(m, rng, cbackend):
-    """S by outer products, S as the factor pair (A, B), and the generated C contraction
-    kernel W^T (A (x) B), against the regressor built from the explicit lattice centres."""
+    """The generated C Gaussian kernel, S by outer products and as the factor pair (A, B), and
+    the generated C contraction kernel W^T (A (x) B), against the regressor built from the
+    explicit lattice centres with NumPy's exp."""
     import ctypes
     cfg = config.load()
     ranges = cfg["network"]["ranges1" if m == 7 else "ranges2"]
     lat = lattice(ranges, 1.0, "lattice")
+    n = 0 if m == 7 else 1
     z = np.array([lo + (hi - lo) * rng.uniform() for lo, hi in ranges])
-    zs, ls = ca.MX.sym("z", m), ca.MX.sym("lat", m, 3)
-    W = ca.MX.sym("W", 3**m)
-    phis = [codegen.gaussians(zs, ls, j) for j in range(m)]
-    A, B = codegen.factors(phis)
-    f = ca.Function("f", [zs, ls], [codegen.kron(phis), ca.vec(B @ A.T), A, B])
+    phi = np.zeros(3 * m)
+    assert cbackend.lib.heli_gauss_net(n, _ptr(z), _ptr(lat.T.ravel()), _ptr(phi)) == 0
+    ps = [ca.MX.sym(f"p{j}", 3) for j in range(m)]
+    A, B = codegen.factors(ps)
+    f = ca.Function("f", ps, [codegen.kron(ps), ca.vec(B @ A.T), A, B])
     w = rng.normal(size=3**m)
-    S, S2, a, b = (np.asarray(v).ravel() for v in f(z, lat))
+    S, S2, a, b = (np.asarray(v).ravel() for v in f(*np.split(phi, m)))
     expect = _explicit_regressor(z, lat)
     np.testing.assert_allclose(S, expect, rtol=1e-13, atol=1e-300)
     np.testing.assert_allclose(S2, expect, rtol=1e-13, atol=1e-300)
     fn = cbackend.lib.heli_contract_net
     fn.restype = ctypes.c_double
-    ptr = [np.ascontiguousarray(v).ctypes.data_as(ctypes.POINTER(ctypes.c_double)) for v in (w, a, b)]
-    assert fn(0 if m == 7 else 1, *ptr) == pytest.approx(w @ expect, rel=1e-12)
+    assert fn(n, _ptr(w), _ptr(a), _ptr(b)) == pytest.approx(w @ expect, rel=1e-12)
+
+
+def test_gaussian_kernel_exp_against_numpy(cbackend):
+    """The kernel's own exp against NumPy's over the whole argument range [-745, 0] (one
+    dimension, centre 0, width 1, so phi = exp(-z^2), exp(-(z-1)^2), exp(-(z-2)^2)): at most
+    2 ulp where the result is normal, 0 below -708, and NaN propagates."""
+    lat = np.array([[0.0], [1.0], [1.0]])  # column-major 1 x 3: lo, spacing, width
+    lat9 = np.tile(lat, (1, 9)).T  # network 2 has 9 dimensions: use each of them
+    worst = 0.0
+    for zz in np.split(np.sqrt(np.linspace(0.0, 745.0, 90000)), 10000):
+        phi = np.zeros(27)
+        assert cbackend.lib.heli_gauss_net(1, _ptr(zz), _ptr(lat9.T.ravel()), _ptr(phi)) == 0
+        arg = -((zz[:, None] - np.arange(3.0)[None, :]) ** 2)  # as the kernel forms it
+        ref = np.exp(arg).ravel()
+        normal = arg.ravel() >= -708.0
+        worst = max(worst, float(np.max(np.abs(phi[normal] - ref[normal]) / ref[normal])))
+        assert np.all(phi[~normal] == 0.0)
+    assert worst <= 2 * np.finfo(float).eps
+    phi = np.zeros(27)
+    zz = np.full(9, np.nan)
+    cbackend.lib.heli_gauss_net(1, _ptr(zz), _ptr(lat9.T.ravel()), _ptr(phi))
+    assert np.all(np.isnan(phi))
 
 
 def test_printed_lattice_in_raw_units_is_degenerate():
@@ -93,7 +121,6 @@ def test_structured_step_equals_full_vector_rosenbrock_step(rng, cbackend, sets)
     cfg = config.load(sets=sets)
     inp = pack(cfg)
     from heli_sym.simulate import run, tolerances
-    fns = codegen.functions()
     cl = ClosedLoop()
     P = (inp["pp"], inp["pc"], inp["lat1"], inp["lat2"], inp["pm"])
     co = codegen.ros_transformed()
@@ -102,7 +129,7 @@ def test_structured_step_equals_full_vector_rosenbrock_step(rng, cbackend, sets)
         # a state on the trajectory (both networks active at 7 s), weights perturbed
         x = run(cfg, cbackend, t_final=t).x_final
         x[7:] += rng.normal(size=x.size - 7) * 1e-4
-        F0, y = (np.asarray(v).ravel() for v in fns["rhs"](t, x, *P))
+        F0, y = cbackend.rhs(t, x, inp)  # the generated full right-hand side
         xp = x[:7]
         Jpp, g1, g2, c1, c2 = (np.asarray(a) for a in cl.jac_fn(t, xp, y[0], y[1], *P))
         core = cl.core_fn(t, xp, y[0], y[1], *P)
@@ -128,7 +155,7 @@ def test_structured_step_equals_full_vector_rosenbrock_step(rng, cbackend, sets)
         U = []
         for i in range(4):
             xi = x + sum(co["A"][i, j] * U[j] for j in range(i)) if i else x
-            Fi = F0 if i == 0 else np.asarray(fns["rhs"](t + co["alpha"][i] * h, xi, *P)[0]).ravel()
+            Fi = F0 if i == 0 else cbackend.rhs(t + co["alpha"][i] * h, xi, inp)[0]
             if i:
                 Fi = Fi + sum(co["C"][i, j] / h * U[j] for j in range(i))
             U.append(solve(Fi))

@@ -34,12 +34,12 @@ static int ensure_work(void) {
   /* one work area large enough for every generated function (arg/res are scratch too) */
   casadi_int a, r, i, w;
   size_t need_w = 0, need_iw = 0, need_arg = 0, need_res = 0;
-  int (*work[7])(casadi_int *, casadi_int *, casadi_int *, casadi_int *) = {
+  int (*work[9])(casadi_int *, casadi_int *, casadi_int *, casadi_int *) = {
       heli_step_work, heli_rhs_work, heli_aux_work, heli_fac1_work, heli_fac2_work, HELI_WORK(HELI_CONTRACT1),
-      HELI_WORK(HELI_CONTRACT2)};
+      HELI_WORK(HELI_CONTRACT2), HELI_WORK(HELI_GAUSS1), HELI_WORK(HELI_GAUSS2)};
   int k;
   if (g_w) return 0;
-  for (k = 0; k < 7; k++) {
+  for (k = 0; k < 9; k++) {
     work[k](&a, &r, &i, &w);
     if ((size_t)a > need_arg) need_arg = (size_t)a;
     if ((size_t)r > need_res) need_res = (size_t)r;
@@ -114,12 +114,14 @@ static double row_max(const double *restrict B, const double *b, int ni) {
 /* max over nodes of |eps|, eps = the rank-4 part of the weights' error, by bounds: a row's
    max |eps| is at most its 2-norm, sqrt(b^T G b) with G = B^T B (4 x 4) and b = c_{6..9} A[o,:]
    (plus a rounding margin, since the stages nearly cancel), so only rows whose 2-norm exceeds
-   the largest max found so far are scanned, the row with the largest 2-norm first. */
+   the largest max found so far are scanned, the row with the largest 2-norm first. The squared
+   norms of all rows are formed in one vectorized loop, and compared squared (no sqrt). */
 static double eps_max(const heli_wstep *s) {
-  static double q[HELI_NO2 > HELI_NO1 ? HELI_NO2 : HELI_NO1];
-  const double *c = s->c, *A = s->A, *restrict B = s->B;
+  static double q_[HELI_NO2 > HELI_NO1 ? HELI_NO2 : HELI_NO1];
+  double *restrict q = q_;
+  const double *c = s->c, *restrict A = s->A, *restrict B = s->B;
   const int no = s->no, ni = s->ni;
-  double G[4][4], Ga[4][4], best = 0.0, emax = 0.0;
+  double G[4][4], Ga[4][4], best = -1.0, emax, e2, nan_check = 0.0;
   int o, k, l, i, obest = 0;
   for (k = 0; k < 4; k++)
     for (l = k; l < 4; l++) {
@@ -129,27 +131,42 @@ static double eps_max(const heli_wstep *s) {
       G[k][l] = G[l][k] = g;
       Ga[k][l] = Ga[l][k] = ga;
     }
-  for (o = 0; o < no; o++) {
-    double b[4], q2 = 0.0, qa = 0.0;
-    for (k = 0; k < 4; k++) b[k] = c[6 + k] * A[o + k * no];
-    for (k = 0; k < 4; k++)
-      for (l = 0; l < 4; l++) { q2 += b[k] * G[k][l] * b[l]; qa += fabs(b[k]) * Ga[k][l] * fabs(b[l]); }
-    q2 += 1e-13 * qa;  /* >= the rounding error of G (ni <= 729 products) and of this 16-term sum */
-    q[o] = q2 > 0.0 ? sqrt(q2) * (1.0 + 1e-14) : 0.0;
-    if (q[o] > best) { best = q[o]; obest = o; }
-    if (!(q[o] == q[o])) return q[o];
+  {
+    const double c6 = c[6], c7 = c[7], c8 = c[8], c9 = c[9];
+    const double g00 = G[0][0], g11 = G[1][1], g22 = G[2][2], g33 = G[3][3];
+    const double g01 = 2 * G[0][1], g02 = 2 * G[0][2], g03 = 2 * G[0][3], g12 = 2 * G[1][2], g13 = 2 * G[1][3],
+                 g23 = 2 * G[2][3];
+    const double h00 = Ga[0][0], h11 = Ga[1][1], h22 = Ga[2][2], h33 = Ga[3][3];
+    const double h01 = 2 * Ga[0][1], h02 = 2 * Ga[0][2], h03 = 2 * Ga[0][3], h12 = 2 * Ga[1][2],
+                 h13 = 2 * Ga[1][3], h23 = 2 * Ga[2][3];
+#pragma omp simd reduction(+ : nan_check)
+    for (o = 0; o < no; o++) {
+      const double b0 = c6 * A[o], b1 = c7 * A[o + no], b2 = c8 * A[o + 2 * no], b3 = c9 * A[o + 3 * no];
+      const double p0 = fabs(b0), p1 = fabs(b1), p2 = fabs(b2), p3 = fabs(b3);
+      const double q2 = g00 * b0 * b0 + g11 * b1 * b1 + g22 * b2 * b2 + g33 * b3 * b3 + g01 * b0 * b1 +
+                        g02 * b0 * b2 + g03 * b0 * b3 + g12 * b1 * b2 + g13 * b1 * b3 + g23 * b2 * b3;
+      const double qa = h00 * p0 * p0 + h11 * p1 * p1 + h22 * p2 * p2 + h33 * p3 * p3 + h01 * p0 * p1 +
+                        h02 * p0 * p2 + h03 * p0 * p3 + h12 * p1 * p2 + h13 * p1 * p3 + h23 * p2 * p3;
+      /* 1e-13 qa >= the rounding error of G (ni <= 729 products) and of this 16-term sum */
+      q[o] = (q2 + 1e-13 * qa) * (1.0 + 1e-13);
+      nan_check += q[o];
+    }
   }
+  if (nan_check != nan_check) return nan_check;
+  for (o = 0; o < no; o++)
+    if (q[o] > best) { best = q[o]; obest = o; }
   {
     double b[4];
     for (k = 0; k < 4; k++) b[k] = c[6 + k] * A[obest + k * no];
     emax = row_max(B, b, ni);
   }
+  e2 = emax * emax;
   for (o = 0; o < no; o++) {
     double b[4], r;
-    if (q[o] <= emax || o == obest) continue;
+    if (q[o] <= e2 || o == obest) continue;
     for (k = 0; k < 4; k++) b[k] = c[6 + k] * A[o + k * no];
     r = row_max(B, b, ni);
-    if (r > emax) emax = r;
+    if (r > emax) { emax = r; e2 = emax * emax; }
   }
   return emax;
 }
@@ -191,18 +208,27 @@ static double weight_apply(const heli_wstep *s, double *W, const double *An, con
   const int no = s->no, ni = s->ni;
   const double c0 = c[0];  /* a local: the stores to W cannot change it */
   double r = 0.0;
-  int o, i;
+  int o, i, j;
   *wmax = fabs(c0) * *wmax + fabs(c[1]) + fabs(c[2]) + fabs(c[3]) + fabs(c[4]);
   for (i = 0; i < ni; i++) acc[i] = 0.0;
-  for (o = 0; o < no; o++) {
-    const double a0 = c[1] * A[o], a1 = c[2] * A[o + no], a2 = c[3] * A[o + 2 * no], a3 = c[4] * A[o + 3 * no];
-    const double an = An[o];
-    double *restrict w = W + (size_t)o * ni;
+  /* three rows at a time (no is a power of 3): each load of B and acc serves three rows
+     (6.9 -> 5.0 us for W2 measured alone; a plain scaling pass of W2 takes 3.3 us) */
+  for (o = 0; o < no; o += 3) {
+    double a[3][4], an[3];
+    double *restrict w0 = W + (size_t)o * ni, *restrict w1 = w0 + ni, *restrict w2 = w1 + ni;
+    for (j = 0; j < 3; j++) {
+      a[j][0] = c[1] * A[o + j]; a[j][1] = c[2] * A[o + j + no];
+      a[j][2] = c[3] * A[o + j + 2 * no]; a[j][3] = c[4] * A[o + j + 3 * no];
+      an[j] = An[o + j];
+    }
 #pragma omp simd
     for (i = 0; i < ni; i++) {
-      double v = c0 * w[i] + a0 * B[i] + a1 * B[i + ni] + a2 * B[i + 2 * ni] + a3 * B[i + 3 * ni];
-      w[i] = v;
-      acc[i] += an * v;
+      const double b0 = B[i], b1 = B[i + ni], b2 = B[i + 2 * ni], b3 = B[i + 3 * ni];
+      const double v0 = c0 * w0[i] + a[0][0] * b0 + a[0][1] * b1 + a[0][2] * b2 + a[0][3] * b3;
+      const double v1 = c0 * w1[i] + a[1][0] * b0 + a[1][1] * b1 + a[1][2] * b2 + a[1][3] * b3;
+      const double v2 = c0 * w2[i] + a[2][0] * b0 + a[2][1] * b1 + a[2][2] * b2 + a[2][3] * b3;
+      w0[i] = v0; w1[i] = v1; w2[i] = v2;
+      acc[i] += an[0] * v0 + an[1] * v1 + an[2] * v2;
     }
   }
   for (i = 0; i < ni; i++) r += Bn[i] * acc[i];
@@ -233,6 +259,14 @@ static double call_contract(int n, const double *W, const double *A, const doubl
 double heli_contract_net(int n, const double *W, const double *A, const double *B) {
   if (ensure_work()) return NAN;
   return call_contract(n, W, A, B);
+}
+
+/* The 3 Gaussians of each dimension of network n (0, 1) at z, by the generated kernel (for
+   tests): lat column-major (dims x 3: first centre, spacing, width), phi[3 j + k]. */
+int heli_gauss_net(int n, const double *z, const double *lat, double *phi) {
+  if (ensure_work()) return -1;
+  g_arg[0] = z; g_arg[1] = lat; g_res[0] = phi;
+  return n == 0 ? HELI_GAUSS1(g_arg, g_res, g_iw, g_w, 0) : HELI_GAUSS2(g_arg, g_res, g_iw, g_w, 0);
 }
 
 /* Stage-0 network outputs y = W^T S at (t, x) (S2 needs y1 first). */

@@ -32,6 +32,9 @@ long long heli_n_state(void);
 /* for tests: W^T (A (x) B) for network n (0, 1) by the generated contraction kernel */
 double heli_contract_net(int n, const double *W, const double *A, const double *B);
 
+/* for tests: the Gaussians of network n (0, 1) at z by the generated kernel, phi[3 j + k] */
+int heli_gauss_net(int n, const double *z, const double *lat, double *phi);
+
 /* for tests: max over the nodes of |sum_k c[6+k] A[o,k] B[i,k]| as the driver finds it */
 double heli_eps_max(const double *c, const double *A, const double *B, int no, int ni);
 #endif
