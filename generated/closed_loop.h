@@ -18,10 +18,12 @@
 #define HELI_NI1 81
 #define HELI_CONTRACT1 heli_contract7
 #define HELI_GAUSS1 heli_gauss7
+#define HELI_FACTORS1 heli_factors7
 #define HELI_NO2 81
 #define HELI_NI2 243
 #define HELI_CONTRACT2 heli_contract9
 #define HELI_GAUSS2 heli_gauss9
+#define HELI_FACTORS2 heli_factors9
 #ifdef __cplusplus
 extern "C" {
 #endif
@@ -51,7 +53,7 @@ int heli_step_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_
 #define heli_step_SZ_ARG 20
 #define heli_step_SZ_RES 13
 #define heli_step_SZ_IW 0
-#define heli_step_SZ_W 2432
+#define heli_step_SZ_W 2339
 int heli_rhs(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int heli_rhs_checkout(void);
 void heli_rhs_release(int mem);
@@ -69,7 +71,7 @@ int heli_rhs_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_i
 #define heli_rhs_SZ_ARG 16
 #define heli_rhs_SZ_RES 7
 #define heli_rhs_SZ_IW 0
-#define heli_rhs_SZ_W 60208
+#define heli_rhs_SZ_W 60214
 int heli_aux(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int heli_aux_checkout(void);
 void heli_aux_release(int mem);
@@ -87,7 +89,7 @@ int heli_aux_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_i
 #define heli_aux_SZ_ARG 17
 #define heli_aux_SZ_RES 2
 #define heli_aux_SZ_IW 0
-#define heli_aux_SZ_W 86
+#define heli_aux_SZ_W 88
 int heli_fac1(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int heli_fac1_checkout(void);
 void heli_fac1_release(int mem);
@@ -102,10 +104,10 @@ const casadi_int* heli_fac1_sparsity_in(casadi_int i);
 const casadi_int* heli_fac1_sparsity_out(casadi_int i);
 int heli_fac1_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int heli_fac1_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define heli_fac1_SZ_ARG 7
-#define heli_fac1_SZ_RES 3
+#define heli_fac1_SZ_ARG 11
+#define heli_fac1_SZ_RES 4
 #define heli_fac1_SZ_IW 0
-#define heli_fac1_SZ_W 185
+#define heli_fac1_SZ_W 226
 int heli_fac2(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int heli_fac2_checkout(void);
 void heli_fac2_release(int mem);
@@ -120,10 +122,10 @@ const casadi_int* heli_fac2_sparsity_in(casadi_int i);
 const casadi_int* heli_fac2_sparsity_out(casadi_int i);
 int heli_fac2_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int heli_fac2_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define heli_fac2_SZ_ARG 13
-#define heli_fac2_SZ_RES 3
+#define heli_fac2_SZ_ARG 16
+#define heli_fac2_SZ_RES 4
 #define heli_fac2_SZ_IW 0
-#define heli_fac2_SZ_W 490
+#define heli_fac2_SZ_W 456
 int heli_contract7(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int heli_contract7_checkout(void);
 void heli_contract7_release(int mem);
@@ -196,6 +198,42 @@ int heli_gauss9_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *s
 #define heli_gauss9_SZ_RES 1
 #define heli_gauss9_SZ_IW 0
 #define heli_gauss9_SZ_W 0
+int heli_factors7(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int heli_factors7_checkout(void);
+void heli_factors7_release(int mem);
+void heli_factors7_incref(void);
+void heli_factors7_decref(void);
+casadi_int heli_factors7_n_in(void);
+casadi_int heli_factors7_n_out(void);
+casadi_real heli_factors7_default_in(casadi_int i);
+const char* heli_factors7_name_in(casadi_int i);
+const char* heli_factors7_name_out(casadi_int i);
+const casadi_int* heli_factors7_sparsity_in(casadi_int i);
+const casadi_int* heli_factors7_sparsity_out(casadi_int i);
+int heli_factors7_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int heli_factors7_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define heli_factors7_SZ_ARG 1
+#define heli_factors7_SZ_RES 2
+#define heli_factors7_SZ_IW 0
+#define heli_factors7_SZ_W 0
+int heli_factors9(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int heli_factors9_checkout(void);
+void heli_factors9_release(int mem);
+void heli_factors9_incref(void);
+void heli_factors9_decref(void);
+casadi_int heli_factors9_n_in(void);
+casadi_int heli_factors9_n_out(void);
+casadi_real heli_factors9_default_in(casadi_int i);
+const char* heli_factors9_name_in(casadi_int i);
+const char* heli_factors9_name_out(casadi_int i);
+const casadi_int* heli_factors9_sparsity_in(casadi_int i);
+const casadi_int* heli_factors9_sparsity_out(casadi_int i);
+int heli_factors9_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int heli_factors9_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define heli_factors9_SZ_ARG 1
+#define heli_factors9_SZ_RES 2
+#define heli_factors9_SZ_IW 0
+#define heli_factors9_SZ_W 0
 void closed_loop_casadi_version(int* major, int* minor, int* patch);
 int closed_loop_casadi_int_size(void);
 int closed_loop_casadi_real_size(void);

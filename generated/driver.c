@@ -34,12 +34,13 @@ static int ensure_work(void) {
   /* one work area large enough for every generated function (arg/res are scratch too) */
   casadi_int a, r, i, w;
   size_t need_w = 0, need_iw = 0, need_arg = 0, need_res = 0;
-  int (*work[9])(casadi_int *, casadi_int *, casadi_int *, casadi_int *) = {
+  int (*work[11])(casadi_int *, casadi_int *, casadi_int *, casadi_int *) = {
       heli_step_work, heli_rhs_work, heli_aux_work, heli_fac1_work, heli_fac2_work, HELI_WORK(HELI_CONTRACT1),
-      HELI_WORK(HELI_CONTRACT2), HELI_WORK(HELI_GAUSS1), HELI_WORK(HELI_GAUSS2)};
+      HELI_WORK(HELI_CONTRACT2), HELI_WORK(HELI_GAUSS1), HELI_WORK(HELI_GAUSS2), HELI_WORK(HELI_FACTORS1),
+      HELI_WORK(HELI_FACTORS2)};
   int k;
   if (g_w) return 0;
-  for (k = 0; k < 9; k++) {
+  for (k = 0; k < 11; k++) {
     work[k](&a, &r, &i, &w);
     if ((size_t)a > need_arg) need_arg = (size_t)a;
     if ((size_t)r > need_res) need_res = (size_t)r;
@@ -122,15 +123,24 @@ static double eps_max(const heli_wstep *s) {
   const double *c = s->c, *restrict A = s->A, *restrict B = s->B;
   const int no = s->no, ni = s->ni;
   double G[4][4], Ga[4][4], best = -1.0, emax, e2, nan_check = 0.0;
-  int o, k, l, i, obest = 0;
-  for (k = 0; k < 4; k++)
-    for (l = k; l < 4; l++) {
-      double g = 0.0, ga = 0.0;
-#pragma omp simd reduction(+ : g, ga)
-      for (i = 0; i < ni; i++) { g += B[i + k * ni] * B[i + l * ni]; ga += fabs(B[i + k * ni] * B[i + l * ni]); }
-      G[k][l] = G[l][k] = g;
-      Ga[k][l] = Ga[l][k] = ga;
+  int o, k, i, obest = 0;
+  {
+    /* the 10 distinct entries of G and of |B|^T |B|, in one pass over B */
+    double g00 = 0, g01 = 0, g02 = 0, g03 = 0, g11 = 0, g12 = 0, g13 = 0, g22 = 0, g23 = 0, g33 = 0;
+    double a00 = 0, a01 = 0, a02 = 0, a03 = 0, a11 = 0, a12 = 0, a13 = 0, a22 = 0, a23 = 0, a33 = 0;
+#pragma omp simd reduction(+ : g00, g01, g02, g03, g11, g12, g13, g22, g23, g33, a00, a01, a02, a03, a11, a12, a13, a22, a23, a33)
+    for (i = 0; i < ni; i++) {
+      const double b0 = B[i], b1 = B[i + ni], b2 = B[i + 2 * ni], b3 = B[i + 3 * ni];
+      g00 += b0 * b0; g01 += b0 * b1; g02 += b0 * b2; g03 += b0 * b3; g11 += b1 * b1;
+      g12 += b1 * b2; g13 += b1 * b3; g22 += b2 * b2; g23 += b2 * b3; g33 += b3 * b3;
+      a00 += fabs(b0 * b0); a01 += fabs(b0 * b1); a02 += fabs(b0 * b2); a03 += fabs(b0 * b3); a11 += fabs(b1 * b1);
+      a12 += fabs(b1 * b2); a13 += fabs(b1 * b3); a22 += fabs(b2 * b2); a23 += fabs(b2 * b3); a33 += fabs(b3 * b3);
     }
+    G[0][0] = g00; G[0][1] = G[1][0] = g01; G[0][2] = G[2][0] = g02; G[0][3] = G[3][0] = g03; G[1][1] = g11;
+    G[1][2] = G[2][1] = g12; G[1][3] = G[3][1] = g13; G[2][2] = g22; G[2][3] = G[3][2] = g23; G[3][3] = g33;
+    Ga[0][0] = a00; Ga[0][1] = Ga[1][0] = a01; Ga[0][2] = Ga[2][0] = a02; Ga[0][3] = Ga[3][0] = a03; Ga[1][1] = a11;
+    Ga[1][2] = Ga[2][1] = a12; Ga[1][3] = Ga[3][1] = a13; Ga[2][2] = a22; Ga[2][3] = Ga[3][2] = a23; Ga[3][3] = a33;
+  }
   {
     const double c6 = c[6], c7 = c[7], c8 = c[8], c9 = c[9];
     const double g00 = G[0][0], g11 = G[1][1], g22 = G[2][2], g33 = G[3][3];
@@ -153,8 +163,10 @@ static double eps_max(const heli_wstep *s) {
     }
   }
   if (nan_check != nan_check) return nan_check;
-  for (o = 0; o < no; o++)
-    if (q[o] > best) { best = q[o]; obest = o; }
+  /* the row with the largest bound: the max by a vectorized reduction, then its index */
+#pragma omp simd reduction(max : best)
+  for (o = 0; o < no; o++) best = q[o] > best ? q[o] : best;
+  while (obest < no - 1 && q[obest] != best) obest++;
   {
     double b[4];
     for (k = 0; k < 4; k++) b[k] = c[6 + k] * A[obest + k * no];
@@ -267,6 +279,14 @@ int heli_gauss_net(int n, const double *z, const double *lat, double *phi) {
   if (ensure_work()) return -1;
   g_arg[0] = z; g_arg[1] = lat; g_res[0] = phi;
   return n == 0 ? HELI_GAUSS1(g_arg, g_res, g_iw, g_w, 0) : HELI_GAUSS2(g_arg, g_res, g_iw, g_w, 0);
+}
+
+/* The Kronecker factors A, B of S = A (x) B of network n (0, 1) from its Gaussians phi[3 j + k],
+   by the generated kernel (for tests). */
+int heli_factors_net(int n, const double *phi, double *A, double *B) {
+  if (ensure_work()) return -1;
+  g_arg[0] = phi; g_res[0] = A; g_res[1] = B;
+  return n == 0 ? HELI_FACTORS1(g_arg, g_res, g_iw, g_w, 0) : HELI_FACTORS2(g_arg, g_res, g_iw, g_w, 0);
 }
 
 /* Stage-0 network outputs y = W^T S at (t, x) (S2 needs y1 first). */

@@ -35,6 +35,9 @@ double heli_contract_net(int n, const double *W, const double *A, const double *
 /* for tests: the Gaussians of network n (0, 1) at z by the generated kernel, phi[3 j + k] */
 int heli_gauss_net(int n, const double *z, const double *lat, double *phi);
 
+/* for tests: the Kronecker factors A, B (S = A (x) B) of network n from its Gaussians phi */
+int heli_factors_net(int n, const double *phi, double *A, double *B);
+
 /* for tests: max over the nodes of |sum_k c[6+k] A[o,k] B[i,k]| as the driver finds it */
 double heli_eps_max(const double *c, const double *A, const double *B, int no, int ni);
 #endif

@@ -178,11 +178,48 @@ def split_dims(m: int) -> int:
     return m // 2
 
 
+_KRON_BODY = """/* out = phi_first (x) ... (x) phi_last of the dimensions [FIRST, LAST) of phi[3 j + k] (first
+   dimension slowest, as kron()): grown one dimension at a time from the last, between two
+   buffers, each level three contiguous scaled copies (vectorized); the last level into out. */
+casadi_real t0[N], t1[N];
+casadi_real *src = t0, *dst = t1, *tmp;
+casadi_int n = 3, i, j, k;
+src[0] = phi[3 * (LAST - 1)]; src[1] = phi[3 * (LAST - 1) + 1]; src[2] = phi[3 * (LAST - 1) + 2];
+for (j = LAST - 2; j >= FIRST; --j) {
+  casadi_real *o = j == FIRST ? OUT : dst;
+  for (k = 0; k < 3; ++k) {
+    const casadi_real p = phi[3 * j + k];
+    for (i = 0; i < n; ++i) o[i + n * k] = src[i] * p;
+  }
+  n *= 3;
+  tmp = src; src = dst; dst = tmp;
+}
+"""
+
+
+@lru_cache(maxsize=None)
+def factors_kernel(m: int) -> ca.Function:
+    """``phi[3m] -> (A, B)``: the Kronecker factors of S = A (x) B (``split_dims``) as a C kernel
+    that CasADi inlines; as MX outer products each level costs a call, a clear and a copy."""
+    mo = split_dims(m)
+
+    def part(first, last, out):
+        if last - first == 1:
+            return "".join(f"{out}[{k}] = phi[{3 * first + k}];\n" for k in range(3))
+        b = _KRON_BODY.replace("FIRST", str(first)).replace("LAST", str(last)).replace("OUT", out)
+        return "{\n" + b.replace("[N]", f"[{3 ** (last - first)}]") + "}\n"
+
+    body = part(0, mo, "A") + part(mo, m, "B")
+    return ca.Function.jit(f"{PREFIX}factors{m}", body, ["phi"], ["A", "B"], [ca.Sparsity.dense(3 * m, 1)],
+                           [ca.Sparsity.dense(3 ** mo, 1), ca.Sparsity.dense(3 ** (m - mo), 1)],
+                           {"buffered": False, "jit": False})
+
+
 def factors(phis: list[ca.MX]) -> tuple[ca.MX, ca.MX]:
     """S = A (x) B with A = kron of the leading dimensions, B of the rest; as a column-major
-    matrix S_mat = B A^T (3^rest x 3^lead), the same memory as the node vector S."""
-    mo = split_dims(len(phis))
-    return kron(phis[:mo]), kron(phis[mo:])
+    matrix S_mat = B A^T (3^rest x 3^lead), the same memory as the node vector S. Built by
+    ``factors_kernel`` (generated C only)."""
+    return factors_kernel(len(phis))(ca.vertcat(*phis))
 
 
 def vmax(a: ca.MX, b: ca.MX) -> ca.MX:
@@ -219,7 +256,9 @@ class Generator:
         self.atol = ca.MX.sym("atol", N_STATE)
         self.ws0 = ca.MX.sym("ws0", 2)
         self.rtol = ca.MX.sym("rtol")
-        self.cl.z1_fn, self.cl.z2_fn, self.cl.core_fn, self.cl.jac_fn  # build once
+        # the core functions take the reference values r = ref_fn(t), formed once per stage time
+        self.f = {k: self.cl.staged(k) for k in ("z1", "z2", "core", "jac", "aux")}
+        self.f["ref"] = self.cl.ref_fn
 
     def pc_(self, name):
         return self.pc[CTRL.index(name)]
@@ -229,16 +268,16 @@ class Generator:
 
     def evaluate(self, t, x) -> dict:
         """Right-hand side at (t, x) with the intermediate signals the Jacobian needs."""
-        cl = self.cl
         xp, W1, W2 = self.split(x)
-        z1 = cl.z1_fn(t, xp, self.pc)
+        r = self.f["ref"](t, self.pc)
+        z1 = self.f["z1"](r, xp, self.pc)
         S1, n1 = regressor(z1, self.lat1, DIMS[0])
         y1 = ca.dot(W1, S1)
-        z2 = cl.z2_fn(t, xp, y1, self.pc, self.lat1, self.pm)
+        z2 = self.f["z2"](r, xp, y1, self.pc, self.lat1, self.pm)
         S2, n2 = regressor(z2, self.lat2, DIMS[1])
         y2 = ca.dot(W2, S2)
-        args = (t, xp, y1, y2, self.pp, self.pc, self.lat1, self.lat2, self.pm)
-        xp_dot, s1, s2, v1, v2 = cl.core_fn(*args)
+        args = (r, xp, y1, y2, self.pp, self.pc, self.lat1, self.lat2, self.pm)
+        xp_dot, s1, s2, v1, v2 = self.f["core"](*args)
         k1 = self.pc_("adapt") * self.pc_("wsign") * self.pc_("Gamma1")
         k2 = self.pc_("adapt") * self.pc_("wsign") * self.pc_("Gamma2")
         W1_dot = k1 * (s1 * v1 * S1 - self.pc_("sigma1") * W1)
@@ -285,18 +324,19 @@ class Generator:
             wdots[n].append(self.ws0[n] if i == 0 else contraction(dims[n])(W[n], A, B))
             return sum(coef[k] * gram(n, k, i) for k in range(len(coef)) if not _is_zero(coef[k]))
 
-        cl, hg = self.cl, 1 / (h * co["gamma"])
+        hg = 1 / (h * co["gamma"])
         Up, UW = [], ([], [])
         for i in range(4):
             ti = t + co["alpha"][i] * h
             Xp = xp + sum((co["A"][i, j] * Up[j] for j in range(i) if co["A"][i, j] != 0), ca.MX.zeros(N_XP))
             XW = [_comb([co["A"][i, j] for j in range(i)], UW[n], base=True) for n in range(2)]
-            z1 = cl.z1_fn(ti, Xp, self.pc)
+            ri = self.f["ref"](ti, self.pc)
+            z1 = self.f["z1"](ri, Xp, self.pc)
             y1 = net_output(0, z1, XW[0], i)
-            z2 = cl.z2_fn(ti, Xp, y1, self.pc, self.lat1, self.pm)
+            z2 = self.f["z2"](ri, Xp, y1, self.pc, self.lat1, self.pm)
             y2 = net_output(1, z2, XW[1], i)
-            args = (ti, Xp, y1, y2, self.pp, self.pc, self.lat1, self.lat2, self.pm)
-            xp_dot, s1, s2, v1, v2 = cl.core_fn(*args)
+            args = (ri, Xp, y1, y2, self.pp, self.pc, self.lat1, self.lat2, self.pm)
+            xp_dot, s1, s2, v1, v2 = self.f["core"](*args)
             if i == 0:
                 Jpp, g, c = self._jacobian(args)
                 v0 = (v1, v2)
@@ -347,8 +387,9 @@ class Generator:
         driver contracts the weights with them for the next step's stage 0, fused into the
         pass that updates the weights."""
         xp, y1 = ca.MX.sym("xp", N_XP), ca.MX.sym("y1")
-        z1 = self.cl.z1_fn(self.t, xp, self.pc)
-        z2 = self.cl.z2_fn(self.t, xp, y1, self.pc, self.lat1, self.pm)
+        r = self.f["ref"](self.t, self.pc)
+        z1 = self.f["z1"](r, xp, self.pc)
+        z2 = self.f["z2"](r, xp, y1, self.pc, self.lat1, self.pm)
         A1, B1 = factors(gaussians(z1, self.lat1, DIMS[0]))
         A2, B2 = factors(gaussians(z2, self.lat2, DIMS[1]))
         return (ca.Function("heli_fac1", [self.t, xp, self.pc, self.lat1], [A1, B1], ["t", "xp", "pc", "lat1"], ["A", "B"]),
@@ -356,7 +397,7 @@ class Generator:
                             ["t", "xp", "y1", "pc", "lat1", "lat2", "pm"], ["A", "B"]))
 
     def _jacobian(self, args):
-        Jpp, g1, g2, c1, c2 = self.cl.jac_fn(*args)
+        Jpp, g1, g2, c1, c2 = self.f["jac"](*args)
         return Jpp, (g1, g2), (c1, c2)
 
     def rhs(self) -> ca.Function:
@@ -368,7 +409,8 @@ class Generator:
         """The logged signals (controller.AUX) from a logged sample (t, xp, y): the driver's
         heli_aux_series runs it over a whole log."""
         xp, y = ca.MX.sym("xp", N_XP), ca.MX.sym("y", 2)
-        a = self.cl.aux_fn(self.t, xp, y[0], y[1], self.pp, self.pc, self.lat1, self.lat2, self.pm)
+        a = self.f["aux"](self.f["ref"](self.t, self.pc), xp, y[0], y[1], self.pp, self.pc, self.lat1, self.lat2,
+                          self.pm)
         return ca.Function("heli_aux", [self.t, xp, y, self.pp, self.pc, self.lat1, self.lat2, self.pm],
                            [a], ["t", "xp", "y", "pp", "pc", "lat1", "lat2", "pm"], ["aux"])
 
@@ -380,7 +422,8 @@ def functions() -> dict[str, ca.Function]:
     fac1, fac2 = g.first_factors()
     return {"step": g.step(), "rhs": g.rhs(), "aux": g.aux(), "fac1": fac1, "fac2": fac2,
             "contract1": contraction(DIMS[0]), "contract2": contraction(DIMS[1]),
-            "gauss1": gauss_kernel(DIMS[0]), "gauss2": gauss_kernel(DIMS[1])}
+            "gauss1": gauss_kernel(DIMS[0]), "gauss2": gauss_kernel(DIMS[1]),
+            "factors1": factors_kernel(DIMS[0]), "factors2": factors_kernel(DIMS[1])}
 
 
 def _header_defines() -> str:
@@ -390,7 +433,8 @@ def _header_defines() -> str:
     for n, m in enumerate(DIMS, start=1):
         mo = split_dims(m)
         lines += [f"#define HELI_NO{n} {3 ** mo}", f"#define HELI_NI{n} {3 ** (m - mo)}",
-                  f"#define HELI_CONTRACT{n} {contraction(m).name()}", f"#define HELI_GAUSS{n} {gauss_kernel(m).name()}"]
+                  f"#define HELI_CONTRACT{n} {contraction(m).name()}", f"#define HELI_GAUSS{n} {gauss_kernel(m).name()}",
+                  f"#define HELI_FACTORS{n} {factors_kernel(m).name()}"]
     return "\n".join(lines) + "\n"
 
 

@@ -61,6 +61,10 @@ class Symbols:
     lat1: ca.SX  # 7 x 3: lo, spacing, Gaussian length per dimension of z1
     lat2: ca.SX  # 9 x 3
     pm: ca.SX   # model-based controller's plant parameters (16)
+    r: ca.SX    # the reference values REF at t (the only way t enters)
+
+
+REF = ("q1d", "dq1d", "ddq1d", "q2d", "dq2d", "ddq2d")
 
 
 class ClosedLoop:
@@ -72,21 +76,30 @@ class ClosedLoop:
         self.sym = Symbols(ca.SX.sym("t"), ca.SX.sym("xp", N_XP), ca.SX.sym("y1"), ca.SX.sym("y2"),
                            ca.SX.sym("pp", len(PARAMETERS)), ca.SX.sym("pc", len(CTRL)),
                            ca.SX.sym("lat1", DIMS[0], 3), ca.SX.sym("lat2", DIMS[1], 3),
-                           ca.SX.sym("pm", len(PARAMETERS)))
+                           ca.SX.sym("pm", len(PARAMETERS)), ca.SX.sym("r", len(REF)))
         self._P = P
         self._uf = UnknownFunctions(P)
+        self._staged: dict[str, ca.Function] = {}
 
     def c(self, name: str) -> ca.SX:
         return self.sym.pc[CTRL.index(name)]
 
     # --- pieces ---------------------------------------------------------------------------
     @cached_property
+    def reference(self) -> ca.SX:
+        """The reference values REF as SX expressions of t and the controller scalars."""
+        c = self.c
+        r = reference(self.sym.t, c("q2d_scale"), c("q1d_phase"), c("smooth"), c("smooth_width"))
+        return ca.vertcat(*(r[k] for k in REF))
+
+    @cached_property
     def pieces(self) -> dict[str, ca.SX]:
-        """All closed-loop signals as SX expressions of the symbols (y1, y2 as inputs)."""
+        """All closed-loop signals as SX expressions of the symbols (y1, y2 as inputs; the
+        reference through the symbols r, see _fn)."""
         S, c = self.sym, self.c
         q, dq, xf = S.xp[0:3], S.xp[3:6], S.xp[6]
         ddq3_hat = (dq[2] - xf) / c("tau_f")
-        r = reference(S.t, c("q2d_scale"), c("q1d_phase"), c("smooth"), c("smooth_width"))
+        r = dict(zip(REF, ca.vertsplit(S.r)))
         e1, e2 = q[0] - r["q1d"], q[1] - r["q2d"]
         de1, de2 = dq[0] - r["dq1d"], dq[1] - r["dq2d"]
         s1, s2 = de1 + c("gamma1") * e1, de2 + c("gamma2") * e2
@@ -135,50 +148,84 @@ class ClosedLoop:
 
     # --- functions ------------------------------------------------------------------------
     def _fn(self, name: str, ins: list[str], outs: dict[str, ca.SX]) -> ca.Function:
+        """A function of the named symbols. With "t" among them the reference is formed from t
+        inside; with "r" it comes in (see ``staged``)."""
         S = self.sym
-        return ca.Function(name, [getattr(S, i) for i in ins], list(outs.values()), ins, list(outs))
+        vals = list(outs.values())
+        if "t" in ins:
+            vals = ca.substitute(vals, [S.r], [self.reference])
+        return ca.Function(name, [getattr(S, i) for i in ins], vals, ins, list(outs))
+
+    _CORE_IN = ["xp", "y1", "y2", "pp", "pc", "lat1", "lat2", "pm"]
+
+    def _spec(self, kind: str) -> tuple[list[str], dict[str, ca.SX]]:
+        """Inputs (besides t or r) and outputs of each core function."""
+        p, S = self.pieces, self.sym
+        if kind == "z1":
+            return ["xp", "pc"], {"z1": p["z1"]}
+        if kind == "z2":
+            return ["xp", "y1", "pc", "lat1", "pm"], {"z2": p["z2"]}
+        if kind == "core":
+            return self._CORE_IN, {k: p[k] for k in ("xp_dot", "s1", "s2", "v1", "v2")}
+        if kind == "jac":
+            return self._CORE_IN, {
+                "Jpp": ca.jacobian(p["xp_dot"], S.xp), "g1": ca.jacobian(p["xp_dot"], S.y1),
+                "g2": ca.jacobian(p["xp_dot"], S.y2), "c1": ca.jacobian(p["s1"], S.xp).T,
+                "c2": ca.jacobian(p["s2"], S.xp).T}
+        if kind == "aux":
+            outs = {k: p[k] for k in AUX if k not in ("y1", "y2")} | {"y1": S.y1, "y2": S.y2}
+            return self._CORE_IN, {"aux": ca.vertcat(*(outs[k] for k in AUX))}
+        if kind == "truth":
+            return ["xp", "y1", "pp", "pc", "lat1", "pm"], {"f1": p["f1_true"], "f2": p["f2_true"]}
+        raise KeyError(kind)
+
+    def _timed(self, kind: str) -> ca.Function:
+        ins, outs = self._spec(kind)
+        return self._fn(f"cl_{kind}", ["t", *ins], outs)
+
+    def staged(self, kind: str) -> ca.Function:
+        """Core function ``kind`` (z1, z2, core, jac, aux) with the reference values r = ref_fn(t)
+        as its first input in place of t: the generated step forms r once per stage time and
+        shares it (the reference's 14 tanh were otherwise formed in each of z1, z2, core, jac)."""
+        if kind not in self._staged:
+            ins, outs = self._spec(kind)
+            self._staged[kind] = self._fn(f"cl_{kind}_r", ["r", *ins], outs)
+        return self._staged[kind]
+
+    @cached_property
+    def ref_fn(self) -> ca.Function:
+        """(t, pc) -> r, the reference values REF."""
+        return ca.Function("cl_ref", [self.sym.t, self.sym.pc], [self.reference], ["t", "pc"], ["r"])
 
     @cached_property
     def z1_fn(self) -> ca.Function:
-        """(t, xp, pc, lat1) -> z1."""
-        return self._fn("cl_z1", ["t", "xp", "pc"], {"z1": self.pieces["z1"]})
+        """(t, xp, pc) -> z1."""
+        return self._timed("z1")
 
     @cached_property
     def z2_fn(self) -> ca.Function:
         """(t, xp, y1, pc, lat1, pm) -> z2 (through tau1)."""
-        return self._fn("cl_z2", ["t", "xp", "y1", "pc", "lat1", "pm"], {"z2": self.pieces["z2"]})
+        return self._timed("z2")
 
     @cached_property
     def core_fn(self) -> ca.Function:
         """(t, xp, y1, y2, pp, pc, lat1, lat2, pm) -> xp_dot and the weight-law factors."""
-        p = self.pieces
-        return self._fn("cl_core", ["t", "xp", "y1", "y2", "pp", "pc", "lat1", "lat2", "pm"],
-                        {"xp_dot": p["xp_dot"], "s1": p["s1"], "s2": p["s2"], "v1": p["v1"], "v2": p["v2"]})
+        return self._timed("core")
 
     @cached_property
     def jac_fn(self) -> ca.Function:
         """Jacobian pieces of the W-method: d xp_dot/d xp, /d y1, /d y2 and d s_i/d xp."""
-        p, S = self.pieces, self.sym
-        return self._fn("cl_jac", ["t", "xp", "y1", "y2", "pp", "pc", "lat1", "lat2", "pm"], {
-            "Jpp": ca.jacobian(p["xp_dot"], S.xp), "g1": ca.jacobian(p["xp_dot"], S.y1),
-            "g2": ca.jacobian(p["xp_dot"], S.y2), "c1": ca.jacobian(p["s1"], S.xp).T,
-            "c2": ca.jacobian(p["s2"], S.xp).T})
+        return self._timed("jac")
 
     @cached_property
     def aux_fn(self) -> ca.Function:
         """Logged signals, order AUX."""
-        p = self.pieces
-        outs = {k: p[k] for k in AUX if k not in ("y1", "y2")} | {"y1": self.sym.y1, "y2": self.sym.y2}
-        outs = {k: outs[k] for k in AUX}
-        return self._fn("cl_aux", ["t", "xp", "y1", "y2", "pp", "pc", "lat1", "lat2", "pm"],
-                        {"aux": ca.vertcat(*outs.values())})
+        return self._timed("aux")
 
     @cached_property
     def truth_fn(self) -> ca.Function:
         """True f1(z1), f2(z2) of the plant along the state (for the learning evidence)."""
-        p = self.pieces
-        return self._fn("cl_truth", ["t", "xp", "y1", "pp", "pc", "lat1", "pm"],
-                        {"f1": p["f1_true"], "f2": p["f2_true"]})
+        return self._timed("truth")
 
 
 # --- numeric parameters from a configuration ------------------------------------------------

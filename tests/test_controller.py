@@ -34,9 +34,9 @@ def _ptr(a):
 
 @pytest.mark.parametrize("m", [7, 9])
 def test_kronecker_regressor_and_contraction_match_explicit_centres(m, rng, cbackend):
-    """The generated C Gaussian kernel, S by outer products and as the factor pair (A, B), and
-    the generated C contraction kernel W^T (A (x) B), against the regressor built from the
-    explicit lattice centres with NumPy's exp."""
+    """The generated C kernels (Gaussians, Kronecker factors A and B, contraction W^T (A (x) B))
+    and S by MX outer products (the full right-hand side's path), against the regressor built
+    from the explicit lattice centres with NumPy's exp."""
     import ctypes
     cfg = config.load()
     ranges = cfg["network"]["ranges1" if m == 7 else "ranges2"]
@@ -46,10 +46,12 @@ def test_kronecker_regressor_and_contraction_match_explicit_centres(m, rng, cbac
     phi = np.zeros(3 * m)
     assert cbackend.lib.heli_gauss_net(n, _ptr(z), _ptr(lat.T.ravel()), _ptr(phi)) == 0
     ps = [ca.MX.sym(f"p{j}", 3) for j in range(m)]
-    A, B = codegen.factors(ps)
-    f = ca.Function("f", ps, [codegen.kron(ps), ca.vec(B @ A.T), A, B])
+    S = np.asarray(ca.Function("f", ps, [codegen.kron(ps)])(*np.split(phi, m))).ravel()
+    mo = codegen.split_dims(m)
+    a, b = np.zeros(3**mo), np.zeros(3 ** (m - mo))
+    assert cbackend.lib.heli_factors_net(n, _ptr(phi), _ptr(a), _ptr(b)) == 0
+    S2 = np.outer(a, b).ravel()  # node = i + o * ni, A over the leading dimensions
     w = rng.normal(size=3**m)
-    S, S2, a, b = (np.asarray(v).ravel() for v in f(*np.split(phi, m)))
     expect = _explicit_regressor(z, lat)
     np.testing.assert_allclose(S, expect, rtol=1e-13, atol=1e-300)
     np.testing.assert_allclose(S2, expect, rtol=1e-13, atol=1e-300)
