@@ -116,8 +116,10 @@ static double row_max(const double *restrict B, const double *b, int ni) {
    max |eps| is at most its 2-norm, sqrt(b^T G b) with G = B^T B (4 x 4) and b = c_{6..9} A[o,:]
    (plus a rounding margin, since the stages nearly cancel), so only rows whose 2-norm exceeds
    the largest max found so far are scanned, the row with the largest 2-norm first. The squared
-   norms of all rows are formed in one vectorized loop, and compared squared (no sqrt). */
-static double eps_max(const heli_wstep *s) {
+   norms of all rows are formed in one vectorized loop, and compared squared (no sqrt). If all
+   bounds are below floor_ (the caller wants max(floor_, max |eps|)), the largest bound is
+   returned without a scan. */
+static double eps_max(const heli_wstep *s, double floor_) {
   static double q_[HELI_NO2 > HELI_NO1 ? HELI_NO2 : HELI_NO1];
   double *restrict q = q_;
   const double *c = s->c, *restrict A = s->A, *restrict B = s->B;
@@ -166,6 +168,9 @@ static double eps_max(const heli_wstep *s) {
   /* the row with the largest bound: the max by a vectorized reduction, then its index */
 #pragma omp simd reduction(max : best)
   for (o = 0; o < no; o++) best = q[o] > best ? q[o] : best;
+  /* every row's bound is below floor_ (the plant's error): that bound is the answer, since
+     the caller only needs max(floor_, the max) */
+  if (best <= floor_ * floor_) return sqrt(best);
   while (obest < no - 1 && q[obest] != best) obest++;
   {
     double b[4];
@@ -190,7 +195,7 @@ double heli_eps_max(const double *c, const double *A, const double *B, int no, i
   for (k = 0; k < 10; k++) s.c[k] = c[k];
   s.A = (double *)A; s.B = (double *)B; s.no = no; s.ni = ni;
   if (no > (HELI_NO2 > HELI_NO1 ? HELI_NO2 : HELI_NO1)) return -1.0;
-  return eps_max(&s);
+  return eps_max(&s, 0.0);
 }
 
 /* max(m, max over nodes of |e| / atmin), NaN if m is NaN: the weights are controlled in absolute
@@ -202,7 +207,7 @@ static double weight_error(const heli_wstep *s, const double *W, double atmin, d
   const double bw = fabs(s->c[5]) * wmax;
   double emax;
   if (m != m) return m;
-  emax = eps_max(s);
+  emax = eps_max(s, m * atmin);
   if (emax != emax) return emax;
   if (!(bw <= 1e-12 * (emax > m * atmin ? emax : m * atmin))) emax = error_max_with_w(s, W);
   emax /= atmin;

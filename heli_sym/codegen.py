@@ -178,23 +178,20 @@ def split_dims(m: int) -> int:
     return m // 2
 
 
-_KRON_BODY = """/* out = phi_first (x) ... (x) phi_last of the dimensions [FIRST, LAST) of phi[3 j + k] (first
-   dimension slowest, as kron()): grown one dimension at a time from the last, between two
-   buffers, each level three contiguous scaled copies (vectorized); the last level into out. */
-casadi_real t0[N], t1[N];
-casadi_real *src = t0, *dst = t1, *tmp;
-casadi_int n = 3, i, j, k;
-src[0] = phi[3 * (LAST - 1)]; src[1] = phi[3 * (LAST - 1) + 1]; src[2] = phi[3 * (LAST - 1) + 2];
-for (j = LAST - 2; j >= FIRST; --j) {
-  casadi_real *o = j == FIRST ? OUT : dst;
-  for (k = 0; k < 3; ++k) {
-    const casadi_real p = phi[3 * j + k];
-    for (i = 0; i < n; ++i) o[i + n * k] = src[i] * p;
-  }
-  n *= 3;
-  tmp = src; src = dst; dst = tmp;
-}
-"""
+def _kron_c(first: int, last: int, out: str) -> str:
+    """C for out = phi_first (x) ... (x) phi_(last-1), dimensions of phi[3 j + k] (first slowest,
+    as kron()): grown one dimension at a time from the last, each level into its own array
+    with constant trip counts, so that gcc unrolls and vectorizes it."""
+    lines, src, n = [], f"(phi + {3 * (last - 1)})", 3
+    for j in range(last - 2, first - 1, -1):
+        dst = out if j == first else f"t{j}"
+        if j != first:
+            lines.append(f"casadi_real {dst}[{3 * n}];")
+        lines.append(f"for (k = 0; k < 3; ++k) for (i = 0; i < {n}; ++i) {dst}[i + {n} * k] = {src}[i] * phi[{3 * j} + k];")
+        src, n = dst, 3 * n
+    if last - first == 1:
+        lines.append(f"for (k = 0; k < 3; ++k) {out}[k] = phi[{3 * first} + k];")
+    return "{\ncasadi_int i, k;\n" + "\n".join(lines) + "\n}\n"
 
 
 @lru_cache(maxsize=None)
@@ -202,14 +199,7 @@ def factors_kernel(m: int) -> ca.Function:
     """``phi[3m] -> (A, B)``: the Kronecker factors of S = A (x) B (``split_dims``) as a C kernel
     that CasADi inlines; as MX outer products each level costs a call, a clear and a copy."""
     mo = split_dims(m)
-
-    def part(first, last, out):
-        if last - first == 1:
-            return "".join(f"{out}[{k}] = phi[{3 * first + k}];\n" for k in range(3))
-        b = _KRON_BODY.replace("FIRST", str(first)).replace("LAST", str(last)).replace("OUT", out)
-        return "{\n" + b.replace("[N]", f"[{3 ** (last - first)}]") + "}\n"
-
-    body = part(0, mo, "A") + part(mo, m, "B")
+    body = _kron_c(0, mo, "A") + _kron_c(mo, m, "B")
     return ca.Function.jit(f"{PREFIX}factors{m}", body, ["phi"], ["A", "B"], [ca.Sparsity.dense(3 * m, 1)],
                            [ca.Sparsity.dense(3 ** mo, 1), ca.Sparsity.dense(3 ** (m - mo), 1)],
                            {"buffered": False, "jit": False})
@@ -305,14 +295,20 @@ class Generator:
         phis = ([], [])        # per network: the per-dimension Gaussians of each stage
         wdots = ([], [])       # per network: W . S(stage)
 
+        grams = {}
+
         def gram(n, k, i):
-            """<basis_k, S(stage i)> for network n; basis 0 is W, basis k>=1 is S(stage k-1)."""
+            """<basis_k, S(stage i)> for network n; basis 0 is W, basis k>=1 is S(stage k-1).
+            Formed once per pair (MX does not merge repeated subexpressions)."""
             if k == 0:
                 return wdots[n][i]
-            out = 1
-            for a, b in zip(phis[n][k - 1], phis[n][i]):
-                out = out * ca.dot(a, b)
-            return out
+            key = (n,) + tuple(sorted((k - 1, i)))
+            if key not in grams:
+                out = 1
+                for a, b in zip(phis[n][k - 1], phis[n][i]):
+                    out = out * ca.dot(a, b)
+                grams[key] = out
+            return grams[key]
 
         fac = ([], [])         # per network: (A, B) Kronecker factors of each stage's S
 
