@@ -18,11 +18,13 @@
 #define HELI_NI1 81
 #define HELI_CONTRACT1 heli_contract7
 #define HELI_GAUSS1 heli_gauss7
+#define HELI_SWITCH1 heli_switch7
 #define HELI_FACTORS1 heli_factors7
 #define HELI_NO2 81
 #define HELI_NI2 243
 #define HELI_CONTRACT2 heli_contract9
 #define HELI_GAUSS2 heli_gauss9
+#define HELI_SWITCH2 heli_switch9
 #define HELI_FACTORS2 heli_factors9
 #ifdef __cplusplus
 extern "C" {
@@ -50,7 +52,7 @@ const casadi_int* heli_step_sparsity_in(casadi_int i);
 const casadi_int* heli_step_sparsity_out(casadi_int i);
 int heli_step_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int heli_step_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define heli_step_SZ_ARG 20
+#define heli_step_SZ_ARG 22
 #define heli_step_SZ_RES 13
 #define heli_step_SZ_IW 0
 #define heli_step_SZ_W 2312
@@ -68,10 +70,10 @@ const casadi_int* heli_rhs_sparsity_in(casadi_int i);
 const casadi_int* heli_rhs_sparsity_out(casadi_int i);
 int heli_rhs_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int heli_rhs_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define heli_rhs_SZ_ARG 16
+#define heli_rhs_SZ_ARG 18
 #define heli_rhs_SZ_RES 7
 #define heli_rhs_SZ_IW 0
-#define heli_rhs_SZ_W 60214
+#define heli_rhs_SZ_W 60243
 int heli_aux(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int heli_aux_checkout(void);
 void heli_aux_release(int mem);
@@ -125,7 +127,7 @@ int heli_fac2_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_
 #define heli_fac2_SZ_ARG 16
 #define heli_fac2_SZ_RES 4
 #define heli_fac2_SZ_IW 0
-#define heli_fac2_SZ_W 456
+#define heli_fac2_SZ_W 465
 int heli_contract7(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int heli_contract7_checkout(void);
 void heli_contract7_release(int mem);
@@ -198,6 +200,42 @@ int heli_gauss9_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *s
 #define heli_gauss9_SZ_RES 1
 #define heli_gauss9_SZ_IW 0
 #define heli_gauss9_SZ_W 0
+int heli_switch7(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int heli_switch7_checkout(void);
+void heli_switch7_release(int mem);
+void heli_switch7_incref(void);
+void heli_switch7_decref(void);
+casadi_int heli_switch7_n_in(void);
+casadi_int heli_switch7_n_out(void);
+casadi_real heli_switch7_default_in(casadi_int i);
+const char* heli_switch7_name_in(casadi_int i);
+const char* heli_switch7_name_out(casadi_int i);
+const casadi_int* heli_switch7_sparsity_in(casadi_int i);
+const casadi_int* heli_switch7_sparsity_out(casadi_int i);
+int heli_switch7_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int heli_switch7_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define heli_switch7_SZ_ARG 3
+#define heli_switch7_SZ_RES 1
+#define heli_switch7_SZ_IW 0
+#define heli_switch7_SZ_W 0
+int heli_switch9(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int heli_switch9_checkout(void);
+void heli_switch9_release(int mem);
+void heli_switch9_incref(void);
+void heli_switch9_decref(void);
+casadi_int heli_switch9_n_in(void);
+casadi_int heli_switch9_n_out(void);
+casadi_real heli_switch9_default_in(casadi_int i);
+const char* heli_switch9_name_in(casadi_int i);
+const char* heli_switch9_name_out(casadi_int i);
+const casadi_int* heli_switch9_sparsity_in(casadi_int i);
+const casadi_int* heli_switch9_sparsity_out(casadi_int i);
+int heli_switch9_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int heli_switch9_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define heli_switch9_SZ_ARG 3
+#define heli_switch9_SZ_RES 1
+#define heli_switch9_SZ_IW 0
+#define heli_switch9_SZ_W 0
 int heli_factors7(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int heli_factors7_checkout(void);
 void heli_factors7_release(int mem);

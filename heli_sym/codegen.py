@@ -64,12 +64,33 @@ def ros_transformed() -> dict[str, np.ndarray]:
 
 
 # --- networks as loops ---------------------------------------------------------------------
+# exp(x) for x in [-708, 708] (the caller clamps), in C that vectorizes: x = k ln2 + r with
+# |r| <= ln2 / 2 (Cody-Waite, two-part ln2), e^r by its Taylor polynomial of degree 13 (remainder
+# < 5e-18), times 2^k built in the exponent bits; relative error <= 2 ulp (tests/test_controller.py).
+_EXP_C = """{
+  const casadi_real sh = 6755399441055744.0;                      /* 1.5 2^52 */
+  const casadi_real kd = (XX * 1.4426950408889634 + sh) - sh;      /* round(x / ln2) */
+  const casadi_real r = (XX - kd * 6.93147180369123816490e-01) - kd * 1.90821492927058770002e-10;
+  casadi_real p = 1.0 / 6227020800.0;
+  union { casadi_real d; long long i; } sc;
+  p = p * r + 1.0 / 479001600.0; p = p * r + 1.0 / 39916800.0; p = p * r + 1.0 / 3628800.0;
+  p = p * r + 1.0 / 362880.0; p = p * r + 1.0 / 40320.0; p = p * r + 1.0 / 5040.0; p = p * r + 1.0 / 720.0;
+  p = p * r + 1.0 / 120.0; p = p * r + 1.0 / 24.0; p = p * r + 1.0 / 6.0; p = p * r + 0.5;
+  p = p * r + 1.0; p = p * r + 1.0;
+  sc.i = ((long long)kd + 1023) << 52;
+  EE = p * sc.d;
+}
+"""
+
+
+def _exp_c(x: str, out: str) -> str:
+    return _EXP_C.replace("XX", x).replace("EE", out)
+
+
 _GAUSS_BODY = """/* phi[3 j + k] = exp(-((z_j - c_jk) / w_j)^2), c_jk = lat(j, 0) + k lat(j, 1), w_j = lat(j, 2):
-   the arguments first, then exp in one loop that vectorizes (libm's exp is a call per value).
-   exp(x) for x <= 0: x = k ln2 + r, |r| <= ln2 / 2 (Cody-Waite, two-part ln2), e^r by its
-   Taylor polynomial of degree 13 (remainder < 5e-18), times 2^k built in the exponent bits;
-   relative error <= 2 ulp on [-708, 0] (tests/test_controller.py); 0 below -708, where e^x
-   is subnormal (flushed to zero during the integration anyway); NaN stays NaN. */
+   the arguments first, then exp in one loop that vectorizes (libm's exp is a call per value);
+   0 where the argument is below -708 (e^x subnormal, flushed to zero during the integration
+   anyway); NaN stays NaN. */
 casadi_real a[3 * M];
 casadi_int i, j, k;
 for (j = 0; j < M; ++j) {
@@ -81,19 +102,46 @@ for (j = 0; j < M; ++j) {
 }
 #pragma omp simd
 for (i = 0; i < 3 * M; ++i) {
-  const casadi_real x0 = a[i], x = x0 >= -708.0 ? x0 : -708.0, sh = 6755399441055744.0; /* 1.5 2^52 */
-  const casadi_real kd = (x * 1.4426950408889634 + sh) - sh;                        /* round(x / ln2) */
-  const casadi_real r = (x - kd * 6.93147180369123816490e-01) - kd * 1.90821492927058770002e-10;
-  casadi_real p = 1.0 / 6227020800.0;
-  union { casadi_real d; long long i; } sc;
-  p = p * r + 1.0 / 479001600.0; p = p * r + 1.0 / 39916800.0; p = p * r + 1.0 / 3628800.0;
-  p = p * r + 1.0 / 362880.0; p = p * r + 1.0 / 40320.0; p = p * r + 1.0 / 5040.0; p = p * r + 1.0 / 720.0;
-  p = p * r + 1.0 / 120.0; p = p * r + 1.0 / 24.0; p = p * r + 1.0 / 6.0; p = p * r + 0.5;
-  p = p * r + 1.0; p = p * r + 1.0;
-  sc.i = ((long long)kd + 1023) << 52;
-  phi[i] = x0 >= -708.0 ? p * sc.d : (x0 == x0 ? 0.0 : x0);
+  const casadi_real x0 = a[i], x = x0 >= -708.0 ? x0 : -708.0;
+  casadi_real e;
+  EXP
+  phi[i] = x0 >= -708.0 ? e : (x0 == x0 ? 0.0 : x0);
 }
-"""
+""".replace("EXP", _exp_c("x", "e"))
+
+_SWITCH_BODY = """/* v = prod_j u(x_j), x_j = (z_j - centre_j) / half-width_j, u of eq. 13 (controller.switching_u,
+   the same operations): 1 for |x| <= r1, (r2^2 - x^2) / d exp(a^2) with d = r2^2 - r1^2,
+   a = (x^2 - r1^2) / d between, 0 from r2 on; the exponentials in one vectorized loop (a^2 is
+   clamped to 1, its range where it is used). */
+casadi_real x[M], u[M], v = 1;
+const casadi_real r1 = rr[0], r2 = rr[1], d = r2 * r2 - r1 * r1;
+casadi_int j;
+for (j = 0; j < M; ++j) {
+  const casadi_real half = lat[j + M];
+  x[j] = (z[j] - (lat[j] + half)) / half;
+}
+#pragma omp simd
+for (j = 0; j < M; ++j) {
+  const casadi_real xj = x[j], ax = xj < 0 ? -xj : xj, a = (xj * xj - r1 * r1) / d;
+  const casadi_real g = a * a < 1.0 ? a * a : 1.0;
+  casadi_real e;
+  EXP
+  u[j] = ax <= r1 ? 1.0 : (ax < r2 ? (r2 * r2 - xj * xj) / d * e : 0.0);
+}
+for (j = 0; j < M; ++j) v *= u[j];
+sw[0] = v;
+""".replace("EXP", _exp_c("g", "e"))
+
+
+@lru_cache(maxsize=None)
+def switch_kernel(m: int) -> ca.Function:
+    """``(z[m], lat[m x 3], rr[2] = (r1, r2)) -> v``: the switching function of a network (eq. 13,
+    the product over its inputs) as a C kernel that CasADi inlines, the exponentials vectorized.
+    The Jacobian keeps the SX expression (controller.ClosedLoop._v); tests compare the two."""
+    body = _SWITCH_BODY.replace("[M]", f"[{m}]").replace("j < M", f"j < {m}").replace("+ M]", f"+ {m}]")
+    return ca.Function.jit(f"{PREFIX}switch{m}", body, ["z", "lat", "rr"], ["sw"],
+                           [ca.Sparsity.dense(m, 1), ca.Sparsity.dense(m, 3), ca.Sparsity.dense(2, 1)],
+                           [ca.Sparsity.dense(1, 1)], {"buffered": False, "jit": False})
 
 
 @lru_cache(maxsize=None)
@@ -253,6 +301,11 @@ class Generator:
     def pc_(self, name):
         return self.pc[CTRL.index(name)]
 
+    def switching(self, n: int, z: ca.MX) -> ca.MX:
+        """v_n(z) of network n (0, 1) by the C kernel."""
+        lat, r = (self.lat1, ("r11", "r12")) if n == 0 else (self.lat2, ("r21", "r22"))
+        return switch_kernel(DIMS[n])(z, lat, ca.vertcat(*(self.pc_(k) for k in r)))
+
     def split(self, x):
         return x[:N_XP], x[N_XP:N_XP + NODES[0]], x[N_XP + NODES[0]:]
 
@@ -263,11 +316,12 @@ class Generator:
         z1 = self.f["z1"](r, xp, self.pc)
         S1, n1 = regressor(z1, self.lat1, DIMS[0])
         y1 = ca.dot(W1, S1)
-        z2 = self.f["z2"](r, xp, y1, self.pc, self.lat1, self.pm)
+        sw1 = self.switching(0, z1)
+        z2 = self.f["z2"](r, sw1, xp, y1, self.pc, self.lat1, self.pm)
         S2, n2 = regressor(z2, self.lat2, DIMS[1])
         y2 = ca.dot(W2, S2)
         args = (r, xp, y1, y2, self.pp, self.pc, self.lat1, self.lat2, self.pm)
-        xp_dot, s1, s2, v1, v2 = self.f["core"](*args)
+        xp_dot, s1, s2, v1, v2 = self.f["core"](r, sw1, self.switching(1, z2), *args[1:])
         k1 = self.pc_("adapt") * self.pc_("wsign") * self.pc_("Gamma1")
         k2 = self.pc_("adapt") * self.pc_("wsign") * self.pc_("Gamma2")
         W1_dot = k1 * (s1 * v1 * S1 - self.pc_("sigma1") * W1)
@@ -329,10 +383,11 @@ class Generator:
             ri = self.f["ref"](ti, self.pc)
             z1 = self.f["z1"](ri, Xp, self.pc)
             y1 = net_output(0, z1, XW[0], i)
-            z2 = self.f["z2"](ri, Xp, y1, self.pc, self.lat1, self.pm)
+            sw1 = self.switching(0, z1)
+            z2 = self.f["z2"](ri, sw1, Xp, y1, self.pc, self.lat1, self.pm)
             y2 = net_output(1, z2, XW[1], i)
             args = (ri, Xp, y1, y2, self.pp, self.pc, self.lat1, self.lat2, self.pm)
-            xp_dot, s1, s2, v1, v2 = self.f["core"](*args)
+            xp_dot, s1, s2, v1, v2 = self.f["core"](ri, sw1, self.switching(1, z2), *args[1:])
             if i == 0:
                 Jpp, g, c = self._jacobian(args)
                 v0 = (v1, v2)
@@ -385,7 +440,7 @@ class Generator:
         xp, y1 = ca.MX.sym("xp", N_XP), ca.MX.sym("y1")
         r = self.f["ref"](self.t, self.pc)
         z1 = self.f["z1"](r, xp, self.pc)
-        z2 = self.f["z2"](r, xp, y1, self.pc, self.lat1, self.pm)
+        z2 = self.f["z2"](r, self.switching(0, z1), xp, y1, self.pc, self.lat1, self.pm)
         A1, B1 = factors(gaussians(z1, self.lat1, DIMS[0]))
         A2, B2 = factors(gaussians(z2, self.lat2, DIMS[1]))
         return (ca.Function("heli_fac1", [self.t, xp, self.pc, self.lat1], [A1, B1], ["t", "xp", "pc", "lat1"], ["A", "B"]),
@@ -419,6 +474,7 @@ def functions() -> dict[str, ca.Function]:
     return {"step": g.step(), "rhs": g.rhs(), "aux": g.aux(), "fac1": fac1, "fac2": fac2,
             "contract1": contraction(DIMS[0]), "contract2": contraction(DIMS[1]),
             "gauss1": gauss_kernel(DIMS[0]), "gauss2": gauss_kernel(DIMS[1]),
+            "switch1": switch_kernel(DIMS[0]), "switch2": switch_kernel(DIMS[1]),
             "factors1": factors_kernel(DIMS[0]), "factors2": factors_kernel(DIMS[1])}
 
 
@@ -430,6 +486,7 @@ def _header_defines() -> str:
         mo = split_dims(m)
         lines += [f"#define HELI_NO{n} {3 ** mo}", f"#define HELI_NI{n} {3 ** (m - mo)}",
                   f"#define HELI_CONTRACT{n} {contraction(m).name()}", f"#define HELI_GAUSS{n} {gauss_kernel(m).name()}",
+                  f"#define HELI_SWITCH{n} {switch_kernel(m).name()}",
                   f"#define HELI_FACTORS{n} {factors_kernel(m).name()}"]
     return "\n".join(lines) + "\n"
 

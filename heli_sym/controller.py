@@ -62,6 +62,8 @@ class Symbols:
     lat2: ca.SX  # 9 x 3
     pm: ca.SX   # model-based controller's plant parameters (16)
     r: ca.SX    # the reference values REF at t (the only way t enters)
+    sw1: ca.SX  # the switching values v1(z1), v2(z2) as inputs (see ClosedLoop.staged)
+    sw2: ca.SX
 
 
 REF = ("q1d", "dq1d", "ddq1d", "q2d", "dq2d", "ddq2d")
@@ -76,7 +78,8 @@ class ClosedLoop:
         self.sym = Symbols(ca.SX.sym("t"), ca.SX.sym("xp", N_XP), ca.SX.sym("y1"), ca.SX.sym("y2"),
                            ca.SX.sym("pp", len(PARAMETERS)), ca.SX.sym("pc", len(CTRL)),
                            ca.SX.sym("lat1", DIMS[0], 3), ca.SX.sym("lat2", DIMS[1], 3),
-                           ca.SX.sym("pm", len(PARAMETERS)), ca.SX.sym("r", len(REF)))
+                           ca.SX.sym("pm", len(PARAMETERS)), ca.SX.sym("r", len(REF)), ca.SX.sym("sw1"),
+                           ca.SX.sym("sw2"))
         self._P = P
         self._uf = UnknownFunctions(P)
         self._staged: dict[str, ca.Function] = {}
@@ -95,7 +98,7 @@ class ClosedLoop:
     @cached_property
     def pieces(self) -> dict[str, ca.SX]:
         """All closed-loop signals as SX expressions of the symbols (y1, y2 as inputs; the
-        reference through the symbols r, see _fn)."""
+        reference through the symbols r and the switching values through sw1, sw2, see _fn)."""
         S, c = self.sym, self.c
         q, dq, xf = S.xp[0:3], S.xp[3:6], S.xp[6]
         ddq3_hat = (dq[2] - xf) / c("tau_f")
@@ -104,7 +107,7 @@ class ClosedLoop:
         de1, de2 = dq[0] - r["dq1d"], dq[1] - r["dq2d"]
         s1, s2 = de1 + c("gamma1") * e1, de2 + c("gamma2") * e2
         z1 = ca.vertcat(q[0], dq[0], dq[2], ddq3_hat, r["q1d"], r["dq1d"], r["ddq1d"])
-        v1 = self._v(z1, S.lat1, c("r11"), c("r12"))
+        v1 = S.sw1
         mb = c("model_based")
         f1m = self._uf.f1(z1, c("gamma1"), S.pm)
         zeta_b1 = c("f1U") * ca.tanh(s1 * c("f1U") / c("omega1"))
@@ -113,7 +116,7 @@ class ClosedLoop:
         q3in = c("q3_phase") * ca.cos(c("phase_freq") * q[2]) + (1 - c("q3_phase")) * q[2]
         z2 = ca.vertcat(tau1, q[1], dq[1], r["dq2d"], r["ddq2d"], r["q2d"], q3in, dq[2], ddq3_hat)
         z2_true = ca.vertcat(tau1, q[1], dq[1], r["dq2d"], r["ddq2d"], r["q2d"], q[2], dq[2], ddq3_hat)
-        v2 = self._v(z2, S.lat2, c("r21"), c("r22"))
+        v2 = S.sw2
         f2m = self._uf.f2(z2_true, c("gamma2"), S.pm)
         zeta_b2 = c("f2U") * ca.tanh(s2 * c("f2U") / c("omega2"))
         nn2 = v2 * S.y2 + (1 - v2) * zeta_b2
@@ -122,6 +125,7 @@ class ClosedLoop:
         ddq = self._forward(q, dq, tau)
         xp_dot = ca.vertcat(dq, ddq, ddq3_hat)
         return {"xp_dot": xp_dot, "z1": z1, "z2": z2, "s1": s1, "s2": s2, "v1": v1, "v2": v2,
+                "v1_of_z": self._v(z1, S.lat1, c("r11"), c("r12")), "v2_of_z": self._v(z2, S.lat2, c("r21"), c("r22")),
                 "tau1": tau1, "tau2": tau2, "e1": e1, "e2": e2, "ddq3_hat": ddq3_hat,
                 "f1_true": self._uf.f1(z1, c("gamma1"), S.pp), "f2_true": self._uf.f2(z2_true, c("gamma2"), S.pp),
                 **{k: r[k] for k in ("q1d", "dq1d", "ddq1d", "q2d", "dq2d", "ddq2d")}}
@@ -147,11 +151,21 @@ class ClosedLoop:
         return v
 
     # --- functions ------------------------------------------------------------------------
+    def _full(self, vals: list[ca.SX], ins=()) -> list[ca.SX]:
+        """vals with the switching values formed from z inside, unless sw1/sw2 are inputs (v2
+        first: z2 depends on v1 through tau1)."""
+        S, p = self.sym, self.pieces
+        if "sw2" not in ins:
+            vals = ca.substitute(vals, [S.sw2], [p["v2_of_z"]])
+        if "sw1" not in ins:
+            vals = ca.substitute(vals, [S.sw1], [p["v1_of_z"]])
+        return vals
+
     def _fn(self, name: str, ins: list[str], outs: dict[str, ca.SX]) -> ca.Function:
         """A function of the named symbols. With "t" among them the reference is formed from t
-        inside; with "r" it comes in (see ``staged``)."""
+        inside; with "r" it comes in; likewise the switching values with sw1, sw2 (``staged``)."""
         S = self.sym
-        vals = list(outs.values())
+        vals = self._full(list(outs.values()), ins)
         if "t" in ins:
             vals = ca.substitute(vals, [S.r], [self.reference])
         return ca.Function(name, [getattr(S, i) for i in ins], vals, ins, list(outs))
@@ -168,10 +182,11 @@ class ClosedLoop:
         if kind == "core":
             return self._CORE_IN, {k: p[k] for k in ("xp_dot", "s1", "s2", "v1", "v2")}
         if kind == "jac":
+            xp_dot, s1, s2 = self._full([p["xp_dot"], p["s1"], p["s2"]])  # v(z(xp)) differentiated
             return self._CORE_IN, {
-                "Jpp": ca.jacobian(p["xp_dot"], S.xp), "g1": ca.jacobian(p["xp_dot"], S.y1),
-                "g2": ca.jacobian(p["xp_dot"], S.y2), "c1": ca.jacobian(p["s1"], S.xp).T,
-                "c2": ca.jacobian(p["s2"], S.xp).T}
+                "Jpp": ca.jacobian(xp_dot, S.xp), "g1": ca.jacobian(xp_dot, S.y1),
+                "g2": ca.jacobian(xp_dot, S.y2), "c1": ca.jacobian(s1, S.xp).T,
+                "c2": ca.jacobian(s2, S.xp).T}
         if kind == "aux":
             outs = {k: p[k] for k in AUX if k not in ("y1", "y2")} | {"y1": S.y1, "y2": S.y2}
             return self._CORE_IN, {"aux": ca.vertcat(*(outs[k] for k in AUX))}
@@ -185,11 +200,14 @@ class ClosedLoop:
 
     def staged(self, kind: str) -> ca.Function:
         """Core function ``kind`` (z1, z2, core, jac, aux) with the reference values r = ref_fn(t)
-        as its first input in place of t: the generated step forms r once per stage time and
-        shares it (the reference's 14 tanh were otherwise formed in each of z1, z2, core, jac)."""
+        as its first input in place of t, and for z2 and core the switching values (z2: sw1;
+        core: sw1, sw2) as inputs: the generated step forms each once per stage (the
+        reference's 14 tanh and the switching functions were otherwise formed in each of z1,
+        z2, core and the Jacobian) and the switching values in a vectorized C kernel."""
         if kind not in self._staged:
             ins, outs = self._spec(kind)
-            self._staged[kind] = self._fn(f"cl_{kind}_r", ["r", *ins], outs)
+            sw = {"z2": ["sw1"], "core": ["sw1", "sw2"]}.get(kind, [])
+            self._staged[kind] = self._fn(f"cl_{kind}_r", ["r", *sw, *ins], outs)
         return self._staged[kind]
 
     @cached_property

@@ -82,6 +82,32 @@ def test_gaussian_kernel_exp_against_numpy(cbackend):
     assert np.all(np.isnan(phi))
 
 
+@pytest.mark.parametrize("m", [7, 9])
+def test_switching_kernel_against_the_symbolic_switching_function(m, rng, cbackend):
+    """The generated C switching kernel (the step's) against ClosedLoop._v (the SX expression
+    the Jacobian differentiates): inputs inside r1, between the radii, beyond r2, at the radii."""
+    import ctypes
+    cfg = config.load()
+    lat = lattice(cfg["network"]["ranges1" if m == 7 else "ranges2"], 1.0, "lattice")
+    zs, ls, r1, r2 = ca.SX.sym("z", m), ca.SX.sym("lat", m, 3), ca.SX.sym("r1"), ca.SX.sym("r2")
+    f = ca.Function("v", [zs, ls, r1, r2], [ClosedLoop._v(zs, ls, r1, r2)])
+    fn = cbackend.lib.heli_switch_net
+    fn.restype = ctypes.c_double
+    centre, half = lat[:, 0] + lat[:, 1], lat[:, 1]
+    checked = 0
+    for rr in ((1.0, 2.0), (0.5, 1.2)):
+        for scale in (0.3, 1.0, 1.6, 3.0):
+            for _ in range(25):
+                x = rng.uniform(-scale, scale, m)
+                x[rng.integers(m)] = rng.choice([rr[0], -rr[1], 0.5 * (rr[0] + rr[1])])
+                z = centre + x * half
+                expect = float(f(z, lat, *rr))
+                got = fn(0 if m == 7 else 1, _ptr(z), _ptr(lat.T.ravel()), _ptr(np.array(rr)))
+                assert got == pytest.approx(expect, rel=1e-14, abs=1e-300), (x, rr)
+                checked += expect > 0
+    assert checked > 50  # the cases are not all outside the domain
+
+
 def test_printed_lattice_in_raw_units_is_degenerate():
     cfg = config.load("printed")
     lat = lattice(cfg["network"]["ranges2"], 1.0, "raw")

@@ -34,13 +34,13 @@ static int ensure_work(void) {
   /* one work area large enough for every generated function (arg/res are scratch too) */
   casadi_int a, r, i, w;
   size_t need_w = 0, need_iw = 0, need_arg = 0, need_res = 0;
-  int (*work[11])(casadi_int *, casadi_int *, casadi_int *, casadi_int *) = {
+  int (*work[13])(casadi_int *, casadi_int *, casadi_int *, casadi_int *) = {
       heli_step_work, heli_rhs_work, heli_aux_work, heli_fac1_work, heli_fac2_work, HELI_WORK(HELI_CONTRACT1),
       HELI_WORK(HELI_CONTRACT2), HELI_WORK(HELI_GAUSS1), HELI_WORK(HELI_GAUSS2), HELI_WORK(HELI_FACTORS1),
-      HELI_WORK(HELI_FACTORS2)};
+      HELI_WORK(HELI_FACTORS2), HELI_WORK(HELI_SWITCH1), HELI_WORK(HELI_SWITCH2)};
   int k;
   if (g_w) return 0;
-  for (k = 0; k < 11; k++) {
+  for (k = 0; k < 13; k++) {
     work[k](&a, &r, &i, &w);
     if ((size_t)a > need_arg) need_arg = (size_t)a;
     if ((size_t)r > need_res) need_res = (size_t)r;
@@ -292,6 +292,17 @@ int heli_factors_net(int n, const double *phi, double *A, double *B) {
   if (ensure_work()) return -1;
   g_arg[0] = phi; g_res[0] = A; g_res[1] = B;
   return n == 0 ? HELI_FACTORS1(g_arg, g_res, g_iw, g_w, 0) : HELI_FACTORS2(g_arg, g_res, g_iw, g_w, 0);
+}
+
+/* The switching value v of network n (0, 1) at z, by the generated kernel (for tests): lat
+   column-major (dims x 3), rr = (r1, r2). */
+double heli_switch_net(int n, const double *z, const double *lat, const double *rr) {
+  double v = NAN;
+  if (ensure_work()) return NAN;
+  g_arg[0] = z; g_arg[1] = lat; g_arg[2] = rr; g_res[0] = &v;
+  if (n == 0) HELI_SWITCH1(g_arg, g_res, g_iw, g_w, 0);
+  else HELI_SWITCH2(g_arg, g_res, g_iw, g_w, 0);
+  return v;
 }
 
 /* Stage-0 network outputs y = W^T S at (t, x) (S2 needs y1 first). */

@@ -35,6 +35,9 @@ double heli_contract_net(int n, const double *W, const double *A, const double *
 /* for tests: the Gaussians of network n (0, 1) at z by the generated kernel, phi[3 j + k] */
 int heli_gauss_net(int n, const double *z, const double *lat, double *phi);
 
+/* for tests: the switching value v of network n at z by the generated kernel, rr = (r1, r2) */
+double heli_switch_net(int n, const double *z, const double *lat, const double *rr);
+
 /* for tests: the Kronecker factors A, B (S = A (x) B) of network n from its Gaussians phi */
 int heli_factors_net(int n, const double *phi, double *A, double *B);
 
