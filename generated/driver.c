@@ -424,8 +424,8 @@ int heli_advance(double t0, double t_end, double *x, double *h_io,
                  const double *breaks, int n_breaks, const double *bounds, long long max_steps,
                  double log_dt, double *log_last, int log_cap, int *log_n,
                  double *log_t, double *log_xp, double *log_y, double *stats) {
-  double t = t0, h = *h_io, err, h_keep, atmin[2], wmax[2], ws[2], xp_new[HELI_N_XP];
-  int status = HELI_OK, rejected_last = 0, k, hit_break;
+  double t = t0, h = *h_io, err, h_keep, atmin[2], wmax[2], ws[2], xp_new[HELI_N_XP], h_ceil = HUGE_VAL;
+  int status = HELI_OK, rejected_last = 0, since_rej = 0, k, hit_break;
   unsigned int fpmode;
   if (setup(x, atol, atmin, wmax)) return -1;
   HELI_FTZ_ON(fpmode);
@@ -464,20 +464,27 @@ int heli_advance(double t0, double t_end, double *x, double *h_io,
       {
         /* elementary controller, exponent 1/(embedded order + 1); a predictive (Gustafsson)
            controller and smaller safety factors were measured: more work here, because the
-           error estimate is noisy along the 1030 rad/s azimuth ripple */
+           error estimate is noisy along the 1030 rad/s azimuth ripple. Hence also a ceiling
+           learnt from rejections: 0.85 x the last rejected step, relaxed by 3 % per accepted
+           step and dropped after 50, so the controller does not probe again at once a size
+           that just failed (docs/integration.md: 79.8k -> 70.7k attempts on the 78 s run). */
         double e = err > 1e-10 ? err : 1e-10;
         double quot = pow(e, 1.0 / 3.0) / 0.9, hn = hit_break ? (h_keep > h ? h_keep : h) : h;
         if (quot < 0.2) quot = 0.2;       /* grow at most 5x */
         if (quot > 10.0) quot = 10.0;
         if (rejected_last && quot < 1.0) quot = 1.0;
         h = hn / quot;
+        if (!rejected_last) h_ceil = ++since_rej > 50 ? HUGE_VAL : 1.03 * h_ceil;
+        if (h > h_ceil) h = h_ceil;
       }
       rejected_last = 0;
       /* the reference is not smooth at a breakpoint: restart with a small step */
-      if (hit_break && target < t_end && h > h_restart) h = h_restart;
+      if (hit_break && target < t_end && h > h_restart) { h = h_restart; h_ceil = HUGE_VAL; }
     } else {
       double fac = 0.9 * pow(err, -1.0 / 3.0);
       if (fac < 0.1) fac = 0.1;
+      h_ceil = 0.85 * h;
+      since_rej = 0;
       h = h * fac;
       stats[1] += 1;
       rejected_last = 1;
