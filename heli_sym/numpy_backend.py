@@ -24,6 +24,7 @@ products, so that the generated code's Kronecker construction is checked, not co
 from __future__ import annotations
 
 import itertools
+import math
 
 import numpy as np
 
@@ -442,6 +443,7 @@ class NumpyBackend:
         U = np.empty((4, N_STATE))
         Xs = np.empty((2, N_STATE))
         t, status, rejected_last = t0, 0, False
+        h_ceil, since_rej = math.inf, 0  # the step ceiling learnt from rejections
         for b in breaks:
             if abs(t0 - b) <= 1e-12 * (1 + abs(t0)) and h > h_restart:
                 h = h_restart
@@ -483,17 +485,24 @@ class NumpyBackend:
                         status = 1
                         break
                     # factor 0.9 err^(-1/3) within [0.1, 5], no growth right after a
-                    # rejection; written as driver.c does (h / quot) to round alike
+                    # rejection, at most 0.85 x the last rejected step (relaxed by 3 % per
+                    # accepted step, dropped after 50); written as driver.c does (h / quot)
+                    # to round alike
                     quot = max(err, 1e-10) ** (1.0 / 3.0) / 0.9
                     quot = min(max(quot, 0.2), 10.0)
                     if rejected_last and quot < 1.0:
                         quot = 1.0
                     h = (max(h_keep, h) if hit_break else h) / quot
+                    if not rejected_last:
+                        since_rej += 1
+                        h_ceil = math.inf if since_rej > 50 else 1.03 * h_ceil
+                    h = min(h, h_ceil)
                     rejected_last = False
                     if hit_break and target < t1 and h > h_restart:
-                        h = h_restart
+                        h, h_ceil = h_restart, math.inf
                 else:
                     fac = max(0.9 * err ** (-1.0 / 3.0), 0.1)
+                    h_ceil, since_rej = 0.85 * h, 0
                     h = h * fac
                     stats[1] += 1
                     rejected_last = True

@@ -229,7 +229,10 @@ def test_divergence_bound_returns_1(cb, nb):
         assert abs(x[0]) > 0.1505 and stats[4] < 0.5
         got[be.name] = stats.copy()
     assert got["numpy"][0] == got["c"][0]
-    assert got["numpy"][4] == pytest.approx(got["c"][4], rel=1e-9)
+    # the same step at which the bound is left; its time through the step sizes, which follow
+    # the two error estimates: those agree to ~4e-8 in this stiff transient (near-cancelling
+    # stages), and the step ceiling carries a rejected size forward (measured 4e-9 apart)
+    assert got["numpy"][4] == pytest.approx(got["c"][4], rel=1e-8)
 
 
 def test_nan_state_returns_1(nb):
