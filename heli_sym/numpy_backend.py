@@ -485,7 +485,7 @@ class NumpyBackend:
                         status = 1
                         break
                     # factor 0.9 err^(-1/3) within [0.1, 5], no growth right after a
-                    # rejection, at most 0.85 x the last rejected step (relaxed by 3 % per
+                    # rejection, at most 0.85 x the last rejected step (relaxed by 1 % per
                     # accepted step, dropped after 50); written as driver.c does (h / quot)
                     # to round alike
                     quot = max(err, 1e-10) ** (1.0 / 3.0) / 0.9
@@ -495,7 +495,7 @@ class NumpyBackend:
                     h = (max(h_keep, h) if hit_break else h) / quot
                     if not rejected_last:
                         since_rej += 1
-                        h_ceil = math.inf if since_rej > 50 else 1.03 * h_ceil
+                        h_ceil = math.inf if since_rej > 50 else 1.01 * h_ceil
                     h = min(h, h_ceil)
                     rejected_last = False
                     if hit_break and target < t1 and h > h_restart:

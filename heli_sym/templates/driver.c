@@ -465,16 +465,16 @@ int heli_advance(double t0, double t_end, double *x, double *h_io,
         /* elementary controller, exponent 1/(embedded order + 1); a predictive (Gustafsson)
            controller and smaller safety factors were measured: more work here, because the
            error estimate is noisy along the 1030 rad/s azimuth ripple. Hence also a ceiling
-           learnt from rejections: 0.85 x the last rejected step, relaxed by 3 % per accepted
-           step and dropped after 50, so the controller does not probe again at once a size
-           that just failed (docs/integration.md: 79.8k -> 70.7k attempts on the 78 s run). */
+           learnt from rejections: 0.85 x the last rejected step, relaxed by 1 % per accepted
+           step and dropped after 50, so the controller does not probe again and again a size
+           that just failed (docs/integration.md: 79.8k -> 67.3k attempts on the 78 s run). */
         double e = err > 1e-10 ? err : 1e-10;
         double quot = pow(e, 1.0 / 3.0) / 0.9, hn = hit_break ? (h_keep > h ? h_keep : h) : h;
         if (quot < 0.2) quot = 0.2;       /* grow at most 5x */
         if (quot > 10.0) quot = 10.0;
         if (rejected_last && quot < 1.0) quot = 1.0;
         h = hn / quot;
-        if (!rejected_last) h_ceil = ++since_rej > 50 ? HUGE_VAL : 1.03 * h_ceil;
+        if (!rejected_last) h_ceil = ++since_rej > 50 ? HUGE_VAL : 1.01 * h_ceil;
         if (h > h_ceil) h = h_ceil;
       }
       rejected_last = 0;
