@@ -16,12 +16,14 @@
 #define HELI_N_AUX 17
 #define HELI_NO1 27
 #define HELI_NI1 81
+#define HELI_ST1 88
 #define HELI_CONTRACT1 heli_contract7
 #define HELI_GAUSS1 heli_gauss7
 #define HELI_SWITCH1 heli_switch7
 #define HELI_FACTORS1 heli_factors7
 #define HELI_NO2 81
 #define HELI_NI2 243
+#define HELI_ST2 248
 #define HELI_CONTRACT2 heli_contract9
 #define HELI_GAUSS2 heli_gauss9
 #define HELI_SWITCH2 heli_switch9
@@ -52,7 +54,7 @@ const casadi_int* heli_step_sparsity_in(casadi_int i);
 const casadi_int* heli_step_sparsity_out(casadi_int i);
 int heli_step_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int heli_step_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define heli_step_SZ_ARG 22
+#define heli_step_SZ_ARG 24
 #define heli_step_SZ_RES 13
 #define heli_step_SZ_IW 0
 #define heli_step_SZ_W 2312

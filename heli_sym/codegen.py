@@ -2,7 +2,7 @@
 
 The generated functions (CasADi MX, so the networks become loops, not straight-line code):
 
-- ``heli_step(t, h, x, ws0, pp, pc, lat1, lat2, pm, atol, rtol) -> (xp_new, err_p, c1, A1, B1, c2, A2, B2)``:
+- ``heli_step(t, h, xp, w1, w2, ws0, pp, pc, lat1, lat2, pm, atol, rtol) -> (xp_new, err_p, c1, A1, B1, c2, A2, B2)``:
   one step of the Rosenbrock-W method ROS34PW2 (Rang & Angermann 2005: 4 stages, order 3,
   L-stable, embedded order 2). Its approximate Jacobian keeps the structure of the problem: the
   7 x 7 plant-controller block with the network outputs frozen, the diagonal weight block
@@ -10,9 +10,12 @@ The generated functions (CasADi MX, so the networks become loops, not straight-l
   ``W_i' <- kappa_i v_i S_i s_i(xp)``. The stage systems are solved by a Schur complement
   onto the 7 plant states, so a step costs three network contractions (stage 0's outputs
   ``ws0`` come in) and O(1) coefficient algebra; the weights' new values and error estimate
-  come out as coefficients ``c`` and rank-4 Kronecker factors ``A, B`` for the driver.
+  come out as coefficients ``c`` and rank-4 Kronecker factors ``A, B`` for the driver. The
+  weights ``w1, w2`` come in the driver's padded layout (``padded``).
 - ``heli_fac1/heli_fac2(t, xp, ...) -> (A, B)``: the Kronecker factors of S1, S2 at a state
-  (the driver's stage-0 contractions), and ``heli_contract7/9``: the contraction kernel.
+  (the driver's stage-0 contractions), and the kernels the step inlines, exported for the
+  driver and its test hooks: ``heli_contract7/9`` (W^T S), ``heli_gauss7/9`` (the Gaussians),
+  ``heli_factors7/9`` (the Kronecker factors), ``heli_switch7/9`` (the switching functions).
 - ``heli_rhs(t, x, ...) -> xdot``: the full right-hand side (for tests and the NumPy oracle).
 - ``heli_aux(t, xp, y, ...) -> aux``: the logged signals (controller.AUX) of a logged sample.
 
@@ -182,14 +185,15 @@ def kron(phis: list[ca.MX]) -> ca.MX:
     return S
 
 
-_CONTRACT_BODY = """/* r = B^T W_mat A with W_mat column-major NI x NO: acc = W_mat A as axpys along contiguous
-   columns, three at a time (NO is a power of 3), so the loop vectorizes; then r = B . acc */
+_CONTRACT_BODY = """/* r = B^T W_mat A with W_mat column-major NI x NO in columns of stride ST (padded to whole
+   64-byte lines, see padded()): acc = W_mat A as axpys along contiguous columns, three at a
+   time (NO is a power of 3), so the loop vectorizes; then r = B . acc */
 casadi_real acc[NI], s = 0;
 casadi_int i, o;
 for (i = 0; i < NI; ++i) acc[i] = 0;
 for (o = 0; o < NO; o += 3) {
   const casadi_real a0 = fa[o], a1 = fa[o + 1], a2 = fa[o + 2];
-  const casadi_real *w0 = wm + o * NI, *w1 = w0 + NI, *w2 = w1 + NI;
+  const casadi_real *w0 = wm + o * ST, *w1 = w0 + ST, *w2 = w1 + ST;
   for (i = 0; i < NI; ++i) acc[i] += a0 * w0[i] + a1 * w1[i] + a2 * w2[i];
 }
 for (i = 0; i < NI; ++i) s += fb[i] * acc[i];
@@ -204,9 +208,9 @@ def contraction(m: int) -> ca.Function:
     ``mtimes`` loops through sparsity indices and stores per element; this one vectorizes.
     ``jit: False``: CasADi only generates it (no compiler at creation, no files in the working
     directory); it cannot be evaluated from Python, and nothing here does."""
-    no, ni = 3 ** split_dims(m), 3 ** (m - split_dims(m))
-    body = _CONTRACT_BODY.replace("NI", str(ni)).replace("NO", str(no))
-    sp = [ca.Sparsity.dense(no * ni, 1), ca.Sparsity.dense(no, 1), ca.Sparsity.dense(ni, 1)]
+    no, ni, st = padded(m)
+    body = _CONTRACT_BODY.replace("NI", str(ni)).replace("NO", str(no)).replace("ST", str(st))
+    sp = [ca.Sparsity.dense(no * st, 1), ca.Sparsity.dense(no, 1), ca.Sparsity.dense(ni, 1)]
     return ca.Function.jit(f"{PREFIX}contract{m}", body, ["wm", "fa", "fb"], ["r"], sp, [ca.Sparsity.dense(1, 1)],
                            {"buffered": False, "jit": False})
 
@@ -218,6 +222,15 @@ def inverse_7() -> ca.Function:
     which dominates at this size."""
     K = ca.SX.sym("K", N_XP, N_XP)
     return ca.Function(f"{PREFIX}inv7", [K], [ca.solve(K, ca.SX.eye(N_XP))], ["K"], ["Kinv"])
+
+
+def padded(m: int) -> tuple[int, int, int]:
+    """(no, ni, stride) of a network's weights as the generated step reads them: W_mat's ni x no
+    columns stored with a stride of whole 64-byte lines (ni rounded up to 8 doubles) in a 64-byte
+    aligned buffer of the driver. Aligned rows make each vector load a single cache line: the W2
+    contraction takes 1.57 us instead of 1.88 us (measured alone)."""
+    no, ni = 3 ** split_dims(m), 3 ** (m - split_dims(m))
+    return no, ni, -(-ni // 8) * 8
 
 
 def split_dims(m: int) -> int:
@@ -286,6 +299,8 @@ class Generator:
         self.t = ca.MX.sym("t")
         self.h = ca.MX.sym("h")
         self.x = ca.MX.sym("x", N_STATE)
+        self.xp = ca.MX.sym("xp", N_XP)
+        self.wp = [ca.MX.sym(f"w{n + 1}", padded(m)[0] * padded(m)[2]) for n, m in enumerate(DIMS)]
         self.pp = ca.MX.sym("pp", len(PARAMETERS))
         self.pc = ca.MX.sym("pc", len(CTRL))
         self.lat1 = ca.MX.sym("lat1", DIMS[0], 3)
@@ -341,8 +356,7 @@ class Generator:
         S_a^T S_b = prod_d phi_a,d^T phi_b,d costs 27 flops.
         """
         co = ros_transformed()
-        t, h, x = self.t, self.h, self.x
-        xp, W = self.split(x)[0], self.split(x)[1:]
+        t, h, xp, W = self.t, self.h, self.xp, self.wp
         lats, dims = (self.lat1, self.lat2), DIMS
         kap = [self.pc_("adapt") * self.pc_("wsign") * self.pc_(f"Gamma{i + 1}") for i in range(2)]
         sig = [self.pc_(f"sigma{i + 1}") for i in range(2)]
@@ -429,9 +443,10 @@ class Generator:
             ce = _comb(list(co["m"] - co["mhat"]), UW[n], base=False)
             outs += [ca.vertcat(*cn, *ce), ca.horzcat(*[a for a, _ in fac[n]]), ca.horzcat(*[b for _, b in fac[n]])]
         names = ["xp_new", "err_p", "c1", "A1", "B1", "c2", "A2", "B2"]
-        return ca.Function("heli_step", [t, h, x, self.ws0, self.pp, self.pc, self.lat1, self.lat2, self.pm, self.atol,
-                                          self.rtol],
-                           outs, ["t", "h", "x", "ws0", "pp", "pc", "lat1", "lat2", "pm", "atol", "rtol"], names)
+        return ca.Function("heli_step", [t, h, xp, *W, self.ws0, self.pp, self.pc, self.lat1, self.lat2, self.pm,
+                                          self.atol, self.rtol],
+                           outs, ["t", "h", "xp", "w1", "w2", "ws0", "pp", "pc", "lat1", "lat2", "pm", "atol", "rtol"],
+                           names)
 
     def first_factors(self) -> tuple[ca.Function, ca.Function]:
         """Kronecker factors (A, B) of S1 and S2 at (t, xp) (S2 also needs y1 = W1^T S1): the
@@ -485,6 +500,7 @@ def _header_defines() -> str:
     for n, m in enumerate(DIMS, start=1):
         mo = split_dims(m)
         lines += [f"#define HELI_NO{n} {3 ** mo}", f"#define HELI_NI{n} {3 ** (m - mo)}",
+                  f"#define HELI_ST{n} {padded(m)[2]}",
                   f"#define HELI_CONTRACT{n} {contraction(m).name()}", f"#define HELI_GAUSS{n} {gauss_kernel(m).name()}",
                   f"#define HELI_SWITCH{n} {switch_kernel(m).name()}",
                   f"#define HELI_FACTORS{n} {factors_kernel(m).name()}"]

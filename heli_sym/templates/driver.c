@@ -5,6 +5,7 @@
    (from the factors, no W read), and on acceptance the in-place update fused with the next
    step's stage-0 contraction (docs/integration.md). */
 #include <math.h>
+#include <stdint.h>
 #include <stdlib.h>
 #include <string.h>
 #if defined(__SSE2__)
@@ -30,6 +31,32 @@ static const double **g_arg = NULL;
 static double **g_res = NULL;
 static size_t g_nw = 0, g_niw = 0;
 
+/* The weights during an integration, in the layout the generated step reads (codegen.padded):
+   network n's W_mat columns with a stride of HELI_ST<n> doubles (whole 64-byte lines), 64-byte
+   aligned, the padding zero. heli_advance copies them in from x and back out at its end. */
+#define HELI_NP1 ((size_t)HELI_NO1 * HELI_ST1)
+#define HELI_NP2 ((size_t)HELI_NO2 * HELI_ST2)
+static double *g_wp[2] = {NULL, NULL};
+static const int g_no[2] = {HELI_NO1, HELI_NO2}, g_ni[2] = {HELI_NI1, HELI_NI2}, g_st[2] = {HELI_ST1, HELI_ST2};
+
+static void weights_in(const double *x) {
+  const double *src = x + HELI_N_XP;
+  int n, o;
+  for (n = 0; n < 2; n++) {
+    for (o = 0; o < g_no[n]; o++) memcpy(g_wp[n] + (size_t)o * g_st[n], src + (size_t)o * g_ni[n], g_ni[n] * sizeof(double));
+    src += (size_t)g_no[n] * g_ni[n];
+  }
+}
+
+static void weights_out(double *x) {
+  double *dst = x + HELI_N_XP;
+  int n, o;
+  for (n = 0; n < 2; n++) {
+    for (o = 0; o < g_no[n]; o++) memcpy(dst + (size_t)o * g_ni[n], g_wp[n] + (size_t)o * g_st[n], g_ni[n] * sizeof(double));
+    dst += (size_t)g_no[n] * g_ni[n];
+  }
+}
+
 static int ensure_work(void) {
   /* one work area large enough for every generated function (arg/res are scratch too) */
   casadi_int a, r, i, w;
@@ -39,7 +66,8 @@ static int ensure_work(void) {
       HELI_WORK(HELI_CONTRACT2), HELI_WORK(HELI_GAUSS1), HELI_WORK(HELI_GAUSS2), HELI_WORK(HELI_FACTORS1),
       HELI_WORK(HELI_FACTORS2), HELI_WORK(HELI_SWITCH1), HELI_WORK(HELI_SWITCH2)};
   int k;
-  if (g_w) return 0;
+  static double *wp_raw = NULL;
+  if (g_w && g_iw && g_arg && g_res && wp_raw) return 0;
   for (k = 0; k < 13; k++) {
     work[k](&a, &r, &i, &w);
     if ((size_t)a > need_arg) need_arg = (size_t)a;
@@ -47,12 +75,16 @@ static int ensure_work(void) {
     if ((size_t)i > need_iw) need_iw = (size_t)i;
     if ((size_t)w > need_w) need_w = (size_t)w;
   }
-  g_w = (double *)malloc((need_w + 1) * sizeof(double));
-  g_iw = (casadi_int *)malloc((need_iw + 1) * sizeof(casadi_int));
-  g_arg = (const double **)malloc((need_arg + 1) * sizeof(double *));
-  g_res = (double **)malloc((need_res + 1) * sizeof(double *));
+  if (!g_w) g_w = (double *)malloc((need_w + 1) * sizeof(double));
+  if (!g_iw) g_iw = (casadi_int *)malloc((need_iw + 1) * sizeof(casadi_int));
+  if (!g_arg) g_arg = (const double **)malloc((need_arg + 1) * sizeof(double *));
+  if (!g_res) g_res = (double **)malloc((need_res + 1) * sizeof(double *));
+  if (!wp_raw && (wp_raw = (double *)calloc(HELI_NP1 + HELI_NP2 + 8, sizeof(double)))) {
+    g_wp[0] = (double *)(((uintptr_t)wp_raw + 63) & ~(uintptr_t)63);
+    g_wp[1] = g_wp[0] + HELI_NP1;  /* HELI_NP1 is a multiple of 8: aligned too */
+  }
   g_nw = need_w; g_niw = need_iw;
-  return (g_w && g_iw && g_arg && g_res) ? 0 : -1;
+  return (g_w && g_iw && g_arg && g_res && wp_raw) ? 0 : -1;
 }
 
 long long heli_n_state(void) { return HELI_N_STATE; }
@@ -64,7 +96,7 @@ long long heli_n_state(void) { return HELI_N_STATE; }
 typedef struct {
   double c[10];
   double *A, *B;
-  int no, ni;
+  int no, ni, st;  /* st: the stride of W's columns in the padded layout (codegen.padded) */
 } heli_wstep;
 
 /* max |a| (NaN-free input). "omp simd" lets the max reduction vectorize (with -fopenmp-simd;
@@ -83,13 +115,13 @@ static double error_max_with_w(const heli_wstep *s, const double *W) {
   static double col_[HELI_NI2 > HELI_NI1 ? HELI_NI2 : HELI_NI1];
   double *restrict col = col_;
   const double *c = s->c, *A = s->A, *restrict B = s->B;
-  const int no = s->no, ni = s->ni;
+  const int no = s->no, ni = s->ni, st = s->st;
   const double c5 = c[5];
   int o, i;
   for (i = 0; i < ni; i++) col[i] = 0.0;
   for (o = 0; o < no; o++) {
     const double b0 = c[6] * A[o], b1 = c[7] * A[o + no], b2 = c[8] * A[o + 2 * no], b3 = c[9] * A[o + 3 * no];
-    const double *restrict w = W + (size_t)o * ni;
+    const double *restrict w = W + (size_t)o * st;
 #pragma omp simd
     for (i = 0; i < ni; i++) {
       double e = fabs(c5 * w[i] + b0 * B[i] + b1 * B[i + ni] + b2 * B[i + 2 * ni] + b3 * B[i + 3 * ni]);
@@ -193,7 +225,7 @@ double heli_eps_max(const double *c, const double *A, const double *B, int no, i
   heli_wstep s;
   int k;
   for (k = 0; k < 10; k++) s.c[k] = c[k];
-  s.A = (double *)A; s.B = (double *)B; s.no = no; s.ni = ni;
+  s.A = (double *)A; s.B = (double *)B; s.no = no; s.ni = ni; s.st = ni;
   if (no > (HELI_NO2 > HELI_NO1 ? HELI_NO2 : HELI_NO1)) return -1.0;
   return eps_max(&s, 0.0);
 }
@@ -222,7 +254,7 @@ static double weight_apply(const heli_wstep *s, double *W, const double *An, con
   static double acc_[HELI_NI2 > HELI_NI1 ? HELI_NI2 : HELI_NI1];
   double *restrict acc = acc_;  /* restrict: W, acc and B never overlap */
   const double *c = s->c, *A = s->A, *restrict B = s->B;
-  const int no = s->no, ni = s->ni;
+  const int no = s->no, ni = s->ni, st = s->st;
   const double c0 = c[0];  /* a local: the stores to W cannot change it */
   double r = 0.0;
   int o, i, j;
@@ -232,7 +264,7 @@ static double weight_apply(const heli_wstep *s, double *W, const double *An, con
      (6.9 -> 5.0 us for W2 measured alone; a plain scaling pass of W2 takes 3.3 us) */
   for (o = 0; o < no; o += 3) {
     double a[3][4], an[3];
-    double *restrict w0 = W + (size_t)o * ni, *restrict w1 = w0 + ni, *restrict w2 = w1 + ni;
+    double *restrict w0 = W + (size_t)o * st, *restrict w1 = w0 + st, *restrict w2 = w1 + st;
     for (j = 0; j < 3; j++) {
       a[j][0] = c[1] * A[o + j]; a[j][1] = c[2] * A[o + j + no];
       a[j][2] = c[3] * A[o + j + 2 * no]; a[j][3] = c[4] * A[o + j + 3 * no];
@@ -272,10 +304,13 @@ static double call_contract(int n, const double *W, const double *A, const doubl
   return r;
 }
 
-/* W^T (A (x) B) for network n (0, 1) by the generated kernel (for tests). */
+/* W^T (A (x) B) for network n (0, 1) by the generated kernel (for tests; W as in x, copied into
+   the padded buffer first). */
 double heli_contract_net(int n, const double *W, const double *A, const double *B) {
+  int o;
   if (ensure_work()) return NAN;
-  return call_contract(n, W, A, B);
+  for (o = 0; o < g_no[n]; o++) memcpy(g_wp[n] + (size_t)o * g_st[n], W + (size_t)o * g_ni[n], g_ni[n] * sizeof(double));
+  return call_contract(n, g_wp[n], A, B);
 }
 
 /* The 3 Gaussians of each dimension of network n (0, 1) at z, by the generated kernel (for
@@ -305,44 +340,47 @@ double heli_switch_net(int n, const double *z, const double *lat, const double *
   return v;
 }
 
-/* Stage-0 network outputs y = W^T S at (t, x) (S2 needs y1 first). */
-static void first_stage(double t, const double *x, const double *pc, const double *lat1, const double *lat2,
+/* Stage-0 network outputs y = W^T S at (t, xp) with the padded weights (S2 needs y1 first). */
+static void first_stage(double t, const double *xp, const double *pc, const double *lat1, const double *lat2,
                         const double *pm, double *ws) {
   static double A1[HELI_NO1], B1[HELI_NI1], A2[HELI_NO2], B2[HELI_NI2];
-  call_fac(0, t, x, 0.0, pc, lat1, lat2, pm, A1, B1);
-  ws[0] = call_contract(0, x + HELI_N_XP, A1, B1);
-  call_fac(1, t, x, ws[0], pc, lat1, lat2, pm, A2, B2);
-  ws[1] = call_contract(1, x + HELI_N_XP + HELI_N1, A2, B2);
+  call_fac(0, t, xp, 0.0, pc, lat1, lat2, pm, A1, B1);
+  ws[0] = call_contract(0, g_wp[0], A1, B1);
+  call_fac(1, t, xp, ws[0], pc, lat1, lat2, pm, A2, B2);
+  ws[1] = call_contract(1, g_wp[1], A2, B2);
 }
 
 /* One step attempt: the generated ROS34PW2 step (plant, stages, coefficients) and the weights'
-   error; x is not changed. ws: stage-0 network outputs at (t, x); wmax: bounds on max |W|. */
-static int attempt(double t, double h, const double *x, const double *ws, const double *pp, const double *pc,
+   error; xp and the padded weights are not changed. ws: stage-0 network outputs at (t, x);
+   wmax: bounds on max |W|. */
+static int attempt(double t, double h, const double *xp, const double *ws, const double *pp, const double *pc,
                    const double *lat1, const double *lat2, const double *pm, const double *atol,
                    const double *atmin, const double *wmax, double rtol, double *xp_new, double *err,
                    heli_wstep *w1, heli_wstep *w2) {
   int rc;
-  g_arg[0] = &t; g_arg[1] = &h; g_arg[2] = x; g_arg[3] = ws; g_arg[4] = pp; g_arg[5] = pc; g_arg[6] = lat1;
-  g_arg[7] = lat2; g_arg[8] = pm; g_arg[9] = atol; g_arg[10] = &rtol;
+  g_arg[0] = &t; g_arg[1] = &h; g_arg[2] = xp; g_arg[3] = g_wp[0]; g_arg[4] = g_wp[1]; g_arg[5] = ws;
+  g_arg[6] = pp; g_arg[7] = pc; g_arg[8] = lat1; g_arg[9] = lat2; g_arg[10] = pm; g_arg[11] = atol;
+  g_arg[12] = &rtol;
   g_res[0] = xp_new; g_res[1] = err; g_res[2] = w1->c; g_res[3] = w1->A; g_res[4] = w1->B;
   g_res[5] = w2->c; g_res[6] = w2->A; g_res[7] = w2->B;
   rc = heli_step(g_arg, g_res, g_iw, g_w, 0);
   if (rc) return rc;
-  *err = weight_error(w1, x + HELI_N_XP, atmin[0], wmax[0], *err);
-  *err = weight_error(w2, x + HELI_N_XP + HELI_N1, atmin[1], wmax[1], *err);
+  *err = weight_error(w1, g_wp[0], atmin[0], wmax[0], *err);
+  *err = weight_error(w2, g_wp[1], atmin[1], wmax[1], *err);
   return 0;
 }
 
-/* Move x to the step's new state in place and compute the next stage-0 outputs ws at (t_new, x). */
-static void accept(double t_new, double *x, const double *xp_new, const heli_wstep *w1, const heli_wstep *w2,
+/* Move xp and the padded weights to the step's new state in place and compute the next stage-0
+   outputs ws at (t_new, x). */
+static void accept(double t_new, double *xp, const double *xp_new, const heli_wstep *w1, const heli_wstep *w2,
                    const double *pc, const double *lat1, const double *lat2, const double *pm, double *ws,
                    double *wmax) {
   static double A1[HELI_NO1], B1[HELI_NI1], A2[HELI_NO2], B2[HELI_NI2];
-  memcpy(x, xp_new, HELI_N_XP * sizeof(double));
-  call_fac(0, t_new, x, 0.0, pc, lat1, lat2, pm, A1, B1);
-  ws[0] = weight_apply(w1, x + HELI_N_XP, A1, B1, &wmax[0]);
-  call_fac(1, t_new, x, ws[0], pc, lat1, lat2, pm, A2, B2);
-  ws[1] = weight_apply(w2, x + HELI_N_XP + HELI_N1, A2, B2, &wmax[1]);
+  memcpy(xp, xp_new, HELI_N_XP * sizeof(double));
+  call_fac(0, t_new, xp, 0.0, pc, lat1, lat2, pm, A1, B1);
+  ws[0] = weight_apply(w1, g_wp[0], A1, B1, &wmax[0]);
+  call_fac(1, t_new, xp, ws[0], pc, lat1, lat2, pm, A2, B2);
+  ws[1] = weight_apply(w2, g_wp[1], A2, B2, &wmax[1]);
 }
 
 static double min_of(const double *a, int n) {
@@ -352,9 +390,11 @@ static double min_of(const double *a, int n) {
   return m;
 }
 
-static heli_wstep g_w1 = {{0}, NULL, NULL, HELI_NO1, HELI_NI1}, g_w2 = {{0}, NULL, NULL, HELI_NO2, HELI_NI2};
+static heli_wstep g_w1 = {{0}, NULL, NULL, HELI_NO1, HELI_NI1, HELI_ST1},
+                  g_w2 = {{0}, NULL, NULL, HELI_NO2, HELI_NI2, HELI_ST2};
 
-/* Per-call setup: work areas, factor buffers, the weights' smallest atol and max |W|. */
+/* Per-call setup: work areas, factor buffers, the weights' smallest atol and max |W|, and the
+   weights of x copied into the padded buffers. */
 static int setup(const double *x, const double *atol, double *atmin, double *wmax) {
   static double A1[HELI_NO1 * 4], B1[HELI_NI1 * 4], A2[HELI_NO2 * 4], B2[HELI_NI2 * 4];
   if (ensure_work()) return -1;
@@ -363,6 +403,7 @@ static int setup(const double *x, const double *atol, double *atmin, double *wma
   atmin[1] = min_of(atol + HELI_N_XP + HELI_N1, HELI_N2);
   wmax[0] = absmax(x + HELI_N_XP, HELI_N1);
   wmax[1] = absmax(x + HELI_N_XP + HELI_N1, HELI_N2);
+  weights_in(x);
   return 0;
 }
 
@@ -381,6 +422,7 @@ int heli_step_full(double t, double h, const double *x, const double *pp, const 
   if (!rc) {
     memcpy(x_new, x, HELI_N_STATE * sizeof(double));
     accept(t + h, x_new, xp_new, &g_w1, &g_w2, pc, lat1, lat2, pm, ws, wmax);
+    weights_out(x_new);
   }
   HELI_FTZ_OFF(fpmode);
   return rc;
@@ -497,6 +539,7 @@ int heli_advance(double t0, double t_end, double *x, double *h_io,
   }
   stats[4] = t;
   *h_io = h;
+  weights_out(x);
   HELI_FTZ_OFF(fpmode);
   return status;
 }
