@@ -80,6 +80,7 @@ extern "C" {
 #define casadi_s26 CASADI_PREFIX(s26)
 #define casadi_s27 CASADI_PREFIX(s27)
 #define casadi_s28 CASADI_PREFIX(s28)
+#define casadi_s29 CASADI_PREFIX(s29)
 #define casadi_s3 CASADI_PREFIX(s3)
 #define casadi_s4 CASADI_PREFIX(s4)
 #define casadi_s5 CASADI_PREFIX(s5)
@@ -293,13 +294,14 @@ static const casadi_int casadi_s18[3] = {9, 3, 1};
 static const casadi_int casadi_s19[3] = {21877, 1, 1};
 static const casadi_int casadi_s20[3] = {10, 1, 1};
 static const casadi_int casadi_s21[3] = {27, 4, 1};
-static const casadi_int casadi_s22[3] = {81, 4, 1};
-static const casadi_int casadi_s23[3] = {243, 4, 1};
-static const casadi_int casadi_s24[3] = {17, 1, 1};
-static const casadi_int casadi_s25[3] = {81, 1, 1};
-static const casadi_int casadi_s26[3] = {243, 1, 1};
-static const casadi_int casadi_s27[3] = {21, 1, 1};
-static const casadi_int casadi_s28[3] = {9, 1, 1};
+static const casadi_int casadi_s22[3] = {88, 4, 1};
+static const casadi_int casadi_s23[3] = {81, 4, 1};
+static const casadi_int casadi_s24[3] = {248, 4, 1};
+static const casadi_int casadi_s25[3] = {17, 1, 1};
+static const casadi_int casadi_s26[3] = {81, 1, 1};
+static const casadi_int casadi_s27[3] = {243, 1, 1};
+static const casadi_int casadi_s28[3] = {21, 1, 1};
+static const casadi_int casadi_s29[3] = {9, 1, 1};
 
 static const casadi_real casadi_zeros[21877] = 
   {0.};
@@ -4519,7 +4521,7 @@ static int casadi_f14(const casadi_real** arg, casadi_real** res, casadi_int* iw
   return 0;
 }
 
-/* heli_step:(t,h,xp[7],w1[2376],w2[20088],ws0[2],pp[16],pc[27],lat1[7x3],lat2[9x3],pm[16],atol[21877],rtol)->(xp_new[7],err_p,c1[10],A1[27x4],B1[81x4],c2[10],A2[81x4],B2[243x4]) */
+/* heli_step:(t,h,xp[7],w1[2376],w2[20088],ws0[2],pp[16],pc[27],lat1[7x3],lat2[9x3],pm[16],atol[21877],rtol)->(xp_new[7],err_p,c1[10],A1[27x4],B1[88x4],c2[10],A2[81x4],B2[248x4]) */
 static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real **res1=res+8, *rr, *w000=w+210, w001, *w002=w+217, w003, w004, w005, *w006=w+224, *w007=w+231, *w008=w+258, *w009=w+285;
@@ -4534,7 +4536,7 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   casadi_real *w111=w+1176, *w112=w+1179, *w113=w+1182, *w114=w+1185, *w115=w+1188, *w116=w+1191, *w117=w+1194, *w118=w+1197, *w119=w+1278, w120, w121, w122;
   casadi_real w123, w124, w125, w126, *w127=w+1521, *w128=w+1528, *w129=w+1531, *w130=w+1534, *w131=w+1537, *w132=w+1540, *w133=w+1543, *w134=w+1546;
   casadi_real *w135=w+1549, w136, w137, *w138=w+1630, *w139=w+1657, *w140=w+1738, w141, w142, w143, w144, w145, w146;
-  casadi_real w147, w148, *w149=w+1981, *w151=w+1988, *w152=w+2069;
+  casadi_real w147, w148, *w149=w+1981, *w151=w+1988, *w152=w+2069, *w153=w+2312;
   const casadi_int *cii;
   const casadi_real **arg1=arg+13, *cr, *cs, *wr008, *wr013, *wr014, *wr015, *wr016, *wr063, *wr065, *wr078, *wr150;
   casadi_copy(arg[2], 7, w000);
@@ -5881,9 +5883,17 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   if (res[3]) casadi_copy(w021, 27, res[3]+54);
   if (res[3]) casadi_copy(w108, 27, res[3]+81);
   casadi_copy(w151, 81, res[4]);
-  if (res[4]) casadi_copy(w072, 81, res[4]+81);
-  if (res[4]) casadi_copy(w104, 81, res[4]+162);
-  if (res[4]) casadi_copy(w135, 81, res[4]+243);
+  casadi_clear(w002, 7);
+  if (res[4]) casadi_copy(w002, 7, res[4]+81);
+  if (res[4]) casadi_copy(w072, 81, res[4]+88);
+  casadi_clear(w002, 7);
+  if (res[4]) casadi_copy(w002, 7, res[4]+169);
+  if (res[4]) casadi_copy(w104, 81, res[4]+176);
+  casadi_clear(w002, 7);
+  if (res[4]) casadi_copy(w002, 7, res[4]+257);
+  if (res[4]) casadi_copy(w135, 81, res[4]+264);
+  casadi_clear(w002, 7);
+  if (res[4]) casadi_copy(w002, 7, res[4]+345);
   w042 = 1.;
   w145 = 4.1847604823191631e+00;
   w145 *= w059;
@@ -5991,9 +6001,17 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   if (res[6]) casadi_copy(w118, 81, res[6]+162);
   if (res[6]) casadi_copy(w139, 81, res[6]+243);
   casadi_copy(w152, 243, res[7]);
-  if (res[7]) casadi_copy(w089, 243, res[7]+243);
-  if (res[7]) casadi_copy(w119, 243, res[7]+486);
-  if (res[7]) casadi_copy(w140, 243, res[7]+729);
+  casadi_clear(w153, 5);
+  if (res[7]) casadi_copy(w153, 5, res[7]+243);
+  if (res[7]) casadi_copy(w089, 243, res[7]+248);
+  casadi_clear(w153, 5);
+  if (res[7]) casadi_copy(w153, 5, res[7]+491);
+  if (res[7]) casadi_copy(w119, 243, res[7]+496);
+  casadi_clear(w153, 5);
+  if (res[7]) casadi_copy(w153, 5, res[7]+739);
+  if (res[7]) casadi_copy(w140, 243, res[7]+744);
+  casadi_clear(w153, 5);
+  if (res[7]) casadi_copy(w153, 5, res[7]+987);
   return 0;
 }
 
@@ -6084,8 +6102,8 @@ CASADI_SYMBOL_EXPORT const casadi_int* heli_step_sparsity_out(casadi_int i) {
     case 3: return casadi_s21;
     case 4: return casadi_s22;
     case 5: return casadi_s20;
-    case 6: return casadi_s22;
-    case 7: return casadi_s23;
+    case 6: return casadi_s23;
+    case 7: return casadi_s24;
     default: return 0;
   }
 }
@@ -6094,7 +6112,7 @@ CASADI_SYMBOL_EXPORT int heli_step_work(casadi_int *sz_arg, casadi_int* sz_res, 
   if (sz_arg) *sz_arg = 24;
   if (sz_res) *sz_res = 13;
   if (sz_iw) *sz_iw = 0;
-  if (sz_w) *sz_w = 2312;
+  if (sz_w) *sz_w = 2317;
   return 0;
 }
 
@@ -6102,7 +6120,7 @@ CASADI_SYMBOL_EXPORT int heli_step_work_bytes(casadi_int *sz_arg, casadi_int* sz
   if (sz_arg) *sz_arg = 24*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 13*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
-  if (sz_w) *sz_w = 2312*sizeof(casadi_real);
+  if (sz_w) *sz_w = 2317*sizeof(casadi_real);
   return 0;
 }
 
@@ -7116,7 +7134,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* heli_aux_sparsity_in(casadi_int i) {
 
 CASADI_SYMBOL_EXPORT const casadi_int* heli_aux_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s24;
+    case 0: return casadi_s25;
     default: return 0;
   }
 }
@@ -7242,7 +7260,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* heli_fac1_sparsity_in(casadi_int i) {
 CASADI_SYMBOL_EXPORT const casadi_int* heli_fac1_sparsity_out(casadi_int i) {
   switch (i) {
     case 0: return casadi_s16;
-    case 1: return casadi_s25;
+    case 1: return casadi_s26;
     default: return 0;
   }
 }
@@ -7399,8 +7417,8 @@ CASADI_SYMBOL_EXPORT const casadi_int* heli_fac2_sparsity_in(casadi_int i) {
 
 CASADI_SYMBOL_EXPORT const casadi_int* heli_fac2_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s25;
-    case 1: return casadi_s26;
+    case 0: return casadi_s26;
+    case 1: return casadi_s27;
     default: return 0;
   }
 }
@@ -7468,7 +7486,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* heli_contract7_sparsity_in(casadi_int i) 
   switch (i) {
     case 0: return casadi_s12;
     case 1: return casadi_s16;
-    case 2: return casadi_s25;
+    case 2: return casadi_s26;
     default: return 0;
   }
 }
@@ -7542,8 +7560,8 @@ CASADI_SYMBOL_EXPORT const char* heli_contract9_name_out(casadi_int i) {
 CASADI_SYMBOL_EXPORT const casadi_int* heli_contract9_sparsity_in(casadi_int i) {
   switch (i) {
     case 0: return casadi_s13;
-    case 1: return casadi_s25;
-    case 2: return casadi_s26;
+    case 1: return casadi_s26;
+    case 2: return casadi_s27;
     default: return 0;
   }
 }
@@ -7623,7 +7641,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* heli_gauss7_sparsity_in(casadi_int i) {
 
 CASADI_SYMBOL_EXPORT const casadi_int* heli_gauss7_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s27;
+    case 0: return casadi_s28;
     default: return 0;
   }
 }
@@ -7688,7 +7706,7 @@ CASADI_SYMBOL_EXPORT const char* heli_gauss9_name_out(casadi_int i) {
 
 CASADI_SYMBOL_EXPORT const casadi_int* heli_gauss9_sparsity_in(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s28;
+    case 0: return casadi_s29;
     case 1: return casadi_s18;
     default: return 0;
   }
@@ -7837,7 +7855,7 @@ CASADI_SYMBOL_EXPORT const char* heli_switch9_name_out(casadi_int i) {
 
 CASADI_SYMBOL_EXPORT const casadi_int* heli_switch9_sparsity_in(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s28;
+    case 0: return casadi_s29;
     case 1: return casadi_s18;
     case 2: return casadi_s14;
     default: return 0;
@@ -7911,7 +7929,7 @@ CASADI_SYMBOL_EXPORT const char* heli_factors7_name_out(casadi_int i) {
 
 CASADI_SYMBOL_EXPORT const casadi_int* heli_factors7_sparsity_in(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s27;
+    case 0: return casadi_s28;
     default: return 0;
   }
 }
@@ -7919,7 +7937,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* heli_factors7_sparsity_in(casadi_int i) {
 CASADI_SYMBOL_EXPORT const casadi_int* heli_factors7_sparsity_out(casadi_int i) {
   switch (i) {
     case 0: return casadi_s16;
-    case 1: return casadi_s25;
+    case 1: return casadi_s26;
     default: return 0;
   }
 }
@@ -7991,8 +8009,8 @@ CASADI_SYMBOL_EXPORT const casadi_int* heli_factors9_sparsity_in(casadi_int i) {
 
 CASADI_SYMBOL_EXPORT const casadi_int* heli_factors9_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s25;
-    case 1: return casadi_s26;
+    case 0: return casadi_s26;
+    case 1: return casadi_s27;
     default: return 0;
   }
 }

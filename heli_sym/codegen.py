@@ -441,7 +441,10 @@ class Generator:
             # forms them from these factors (driver.c: weight_error, weight_apply).
             cn = _comb(list(co["m"]), UW[n], base=True)
             ce = _comb(list(co["m"] - co["mhat"]), UW[n], base=False)
-            outs += [ca.vertcat(*cn, *ce), ca.horzcat(*[a for a, _ in fac[n]]), ca.horzcat(*[b for _, b in fac[n]])]
+            # B columns padded to the stride of the weights' columns (aligned loads in the driver)
+            no, ni, st = padded(dims[n])
+            Bp = [ca.vertcat(b, ca.MX.zeros(st - ni)) if st > ni else b for _, b in fac[n]]
+            outs += [ca.vertcat(*cn, *ce), ca.horzcat(*[a for a, _ in fac[n]]), ca.horzcat(*Bp)]
         names = ["xp_new", "err_p", "c1", "A1", "B1", "c2", "A2", "B2"]
         return ca.Function("heli_step", [t, h, xp, *W, self.ws0, self.pp, self.pc, self.lat1, self.lat2, self.pm,
                                           self.atol, self.rtol],

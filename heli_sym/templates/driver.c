@@ -37,6 +37,10 @@ static size_t g_nw = 0, g_niw = 0;
 #define HELI_NP1 ((size_t)HELI_NO1 * HELI_ST1)
 #define HELI_NP2 ((size_t)HELI_NO2 * HELI_ST2)
 static double *g_wp[2] = {NULL, NULL};
+/* the step's B factors (4 columns of stride HELI_ST<n>, padding zero) and the update's
+   accumulator, in the same aligned pool */
+static double *g_bp[2] = {NULL, NULL}, *g_acc = NULL;
+#define HELI_POOL (HELI_NP1 + HELI_NP2 + 4 * ((size_t)HELI_ST1 + HELI_ST2) + HELI_ST2 + 8)
 static const int g_no[2] = {HELI_NO1, HELI_NO2}, g_ni[2] = {HELI_NI1, HELI_NI2}, g_st[2] = {HELI_ST1, HELI_ST2};
 
 static void weights_in(const double *x) {
@@ -79,9 +83,13 @@ static int ensure_work(void) {
   if (!g_iw) g_iw = (casadi_int *)malloc((need_iw + 1) * sizeof(casadi_int));
   if (!g_arg) g_arg = (const double **)malloc((need_arg + 1) * sizeof(double *));
   if (!g_res) g_res = (double **)malloc((need_res + 1) * sizeof(double *));
-  if (!wp_raw && (wp_raw = (double *)calloc(HELI_NP1 + HELI_NP2 + 8, sizeof(double)))) {
+  if (!wp_raw && (wp_raw = (double *)calloc(HELI_POOL, sizeof(double)))) {
+    /* every part a multiple of 8 doubles long: all 64-byte aligned */
     g_wp[0] = (double *)(((uintptr_t)wp_raw + 63) & ~(uintptr_t)63);
-    g_wp[1] = g_wp[0] + HELI_NP1;  /* HELI_NP1 is a multiple of 8: aligned too */
+    g_wp[1] = g_wp[0] + HELI_NP1;
+    g_bp[0] = g_wp[1] + HELI_NP2;
+    g_bp[1] = g_bp[0] + 4 * (size_t)HELI_ST1;
+    g_acc = g_bp[1] + 4 * (size_t)HELI_ST2;
   }
   g_nw = need_w; g_niw = need_iw;
   return (g_w && g_iw && g_arg && g_res && wp_raw) ? 0 : -1;
@@ -89,10 +97,10 @@ static int ensure_work(void) {
 
 long long heli_n_state(void) { return HELI_N_STATE; }
 
-/* The weights of a step (per network, W a column-major ni x no matrix, node = i + o * ni):
-   W_new = c0 W + sum_k c_{1+k} A[o,k] B[i,k] and error estimate e = c5 W + sum_k c_{6+k} A[o,k] B[i,k],
-   from the generated step's coefficients c[10] and the Kronecker factors A (no x 4), B (ni x 4)
-   of the four stage regressors. */
+/* The weights of a step (per network, W a column-major ni x no matrix, node = i + o * ni, stored
+   with column stride st): W_new = c0 W + sum_k c_{1+k} A[o,k] B[i,k] and error estimate
+   e = c5 W + sum_k c_{6+k} A[o,k] B[i,k], from the generated step's coefficients c[10] and the
+   Kronecker factors A (no x 4), B (4 columns of stride st) of the four stage regressors. */
 typedef struct {
   double c[10];
   double *A, *B;
@@ -124,7 +132,7 @@ static double error_max_with_w(const heli_wstep *s, const double *W) {
     const double *restrict w = W + (size_t)o * st;
 #pragma omp simd
     for (i = 0; i < ni; i++) {
-      double e = fabs(c5 * w[i] + b0 * B[i] + b1 * B[i + ni] + b2 * B[i + 2 * ni] + b3 * B[i + 3 * ni]);
+      double e = fabs(c5 * w[i] + b0 * B[i] + b1 * B[i + st] + b2 * B[i + 2 * st] + b3 * B[i + 3 * st]);
       col[i] = e > col[i] ? e : col[i];
     }
   }
@@ -132,13 +140,13 @@ static double error_max_with_w(const heli_wstep *s, const double *W) {
 }
 
 /* max over nodes i of row o of |eps| = |sum_k b_k B[i,k]| (vectorized). */
-static double row_max(const double *restrict B, const double *b, int ni) {
+static double row_max(const double *restrict B, const double *b, int ni, int st) {
   const double b0 = b[0], b1 = b[1], b2 = b[2], b3 = b[3];
   double r = 0.0;
   int i;
 #pragma omp simd reduction(max : r)
   for (i = 0; i < ni; i++) {
-    double e = fabs(b0 * B[i] + b1 * B[i + ni] + b2 * B[i + 2 * ni] + b3 * B[i + 3 * ni]);
+    double e = fabs(b0 * B[i] + b1 * B[i + st] + b2 * B[i + 2 * st] + b3 * B[i + 3 * st]);
     r = e > r ? e : r;
   }
   return r;
@@ -155,7 +163,7 @@ static double eps_max(const heli_wstep *s, double floor_) {
   static double q_[HELI_NO2 > HELI_NO1 ? HELI_NO2 : HELI_NO1];
   double *restrict q = q_;
   const double *c = s->c, *restrict A = s->A, *restrict B = s->B;
-  const int no = s->no, ni = s->ni;
+  const int no = s->no, ni = s->ni, st = s->st;
   double G[4][4], Ga[4][4], best = -1.0, emax, e2, nan_check = 0.0;
   int o, k, i, obest = 0;
   {
@@ -164,7 +172,7 @@ static double eps_max(const heli_wstep *s, double floor_) {
     double a00 = 0, a01 = 0, a02 = 0, a03 = 0, a11 = 0, a12 = 0, a13 = 0, a22 = 0, a23 = 0, a33 = 0;
 #pragma omp simd reduction(+ : g00, g01, g02, g03, g11, g12, g13, g22, g23, g33, a00, a01, a02, a03, a11, a12, a13, a22, a23, a33)
     for (i = 0; i < ni; i++) {
-      const double b0 = B[i], b1 = B[i + ni], b2 = B[i + 2 * ni], b3 = B[i + 3 * ni];
+      const double b0 = B[i], b1 = B[i + st], b2 = B[i + 2 * st], b3 = B[i + 3 * st];
       g00 += b0 * b0; g01 += b0 * b1; g02 += b0 * b2; g03 += b0 * b3; g11 += b1 * b1;
       g12 += b1 * b2; g13 += b1 * b3; g22 += b2 * b2; g23 += b2 * b3; g33 += b3 * b3;
       a00 += fabs(b0 * b0); a01 += fabs(b0 * b1); a02 += fabs(b0 * b2); a03 += fabs(b0 * b3); a11 += fabs(b1 * b1);
@@ -207,14 +215,14 @@ static double eps_max(const heli_wstep *s, double floor_) {
   {
     double b[4];
     for (k = 0; k < 4; k++) b[k] = c[6 + k] * A[obest + k * no];
-    emax = row_max(B, b, ni);
+    emax = row_max(B, b, ni, st);
   }
   e2 = emax * emax;
   for (o = 0; o < no; o++) {
     double b[4], r;
     if (q[o] <= e2 || o == obest) continue;
     for (k = 0; k < 4; k++) b[k] = c[6 + k] * A[o + k * no];
-    r = row_max(B, b, ni);
+    r = row_max(B, b, ni, st);
     if (r > emax) { emax = r; e2 = emax * emax; }
   }
   return emax;
@@ -251,8 +259,7 @@ static double weight_error(const heli_wstep *s, const double *W, double atmin, d
    network output (An, Bn: the factors of S at the new state). *wmax is advanced to a bound on
    max |W_new|: |c0| wmax + sum_k |c_{1+k}| (the Gaussians are <= 1). */
 static double weight_apply(const heli_wstep *s, double *W, const double *An, const double *Bn, double *wmax) {
-  static double acc_[HELI_NI2 > HELI_NI1 ? HELI_NI2 : HELI_NI1];
-  double *restrict acc = acc_;  /* restrict: W, acc and B never overlap */
+  double *restrict acc = g_acc;  /* restrict: W, acc and B never overlap */
   const double *c = s->c, *A = s->A, *restrict B = s->B;
   const int no = s->no, ni = s->ni, st = s->st;
   const double c0 = c[0];  /* a local: the stores to W cannot change it */
@@ -272,7 +279,7 @@ static double weight_apply(const heli_wstep *s, double *W, const double *An, con
     }
 #pragma omp simd
     for (i = 0; i < ni; i++) {
-      const double b0 = B[i], b1 = B[i + ni], b2 = B[i + 2 * ni], b3 = B[i + 3 * ni];
+      const double b0 = B[i], b1 = B[i + st], b2 = B[i + 2 * st], b3 = B[i + 3 * st];
       const double v0 = c0 * w0[i] + a[0][0] * b0 + a[0][1] * b1 + a[0][2] * b2 + a[0][3] * b3;
       const double v1 = c0 * w1[i] + a[1][0] * b0 + a[1][1] * b1 + a[1][2] * b2 + a[1][3] * b3;
       const double v2 = c0 * w2[i] + a[2][0] * b0 + a[2][1] * b1 + a[2][2] * b2 + a[2][3] * b3;
@@ -396,9 +403,9 @@ static heli_wstep g_w1 = {{0}, NULL, NULL, HELI_NO1, HELI_NI1, HELI_ST1},
 /* Per-call setup: work areas, factor buffers, the weights' smallest atol and max |W|, and the
    weights of x copied into the padded buffers. */
 static int setup(const double *x, const double *atol, double *atmin, double *wmax) {
-  static double A1[HELI_NO1 * 4], B1[HELI_NI1 * 4], A2[HELI_NO2 * 4], B2[HELI_NI2 * 4];
+  static double A1[HELI_NO1 * 4], A2[HELI_NO2 * 4];
   if (ensure_work()) return -1;
-  g_w1.A = A1; g_w1.B = B1; g_w2.A = A2; g_w2.B = B2;
+  g_w1.A = A1; g_w1.B = g_bp[0]; g_w2.A = A2; g_w2.B = g_bp[1];
   atmin[0] = min_of(atol + HELI_N_XP, HELI_N1);
   atmin[1] = min_of(atol + HELI_N_XP + HELI_N1, HELI_N2);
   wmax[0] = absmax(x + HELI_N_XP, HELI_N1);
