@@ -57,7 +57,7 @@ int heli_step_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_
 #define heli_step_SZ_ARG 24
 #define heli_step_SZ_RES 13
 #define heli_step_SZ_IW 0
-#define heli_step_SZ_W 2317
+#define heli_step_SZ_W 2278
 int heli_rhs(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int heli_rhs_checkout(void);
 void heli_rhs_release(int mem);
@@ -108,10 +108,10 @@ const casadi_int* heli_fac1_sparsity_in(casadi_int i);
 const casadi_int* heli_fac1_sparsity_out(casadi_int i);
 int heli_fac1_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int heli_fac1_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define heli_fac1_SZ_ARG 11
+#define heli_fac1_SZ_ARG 7
 #define heli_fac1_SZ_RES 4
 #define heli_fac1_SZ_IW 0
-#define heli_fac1_SZ_W 226
+#define heli_fac1_SZ_W 205
 int heli_fac2(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int heli_fac2_checkout(void);
 void heli_fac2_release(int mem);
@@ -126,10 +126,10 @@ const casadi_int* heli_fac2_sparsity_in(casadi_int i);
 const casadi_int* heli_fac2_sparsity_out(casadi_int i);
 int heli_fac2_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int heli_fac2_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define heli_fac2_SZ_ARG 16
+#define heli_fac2_SZ_ARG 14
 #define heli_fac2_SZ_RES 4
 #define heli_fac2_SZ_IW 0
-#define heli_fac2_SZ_W 465
+#define heli_fac2_SZ_W 438
 int heli_contract7(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int heli_contract7_checkout(void);
 void heli_contract7_release(int mem);

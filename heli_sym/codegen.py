@@ -160,16 +160,27 @@ def gauss_kernel(m: int) -> ca.Function:
                            {"buffered": False, "jit": False})
 
 
-def gaussians(z: ca.MX, lat: ca.MX, m: int) -> list[ca.MX]:
-    """The 3 Gaussians of each of the m dimensions at input z (a list of m column vectors)."""
-    phi = gauss_kernel(m)(z, lat)
-    return [phi[3 * j:3 * j + 3] for j in range(m)]
+def gaussians(z: ca.MX, lat: ca.MX, m: int) -> ca.MX:
+    """The 3 Gaussians of each of the m dimensions at input z: phi[3j:3j+3] for dimension j."""
+    return gauss_kernel(m)(z, lat)
+
+
+@lru_cache(maxsize=None)
+def gram_fn(m: int) -> ca.Function:
+    """``(phi_a, phi_b) -> S_a^T S_b = prod_j phi_a,j^T phi_b,j`` (straight-line SX: 27 flops for
+    m = 9, and no copies of the per-dimension slices)."""
+    a, b = ca.SX.sym("a", 3 * m), ca.SX.sym("b", 3 * m)
+    g = 1
+    for j in range(m):
+        g = g * ca.dot(a[3 * j:3 * j + 3], b[3 * j:3 * j + 3])
+    return ca.Function(f"{PREFIX}gram{m}", [a, b], [g], ["phi_a", "phi_b"], ["g"])
 
 
 def regressor(z: ca.MX, lat: ca.MX, m: int) -> tuple[ca.MX, ca.MX]:
     """S(z) = phi_0 (x) phi_1 (x) ... (x) phi_{m-1} (node index: first dimension slowest)
     built by outer products (loops), and |S|^2 = prod |phi_j|^2."""
-    phis = gaussians(z, lat, m)
+    phi = gaussians(z, lat, m)
+    phis = [phi[3 * j:3 * j + 3] for j in range(m)]
     S = kron(phis)
     norm2 = 1
     for ph in phis:
@@ -266,11 +277,11 @@ def factors_kernel(m: int) -> ca.Function:
                            {"buffered": False, "jit": False})
 
 
-def factors(phis: list[ca.MX]) -> tuple[ca.MX, ca.MX]:
-    """S = A (x) B with A = kron of the leading dimensions, B of the rest; as a column-major
-    matrix S_mat = B A^T (3^rest x 3^lead), the same memory as the node vector S. Built by
-    ``factors_kernel`` (generated C only)."""
-    return factors_kernel(len(phis))(ca.vertcat(*phis))
+def factors(phi: ca.MX) -> tuple[ca.MX, ca.MX]:
+    """S = A (x) B with A = kron of the leading dimensions, B of the rest (phi as from
+    ``gaussians``); as a column-major matrix S_mat = B A^T (3^rest x 3^lead), the same memory as
+    the node vector S. Built by ``factors_kernel`` (generated C only)."""
+    return factors_kernel(phi.numel() // 3)(phi)
 
 
 def vmax(a: ca.MX, b: ca.MX) -> ca.MX:
@@ -360,7 +371,7 @@ class Generator:
         lats, dims = (self.lat1, self.lat2), DIMS
         kap = [self.pc_("adapt") * self.pc_("wsign") * self.pc_(f"Gamma{i + 1}") for i in range(2)]
         sig = [self.pc_(f"sigma{i + 1}") for i in range(2)]
-        phis = ([], [])        # per network: the per-dimension Gaussians of each stage
+        phis = ([], [])        # per network: the Gaussians (phi, 3 per dimension) of each stage
         wdots = ([], [])       # per network: W . S(stage)
 
         grams = {}
@@ -372,10 +383,7 @@ class Generator:
                 return wdots[n][i]
             key = (n,) + tuple(sorted((k - 1, i)))
             if key not in grams:
-                out = 1
-                for a, b in zip(phis[n][k - 1], phis[n][i]):
-                    out = out * ca.dot(a, b)
-                grams[key] = out
+                grams[key] = gram_fn(dims[n])(phis[n][k - 1], phis[n][i])
             return grams[key]
 
         fac = ([], [])         # per network: (A, B) Kronecker factors of each stage's S
