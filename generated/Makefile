@@ -1,7 +1,8 @@
 # Builds the standalone scenario runner and the shared library from the generated sources.
 # Needs only a C99 compiler and libm: the generated code has no CasADi runtime dependency.
 CC ?= cc
-# portable default; with gcc or clang the Python side uses (1.3x faster here):
+# portable default; with gcc or clang the Python side uses (2.5x faster here: the 78 s run in
+# 1.15 s against 2.85 s, since the kernels then vectorize with fused multiply-adds):
 #   make CFLAGS='-O3 -std=c99 -march=native -ffp-contract=fast -fopenmp-simd'
 CFLAGS ?= -O3 -std=c99
 SRC = closed_loop.c driver.c
