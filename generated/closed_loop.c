@@ -2652,11 +2652,11 @@ static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   rr = *arg++;
   sw = *res++;
   /* v = prod_j u(x_j), x_j = (z_j - centre_j) / half-width_j, u of eq. 13 (controller.switching_u,
-     the same operations): 1 for |x| <= r1, (r2^2 - x^2) / d exp(a^2) with d = r2^2 - r1^2,
+     with 1/d formed once): 1 for |x| <= r1, (r2^2 - x^2) / d exp(a^2) with d = r2^2 - r1^2,
      a = (x^2 - r1^2) / d between, 0 from r2 on; the exponentials in one vectorized loop (a^2 is
      clamped to 1, its range where it is used). */
   casadi_real x[7], u[7], v = 1;
-  const casadi_real r1 = rr[0], r2 = rr[1], d = r2 * r2 - r1 * r1;
+  const casadi_real r1 = rr[0], r2 = rr[1], id = 1 / (r2 * r2 - r1 * r1);
   casadi_int j;
   for (j = 0; j < 7; ++j) {
       const casadi_real half = lat[j + 7];
@@ -2664,7 +2664,7 @@ static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   }
   #pragma omp simd
   for (j = 0; j < 7; ++j) {
-      const casadi_real xj = x[j], ax = xj < 0 ? -xj : xj, a = (xj * xj - r1 * r1) / d;
+      const casadi_real xj = x[j], ax = xj < 0 ? -xj : xj, a = (xj * xj - r1 * r1) * id;
       const casadi_real g = a * a < 1.0 ? a * a : 1.0;
       casadi_real e;
       {
@@ -2681,7 +2681,7 @@ static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw,
         e = p * sc.d;
     }
 
-      u[j] = ax <= r1 ? 1.0 : (ax < r2 ? (r2 * r2 - xj * xj) / d * e : 0.0);
+      u[j] = ax <= r1 ? 1.0 : (ax < r2 ? (r2 * r2 - xj * xj) * id * e : 0.0);
   }
   for (j = 0; j < 7; ++j) v *= u[j];
   sw[0] = v;
@@ -2794,11 +2794,11 @@ static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   rr = *arg++;
   sw = *res++;
   /* v = prod_j u(x_j), x_j = (z_j - centre_j) / half-width_j, u of eq. 13 (controller.switching_u,
-     the same operations): 1 for |x| <= r1, (r2^2 - x^2) / d exp(a^2) with d = r2^2 - r1^2,
+     with 1/d formed once): 1 for |x| <= r1, (r2^2 - x^2) / d exp(a^2) with d = r2^2 - r1^2,
      a = (x^2 - r1^2) / d between, 0 from r2 on; the exponentials in one vectorized loop (a^2 is
      clamped to 1, its range where it is used). */
   casadi_real x[9], u[9], v = 1;
-  const casadi_real r1 = rr[0], r2 = rr[1], d = r2 * r2 - r1 * r1;
+  const casadi_real r1 = rr[0], r2 = rr[1], id = 1 / (r2 * r2 - r1 * r1);
   casadi_int j;
   for (j = 0; j < 9; ++j) {
       const casadi_real half = lat[j + 9];
@@ -2806,7 +2806,7 @@ static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   }
   #pragma omp simd
   for (j = 0; j < 9; ++j) {
-      const casadi_real xj = x[j], ax = xj < 0 ? -xj : xj, a = (xj * xj - r1 * r1) / d;
+      const casadi_real xj = x[j], ax = xj < 0 ? -xj : xj, a = (xj * xj - r1 * r1) * id;
       const casadi_real g = a * a < 1.0 ? a * a : 1.0;
       casadi_real e;
       {
@@ -2823,7 +2823,7 @@ static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw,
         e = p * sc.d;
     }
 
-      u[j] = ax <= r1 ? 1.0 : (ax < r2 ? (r2 * r2 - xj * xj) / d * e : 0.0);
+      u[j] = ax <= r1 ? 1.0 : (ax < r2 ? (r2 * r2 - xj * xj) * id * e : 0.0);
   }
   for (j = 0; j < 9; ++j) v *= u[j];
   sw[0] = v;

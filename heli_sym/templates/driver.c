@@ -154,7 +154,7 @@ static double row_max(const double *restrict B, const double *b, int ni, int st)
 
 /* max over nodes of |eps|, eps = the rank-4 part of the weights' error, by bounds: a row's
    max |eps| is at most its 2-norm, sqrt(b^T G b) with G = B^T B (4 x 4) and b = c_{6..9} A[o,:]
-   (plus a rounding margin, since the stages nearly cancel), so only rows whose 2-norm exceeds
+   (plus a rounding margin, since the stages nearly cancel: 1e-13 (sum_k |b_k| |B_k|)^2), so only rows whose 2-norm exceeds
    the largest max found so far are scanned, the row with the largest 2-norm first. The squared
    norms of all rows are formed in one vectorized loop, and compared squared (no sqrt). If all
    bounds are below floor_ (the caller wants max(floor_, max |eps|)), the largest bound is
@@ -164,43 +164,29 @@ static double eps_max(const heli_wstep *s, double floor_) {
   double *restrict q = q_;
   const double *c = s->c, *restrict A = s->A, *restrict B = s->B;
   const int no = s->no, ni = s->ni, st = s->st;
-  double G[4][4], Ga[4][4], best = -1.0, emax, e2, nan_check = 0.0;
+  double best = -1.0, emax, e2, nan_check = 0.0;
+  double g00 = 0, g01 = 0, g02 = 0, g03 = 0, g11 = 0, g12 = 0, g13 = 0, g22 = 0, g23 = 0, g33 = 0;
   int o, k, i, obest = 0;
-  {
-    /* the 10 distinct entries of G and of |B|^T |B|, in one pass over B */
-    double g00 = 0, g01 = 0, g02 = 0, g03 = 0, g11 = 0, g12 = 0, g13 = 0, g22 = 0, g23 = 0, g33 = 0;
-    double a00 = 0, a01 = 0, a02 = 0, a03 = 0, a11 = 0, a12 = 0, a13 = 0, a22 = 0, a23 = 0, a33 = 0;
-#pragma omp simd reduction(+ : g00, g01, g02, g03, g11, g12, g13, g22, g23, g33, a00, a01, a02, a03, a11, a12, a13, a22, a23, a33)
-    for (i = 0; i < ni; i++) {
-      const double b0 = B[i], b1 = B[i + st], b2 = B[i + 2 * st], b3 = B[i + 3 * st];
-      g00 += b0 * b0; g01 += b0 * b1; g02 += b0 * b2; g03 += b0 * b3; g11 += b1 * b1;
-      g12 += b1 * b2; g13 += b1 * b3; g22 += b2 * b2; g23 += b2 * b3; g33 += b3 * b3;
-      a00 += fabs(b0 * b0); a01 += fabs(b0 * b1); a02 += fabs(b0 * b2); a03 += fabs(b0 * b3); a11 += fabs(b1 * b1);
-      a12 += fabs(b1 * b2); a13 += fabs(b1 * b3); a22 += fabs(b2 * b2); a23 += fabs(b2 * b3); a33 += fabs(b3 * b3);
-    }
-    G[0][0] = g00; G[0][1] = G[1][0] = g01; G[0][2] = G[2][0] = g02; G[0][3] = G[3][0] = g03; G[1][1] = g11;
-    G[1][2] = G[2][1] = g12; G[1][3] = G[3][1] = g13; G[2][2] = g22; G[2][3] = G[3][2] = g23; G[3][3] = g33;
-    Ga[0][0] = a00; Ga[0][1] = Ga[1][0] = a01; Ga[0][2] = Ga[2][0] = a02; Ga[0][3] = Ga[3][0] = a03; Ga[1][1] = a11;
-    Ga[1][2] = Ga[2][1] = a12; Ga[1][3] = Ga[3][1] = a13; Ga[2][2] = a22; Ga[2][3] = Ga[3][2] = a23; Ga[3][3] = a33;
+  /* the 10 distinct entries of G = B^T B in one pass over B */
+#pragma omp simd reduction(+ : g00, g01, g02, g03, g11, g12, g13, g22, g23, g33)
+  for (i = 0; i < ni; i++) {
+    const double b0 = B[i], b1 = B[i + st], b2 = B[i + 2 * st], b3 = B[i + 3 * st];
+    g00 += b0 * b0; g01 += b0 * b1; g02 += b0 * b2; g03 += b0 * b3; g11 += b1 * b1;
+    g12 += b1 * b2; g13 += b1 * b3; g22 += b2 * b2; g23 += b2 * b3; g33 += b3 * b3;
   }
   {
     const double c6 = c[6], c7 = c[7], c8 = c[8], c9 = c[9];
-    const double g00 = G[0][0], g11 = G[1][1], g22 = G[2][2], g33 = G[3][3];
-    const double g01 = 2 * G[0][1], g02 = 2 * G[0][2], g03 = 2 * G[0][3], g12 = 2 * G[1][2], g13 = 2 * G[1][3],
-                 g23 = 2 * G[2][3];
-    const double h00 = Ga[0][0], h11 = Ga[1][1], h22 = Ga[2][2], h33 = Ga[3][3];
-    const double h01 = 2 * Ga[0][1], h02 = 2 * Ga[0][2], h03 = 2 * Ga[0][3], h12 = 2 * Ga[1][2],
-                 h13 = 2 * Ga[1][3], h23 = 2 * Ga[2][3];
+    /* |B_k| (2-norms): sum_i |B_ik B_il| <= |B_k| |B_l| bounds the rounding of G and q2 */
+    const double n0 = sqrt(g00), n1 = sqrt(g11), n2 = sqrt(g22), n3 = sqrt(g33);
+    g01 *= 2; g02 *= 2; g03 *= 2; g12 *= 2; g13 *= 2; g23 *= 2;
 #pragma omp simd reduction(+ : nan_check)
     for (o = 0; o < no; o++) {
       const double b0 = c6 * A[o], b1 = c7 * A[o + no], b2 = c8 * A[o + 2 * no], b3 = c9 * A[o + 3 * no];
-      const double p0 = fabs(b0), p1 = fabs(b1), p2 = fabs(b2), p3 = fabs(b3);
       const double q2 = g00 * b0 * b0 + g11 * b1 * b1 + g22 * b2 * b2 + g33 * b3 * b3 + g01 * b0 * b1 +
                         g02 * b0 * b2 + g03 * b0 * b3 + g12 * b1 * b2 + g13 * b1 * b3 + g23 * b2 * b3;
-      const double qa = h00 * p0 * p0 + h11 * p1 * p1 + h22 * p2 * p2 + h33 * p3 * p3 + h01 * p0 * p1 +
-                        h02 * p0 * p2 + h03 * p0 * p3 + h12 * p1 * p2 + h13 * p1 * p3 + h23 * p2 * p3;
-      /* 1e-13 qa >= the rounding error of G (ni <= 729 products) and of this 16-term sum */
-      q[o] = (q2 + 1e-13 * qa) * (1.0 + 1e-13);
+      const double qa = fabs(b0) * n0 + fabs(b1) * n1 + fabs(b2) * n2 + fabs(b3) * n3;
+      /* 1e-13 qa^2 >= the rounding error of G (ni <= 729 products) and of this 16-term sum */
+      q[o] = (q2 + 1e-13 * qa * qa) * (1.0 + 1e-13);
       nan_check += q[o];
     }
   }
