@@ -4660,16 +4660,22 @@ static int casadi_f14(const casadi_real** arg, casadi_real** res, casadi_int* iw
   fb = *arg++;
   r = *res++;
   /* r = B^T W_mat A with W_mat column-major 81 x 27 in columns of stride 88 (padded to whole
-     64-byte lines, see padded()): acc = W_mat A as axpys along contiguous columns, three at a
-     time (27 is a power of 3), so the loop vectorizes; then r = B . acc */
+     64-byte lines, see padded()): acc = W_mat A as axpys along contiguous columns, nine at a
+     time (27 is a power of 3, >= 9), so the loop vectorizes and each load and store of acc
+     serves nine columns; then r = B . acc (a vectorized reduction: a serial sum of 243 products
+     is a chain of 243 dependent additions) */
   casadi_real acc[81], s = 0;
   casadi_int i, o;
   for (i = 0; i < 81; ++i) acc[i] = 0;
-  for (o = 0; o < 27; o += 3) {
-      const casadi_real a0 = fa[o], a1 = fa[o + 1], a2 = fa[o + 2];
-      const casadi_real *w0 = wm + o * 88, *w1 = w0 + 88, *w2 = w1 + 88;
-      for (i = 0; i < 81; ++i) acc[i] += a0 * w0[i] + a1 * w1[i] + a2 * w2[i];
+  for (o = 0; o < 27; o += 9) {
+      const casadi_real a0 = fa[o], a1 = fa[o + 1], a2 = fa[o + 2], a3 = fa[o + 3], a4 = fa[o + 4];
+      const casadi_real a5 = fa[o + 5], a6 = fa[o + 6], a7 = fa[o + 7], a8 = fa[o + 8];
+      const casadi_real *w = wm + o * 88;
+      for (i = 0; i < 81; ++i)
+        acc[i] += a0 * w[i] + a1 * w[i + 88] + a2 * w[i + 2 * 88] + a3 * w[i + 3 * 88] + a4 * w[i + 4 * 88]
+                  + a5 * w[i + 5 * 88] + a6 * w[i + 6 * 88] + a7 * w[i + 7 * 88] + a8 * w[i + 8 * 88];
   }
+  #pragma omp simd reduction(+ : s)
   for (i = 0; i < 81; ++i) s += fb[i] * acc[i];
   r[0] = s;
   return 0;
@@ -4712,16 +4718,22 @@ static int casadi_f16(const casadi_real** arg, casadi_real** res, casadi_int* iw
   fb = *arg++;
   r = *res++;
   /* r = B^T W_mat A with W_mat column-major 243 x 81 in columns of stride 248 (padded to whole
-     64-byte lines, see padded()): acc = W_mat A as axpys along contiguous columns, three at a
-     time (81 is a power of 3), so the loop vectorizes; then r = B . acc */
+     64-byte lines, see padded()): acc = W_mat A as axpys along contiguous columns, nine at a
+     time (81 is a power of 3, >= 9), so the loop vectorizes and each load and store of acc
+     serves nine columns; then r = B . acc (a vectorized reduction: a serial sum of 243 products
+     is a chain of 243 dependent additions) */
   casadi_real acc[243], s = 0;
   casadi_int i, o;
   for (i = 0; i < 243; ++i) acc[i] = 0;
-  for (o = 0; o < 81; o += 3) {
-      const casadi_real a0 = fa[o], a1 = fa[o + 1], a2 = fa[o + 2];
-      const casadi_real *w0 = wm + o * 248, *w1 = w0 + 248, *w2 = w1 + 248;
-      for (i = 0; i < 243; ++i) acc[i] += a0 * w0[i] + a1 * w1[i] + a2 * w2[i];
+  for (o = 0; o < 81; o += 9) {
+      const casadi_real a0 = fa[o], a1 = fa[o + 1], a2 = fa[o + 2], a3 = fa[o + 3], a4 = fa[o + 4];
+      const casadi_real a5 = fa[o + 5], a6 = fa[o + 6], a7 = fa[o + 7], a8 = fa[o + 8];
+      const casadi_real *w = wm + o * 248;
+      for (i = 0; i < 243; ++i)
+        acc[i] += a0 * w[i] + a1 * w[i + 248] + a2 * w[i + 2 * 248] + a3 * w[i + 3 * 248] + a4 * w[i + 4 * 248]
+                  + a5 * w[i + 5 * 248] + a6 * w[i + 6 * 248] + a7 * w[i + 7 * 248] + a8 * w[i + 8 * 248];
   }
+  #pragma omp simd reduction(+ : s)
   for (i = 0; i < 243; ++i) s += fb[i] * acc[i];
   r[0] = s;
   return 0;

@@ -273,6 +273,7 @@ static double weight_apply(const heli_wstep *s, double *W, const double *An, con
       acc[i] += an[0] * v0 + an[1] * v1 + an[2] * v2;
     }
   }
+#pragma omp simd reduction(+ : r)
   for (i = 0; i < ni; i++) r += Bn[i] * acc[i];
   return r;
 }

@@ -197,16 +197,22 @@ def kron(phis: list[ca.MX]) -> ca.MX:
 
 
 _CONTRACT_BODY = """/* r = B^T W_mat A with W_mat column-major NI x NO in columns of stride ST (padded to whole
-   64-byte lines, see padded()): acc = W_mat A as axpys along contiguous columns, three at a
-   time (NO is a power of 3), so the loop vectorizes; then r = B . acc */
+   64-byte lines, see padded()): acc = W_mat A as axpys along contiguous columns, nine at a
+   time (NO is a power of 3, >= 9), so the loop vectorizes and each load and store of acc
+   serves nine columns; then r = B . acc (a vectorized reduction: a serial sum of 243 products
+   is a chain of 243 dependent additions) */
 casadi_real acc[NI], s = 0;
 casadi_int i, o;
 for (i = 0; i < NI; ++i) acc[i] = 0;
-for (o = 0; o < NO; o += 3) {
-  const casadi_real a0 = fa[o], a1 = fa[o + 1], a2 = fa[o + 2];
-  const casadi_real *w0 = wm + o * ST, *w1 = w0 + ST, *w2 = w1 + ST;
-  for (i = 0; i < NI; ++i) acc[i] += a0 * w0[i] + a1 * w1[i] + a2 * w2[i];
+for (o = 0; o < NO; o += 9) {
+  const casadi_real a0 = fa[o], a1 = fa[o + 1], a2 = fa[o + 2], a3 = fa[o + 3], a4 = fa[o + 4];
+  const casadi_real a5 = fa[o + 5], a6 = fa[o + 6], a7 = fa[o + 7], a8 = fa[o + 8];
+  const casadi_real *w = wm + o * ST;
+  for (i = 0; i < NI; ++i)
+    acc[i] += a0 * w[i] + a1 * w[i + ST] + a2 * w[i + 2 * ST] + a3 * w[i + 3 * ST] + a4 * w[i + 4 * ST]
+              + a5 * w[i + 5 * ST] + a6 * w[i + 6 * ST] + a7 * w[i + 7 * ST] + a8 * w[i + 8 * ST];
 }
+#pragma omp simd reduction(+ : s)
 for (i = 0; i < NI; ++i) s += fb[i] * acc[i];
 r[0] = s;
 """
