@@ -154,8 +154,9 @@ static double row_max(const double *restrict B, const double *b, int ni, int st)
 
 /* max over nodes of |eps|, eps = the rank-4 part of the weights' error, by bounds: a row's
    max |eps| is at most its 2-norm, sqrt(b^T G b) with G = B^T B (4 x 4) and b = c_{6..9} A[o,:]
-   (plus a rounding margin, since the stages nearly cancel: 1e-13 (sum_k |b_k| |B_k|)^2), so only rows whose 2-norm exceeds
-   the largest max found so far are scanned, the row with the largest 2-norm first. The squared
+   (plus a rounding margin, since the stages nearly cancel: 1e-13 (sum_k |b_k| |B_k|)^2), so only
+   rows whose 2-norm exceeds the largest max found so far are scanned, the row with the largest
+   2-norm first. The squared
    norms of all rows are formed in one vectorized loop, and compared squared (no sqrt). If all
    bounds are below floor_ (the caller wants max(floor_, max |eps|)), the largest bound is
    returned without a scan. */
