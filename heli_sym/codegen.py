@@ -265,7 +265,8 @@ def _kron_c(first: int, last: int, out: str) -> str:
         dst = out if j == first else f"t{j}"
         if j != first:
             lines.append(f"casadi_real {dst}[{3 * n}];")
-        lines.append(f"for (k = 0; k < 3; ++k) for (i = 0; i < {n}; ++i) {dst}[i + {n} * k] = {src}[i] * phi[{3 * j} + k];")
+        lines.append(f"for (k = 0; k < 3; ++k) for (i = 0; i < {n}; ++i) "
+                     f"{dst}[i + {n} * k] = {src}[i] * phi[{3 * j} + k];")
         src, n = dst, 3 * n
     if last - first == 1:
         lines.append(f"for (k = 0; k < 3; ++k) {out}[k] = phi[{3 * first} + k];")

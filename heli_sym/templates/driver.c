@@ -47,7 +47,8 @@ static void weights_in(const double *x) {
   const double *src = x + HELI_N_XP;
   int n, o;
   for (n = 0; n < 2; n++) {
-    for (o = 0; o < g_no[n]; o++) memcpy(g_wp[n] + (size_t)o * g_st[n], src + (size_t)o * g_ni[n], g_ni[n] * sizeof(double));
+    for (o = 0; o < g_no[n]; o++)
+      memcpy(g_wp[n] + (size_t)o * g_st[n], src + (size_t)o * g_ni[n], g_ni[n] * sizeof(double));
     src += (size_t)g_no[n] * g_ni[n];
   }
 }
@@ -56,7 +57,8 @@ static void weights_out(double *x) {
   double *dst = x + HELI_N_XP;
   int n, o;
   for (n = 0; n < 2; n++) {
-    for (o = 0; o < g_no[n]; o++) memcpy(dst + (size_t)o * g_ni[n], g_wp[n] + (size_t)o * g_st[n], g_ni[n] * sizeof(double));
+    for (o = 0; o < g_no[n]; o++)
+      memcpy(dst + (size_t)o * g_ni[n], g_wp[n] + (size_t)o * g_st[n], g_ni[n] * sizeof(double));
     dst += (size_t)g_no[n] * g_ni[n];
   }
 }
@@ -304,7 +306,8 @@ static double call_contract(int n, const double *W, const double *A, const doubl
 double heli_contract_net(int n, const double *W, const double *A, const double *B) {
   int o;
   if (ensure_work()) return NAN;
-  for (o = 0; o < g_no[n]; o++) memcpy(g_wp[n] + (size_t)o * g_st[n], W + (size_t)o * g_ni[n], g_ni[n] * sizeof(double));
+  for (o = 0; o < g_no[n]; o++)
+    memcpy(g_wp[n] + (size_t)o * g_st[n], W + (size_t)o * g_ni[n], g_ni[n] * sizeof(double));
   return call_contract(n, g_wp[n], A, B);
 }
 
