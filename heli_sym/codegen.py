@@ -176,16 +176,12 @@ def gram_fn(m: int) -> ca.Function:
     return ca.Function(f"{PREFIX}gram{m}", [a, b], [g], ["phi_a", "phi_b"], ["g"])
 
 
-def regressor(z: ca.MX, lat: ca.MX, m: int) -> tuple[ca.MX, ca.MX]:
+def regressor(z: ca.MX, lat: ca.MX, m: int) -> ca.MX:
     """S(z) = phi_0 (x) phi_1 (x) ... (x) phi_{m-1} (node index: first dimension slowest)
-    built by outer products (loops), and |S|^2 = prod |phi_j|^2."""
+    built by outer products (loops): the full right-hand side's path, independent of the
+    step's Kronecker-factor kernel."""
     phi = gaussians(z, lat, m)
-    phis = [phi[3 * j:3 * j + 3] for j in range(m)]
-    S = kron(phis)
-    norm2 = 1
-    for ph in phis:
-        norm2 = norm2 * ca.sumsqr(ph)
-    return S, norm2
+    return kron([phi[3 * j:3 * j + 3] for j in range(m)])
 
 
 def kron(phis: list[ca.MX]) -> ca.MX:
@@ -342,25 +338,24 @@ class Generator:
     def split(self, x):
         return x[:N_XP], x[N_XP:N_XP + NODES[0]], x[N_XP + NODES[0]:]
 
-    def evaluate(self, t, x) -> dict:
-        """Right-hand side at (t, x) with the intermediate signals the Jacobian needs."""
+    def evaluate(self, t, x) -> tuple[ca.MX, ca.MX]:
+        """Full right-hand side at (t, x) and the network outputs y = (y1, y2)."""
         xp, W1, W2 = self.split(x)
         r = self.f["ref"](t, self.pc)
         z1 = self.f["z1"](r, xp, self.pc)
-        S1, n1 = regressor(z1, self.lat1, DIMS[0])
+        S1 = regressor(z1, self.lat1, DIMS[0])
         y1 = ca.dot(W1, S1)
         sw1 = self.switching(0, z1)
         z2 = self.f["z2"](r, sw1, xp, y1, self.pc, self.lat1, self.pm)
-        S2, n2 = regressor(z2, self.lat2, DIMS[1])
+        S2 = regressor(z2, self.lat2, DIMS[1])
         y2 = ca.dot(W2, S2)
-        args = (r, xp, y1, y2, self.pp, self.pc, self.lat1, self.lat2, self.pm)
-        xp_dot, s1, s2, v1, v2 = self.f["core"](r, sw1, self.switching(1, z2), *args[1:])
+        xp_dot, s1, s2, v1, v2 = self.f["core"](r, sw1, self.switching(1, z2), xp, y1, y2, self.pp, self.pc,
+                                                self.lat1, self.lat2, self.pm)
         k1 = self.pc_("adapt") * self.pc_("wsign") * self.pc_("Gamma1")
         k2 = self.pc_("adapt") * self.pc_("wsign") * self.pc_("Gamma2")
         W1_dot = k1 * (s1 * v1 * S1 - self.pc_("sigma1") * W1)
         W2_dot = k2 * (s2 * v2 * S2 - self.pc_("sigma2") * W2)
-        return {"f": ca.vertcat(xp_dot, W1_dot, W2_dot), "args": args, "S": (S1, S2), "n2": (n1, n2),
-                "v": (v1, v2), "kappa": (k1, k2), "y": (y1, y2)}
+        return ca.vertcat(xp_dot, W1_dot, W2_dot), ca.vertcat(y1, y2)
 
     def step(self) -> ca.Function:
         """One ROS34PW2 step with the structured Jacobian: the new plant state, the plant's
@@ -485,9 +480,9 @@ class Generator:
         return Jpp, (g1, g2), (c1, c2)
 
     def rhs(self) -> ca.Function:
-        ev = self.evaluate(self.t, self.x)
+        f, y = self.evaluate(self.t, self.x)
         return ca.Function("heli_rhs", [self.t, self.x, self.pp, self.pc, self.lat1, self.lat2, self.pm],
-                           [ev["f"], ca.vertcat(*ev["y"])], ["t", "x", "pp", "pc", "lat1", "lat2", "pm"], ["xdot", "y"])
+                           [f, y], ["t", "x", "pp", "pc", "lat1", "lat2", "pm"], ["xdot", "y"])
 
     def aux(self) -> ca.Function:
         """The logged signals (controller.AUX) from a logged sample (t, xp, y): the driver's
