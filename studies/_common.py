@@ -8,6 +8,9 @@ few numbers in the worker (the weight histories never leave it), and writes
 Metrics (all time-weighted, trapezoidal over the logged samples):
 
 - ``e*_rms``: RMS of the tracking error over t >= 10 s (the issue's metric);
+- ``e1_floor``: the part of e1 RMS the initial error alone leaves, RMS of e1(0) exp(-gamma1 t) over
+  the same samples (1.95e-7 m over [10, 78] s for the paper's 0.05 m); e1 RMS cannot go below it
+  whatever the controller does, so near it s1 RMS tells settings apart;
 - ``e*_rms_clean``, ``s*_rms_clean``: the same with the stretches after the reference's
   jumps removed (q2d jumps by 0.0032 rad and its velocity by 0.117 rad/s at t = 12, 30, 48,
   66 s; the jump in e2 decays with gamma2 = 1/s whatever the controller does, and alone
@@ -151,6 +154,8 @@ def tracking(res, t_from=T_STEADY) -> dict:
         k, fU, om = c[f"k{i}"], c[f"f{i}U"], c[f"omega{i}"]
         zeta = fU * np.tanh(s * fU / om)
         rt = rms(tau, t, ms)
+        if i == 1:
+            out["e1_floor"] = rms(e[0] * np.exp(-c["gamma1"] * (t - t[0])), t, m)
         out |= {f"e{i}_rms": rms(e, t, m), f"e{i}_max": float(np.max(np.abs(e[m]))),
                 f"e{i}_rms_clean": rms(e, t, me), f"s{i}_rms_clean": rms(s, t, ms),
                 f"share_net{i}": rms(v * y, t, ms) / rt, f"share_fb{i}": rms(k * s, t, ms) / rt,

@@ -154,7 +154,9 @@ and the corners {", ".join(f"(Gamma {G:g}, sigma {s:g})" for G, s in CORNERS)}. 
 configuration; the paper's 78 s scenario from its initial state, W(0) = 0. The channels are
 nearly decoupled, so each network's metric answers for its own Gamma_i, sigma_i.
 
-**Measured.** Over t >= 10 s: e_i RMS; `e2 RMS clean` and `s_i RMS` leave out the stretches
+**Measured.** Over t >= 10 s: e_i RMS (e1 RMS cannot fall below {C.g(by[DEFAULT].get('e1_floor'))} m, what the initial
+error of 0.05 m leaves as it decays with gamma1 = 1/s; see `studies/_common.py`); `e2 RMS clean` and
+`s_i RMS` leave out the stretches
 after the reference's jumps at 12, 30, 48, 66 s (8 s for e, 0.2 s for s): the q2d jump of
 0.0032 rad decays with gamma2 = 1/s whatever the network does and alone gives e2 RMS of about
 5.5e-4 rad. `net share i` = RMS(v_i W_i^T S_i) / RMS(tau_i) (the rest is the feedback
@@ -192,51 +194,71 @@ def conclusion(by) -> str:
     D = by[DEFAULT]
     row = lambda G, s=1e-3: by.get((G, s), {})  # noqa: E731
     low = [by[k] for k in by if k[1] <= 1e-3 and "W1_dist_t42" in by[k]]
-    rng = lambda key, rs=low: f"{g(min(r[key] for r in rs))} to {g(max(r[key] for r in rs))}"  # noqa: E731
+
+    def rng(key, rs=low):
+        a, b = g(min(r[key] for r in rs)), g(max(r[key] for r in rs))
+        return a if a == b else f"{a} to {b}"
     sig = {s: by.get((1.0, s), {}) for s in sorted({k[1] for k in by if k[0] == 1.0})}
     gam = [row(G) for G in GAMMAS if row(G)]
+    most = max(low, key=lambda r: r["W1bar_change"])
     odd_share = D["f2_odd_rms"] / D["f2_rms"]
+    floor = D["e1_floor"]
+    at_floor = [G for G in GAMMAS if row(G) and row(G)["e1_rms"] < 1.05 * floor]
     e1_list = ", ".join(g(r["e1_rms"]) + " m" for r in gam)
+    s1_list = ", ".join(g(r["s1_rms_clean"]) for r in gam)
     g_list = ", ".join(f"{G:g}" for G in GAMMAS)
     s2_list = ", ".join(g(r["s2_rms_clean"]) for r in gam)
+    G3, G03, G10 = row(3.0), row(0.3), row(10.0)
     lines = [
         f"- **Gamma sets how much of the hover collective the network takes from the feedback.** At sigma = 1e-3, "
-        f"e1 RMS is {e1_list} for Gamma = {g_list}; "
-        f"the feedback's share of tau1 falls from {g(100 * row(GAMMAS[0])['share_fb1'])} % to {g(100 * D['share_fb1'])} % "
-        f"(Gamma = 1) and {g(100 * row(GAMMAS[-1])['share_fb1'])} %. In the yaw channel e2 RMS clean stays at "
-        f"{rng('e2_rms_clean', gam)} rad and s2 RMS is {s2_list} rad/s. The price is integration work: "
-        f"{', '.join(g(r['steps']) for r in gam)} steps for the 78 s run.",
-        f"- **No setting converges within the paper's 78 s.** Over the whole grid with sigma <= 1e-3, "
-        f"||W1(42) - W1_bar|| / ||W1_bar|| = {rng('W1_dist_t42')} and W1_bar changes by {rng('W1bar_change')} from "
-        f"[6, 42] to [42, 78] s; for W2 {rng('W2_dist_t42')} and {rng('W2bar_change')}. Gamma does not change this: "
-        "the orbit revisits its points only once or twice in 78 s (q1d has a 62.8 s period, q2d repeats once), and "
-        "that, not the gain, limits the partial persistent excitation.",
+        f"s1 RMS is {s1_list} rad/s for Gamma = {g_list}; the feedback's share of tau1 falls from "
+        f"{g(100 * row(GAMMAS[0])['share_fb1'])} % to {g(100 * D['share_fb1'])} % (Gamma = 1) and "
+        f"{g(100 * row(GAMMAS[-1])['share_fb1'])} %. e1 RMS is {e1_list}: "
+        + (f"from Gamma = {at_floor[0]:g} on it is within 5 % of the floor of {g(floor)} m that the initial error leaves, "
+           "so larger gains no longer show in e1. " if at_floor else f"above the floor of {g(floor)} m. ")
+        + f"In the yaw channel e2 RMS clean stays at {rng('e2_rms_clean', gam)} rad and s2 RMS is {s2_list} rad/s. "
+        f"The price is integration work: {', '.join(g(r['steps']) for r in gam)} steps for the 78 s run.",
+        f"- **W1 settles within the paper's 78 s, W2 does not.** Over the whole grid with "
+        f"sigma <= 1e-3, ||W1(42) - W1_bar|| / ||W1_bar|| = {rng('W1_dist_t42')} and W1_bar changes by "
+        f"{rng('W1bar_change')} from [6, 42] to [42, 78] s ({g(D['W1bar_change'])} at the default, the most at "
+        f"Gamma = {most['Gamma']:g}, sigma = {most['sigma']:g}); "
+        f"for W2 {rng('W2_dist_t42')} and {rng('W2bar_change')}. For W2 the gain does not change this: the orbit "
+        "revisits its points only once or twice in 78 s (q1d has a 62.8 s period, q2d repeats once), and that, not "
+        "the gain, limits the partial persistent excitation. **What changed:** with the earlier, 4x narrower "
+        "`ranges1`, W1 did not converge either (W1 dist@42 0.17 to 0.21, W1_bar change 0.31 to 0.37).",
         f"- **What W_bar reproduces along the orbit.** The adapting network tracks f1 closely (online error "
-        f"{g(100 * D['online1_rel_rms'])} % of RMS f1 at the default), but the stored mean W1_bar misses it by "
-        f"{g(100 * D['approx1_rel_rms'])} % ({rng('approx1_rel_rms')} over the grid): with weights still drifting, the "
-        f"time mean is not a fixed map that reproduces f1 (`learned_vs_true.png`: along [42, 78] s "
-        f"W1_bar^T S1 runs from {g(D['wbar1_first'])} to {g(D['wbar1_last'])} while f1 stays at {g(D['f1_rms'])}). "
-        f"W2_bar^T S2 is no better than zero: "
-        f"{g(D['approx2_rel_rms'])} of RMS f2 at the default, worse with larger Gamma ({g(row(10.0)['approx2_rel_rms'])} "
+        f"{g(100 * D['online1_rel_rms'])} % of RMS f1 at the default) and the stored mean W1_bar reproduces it to "
+        f"{g(100 * D['approx1_rel_rms'])} % ({g(100 * min(r['approx1_rel_rms'] for r in low))} to "
+        f"{g(100 * max(r['approx1_rel_rms'] for r in low))} % over the grid with sigma <= 1e-3; "
+        f"`learned_vs_true.png`: along [42, 78] s W1_bar^T S1 runs from {g(D['wbar1_first'])} to {g(D['wbar1_last'])} "
+        f"while f1 stays at {g(D['f1_rms'])}). **What changed:** with the earlier `ranges1` W1_bar missed f1 by 26 % "
+        "(18 to 27 % over the grid) and ran from 3.3e-5 to 6.8e-5; the wider lattice varies less along the orbit, so "
+        "the time mean is now nearly a fixed map (study `ranges`). "
+        f"W2_bar^T S2 is still no better than zero: "
+        f"{g(D['approx2_rel_rms'])} of RMS f2 at the default, worse with larger Gamma ({g(G10['approx2_rel_rms'])} "
         f"at Gamma = 10). {g(100 * odd_share)} % of the RMS of f2 along the orbit (its part odd in sin(2 m22_k q3), "
         "from the yaw damping dm22/dq3 q3' q2') cannot be represented by a network that sees the rotor angle only "
         f"through cos(2 m22_k q3); against the representable even part W2_bar still errs by "
         f"{g(D['approx2_rel_even'])} of its RMS. This is a limit of the lattice (docs/deviations.md row 4), "
         "not of the gains; adding sin(2 m22_k q3) as an input would be the remedy (3^10 nodes).",
-        f"- **sigma:** up to 1e-3 it is indistinguishable from none (Gamma = 1: e1 RMS {g(sig[0.0]['e1_rms'])} m at 0, "
-        f"{g(sig[1e-4]['e1_rms'])} at 1e-4, {g(D['e1_rms'])} at 1e-3; W1 dist@42 {g(sig[0.0]['W1_dist_t42'])} / "
-        f"{g(D['W1_dist_t42'])}); 1e-2 is still harmless for tracking ({g(sig[1e-2]['e1_rms'])} m) and changes the "
-        f"stored knowledge by shrinking it (||W1_bar|| {g(sig[1e-2]['W1bar_norm'])} against {g(D['W1bar_norm'])}); "
+        f"- **sigma:** up to 1e-3 it is indistinguishable from none (Gamma = 1: s1 RMS {g(sig[0.0]['s1_rms_clean'])} "
+        f"rad/s at 0, {g(sig[1e-4]['s1_rms_clean'])} at 1e-4, {g(D['s1_rms_clean'])} at 1e-3; e1 RMS "
+        f"{g(sig[0.0]['e1_rms'])} / {g(D['e1_rms'])} m; W1 dist@42 {g(sig[0.0]['W1_dist_t42'])} / "
+        f"{g(D['W1_dist_t42'])}); 1e-2 costs some tracking (e1 RMS {g(sig[1e-2]['e1_rms'])} m, "
+        f"{g(sig[1e-2]['e1_rms'] / D['e1_rms'])}x; s1 RMS {g(sig[1e-2]['s1_rms_clean'] / D['s1_rms_clean'])}x) and shrinks "
+        f"the stored knowledge (||W1_bar|| {g(sig[1e-2]['W1bar_norm'])} against {g(D['W1bar_norm'])}); "
         f"0.1 leaks visibly: e1 RMS {g(sig[0.1]['e1_rms'])} m, W1 dist@42 {g(sig[0.1]['W1_dist_t42'])}, "
         f"W2 dist@42 {g(sig[0.1]['W2_dist_t42'])} (the weights forget within the window).",
         f"- **Chosen: Gamma_i = 1, sigma_i = 1e-3 (the defaults).** Gamma = 1 gets e1 RMS within "
-        f"{g(D['e1_rms'] / row(10.0)['e1_rms'])}x of Gamma = 10 at {g(D['steps'] / row(10.0)['steps'] * 100)} % of its "
-        f"integration steps and lets the network carry {g(100 * D['share_net1'])} % of tau1; Gamma = 3 would halve "
-        f"e1 RMS again ({g(row(3.0)['e1_rms'])} m) for {g(row(3.0)['steps'] / D['steps'])}x the steps but doubles the "
-        f"error of W2_bar ({g(row(3.0)['approx2_rel_rms'])}). sigma = 1e-3 gives the leakage the boundedness proof needs "
-        "(eqs. 28-33) with a forgetting time 1 / (Gamma sigma) = 1000 s, far beyond the run, and costs nothing "
-        "measurable. No value in this grid fixes the two findings above (no convergence within 78 s; a stored "
-        "W_bar that does not reproduce f_i along the orbit).",
+        f"{g(D['e1_rms'] / G10['e1_rms'])}x of Gamma = 10 at {g(D['steps'] / G10['steps'] * 100)} % of its "
+        f"integration steps and lets the network carry {g(100 * D['share_net1'])} % of tau1. Gamma = 3 lowers s1 RMS "
+        f"to {g(G3['s1_rms_clean'])} rad/s ({g(G3['s1_rms_clean'] / D['s1_rms_clean'])}x) but not e1 RMS "
+        f"({g(G3['e1_rms'])} m), for {g(G3['steps'] / D['steps'])}x the steps and {g(G3['approx2_rel_rms'] / D['approx2_rel_rms'])}x "
+        f"the error of W2_bar ({g(G3['approx2_rel_rms'])}). Gamma = 0.3 saves {g(100 * (1 - G03['steps'] / D['steps']))} % "
+        f"of the steps for {g(G03['e1_rms'] / D['e1_rms'])}x the e1 RMS and {g(G03['s1_rms_clean'] / D['s1_rms_clean'])}x "
+        "the s1 RMS. sigma = 1e-3 gives the leakage the boundedness proof needs (eqs. 28-33) with a forgetting time "
+        "1 / (Gamma sigma) = 1000 s, far beyond the run, and costs nothing measurable. No value in this grid fixes "
+        "the remaining findings (W2 does not converge within 78 s; W2_bar does not reproduce f2 along the orbit).",
     ]
     return "\n".join(lines)
 

@@ -30,7 +30,10 @@ DEFAULT = 0.02
 T_FINAL = 78.0
 NOISE_SIGMA = 0.1      # rad/s, assumed white noise of a q3' measurement (about 0.1 % of 125 rad/s)
 NOISE_DT = 1e-3        # s, its sample interval (1 kHz)
-DDQ3_HALF = 30.0       # rad/s^2, half-width of the q3'' lattice range [-30, 30]
+_NET = C.load_cfg("default")["network"]
+LOG_DT = C.load_cfg("default")["simulation"]["log_dt"]               # s, the logged sample interval (10 ms)
+DDQ3_HALF1 = (_NET["ranges1"][3][1] - _NET["ranges1"][3][0]) / 2   # rad/s^2, network 1's q3'' range: 120
+DDQ3_HALF = (_NET["ranges2"][8][1] - _NET["ranges2"][8][0]) / 2    # rad/s^2, network 2's q3'' range: 30 (the narrower)
 KICK_END = 0.2         # s: the initial kick (q1 error 0.05 m -> tau1 = -0.05 for about 1 ms)
 
 
@@ -109,7 +112,8 @@ def plots(rows, d):
     ax[1].loglog(xs, [by[x]["err_rms_spin"] for x in xs], "o-", label="noise-free error RMS, spin-up (0.2, 10] s")
     ax[1].loglog(xs, [by[x]["kick_peak_hat"] for x in xs], "s-", label="peak |q3''_hat| of the initial kick")
     ax[1].loglog(xs, [by[x]["noise_std"] for x in xs], "^-", label=f"noise std ({NOISE_SIGMA} rad/s on q3' at 1 kHz)")
-    ax[1].axhline(DDQ3_HALF, color="0.5", ls=":", label="half-width of the q3'' range")
+    ax[1].axhline(DDQ3_HALF, color="0.5", ls=":", label="half-width of network 2's q3'' range")
+    ax[1].axhline(DDQ3_HALF1, color="0.5", ls="-.", label="half-width of network 1's q3'' range")
     ax[1].axvline(DEFAULT, color="0.7", ls="--")
     ax[1].set(xlabel="tau_f (s)", ylabel="rad/s^2", title="lag against noise")
     ax[1].legend(fontsize=7)
@@ -141,8 +145,9 @@ tau1 = -k1 s1 = -0.05 for about a millisecond, the fast altitude loop's own time
 C31 = 1e5 this is a q3'' impulse of about -1.4e4 rad/s^2 that turns q3' by about
 {g(by[DEFAULT].get('kick_dq3_jump'))} rad/s within 5 ms (peak true q3'' {g(by[DEFAULT].get('kick_peak_true'))} rad/s^2). No filter
 can follow it; the filter answers with about (jump) / tau_f (measured in a separate {KICK_END:g} s
-run logged every 0.1 ms), and `time out of range` is how long |q3''_hat| exceeds 30 rad/s^2,
-the edge of its lattice range (which switches the networks off meanwhile). *Spin-up*,
+run logged every 0.1 ms), and `time out of range` is how long |q3''_hat| exceeds {g(DDQ3_HALF)} rad/s^2,
+the edge of network 2's q3'' range (which switches network 2 off meanwhile; network 1's range is
+[-{g(DDQ3_HALF1)}, {g(DDQ3_HALF1)}] since `ranges1` was widened 4x). *Spin-up*,
 {KICK_END:g} s < t <= 10 s: the rotor settles from -122 to -124.7 rad/s (q3'' about -4 -> 0
 rad/s^2 on a one-second scale): `err RMS` = RMS(q3''_hat - q3''), and `fitted delay` = the
 delay d minimizing RMS(q3''_hat(t) - q3''(t - d)). *Steady*, t >= 10 s (1 s after each
@@ -169,6 +174,13 @@ def conclusion(by) -> str:
     D = by[DEFAULT]
     ok = [by[t] for t in TAUS if by.get(t, {}).get("status") == "ok"]
     e1 = [r["e1_rms"] for r in ok]
+    s1 = [r["s1_rms_clean"] for r in ok]
+
+    out1 = "both ranges" if by.get(0.001, {}).get("noise_std", 0) > DDQ3_HALF1 else "network 2's range"
+
+    def span(v):
+        a, b = g(min(v)), g(max(v))
+        return a if a == b else f"{a} to {b}"
     s2 = [r["s2_rms_clean"] for r in ok]
     st = [r["steps"] for r in ok]
     short, long_ = by.get(0.005, {}), by.get(0.05, {})
@@ -176,23 +188,30 @@ def conclusion(by) -> str:
                          if r["tau_f"] in (0.005, 0.02, 0.1))
     lines = [
         f"- **The closed loop does not care**: over the {TAUS[-1] / TAUS[0]:g}-fold range of tau_f every run is ok, e1 RMS "
-        f"is {g(min(e1))} to {g(max(e1))} m, s2 RMS {g(min(s2))} to {g(max(s2))} rad/s, and the integration takes "
-        f"{g(min(st))} to {g(max(st))} steps. With the paper's gains the network outputs are small offsets, and the "
-        "q3'' input moves little once the rotor has settled. The choice is about the estimate itself.",
-        f"- **Lag**: the fitted delay follows tau_f ({lag_list}); "
+        f"is {span(e1)} m (the floor the initial error leaves is {g(D['e1_floor'])} m), s1 RMS {span(s1)} rad/s, "
+        f"s2 RMS {span(s2)} rad/s, and the integration takes {span(st)} steps. The q3'' input barely moves once the "
+        f"rotor has settled (steady RMS {g(D['true_rms_steady'])} rad/s^2 against the narrower range half-width of {g(DDQ3_HALF)}), "
+        "so the networks see nearly the same input whatever the filter. The choice is about the estimate itself.",
+        f"- **Lag**: the fitted delay follows tau_f to within a few ms ({lag_list}; the samples are "
+        f"{g(1e3 * LOG_DT)} ms apart, and the first run of this study fitted 17.5 ms at 20 ms); "
         f"the noise-free spin-up error grows with it, from {g(100 * short.get('err_rel_spin', float('nan')))} % of the RMS q3'' at 5 ms to "
         f"{g(100 * D['err_rel_spin'])} % at 20 ms and {g(100 * long_.get('err_rel_spin', float('nan')))} % at 50 ms "
         f"({g(100 * by.get(0.2, {}).get('err_rel_spin', float('nan')))} % at 200 ms). In steady flight every filter leaves about "
         f"{g(D['err_rms_steady'])} rad/s^2 RMS, the azimuth ripple it rejects.",
         f"- **Noise and the kick** go the other way, like 1 / tau_f: {NOISE_SIGMA} rad/s of white noise on q3' gives a "
         f"q3''_hat noise std of {g(short.get('noise_std'))} rad/s^2 at 5 ms ({g(100 * short.get('noise_std', float('nan')) / DDQ3_HALF)} % of the "
-        f"30 rad/s^2 half-width of its lattice range), {g(D['noise_std'])} at 20 ms ({g(100 * D['noise_std'] / DDQ3_HALF)} %) and "
-        f"{g(long_.get('noise_std'))} at 50 ms; a 1 ms filter ({g(by.get(0.001, {}).get('noise_std'))}) would push the input out of "
-        f"its range on noise alone. The initial kick drives |q3''_hat| to {g(D['kick_peak_hat'])} rad/s^2 at 20 ms "
-        f"({g(by.get(0.001, {}).get('kick_peak_hat'))} at 1 ms), out of range for {g(D['kick_time_out_of_range'])} s.",
+        f"{g(DDQ3_HALF)} rad/s^2 half-width of network 2's q3'' range, {g(100 * short.get('noise_std', float('nan')) / DDQ3_HALF1)} % of "
+        f"network 1's {g(DDQ3_HALF1)}), {g(D['noise_std'])} at 20 ms ({g(100 * D['noise_std'] / DDQ3_HALF)} % / "
+        f"{g(100 * D['noise_std'] / DDQ3_HALF1)} %) and {g(long_.get('noise_std'))} at 50 ms; a 1 ms filter "
+        f"({g(by.get(0.001, {}).get('noise_std'))}) would push the input out of "
+        f"{out1} on noise alone. "
+        f"The initial kick drives |q3''_hat| to {g(D['kick_peak_hat'])} rad/s^2 at 20 ms "
+        f"({g(by.get(0.001, {}).get('kick_peak_hat'))} at 1 ms), out of network 2's range for "
+        f"{g(D['kick_time_out_of_range'])} s, {'beyond' if D['kick_peak_hat'] > DDQ3_HALF1 else 'inside'} network 1's.",
         f"- **Chosen: tau_f = {DEFAULT:g} s (the default).** It keeps the lag ({g(D['delay_fit'])} s) far below the "
         "time scales the networks see (the 1 s spin-up, the reference's 5-7 s segments), the noise-free error at "
-        f"{g(100 * D['err_rel_spin'])} % of the signal, and the assumed sensor noise at {g(100 * D['noise_std'] / DDQ3_HALF)} % of the input's range. "
+        f"{g(100 * D['err_rel_spin'])} % of the signal, and the assumed sensor noise at {g(100 * D['noise_std'] / DDQ3_HALF)} % of the "
+        "narrower (network 2's) range. "
         "Shorter filters buy accuracy the loop does not use at a 1 / tau_f noise cost; longer ones lag without a "
         "benefit in simulation (their lower noise would matter only with a noisier sensor than assumed).",
     ]

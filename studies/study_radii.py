@@ -49,6 +49,19 @@ def work(case):
             out[f"v{i}_zero_share"] = C.share(v <= 1e-12, res.t)
         if kind == "nominal":
             out["series"] = dict(zip(("t", "v1", "v2"), C.thin(res.t, res.sig("v1"), res.sig("v2"))))
+            # how far the orbit goes from the range centres (half-widths), t >= 10 s, per network
+            from heli_sym.config import Z1, Z2
+            z1, z2 = C.z_inputs(res)
+            for net, z, names in ((1, z1, Z1), (2, z2, Z2)):
+                key = f"ranges{net}"
+                xs = {}
+                for j, nm in enumerate(names):
+                    if net == 2 and nm == "q3" and cfg["network"]["q3_input"] == "phase":
+                        continue                     # cos(2 m22_k q3) sweeps its whole range
+                    lo, hi = cfg["network"][key][j]
+                    xs[nm] = float(np.max(np.abs(z[m, j] - (lo + hi) / 2)) / ((hi - lo) / 2))
+                top = max(xs, key=xs.get)
+                out[f"x{net}_max_steady"], out[f"x{net}_max_input"] = xs[top], top
     return out
 
 
@@ -145,29 +158,44 @@ def conclusion(nom, far) -> str:
     n_ok = sum(r["far_bounded"] for r in far)
     lines = [f"- **{'Every pair keeps every far start bounded' if bounded else 'NOT every far start stays bounded'}** "
              f"({n_ok} of {len(far)} runs); the peak "
-             "errors and the errors over [10, 20] s do not depend on the radii (the feedback dominates far "
-             "from the reference)."]
+             "errors and the RMS of e1 and e2 over [10, 20] s do not depend on the radii (the feedback dominates "
+             "far from the reference)."]
+    fsteps = {p: np.mean([r["steps"] for r in fd[p]]) for p in fd}
+    ctrl = C.load_cfg("default")["controller"]
+    slope2 = ctrl["f2U"] ** 2 / ctrl["omega2"]
     for p in inner:
         r = nom[p]
         why = []
         if r["v1_below1_steady"] > 0.01:
             why.append(f"v1 < 1 for {g(100 * r['v1_below1_steady'])} % of t >= 10 s (smallest v1 {g(r['v1_min_steady'])}): "
-                       "the orbit reaches about 0.7 half-widths from the centre in q1, q1d, q1d' and q1d''")
+                       f"the orbit reaches {g(r['x1_max_steady'])} half-widths from the centre in {r['x1_max_input']}")
+        else:
+            why.append(f"network 1 keeps full authority (v1 = 1 throughout t >= 10 s: the orbit stays within "
+                       f"{g(r['x1_max_steady'])} half-widths of the centres of z1, in {r['x1_max_input']})")
         if r["v2_below1_steady"] > 0.01:
-            why.append(f"v2 < 1 for {g(100 * r['v2_below1_steady'])} % of t >= 10 s (smallest v2 {g(r['v2_min_steady'])}): "
+            why.append(f"but v2 < 1 for {g(100 * r['v2_below1_steady'])} % of t >= 10 s (smallest v2 {g(r['v2_min_steady'])}): "
                        "the phase input cos(2 m22_k q3) sweeps its whole range [-1, 1] at 164 Hz, so with any r1 < 1 "
-                       "v2 dips twice per ripple period (`v_nominal.png`)")
+                       f"v2 dips twice per ripple period (`v_nominal.png`), and {r['x2_max_input']} reaches "
+                       f"{g(r['x2_max_steady'])} half-widths")
         fin1 = any(np.isfinite(rr["far_t_in1"]) for rr in fd[p] if rr.get("far_t_in1") is not None)
         fin2 = any(np.isfinite(rr["far_t_in2"]) for rr in fd[p] if rr.get("far_t_in2") is not None)
+        e_same = abs(r["e1_rms"] / D["e1_rms"] - 1) < 0.05
         lines.append(
-            f"- **(r1, r2) = ({p[0]:g}, {p[1]:g}), r1 < 1, is a bad choice:** the network loses authority during normal "
-            f"tracking; " + "; ".join(why) + f". e1 RMS {g(r['e1_rms'])} m ({g(r['e1_rms'] / D['e1_rms'])}x the default), "
-            f"s2 RMS {g(r['s2_rms_clean'])} rad/s ({g(r['s2_rms_clean'] / D['s2_rms_clean'])}x); from the far starts "
-            f"network 1 {'takes over' if fin1 else 'never takes over'} for good and network 2 "
+            f"- **(r1, r2) = ({p[0]:g}, {p[1]:g}), r1 < 1, is a bad choice:** " + "; ".join(why) + ". "
+            f"e1 RMS {g(r['e1_rms'])} m ({g(r['e1_rms'] / D['e1_rms'])}x the default"
+            + (", at the floor the initial error leaves" if r["e1_rms"] < 1.05 * D["e1_floor"] else "") + "), "
+            f"s2 RMS {g(r['s2_rms_clean'])} rad/s ({g(r['s2_rms_clean'] / D['s2_rms_clean'])}x)"
+            + ("; tracking is not the cost. " if e_same else ". ")
+            + f"The cost is integration work: {g(r['steps'])} steps for the paper's run ({g(r['steps'] / D['steps'])}x the "
+            f"default) and {g(fsteps[p] / fsteps[DEFAULT])}x on average from the far starts, presumably because the steep "
+            f"robust term (slope f2U^2 / omega2 = {g(slope2)}) takes yaw over and hands it back at 164 Hz; and from the "
+            f"far starts network 1 "
+            f"{'takes over' if fin1 else 'never takes over'} for good and network 2 "
             f"{'takes over for good' if fin2 else 'never does'}.")
     lines.append(
         f"- **Every r1 >= 1 gives the same paper run**: v1 = v2 = 1 throughout t >= 10 s, e1 RMS "
-        f"{g(min(e1s)) if g(min(e1s)) == g(max(e1s)) else g(min(e1s)) + ' to ' + g(max(e1s))} m, s2 RMS {g(min(s2s))} to {g(max(s2s))} rad/s for "
+        f"{g(min(e1s)) if g(min(e1s)) == g(max(e1s)) else g(min(e1s)) + ' to ' + g(max(e1s))} m (the floor the initial "
+        f"error leaves is {g(D['e1_floor'])} m), s2 RMS {g(min(s2s))} to {g(max(s2s))} rad/s for "
         f"{', '.join(f'({a:g}, {b:g})' for a, b in outer)}. The radii only move the hand-over from the far "
         f"starts: the networks take over for good after {g(tin(DEFAULT, 1, q1s))} s (q1 starts, network 1) and "
         f"{g(tin(DEFAULT, 2, q2s))} s (q2 starts, network 2) with the default, {g(tin((2.0, 3.0), 1, q1s))} s and "
@@ -178,8 +206,11 @@ def conclusion(nom, far) -> str:
         "lattice range (|x| <= 1 is the span of its Gaussian centres, where it is trained) and no further: a larger "
         "r1 would let it act at full weight on extrapolated, untrained outputs with no benefit measured here; "
         "r2 = 2 fades it out over one centre spacing beyond the outer centre, where its outermost Gaussian has "
-        "fallen to exp(-1), a smooth hand-over to the robust term. Smaller radii cost tracking on the paper's orbit; "
-        "larger ones gain nothing we can measure.")
+        "fallen to exp(-1), a smooth hand-over to the robust term. Smaller radii cost network 2 its authority on the "
+        "paper's orbit and several times the integration work; larger ones gain nothing we can measure. "
+        "**What changed:** with the earlier, 4x narrower `ranges1` the orbit reached about 0.7 half-widths in z1, so "
+        "(0.5, 1) also cut v1 (v1 < 1 for 94.5 % of t >= 10 s) and gave 3.2x the e1 RMS; with the earlier, inert "
+        "robust term they cost at most 1.15x the steps.")
     return "\n".join(lines)
 
 

@@ -2,7 +2,8 @@
 
 For the default and the printed configuration (and the default ranges narrowed to half and
 widened to twice their width about their centres; the phase input cos(2 m22_k q3) keeps its
-full range [-1, 1]), run the paper's 78 s scenario and measure, for every input z_j of both
+full range [-1, 1]; and the earlier default, ranges1 at a quarter of the current width, which
+the first run of this study widened x4), run the paper's 78 s scenario and measure, for every input z_j of both
 networks, the share of time it spends inside its range [lo, hi] (= |x_j| <= 1 half-width
 from the range centre, where the network has full authority with r_i1 = 1) and inside the
 blend |x_j| < r_i2, over the whole run and over t >= 10 s; together with the switching
@@ -24,14 +25,17 @@ from heli_sym.config import Z1, Z2  # noqa: E402
 
 NAME = "ranges"
 T_FINAL = 78.0
-VARIANTS = ("default", "printed", "default x0.5", "default x2", "default x4")
+# The first run (2026-12-13, narrower ranges1) had x0.5, x2, x4 of both ranges; its x4 of ranges1 is
+# now the default, so x4 (16x the earlier ranges1) is replaced by the earlier default itself.
+VARIANTS = ("default", "printed", "default x0.5", "default x2", "ranges1 x0.25")
+EARLIER = "ranges1 x0.25"          # the earlier default: ranges1 a quarter as wide, ranges2 unchanged
 PHASE_INDEX = Z2.index("q3")
 
 
-def scaled_sets(scale: float) -> list[str]:
+def scaled_sets(scale: float, keys=("ranges1", "ranges2")) -> list[str]:
     cfg = C.load_cfg("default")
     out = []
-    for key in ("ranges1", "ranges2"):
+    for key in keys:
         rr = []
         for j, (lo, hi) in enumerate(cfg["network"][key]):
             if key == "ranges2" and j == PHASE_INDEX:
@@ -48,7 +52,8 @@ def load_variant(name: str) -> dict:
         return C.load_cfg("printed")
     if name == "default":
         return C.load_cfg("default")
-    return C.load_cfg("default", scaled_sets(float(name.split("x")[1])))
+    keys = ("ranges1",) if name.startswith("ranges1") else ("ranges1", "ranges2")
+    return C.load_cfg("default", scaled_sets(float(name.split("x")[1]), keys))
 
 
 def work(name):
@@ -144,9 +149,12 @@ def readme(rows, wall, d):
 Rerun: `python studies/study_ranges.py` (about {wall:.0f} s on 2 cores).
 
 **What was varied.** The lattice ranges: the default configuration's, the paper's as
-printed (`--config printed`: printed order, raw q3, raw Gaussian widths), and the default
-ranges narrowed to x0.5 and widened to x2 and x4 their width about their centres (the phase input
-keeps [-1, 1], all cos can take). The paper's 78 s run for each.
+printed (`--config printed`: printed order, raw q3, raw Gaussian widths), the default
+ranges narrowed to x0.5 and widened to x2 their width about their centres (the phase input
+keeps [-1, 1], all cos can take), and `ranges1 x0.25`: the earlier default, ranges1 at a quarter
+of the current width, ranges2 unchanged. The paper's 78 s run for each. The first run of this
+study (2026-12-13) had x0.5, x2 and x4 of the earlier ranges; its x4 of ranges1 became the
+default, so x4 (now 16x the earlier ranges1) was replaced by the earlier default itself.
 
 **Measured.** For every network input: its range, the interval it actually visits, and the
 time share inside the range (|x| <= 1 half-width from the centre, full network authority
@@ -173,7 +181,7 @@ Figure: `coverage.png` (share of t >= 10 s inside the range, every input, every 
 def conclusion(by) -> str:
     g, pct = C.g, C.pct
     D, P = by["default"], by["printed"]
-    N, W2, W4 = by.get("default x0.5", {}), by.get("default x2", {}), by.get("default x4", {})
+    N, W2, E = by.get("default x0.5", {}), by.get("default x2", {}), by.get(EARLIER, {})
     cd, cp = D["coverage"], P["coverage"]
     worst_all = min(cd.values(), key=lambda c: c["inside"])
     full_steady = all(c["inside_steady"] == 1 for c in cd.values())
@@ -182,37 +190,51 @@ def conclusion(by) -> str:
                (c["range"][1] - c["range"][0]) for c in cd.values() if not c["input"].startswith("cos")}
     margin_in = min(margins, key=margins.get)
     margin = margins[margin_in]
+    dd = {k.split(".")[0]: c["inside"] for k, c in cd.items() if k.endswith(".ddq3")}
+    dd_txt = ", ".join(f"{z} {g((1 - x) * T_FINAL * 1e3)} ms" for z, x in dd.items())
+    e_scale = float(EARLIER.split("x")[1])
+    n_lost = [k.split(".")[1] for k, c in N.get("coverage", {}).items() if k.startswith("z2") and c["inside_steady"] < 0.99]
+    r = lambda a, b, k: a.get(k, float("nan")) / b[k]  # noqa: E731
     lines = [
         f"- **Default: the orbit is covered.** After the initial transient every one of the 16 inputs stays inside "
         f"its range ({'100 % of t >= 10 s for all' if full_steady else 'not all at 100 %'}); over the whole run the "
         f"least covered is {worst_all['input']} ({pct(worst_all['inside'])}, during the initial yaw transient from "
-        "q2 = -pi); q3'' leaves its range only in the kick of the first 20 ms. "
-        f"v1 = 1 for {pct(D['v1_one_share_steady'])} and v2 = 1 for "
-        f"{pct(D['v2_one_share_steady'])} of t >= 10 s; the network supplies {pct(D['share_net1'])} of tau1 (RMS).",
+        f"q2 = -pi); q3'' leaves its range only in the initial kick (outside for {dd_txt} in all). v1 = 1 for {pct(D['v1_one_share_steady'])} and v2 = 1 for {pct(D['v2_one_share_steady'])} of "
+        f"t >= 10 s; the network supplies {pct(D['share_net1'])} of tau1 (RMS).",
+        f"- **Widening ranges1 x4 was right (the earlier default, `{EARLIER}`, against the current one).** Same full "
+        f"coverage; e1 RMS {g(E.get('e1_rms'))} -> {g(D['e1_rms'])} m ({g(r(E, D, 'e1_rms'))}x lower), s1 RMS "
+        f"{g(E.get('s1_rms_clean'))} -> {g(D['s1_rms_clean'])} rad/s, and the error of the stored W1_bar^T S1 against "
+        f"f1 along [42, 78] s {g(100 * E.get('approx1_rel_rms', float('nan')))} % -> {g(100 * D['approx1_rel_rms'])} %. "
+        "The reason: f1 is almost the constant hover collective along the orbit; with three centres per input a wider "
+        "lattice makes S1 vary less along the orbit, so what is learned at one point holds at the next.",
         f"- **Printed: the networks never act.** {len(missed)} inputs spend less than 99 % of t >= 10 s inside their "
         "printed ranges: " + "; ".join(f"{k.split('.')[0]} {c['input']} {pct(c['inside_steady'])} (range [{g(c['range'][0])}, "
         f"{g(c['range'][1])}], visits [{g(c['min_steady'])}, {g(c['max_steady'])}])" for k, c in missed.items()) +
         f". Hence v1 = 1 for {pct(P['v1_one_share_steady'])} and v2 = 0 for {pct(P['v2_zero_share_steady'])} of t >= 10 s: "
-        f"the loop is feedback plus robust term, e1 RMS {g(P['e1_rms'])} m ({g(P['e1_rms'] / D['e1_rms'])}x the default), "
-        "i.e. the hover collective left to the feedback.",
-        f"- **Narrower is worse:** at x0.5 the orbit leaves the ranges (v1 = 1 for {pct(N.get('v1_one_share_steady'))}, "
-        f"v2 = 1 for {pct(N.get('v2_one_share_steady'))} of t >= 10 s) and e1 RMS rises to {g(N.get('e1_rms'))} m "
-        f"({g(N.get('e1_rms', float('nan')) / D['e1_rms'])}x).",
-        f"- **Wider is better for network 1 on this orbit, so the default ranges are not the best choice:** x2 and x4 "
-        f"keep the full coverage and lower e1 RMS to {g(W2.get('e1_rms'))} and {g(W4.get('e1_rms'))} m (default "
-        f"{g(D['e1_rms'])}), s1 RMS to {g(W2.get('s1_rms_clean'))} and {g(W4.get('s1_rms_clean'))} (default "
-        f"{g(D['s1_rms_clean'])}), and the error of the stored W1_bar^T S1 against f1 along [42, 78] s from "
-        f"{g(100 * D['approx1_rel_rms'])} % to {g(100 * W2.get('approx1_rel_rms', float('nan')))} % and "
-        f"{g(100 * W4.get('approx1_rel_rms', float('nan')))} %. The reason: f1 is almost the constant hover collective "
-        "along the orbit; with three centres per input a wider lattice makes S1 vary less along the orbit, so what is "
-        "learned at one point holds at the next. Network 2 is indifferent (s2 RMS "
-        f"{g(D['s2_rms_clean'])}, {g(W2.get('s2_rms_clean'))}, {g(W4.get('s2_rms_clean'))} rad/s; W2_bar reproduces f2 "
-        f"no better than zero in every variant, {g(min(r.get('approx2_rel_rms', 9) for r in (D, W2, W4)))} to "
-        f"{g(max(r.get('approx2_rel_rms', 0) for r in (D, W2, W4)))} of RMS f2, see the adaptation study).",
-        "- **Chosen for now: the default ranges** (they satisfy the coverage requirement of SPEC 3; after 10 s the orbit keeps at least "
-        f"{g(100 * margin)} % of a range's width from either edge, {margin_in}). **Recommendation:** widen `network.ranges1` "
-        "(x2 to x4 about the same centres) - measured better tracking and a stored W1_bar that reproduces f1 "
-        "several times better - and keep `ranges2`. Left to the maintainer, since it changes the knowledge files.",
+        f"the loop is feedback plus robust term, which supplies {pct(P.get('share_rob1'))} of tau1; e1 RMS "
+        f"{g(P['e1_rms'])} m ({g(P['e1_rms'] / D['e1_rms'])}x the default). **What changed:** with the earlier, inert "
+        "robust term the feedback alone carried the hover collective and e1 RMS was 4.42e-5 m (99x the default then). "
+        f"In yaw the robust term does better than network 2: s2 RMS {g(P['s2_rms_clean'])} rad/s against "
+        f"{g(D['s2_rms_clean'])} with the default ranges, while e2 RMS clean stays {g(P['e2_rms_clean'])} rad.",
+        f"- **Narrower costs network 2 its domain:** at x0.5 (ranges1 still {g(0.5 / e_scale)}x the earlier default) v1 = 1 for "
+        f"{pct(N.get('v1_one_share_steady'))} of t >= 10 s, but {len(n_lost)} inputs of z2 ({', '.join(n_lost)}) leave their "
+        f"ranges and v2 = 1 only for {pct(N.get('v2_one_share_steady'))}. e1 RMS {g(N.get('e1_rms'))} m "
+        f"({g(r(N, D, 'e1_rms'))}x the default), W1_bar error {g(100 * N.get('approx1_rel_rms', float('nan')))} %, "
+        f"{g(r(N, D, 'steps'))}x the steps; s2 RMS {g(N.get('s2_rms_clean'))} rad/s ({g(r(N, D, 's2_rms_clean'))}x), "
+        "lower for the same reason as in the printed run (the robust term replaces network 2 part of the time). "
+        "**What changed:** with the earlier ranges1, x0.5 also cut v1 (v1 = 1 for 5.52 %) and gave e1 10x.",
+        f"- **Wider (x2) gains little more in tracking:** full coverage, e1 RMS {g(W2.get('e1_rms'))} m "
+        f"({g(r(W2, D, 'e1_rms'))}x the default; both are near the floor of {g(D['e1_floor'])} m that the initial error "
+        f"leaves), s1 RMS {g(W2.get('s1_rms_clean'))} ({g(r(W2, D, 's1_rms_clean'))}x); the "
+        f"stored W1_bar reproduces f1 to {g(100 * W2.get('approx1_rel_rms', float('nan')))} % instead of "
+        f"{g(100 * D['approx1_rel_rms'])} %. Network 2 gains nothing from wider ranges (s2 RMS {g(D['s2_rms_clean'])}, "
+        f"{g(W2.get('s2_rms_clean'))} rad/s; W2_bar reproduces f2 no better than zero in every variant, "
+        f"{g(min(x.get('approx2_rel_rms', 9) for x in (D, W2, E)))} to {g(max(x.get('approx2_rel_rms', 0) for x in (D, W2, E)))} "
+        "of RMS f2, see the adaptation study).",
+        "- **Chosen: the current default ranges** (they satisfy the coverage requirement of SPEC 3; after 10 s the orbit "
+        f"keeps at least {g(100 * margin)} % of a range's width from either edge, {margin_in}). Widening further buys "
+        f"{g(100 * (1 - r(W2, D, 'e1_rms')))} % of e1 RMS and a better stored W1_bar; that would change the knowledge files "
+        "again and is left to the maintainer.",
     ]
     return "\n".join(lines)
 

@@ -9,8 +9,10 @@ away from the network. Three scenarios, 20 s each:
   feedback plus robust term only, which is how the controller runs wherever the state
   leaves the domain. Started on the reference at hover (q = [-0.2, 0, -pi], q' = [0, 0,
   -124.711]) so that no initial transient hides the steady error; 15 s, metrics over
-  t >= 3 s. Grid: (f1U, f2U) = scale x (2e-4, 1e-4), scale in {0.1, 1, 10, 100}, times
-  omega1 = omega2 in {1e-9, 1e-8, 1e-7, 1e-6, 1e-5}.
+  t >= 3 s. Grid: (f1U, f2U) = scale x the current defaults (2e-3, 1e-3), scale in
+  {0.01, 0.1, 1, 10}, times omega1 = omega2 in {1e-9, 1e-8, 1e-7, 1e-6, 1e-5}. These are the
+  same absolute points as in the first run of this study, whose scales were relative to the
+  earlier defaults (2e-4, 1e-4, omega 1e-6; here scale 0.1 at omega 1e-6).
 - ``far``: initial states far outside the domain (q2(0) = +-3 pi, q1(0) = +-1), default
   lattices, for six (scale, omega) pairs: bounded?, when the networks take over for good,
   peak errors.
@@ -33,16 +35,17 @@ import numpy as np  # noqa: E402
 
 NAME = "robust"
 T_FINAL = 20.0
-F1U, F2U = 2e-4, 1e-4            # the defaults (scale 1)
-SCALES = (0.1, 1.0, 10.0, 100.0)
+_CTRL = C.load_cfg("default")["controller"]
+F1U, F2U = _CTRL["f1U"], _CTRL["f2U"]     # the current defaults (scale 1): 2e-3, 1e-3
+SCALES = (0.01, 0.1, 1.0, 10.0)
 OMEGAS = (1e-9, 1e-8, 1e-7, 1e-6, 1e-5)
-PAIRS = ((1.0, 1e-6), (0.1, 1e-6), (10.0, 1e-7), (100.0, 1e-6), (1.0, 1e-9))
+DEFAULT = (1.0, _CTRL["omega1"])          # (scale, omega) of the current default: (1, 1e-7)
+EARLIER = (0.1, 1e-6)                     # the earlier default (2e-4, 1e-4, 1e-6), inert
+PAIRS = (DEFAULT, EARLIER, (0.01, 1e-6), (10.0, 1e-6), (0.1, 1e-9))
 T_OFF, T_OFF_FROM = 15.0, 3.0
 ON_REFERENCE = ["initial.q=[-0.2, 0.0, -3.141592653589793]", "initial.dq=[0.0, 0.0, -124.711]"]
 MAX_STEPS = 400_000              # 25 x a nominal 20 s run: a stiffer loop is reported as such
-MAX_STEPS_OFF = 100_000          # 50 x the networks-off run with the default values (15 s)
-RECOMMENDED = (10.0, 1e-7)
-DEFAULT = (1.0, 1e-6)
+MAX_STEPS_OFF = 100_000          # 15 s with the networks off: 5.5 x the current default's steps, 57 x the earlier's
 OFF_RANGE = "[-235.0, -215.0]"
 
 
@@ -107,7 +110,7 @@ def plots(rows, d):
     ax[0].set(xlabel="omega", ylabel="e1 RMS t>=3 (m)", title="networks off, start on the reference: e1")
     ax[1].set(xlabel="omega", ylabel="s2 RMS t>=3, clean (rad/s)", title="networks off: s2")
     for a in ax:
-        a.axvline(1e-6, color="0.6", ls=":")
+        a.axvline(DEFAULT[1], color="0.6", ls=":")
         a.grid(True, which="both", alpha=0.3)
         a.legend(fontsize=8)
     C.savefig(fig, d / "off_domain_errors.png")
@@ -157,12 +160,17 @@ def readme(rows, wall, d):
                          r.get("f2_max_steady")])
     t_f = C.table(["scenario", "start", "max|f1| (v1<1)", "p95 |f1| (v1<1)", "max|f1| t>=10", "max|f2| (v2<1)",
                    "p95 |f2| (v2<1)", "max|f2| t>=10"], fmax)
+    g = C.g
     text = f"""# Study: robust term bounds f_iU and smoothing omega_i
 
 Rerun: `python studies/study_robust.py` (about {wall:.0f} s on 2 cores).
 
-**What was varied.** (f1U, f2U) = scale x (2e-4, 1e-4) (the defaults are scale 1) and
-omega1 = omega2. The term `(1 - v_i) f_iU tanh(s_i f_iU / omega_i)` only acts where the switching
+**What was varied.** (f1U, f2U) = scale x ({g(F1U)}, {g(F2U)}), the current defaults (scale 1,
+omega = {g(DEFAULT[1])}), and omega1 = omega2. The grid holds the same absolute points as the first
+run of this study (2026-12-13, before the defaults changed), whose scale 1 was the earlier
+default (2e-4, 1e-4) at omega = 1e-6; that point is scale {g(EARLIER[0])}, omega {g(EARLIER[1])} here. The
+earlier run's recommendation (2e-3, 1e-3, 1e-7) is the current default.
+The term `(1 - v_i) f_iU tanh(s_i f_iU / omega_i)` only acts where the switching
 function v_i < 1; near s = 0 it is a gain f_iU^2 / omega_i added to k_i = 1, beyond
 |s_i| ~ omega_i / f_iU it saturates at f_iU. Each run lasts {T_FINAL:g} s.
 Metrics as in `studies/_common.py` (t >= 10 s; `clean` leaves out the reference jumps);
@@ -202,14 +210,15 @@ Figures: `off_domain_errors.png` (networks off: e1 and s2 against omega for each
 
 def conclusion(off, far, nom, rows) -> str:
     g = C.g
-    D, R = off[DEFAULT], off.get(RECOMMENDED, {})
-    lo = [off[(0.1, om)] for om in OMEGAS if (0.1, om) in off and "e1_rms" in off[(0.1, om)]]
-    none = off.get((0.1, 1e-5), {})
+    D, E = off[DEFAULT], off[EARLIER]
+    lo = [off[(SCALES[0], om)] for om in OMEGAS if "e1_rms" in off.get((SCALES[0], om), {})]
+    none = off.get((SCALES[0], OMEGAS[-1]), {})      # slope 4e-5: as good as no robust term
     stiff = [r for r in off.values() if r["status"] != "ok"]
+    steep = off.get((1.0, 1e-8), {})
     fars = list(far.values())
     fr = [far[k] for k in far if (k[0], k[1]) == DEFAULT]
-    t1 = max(r["far_t_in1"] for r in fr)
-    t2 = max(r["far_t_in2"] for r in fr)
+    t1 = max(r["far_t_in1"] for r in fr if r["start"].startswith("q1"))
+    t2 = max(r["far_t_in2"] for r in fr if r["start"].startswith("q2"))
     ok_fars = [r for r in fars if r["far_bounded"]]
 
     def spread(key):
@@ -222,50 +231,67 @@ def conclusion(off, far, nom, rows) -> str:
         return out
     nom_e1 = [r.get("e1_rms") for r in nom.values()]
     fm = [r for r in rows if (r["scale"], r["omega"]) == DEFAULT and r["kind"] == "far" and r.get("f2_p95_outside")]
+    on = [r for r in rows if (r["scale"], r["omega"]) == DEFAULT and r["kind"] != "off" and r.get("f1_max_steady")]
+    f1s, f2s = max(r["f1_max_steady"] for r in on), max(r["f2_max_steady"] for r in on)
+    slope40 = [r for r in off.values() if abs(r["robust_gain1"] - 40) < 1e-6 and r["status"] == "ok"]
+    cheap = min(slope40, key=lambda r: r["steps"])
+    pair_steps = [(nom[DEFAULT]["steps"] / nom[EARLIER]["steps"])] + [
+        far[(*DEFAULT, st)]["steps"] / far[(*EARLIER, st)]["steps"] for st in C.FAR_STARTS]
     return f"""- **Far initial states: the robust term does not decide stability.** {len(ok_fars)} of the
   {len(fars)} far-start runs stay bounded; with the default values the networks take
-  over for good after at most {g(t1)} s (q1 starts) and {g(t2)} s (q2 starts). For the same start, the
-  {len(PAIRS)} (f_iU, omega) pairs differ by at most {g(100 * spread('far_t_in1'))} % / {g(100 * spread('far_t_in2'))} % in
-  the takeover times of network 1 / 2, {g(100 * spread('far_e1_max'))} % / {g(100 * spread('far_e2_max'))} % in the
-  peak errors and {g(100 * spread('far_e1_rms_late'))} % / {g(100 * spread('far_s2_rms_late'))} % in e1 / s2 RMS over
-  [10, 20] s: far from the reference |s_i| is up to 9.4 and the feedback
-  k_i s_i dominates a term bounded by f_iU <= {g(F1U * 100)}. In the paper's run the term is
-  equally irrelevant (e1 RMS {g(min(nom_e1))} to {g(max(nom_e1))} m over the pairs).
-- **Where it does matter, outside the domain near the reference, the default is inert.**
-  With the networks off, the default (f1U, f2U, omega) = ({g(F1U)}, {g(F2U)}, {g(DEFAULT[1])})
-  has a slope f_iU^2 / omega of {g(D['robust_gain1'])} and {g(D['robust_gain2'])} at s = 0, far below k_i = 1:
-  it supplies {g(100 * D['share_rob1'])} % of tau1 and leaves e1 RMS = {g(D['e1_rms'])} m, hardly better than
-  the {g(none.get('e1_rms'))} m of an absent term (the hover collective f1 = 4.59e-5 divided by k1).
-  **This default is a bad choice**: it neither harms nor helps anywhere we measured.
-- The bound must exceed |f_i| there: at scale 0.1 (f1U = {g(F1U * 0.1)} < |f1| = 4.6e-5) the term
-  saturates below the hover collective and e1 RMS cannot drop below {g(min(r['e1_rms'] for r in lo))} m at any
-  omega. Above it the slope sets the residual: e1 RMS is close to |f1| / (k1 + f1U^2 / omega),
-  e.g. {', '.join(g(r['e1_rms']) for r in off.values() if abs(r['robust_gain1'] - 40) < 1e-6 and r['status'] == 'ok')} m for the three settings with slope 40
+  over for good after at most {g(t1)} s (network 1, q1 starts) and {g(t2)} s (network 2, q2 starts). For
+  the same start, the {len(PAIRS)} (f_iU, omega) pairs differ by at most {g(100 * spread('far_t_in1'))} % /
+  {g(100 * spread('far_t_in2'))} % in the takeover times of network 1 / 2, {g(100 * spread('far_e1_max'))} % /
+  {g(100 * spread('far_e2_max'))} % in the peak errors and {g(100 * spread('far_e1_rms_late'))} % /
+  {g(100 * spread('far_s2_rms_late'))} % in e1 / s2 RMS over [10, 20] s: far from the reference |s2| starts
+  at up to {g(max(r['far_e2_max'] for r in fars))} and the feedback k_i s_i dominates a term bounded by
+  f_iU <= {g(F1U * max(s for s, _ in PAIRS))}. In the paper's run the term is equally irrelevant (e1 RMS
+  {g(min(nom_e1))} to {g(max(nom_e1))} m over the pairs, at the floor of {g(nom[DEFAULT]['e1_floor'])} m that the
+  initial error leaves over [10, 20] s).
+- **Where it does matter, outside the domain near the reference, the current default acts.**
+  With the networks off, the default (f1U, f2U, omega) = ({g(F1U)}, {g(F2U)}, {g(DEFAULT[1])}) has
+  a slope f_iU^2 / omega of {g(D['robust_gain1'])} and {g(D['robust_gain2'])} at s = 0. It supplies
+  {g(100 * D['share_rob1'])} % and {g(100 * D['share_rob2'])} % of tau and leaves e1 RMS = {g(D['e1_rms'])} m and
+  s2 RMS = {g(D['s2_rms_clean'])} rad/s, for {g(D['steps'])} steps in {T_OFF:g} s.
+- **What changed: the earlier default was inert.** ({g(F1U * EARLIER[0])}, {g(F2U * EARLIER[0])},
+  {g(EARLIER[1])}) has slopes {g(E['robust_gain1'])} and {g(E['robust_gain2'])}, far below k_i = 1. It
+  supplied {g(100 * E['share_rob1'])} % of tau1 and left e1 RMS = {g(E['e1_rms'])} m, hardly better than the
+  {g(none.get('e1_rms'))} m of an absent term (the hover collective f1 = 4.59e-5 divided by k1). The current
+  default cuts e1 RMS {g(E['e1_rms'] / D['e1_rms'])}x and s2 RMS {g(E['s2_rms_clean'] / D['s2_rms_clean'])}x
+  against it, for {g(D['steps'] / E['steps'])}x the integration steps while the networks are off
+  ({g(D['steps'])} against {g(E['steps'])} in {T_OFF:g} s). In the far-start and paper runs it costs
+  nothing (steps {g(min(pair_steps))} to {g(max(pair_steps))}x the earlier default's, same errors).
+- The bound must exceed |f_i| there: at scale {g(SCALES[0])} (f1U = {g(F1U * SCALES[0])} < |f1| = 4.6e-5) the
+  term saturates below the hover collective and e1 RMS cannot drop below {g(min(r['e1_rms'] for r in lo))} m at
+  any omega. Above it the slope sets the residual: e1 RMS is close to |f1| / (k1 + f1U^2 / omega),
+  e.g. {', '.join(g(r['e1_rms']) for r in slope40)} m for the {len(slope40)} settings with slope 40
   (4.6e-5 / 41 = 1.1e-6).
-- **Recommended: f1U = {g(F1U * RECOMMENDED[0])}, f2U = {g(F2U * RECOMMENDED[0])}, omega1 = omega2 = {g(RECOMMENDED[1])}** (slopes
-  {g(R.get('robust_gain1'))} and {g(R.get('robust_gain2'))}). Outside the domain it supplies {g(100 * R.get('share_rob1', float('nan')))} % and
-  {g(100 * R.get('share_rob2', float('nan')))} % of tau and cuts e1 RMS to {g(R.get('e1_rms'))} m ({g(D['e1_rms'] / R['e1_rms'])}x lower) and s2 RMS
-  to {g(R.get('s2_rms_clean'))} rad/s ({g(D['s2_rms_clean'] / R['s2_rms_clean'])}x lower), for {g(R['steps'] / D['steps'])}x the integration steps
-  while the networks are off ({g(R['steps'])} against {g(D['steps'])} in {T_OFF:g} s) and no extra cost in the
-  far-start and paper runs. Steeper settings buy little more at a high price: omega = 1e-8 with
-  the same bounds reaches e1 RMS {g(off.get((10.0, 1e-8), {}).get('e1_rms'))} m with
-  {g(off.get((10.0, 1e-8), {}).get('steps'))} steps; {len(stiff)} of the steepest settings
+- **Steeper settings buy little more at a high price:** omega = 1e-8 with the same bounds reaches
+  e1 RMS {g(steep.get('e1_rms'))} m with {g(steep.get('steps'))} steps ({g(steep.get('steps', float('nan')) / D['steps'])}x
+  the default's); {len(stiff)} of the steepest settings
   ({', '.join(f'scale {r["scale"]:g} / omega {r["omega"]:g}' for r in stiff) or 'none'}) exhaust the
   budget of {MAX_STEPS_OFF:,} steps in {T_OFF:g} s (a stiff relay, not an instability of the loop).
+  At the default's slope, larger bounds with a larger omega are cheaper: scale {g(cheap['scale'])}, omega
+  {g(cheap['omega'])} reaches e1 RMS {g(cheap['e1_rms'])} m with {g(cheap['steps'])} steps
+  ({g(cheap['steps'] / D['steps'])}x the default's), presumably because its tanh stays linear over a wider band of s
+  (omega / f1U = {g(cheap['omega'] / cheap['f1U'])} against {g(DEFAULT[1] / F1U)}). That setting was not run from
+  the far starts; it is a possible refinement, not a measured need.
 - The theory's condition f_iU >= |f_i| wherever v_i < 1 cannot be met by any practical bound:
   along the far starts the true f2 reaches {g(max(r['f2_max_outside'] for r in fm))} momentarily (95th
   percentile up to {g(max(r['f2_p95_outside'] for r in fm))}), because f_i contains the s_i-dependent terms of
-  eqs. 20 and 39; stability there comes from the feedback, as measured. The recommended bounds
-  cover the steady |f1| = 4.6e-5 and |f2| <= 1.1e-5 by a factor of about 40 and 90.
+  eqs. 20 and 39; stability there comes from the feedback, as measured. The default bounds cover the
+  |f1| <= {g(f1s)} and |f2| <= {g(f2s)} of t >= 10 s (paper and far-start runs) by factors of about
+  {F1U / f1s:.0f} and {F2U / f2s:.0f}.
 """
 
 
 def main():
     C.run_study(NAME, work, cases(), plots, readme,
                 {"t_final": T_FINAL,
-                 "varied": {"scale of (f1U, f2U) = (2e-4, 1e-4)": SCALES, "omega1=omega2": OMEGAS,
+                 "varied": {f"scale of (f1U, f2U) = ({F1U!r}, {F2U!r})": SCALES, "omega1=omega2": OMEGAS,
                             "pairs for far/nominal": PAIRS},
                  "default": {"f1U": F1U, "f2U": F2U, "omega": DEFAULT[1]},
+                 "earlier_default": {"f1U": F1U * EARLIER[0], "f2U": F2U * EARLIER[0], "omega": EARLIER[1]},
                  "off_domain_ranges": OFF_RANGE, "far_starts": C.FAR_STARTS})
 
 
