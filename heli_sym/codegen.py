@@ -39,6 +39,7 @@ import numpy as np
 from .controller import AUX, CTRL, DIMS, N_XP, NODES, ClosedLoop
 from .errors import BuildError
 from .model import PARAMETERS
+from .tableau import transformed
 
 TEMPLATES = Path(__file__).parent / "templates"
 N_STATE = N_XP + NODES[0] + NODES[1]
@@ -56,14 +57,10 @@ ROS_BHAT = np.array([3.7810903145819369e-01, -9.6042292212423178e-02, 0.5, 2.179
 
 
 def ros_transformed() -> dict[str, np.ndarray]:
-    """Coefficients of the transformed (J-product free) form: u_i = sum_j gamma_ij k_j.
-
-    ``(I/(h gamma) - J) u_i = f(t + alpha_i h, x + sum a'_ij u_j) + sum c'_ij u_j / h``,
-    ``x_new = x + sum m_i u_i``, error ``sum (m_i - mhat_i) u_i``.
-    """
-    Gi = np.linalg.inv(ROS_G)
-    return {"A": ROS_A @ Gi, "C": np.diag(np.diag(Gi)) - Gi, "m": ROS_B @ Gi, "mhat": ROS_BHAT @ Gi,
-            "alpha": ROS_A.sum(axis=1), "gamma": ROS_GAMMA}
+    """ROS34PW2 in the transformed (J-product free) form (``tableau.transformed``):
+    ``(I/(h gamma) - J) u_i = f(t + alpha_i h, x + sum A_ij u_j) + sum C_ij u_j / h``,
+    ``x_new = x + sum m_i u_i``, error ``sum (m_i - mhat_i) u_i``."""
+    return transformed(ROS_A, ROS_G, ROS_B, ROS_BHAT)
 
 
 # --- networks as loops ---------------------------------------------------------------------

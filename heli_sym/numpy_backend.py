@@ -343,8 +343,10 @@ class NumpyBackend:
     name = "numpy"
     info = {"compile_s": 0.0}
 
-    def __init__(self):
-        self._co = ros_transformed()
+    def __init__(self, coefficients: dict | None = None):
+        """``coefficients``: another tableau in the transformed form (``tableau.transformed``;
+        4 stages) for experiments with the scheme; default ROS34PW2, as the generated step."""
+        self._co = coefficients if coefficients is not None else ros_transformed()
         self._prob: tuple[bytes, _Problem] | None = None
 
     def problem(self, inp: dict) -> _Problem:

@@ -2,20 +2,20 @@
 
 The generated step relies on that (docs/integration.md): its Jacobian leaves out the networks'
 dependence on the plant state (W^T dS/dx) and the time derivative of the right-hand side. Two
-independent checks of the tableau in ``codegen``: the W-method order conditions, enumerated here
-from Steihaug-Wolfbrandt trees (f vertices, and T vertices with one child for the Jacobian
-approximation), and the observed order on a small problem with a deliberately wrong Jacobian.
+independent checks of the tableau in ``codegen``: the W-method order conditions over
+Steihaug-Wolfbrandt trees (f vertices, and T vertices with one child for the Jacobian
+approximation; ``heli_sym.tableau`` enumerates them, the counts are checked here against a count
+by hand), and the observed order on a small problem with a deliberately wrong Jacobian, which
+does not use the trees.
 RODAS3 (Sandu et al. 1997), a classical Rosenbrock method of order 3 that needs the exact
 Jacobian, is the counter-example both checks must reject.
 """
-
-import itertools
-from functools import cache
 
 import numpy as np
 import pytest
 
 from heli_sym import codegen
+from heli_sym.tableau import has_T, residuals, stability, transformed, trees
 
 # RODAS3 in the same (Hairer-Wanner) form: alpha, Gamma with diagonal gamma, b
 RODAS3 = (np.array([[0, 0, 0, 0], [0, 0, 0, 0], [1.0, 0, 0, 0], [0.75, -0.25, 0.5, 0]]),
@@ -23,61 +23,14 @@ RODAS3 = (np.array([[0, 0, 0, 0], [0, 0, 0, 0], [1.0, 0, 0, 0], [0.75, -0.25, 0.
           np.array([5 / 6, -1 / 6, -1 / 6, 0.5]))
 
 
-@cache
-def _trees(n: int) -> tuple:
-    """All W-trees with n vertices: ('f', child, ...) or ('T', child)."""
-    if n == 1:
-        return (("f",),)
-    out = [("T", c) for c in _trees(n - 1)]
-    for parts in _partitions(n - 1, n - 1):
-        combos = {tuple(sorted(c, key=repr)) for c in itertools.product(*(_trees(p) for p in parts))}
-        out += [("f",) + c for c in sorted(combos, key=repr)]
-    return tuple(out)
-
-
-def _partitions(n: int, m: int):
-    if n == 0:
-        yield ()
-        return
-    for k in range(min(n, m), 0, -1):
-        for p in _partitions(n - k, k):
-            yield (k,) + p
-
-
-def _has_T(t) -> bool:
-    return t[0] == "T" or any(_has_T(c) for c in t[1:])
-
-
-def _size(t) -> int:
-    return 1 + sum(_size(c) for c in t[1:])
-
-
-def _density(t) -> float:
-    return _size(t) * float(np.prod([_density(c) for c in t[1:]]))
-
-
-def _weights(t, al, G) -> np.ndarray:
-    """Elementary weights of the stages: f vertices through alpha, T vertices through Gamma."""
-    if t[0] == "T":
-        return G @ _weights(t[1], al, G)
-    v = np.ones(al.shape[0])
-    for c in t[1:]:
-        v = v * (al @ _weights(c, al, G))
-    return v
-
-
-def residuals(b, al, G, order: int) -> np.ndarray:
-    """b^T Phi(t) - target over all W-trees up to ``order`` vertices (target 1/density for trees
-    of f vertices only, 0 for any tree with a T vertex: the exact solution has no T)."""
-    return np.array([b @ _weights(t, al, G) - (0.0 if _has_T(t) else 1.0 / _density(t))
-                     for n in range(1, order + 1) for t in _trees(n)])
-
-
 def test_tree_count_and_classical_conditions():
-    """1, 2, 5, 13 W-trees of order 1-4 (8 conditions for W-order 3); the f-only trees are the
-    classical Runge-Kutta ones (1, 1, 2, 4)."""
-    assert [len(_trees(n)) for n in range(1, 5)] == [1, 2, 5, 13]
-    assert [sum(not _has_T(t) for t in _trees(n)) for n in range(1, 5)] == [1, 1, 2, 4]
+    """1, 2, 5, 13 W-trees of order 1-4 (8 conditions for W-order 3): each rooted tree with its
+    one-child vertices coloured f or T independently (for 4 vertices: the chain 2^3, the two
+    trees with one such vertex 2 each, the bush 1); the f-only trees are the classical Runge-Kutta
+    ones (1, 1, 2, 4)."""
+    assert [len(trees(n)) for n in range(1, 5)] == [1, 2, 5, 13]
+    assert [sum(not has_T(t) for t in trees(n)) for n in range(1, 5)] == [1, 1, 2, 4]
+    assert len(set(trees(4))) == 13  # no tree twice
 
 
 def test_tableau_satisfies_the_w_method_conditions():
@@ -94,22 +47,14 @@ def test_tableau_satisfies_the_w_method_conditions():
 def test_stability_function_is_l_stable():
     """R(z) = 1 + z b^T (I - z (alpha + Gamma))^-1 1: |R| <= 1 on the imaginary axis, R(-inf) = 0,
     and the damping at the fast mode of the closed loop (h lambda ~ -7 at h = 1 ms)."""
-    be = codegen.ROS_A + codegen.ROS_G
-
     def R(z):
-        return 1 + z * codegen.ROS_B @ np.linalg.solve(np.eye(4) - z * be, np.ones(4))
+        return stability(codegen.ROS_A, codegen.ROS_G, codegen.ROS_B, z)
 
     assert max(abs(R(1j * y)) for y in np.logspace(-3, 5, 400)) <= 1 + 1e-12
     assert abs(R(-1e12)) < 1e-9
     assert abs(R(-7.0)) < 0.2
     for z in (-0.1, -0.01):  # order 3: R(z) - e^z = O(z^4)
         assert abs(R(z) - np.exp(z)) < 0.1 * abs(z) ** 4
-
-
-def _transformed(al, G, b) -> dict:
-    """The J-product free form the generated step uses (as codegen.ros_transformed)."""
-    Gi = np.linalg.inv(G)
-    return {"A": al @ Gi, "C": np.diag(np.diag(Gi)) - Gi, "m": b @ Gi, "alpha": al.sum(axis=1), "gamma": G[0, 0]}
 
 
 def _f(t, y, forced):
@@ -141,7 +86,7 @@ def _slopes(co, wrong: bool, forced: bool) -> np.ndarray:
             t += h
         return y
 
-    ref = run(_transformed(codegen.ROS_A, codegen.ROS_G, codegen.ROS_B), 4096, False)
+    ref = run(codegen.ros_transformed(), 4096, False)
     e = np.array([np.max(np.abs(run(co, n, wrong) - ref)) for n in (64, 128, 256)])
     return np.log2(e[:-1] / e[1:])
 
@@ -150,7 +95,7 @@ def test_order_3_survives_a_wrong_jacobian():
     """ROS34PW2 converges at order 3 with an O(1) error in the Jacobian, also without the f_t
     term on a forced problem; RODAS3 converges at order 3 with the exact Jacobian and drops to
     order 1 with the wrong one, which shows the check can fail."""
-    ros, rodas = _transformed(codegen.ROS_A, codegen.ROS_G, codegen.ROS_B), _transformed(*RODAS3)
+    ros, rodas = codegen.ros_transformed(), transformed(*RODAS3, RODAS3[2])
     for co, wrong, forced, lo, hi in ((ros, True, False, 2.6, 3.5), (ros, True, True, 2.6, 3.5),
                                       (rodas, False, False, 2.7, 3.5), (rodas, True, False, 0.5, 2.0)):
         s = _slopes(co, wrong, forced)
