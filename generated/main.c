@@ -1,6 +1,9 @@
 /* heli-sym scenario runner: integrates the closed loop for the configuration in scenario.h
    and writes CSV (t, q1, q2, q3, dq1, dq2, dq3, xf, y1, y2) to stdout or the file given.
-   Usage: ./heli_sim [t_final] [out.csv] */
+   Usage: ./heli_sim [t_final] [out.csv]. Exit status: that of heli_advance (0 ok, 1 diverged,
+   2 step size underflow or step budget), 1 if out of memory or the file cannot be written,
+   64 for bad arguments. */
+#include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include "closed_loop.h"
@@ -8,8 +11,16 @@
 #include "scenario.h"
 
 int main(int argc, char **argv) {
-  double t_final = argc > 1 ? atof(argv[1]) : SCN_T_FINAL;
+  double t_final = SCN_T_FINAL;
   FILE *out = stdout;
+  if (argc > 1) {
+    char *end;
+    t_final = strtod(argv[1], &end);
+    if (end == argv[1] || *end || !(t_final > 0) || !isfinite(t_final) || argc > 3) {
+      fprintf(stderr, "heli_sim: usage: %s [t_final in s, > 0] [out.csv]\n", argv[0]);
+      return 64;
+    }
+  }
   double *x = calloc(HELI_N_STATE, sizeof(double)), *atol = malloc(HELI_N_STATE * sizeof(double));
   double h = SCN_H0, log_last = -1e300, stats[6] = {0, 0, 0, 0, 0, 0};
   int cap = (int)(t_final / SCN_LOG_DT) + 16, n = 0, i, j, status;

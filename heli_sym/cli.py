@@ -7,11 +7,13 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 from pathlib import Path
 
 from . import __version__
 from .errors import ConfigError, HeliSymError
+from .io import output_dir, output_file
 
 _MAIN_HELP = """Symbolic modelling, analysis and C code generation of the 3-DOF VARIO helicopter
 under the global RBF neural controller (Jiang, Yang, Dai, Ren)."""
@@ -34,7 +36,7 @@ def _load_cfg(args) -> dict:
 
     extra = {}
     if getattr(args, "params", None):
-        raw = config._load_toml(Path(args.params))
+        raw = config._load_toml(Path(args.params), what="parameter file")
         extra = {"plant": raw.get("plant", raw)}
         for k, v in raw.items():
             if k != "plant" and isinstance(v, dict):
@@ -49,6 +51,12 @@ def cmd_analyze(args) -> int:
     from .model import PARAMETERS, plant
 
     cfg = _load_cfg(args)
+    if not math.isfinite(args.dq3_start):
+        raise ConfigError(f"--dq3-start: must be a finite rotor speed in rad/s, got {args.dq3_start!r}")
+    if args.out:
+        output_dir(args.out)
+    if args.json:
+        output_file(args.json, "--json")
     P = plant(cfg["plant"]["d_variant"])
     pvec = [cfg["plant"][k] for k in PARAMETERS]
     import numpy as np
@@ -97,6 +105,11 @@ def _sim_cfg(args) -> dict:
     return _load_cfg(args)
 
 
+def _num(v, spec: str) -> str:
+    """A summary number, or n/a where summary.json has null (no t >= 10 s, or not finite)."""
+    return "n/a" if v is None else format(v, spec)
+
+
 def cmd_simulate(args) -> int:
     """Run the closed loop and write results.h5 + summary.json (issue 3)."""
     from . import simulate
@@ -112,13 +125,14 @@ def cmd_simulate(args) -> int:
         knowledge = kn.load(Path(args.knowledge), cfg)
     elif args.knowledge:
         raise ConfigError("--knowledge: only used with --controller learned")
+    output_dir(args.out)
     res = simulate.run(cfg, args.backend, knowledge=knowledge, progress=not args.quiet)
     doc = simulate.write_results(res, Path(args.out))
     m = doc["metrics"]
     if not args.quiet:
         print(f"{doc['status']}: {doc['steps']} steps in {doc['wall_s']:.2f} s ({args.backend}), "
-              f"e1 rms(t>=10) {m['e1']['rms']:.3g} m, e2 rms {m['e2']['rms']:.3g} rad, "
-              f"final q3' {doc['final']['dq3']:.4f} rad/s -> {args.out}")
+              f"e1 rms(t>=10) {_num(m['e1']['rms'], '.3g')} m, e2 rms {_num(m['e2']['rms'], '.3g')} rad, "
+              f"final q3' {_num(doc['final']['dq3'], '.4f')} rad/s -> {args.out}")
     if res.status != "ok":
         raise DivergedError(f"simulation diverged at t = {res.t_reached:.6g} s ({res.reason}); "
                             f"partial results written to {args.out}")
@@ -133,6 +147,7 @@ def cmd_learn(args) -> int:
     if cfg["controller"]["kind"] != "adaptive":
         raise ConfigError("controller.kind: heli-sym learn runs the adaptive controller")
     windows = kn.parse_window(args.window, cfg["simulation"]["t_final"])
+    output_file(args.out)
     W1, W2, res = kn.learn(cfg, windows, args.backend, progress=not args.quiet)
     kn.save(Path(args.out), W1, W2, cfg, windows)
     if not args.quiet:
@@ -146,6 +161,9 @@ def cmd_paper(args) -> int:
     """The reproduction of the paper: DIR/REPORT.md, DIR/claims.json, figures (issue 4)."""
     from . import paper
 
+    if args.workers < 1:
+        raise ConfigError(f"--workers: must be a positive integer, got {args.workers}")
+    output_dir(args.out)
     claims = paper.reproduce(Path(args.out), workers=args.workers, progress=not args.quiet, quick=args.quick)
     if not args.quiet:
         r = claims["reuse"]["same"]
@@ -159,6 +177,7 @@ def cmd_generate(args) -> int:
     from . import codegen
 
     cfg = _load_cfg(args)
+    output_dir(args.out)
     files = codegen.generate(Path(args.out), scenario=cfg)
     print(f"wrote {len(files)} files to {args.out} (build: make -C {args.out})")
     return 0
@@ -185,6 +204,7 @@ def build_parser() -> argparse.ArgumentParser:
     a.set_defaults(func=cmd_analyze)
 
     c = sub.add_parser("config", help="inspect configurations", description="Inspect configurations.")
+    c.set_defaults(func=lambda _args: (c.print_help(), 2)[1])  # no ACTION: this help, status 2
     csub = c.add_subparsers(dest="config_command", metavar="ACTION")
     cs = csub.add_parser("show", help="print the effective configuration (after --config and --set)",
                          description="Print the effective, validated configuration.")

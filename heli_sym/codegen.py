@@ -600,14 +600,16 @@ def compiler() -> str:
     for cand in (os.environ.get("CC"), "cc", "gcc", "clang"):
         if cand and shutil.which(cand):
             return shutil.which(cand)
-    raise BuildError("no C compiler found (looked for $CC, cc, gcc, clang); install gcc or use --backend numpy")
+    raise BuildError("no C compiler found (looked for $CC, cc, gcc, clang): install gcc or clang, or run "
+                     "simulate/learn with --backend numpy")
 
 
 def compiler_id(cc: str) -> str:
     try:
         return subprocess.run([cc, "--version"], capture_output=True, text=True, timeout=30).stdout.splitlines()[0]
     except (OSError, IndexError, subprocess.SubprocessError):
-        raise BuildError(f"C compiler '{cc}' does not run; install gcc or use --backend numpy") from None
+        raise BuildError(f"C compiler '{cc}' does not run: install gcc or clang, or run simulate/learn with "
+                         f"--backend numpy") from None
 
 
 def cache_dir() -> Path:
@@ -624,11 +626,28 @@ def _sha256_file(path: Path) -> str:
     return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
+def _cached_build(root: Path, src: str) -> tuple[Path, str] | None:
+    """A verified cached library built from the sources with hash ``src`` and our flags by
+    any compiler: (path, compiler identity), or None."""
+    import json
+
+    for meta in sorted(root.glob("libheli-*.json")) if root.is_dir() else []:
+        try:
+            d = json.loads(meta.read_text())
+            lib = meta.with_suffix(".so")
+            if d.get("source") == src and d.get("flags") == list(CFLAGS) and d.get("sha256") == _sha256_file(lib):
+                return lib, str(d.get("compiler"))
+        except (ValueError, OSError, AttributeError):
+            continue
+    return None
+
+
 def build_library(src_dir: Path | None = None, quiet: bool = True) -> tuple[Path, dict]:
     """Generate (if needed), compile and cache the shared library; return its path and info.
 
     The cache key is SHA-256 of (generated sources, compiler identity, flags). A library
-    whose recorded checksum does not match (corrupt or truncated) is rebuilt. Builds are
+    whose recorded checksum does not match (corrupt or truncated) is rebuilt. Without a
+    compiler, a verified library built earlier from the same sources and flags is used. Builds are
     serialized by a file lock and land by atomic rename, so concurrent runs are safe.
     """
     import json
@@ -637,15 +656,27 @@ def build_library(src_dir: Path | None = None, quiet: bool = True) -> tuple[Path
 
     from filelock import FileLock
 
-    cc = compiler()
-    cid = compiler_id(cc)
+    try:
+        cc = compiler()
+        cid = compiler_id(cc)
+        no_cc = None
+    except BuildError as exc:
+        cc = cid = None
+        no_cc = exc
     t0 = time.perf_counter()
     with tempfile.TemporaryDirectory(prefix="heli-gen-") as tmp:
         files = generate(src_dir or tmp)
         gen_s = time.perf_counter() - t0
-        key = hashlib.sha256((source_hash([f for f in files if f.suffix in (".c", ".h")]) + cid +
-                              " ".join(CFLAGS)).encode()).hexdigest()[:24]
+        src = source_hash([f for f in files if f.suffix in (".c", ".h")])
         root = cache_dir()
+        if no_cc is not None:
+            # no compiler here: a library built earlier from the same sources and flags will do
+            hit = _cached_build(root, src)
+            if hit is None:
+                raise no_cc
+            return hit[0], {"key": hit[0].stem[len("libheli-"):], "compiler": hit[1], "flags": list(CFLAGS),
+                            "generate_s": gen_s, "compile_s": 0.0, "cached": True, "path": str(hit[0])}
+        key = hashlib.sha256((src + cid + " ".join(CFLAGS)).encode()).hexdigest()[:24]
         root.mkdir(parents=True, exist_ok=True)
         lib = root / f"libheli-{key}.so"
         meta = root / f"libheli-{key}.json"
@@ -669,11 +700,13 @@ def build_library(src_dir: Path | None = None, quiet: bool = True) -> tuple[Path
                 raise BuildError(f"C compiler failed to run ({exc}); use --backend numpy") from None
             if proc.returncode != 0:
                 out_tmp.unlink(missing_ok=True)
-                first = (proc.stderr.strip().splitlines() or ["?"])[0]
-                raise BuildError(f"C compilation failed: {first}; use --backend numpy")
+                first = ((proc.stderr or proc.stdout).strip().splitlines() or ["no message"])[0]
+                raise BuildError(f"C compilation with {cc} failed (exit status {proc.returncode}: {first}); "
+                                 f"run simulate/learn with --backend numpy")
             os.replace(out_tmp, lib)
             from .io import atomic_write_text
 
-            atomic_write_text(meta, json.dumps({"sha256": _sha256_file(lib), "compiler": cid, "flags": list(CFLAGS)}))
+            atomic_write_text(meta, json.dumps({"sha256": _sha256_file(lib), "compiler": cid, "flags": list(CFLAGS),
+                                                "source": src}))
             info |= {"compile_s": time.perf_counter() - t1, "cached": False}
             return lib, info

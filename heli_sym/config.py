@@ -94,14 +94,18 @@ SCHEMA: dict[str, dict[str, tuple]] = {
 }
 
 
-def _load_toml(path: Path) -> dict:
+def _load_toml(path: Path, what: str = "configuration file") -> dict:
     try:
         with open(path, "rb") as fh:
             return tomllib.load(fh)
     except FileNotFoundError:
-        raise ConfigError(f"configuration file '{path}': not found") from None
+        raise ConfigError(f"{what} '{path}': not found") from None
     except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"configuration file '{path}': not valid TOML ({exc})") from None
+        raise ConfigError(f"{what} '{path}': not valid TOML ({exc})") from None
+    except UnicodeDecodeError:
+        raise ConfigError(f"{what} '{path}': not valid TOML (not UTF-8 text)") from None
+    except OSError as exc:
+        raise ConfigError(f"{what} '{path}': cannot be read ({exc.strerror or exc.__class__.__name__})") from None
 
 
 def _merge(base: dict, over: dict, where: str = "") -> dict:
@@ -150,6 +154,8 @@ def validate(raw: dict) -> dict:
         if sec not in SCHEMA and sec not in ("plant", "name"):
             raise ConfigError(f"{sec}: unknown section (known: plant, {', '.join(SCHEMA)})")
     cfg["name"] = str(raw.get("name", "custom"))
+    if not isinstance(raw.get("plant", {}), dict):
+        raise ConfigError("plant: must be a table")
     plant = dict(raw.get("plant", {}))
     d_variant = plant.pop("d_variant", "christoffel")
     if d_variant not in D_VARIANTS:

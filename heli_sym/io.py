@@ -6,11 +6,50 @@ import os
 import tempfile
 from pathlib import Path
 
+from .errors import ConfigError
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
 
 def _tmp_for(path: Path):
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    # mkstemp creates 0600; the renamed file gets the mode an open() would give it
+    os.chmod(tmp, 0o666 & ~_umask())
     return fd, Path(tmp)
+
+
+def _make_dir(path: Path, label: str) -> Path:
+    if path.exists() and not path.is_dir():
+        raise ConfigError(f"{label}: {path} exists and is not a directory")
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ConfigError(f"{label}: cannot create the directory {path} ({exc.strerror or exc})") from None
+    if not os.access(path, os.W_OK | os.X_OK):
+        raise ConfigError(f"{label}: directory {path} is not writable")
+    return path
+
+
+def output_dir(path: Path | str, option: str = "--out") -> Path:
+    """Create the output directory ``path`` (and its parents) before any work is done; a
+    ConfigError (exit status 2) names the option if it is a file, lies under a file or cannot
+    be created."""
+    return _make_dir(Path(path), option)
+
+
+def output_file(path: Path | str, option: str = "--out") -> Path:
+    """Check that the file ``path`` can be written (its directory is created) before any work is
+    done; ConfigError (exit status 2) otherwise."""
+    path = Path(path)
+    if path.is_dir():
+        raise ConfigError(f"{option}: {path} is a directory (give a file name)")
+    _make_dir(path.parent, option)
+    return path
 
 
 def atomic_write_bytes(path: Path | str, data: bytes) -> Path:

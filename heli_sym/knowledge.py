@@ -39,6 +39,9 @@ def default_windows(t_final: float) -> list[tuple[float, float]]:
 
     W1 follows q1d (period 62.8 s), W2 follows q2d (period 36 s, repeating from t = 6 s).
     If a period does not fit, the window starts at 10 s (after the transient)."""
+    if t_final <= 10.0:
+        raise ConfigError(f"simulation.t_final = {t_final:g} s: the default averaging window starts at 10 s "
+                          f"(after the transient); run longer or give --window TB:TC within [0, t_final]")
     out = []
     for period in (Q1D_PERIOD, Q2D_PERIOD):
         tb = t_final - period
@@ -93,8 +96,8 @@ def save(path: Path, W1: np.ndarray, W2: np.ndarray, cfg: dict, windows) -> Path
 def load(path: Path, cfg: dict | None = None) -> dict:
     """Read and verify a knowledge file; check it fits the lattice of ``cfg`` if given.
 
-    Raises DataError (corrupt, truncated, altered, wrong format) or ConfigError (a lattice
-    that does not match the controller's)."""
+    Raises ConfigError (no such file) or DataError (corrupt, truncated, altered, wrong format,
+    or learned on a lattice or q3 input that does not match the controller's: exit status 6)."""
     import h5py
 
     path = Path(path)
@@ -122,13 +125,18 @@ def load(path: Path, cfg: dict | None = None) -> dict:
     if cfg is not None:
         inp = pack(cfg)
         for n in ("lat1", "lat2"):
-            if d[n].shape != inp[n].shape or not np.allclose(d[n], inp[n], rtol=1e-12, atol=0):
-                j = int(np.argmax(np.any(~np.isclose(d[n], inp[n], rtol=1e-12, atol=0), axis=1))) \
-                    if d[n].shape == inp[n].shape else 0
-                raise ConfigError(f"knowledge file '{path}': learned on another lattice (network {n[-1]}, "
-                                  f"input {j}: ranges/widths differ from network.ranges{n[-1]})")
+            if d[n].shape != inp[n].shape:
+                raise DataError(f"knowledge file '{path}': learned on another lattice (network {n[-1]} has "
+                                f"{d[n].shape[0]} inputs, the controller {inp[n].shape[0]})")
+            bad = ~np.isclose(d[n], inp[n], rtol=1e-12, atol=0)
+            if bad.any():
+                j = int(np.argmax(bad.any(axis=1)))
+                what = "width" if not bad[j, :2].any() else "range"
+                field = f"network.width{n[-1]}" if what == "width" else f"network.ranges{n[-1]}"
+                raise DataError(f"knowledge file '{path}': learned on another lattice (network {n[-1]}, "
+                                f"input {j}: its {what} differs from the controller's {field})")
         if attrs["q3_input"] != cfg["network"]["q3_input"]:
-            raise ConfigError(f"knowledge file '{path}': learned with network.q3_input = {attrs['q3_input']!r}, "
+            raise DataError(f"knowledge file '{path}': learned with network.q3_input = {attrs['q3_input']!r}, "
                               f"controller uses {cfg['network']['q3_input']!r}")
     return {"W1": d["W1_bar"], "W2": d["W2_bar"], "config": json.loads(attrs["config"]),
             "windows": json.loads(attrs["windows"]), "path": str(path)}

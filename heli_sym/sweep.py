@@ -1495,6 +1495,10 @@ def cmd_sweep(args) -> int:
             raise ConfigError(f"--t-final: must be a positive number of seconds, got {args.t_final!r}") from None
     sweep = load_sweep(args.sweep_file, config=args.config, sets=args.set, t_final=t_final)
     out = Path(args.out) if args.out else default_out(args.sweep_file)
+    if not args.dry_run:
+        from .io import output_dir
+
+        output_dir(out)
     if args.dry_run:
         runs = plan(sweep, load_knowledge=True)
         done = sum(1 for r in runs if read_run(run_path(out, r.key)) is not None)

@@ -44,6 +44,9 @@ def test_standalone_driver_builds_and_writes_csv(tmp_path):
     assert rows[0].startswith("t,q1,q2,q3") and len(rows) > 2
     vals = np.array([float(v) for v in rows[1].split(",")])
     assert vals[1] == pytest.approx(-0.15) and vals[6] == pytest.approx(-120.0)
+    for bad in ("abc", "-1", "0", "nan", "1e999"):  # a usage line and status 64, no run
+        out = subprocess.run(["./heli_sim", bad, "x.csv"], cwd=tmp_path, capture_output=True, text=True, timeout=60)
+        assert out.returncode == 64 and "usage" in out.stderr and not (tmp_path / "x.csv").exists(), bad
 
 
 def test_second_build_is_cached_and_corruption_is_rebuilt(tmp_path, monkeypatch):
@@ -66,6 +69,34 @@ def test_missing_compiler_is_a_clear_error(tmp_path):
     assert out.returncode == 5
     assert "no C compiler" in out.stderr and "--backend numpy" in out.stderr
     assert "Traceback" not in out.stderr
+
+
+def test_cached_library_is_used_without_a_compiler(tmp_path):
+    """Compiled once and cached: a machine that has lost its compiler still runs from the cache."""
+    cache = tmp_path / "c"
+    run = ["simulate", "--t-final", "0.01", "--quiet"]
+    base = dict(os.environ, HELI_SYM_CACHE=str(cache))
+    first = subprocess.run([sys.executable, "-m", "heli_sym.cli", *run, "--out", str(tmp_path / "a")],
+                           capture_output=True, text=True, env=base)
+    assert first.returncode == 0, first.stderr
+    env = dict(base, PATH=str(tmp_path), CC="")
+    out = subprocess.run([sys.executable, "-m", "heli_sym.cli", *run, "--out", str(tmp_path / "b")],
+                         capture_output=True, text=True, env=env)
+    assert out.returncode == 0, out.stderr
+    assert (tmp_path / "b" / "summary.json").exists() and len(list(cache.glob("*.so"))) == 1
+
+
+def test_failing_compiler_is_named_with_its_status(tmp_path):
+    """A compiler that fails without a word: the message names it and its exit status."""
+    fake = tmp_path / "fakecc"
+    fake.write_text("#!/bin/sh\n[ \"$1\" = --version ] && echo fakecc 1.0 && exit 0\nexit 7\n")
+    fake.chmod(0o755)
+    env = dict(os.environ, CC=str(fake), HELI_SYM_CACHE=str(tmp_path / "c"))
+    out = subprocess.run([sys.executable, "-m", "heli_sym.cli", "simulate", "--t-final", "0.01", "--out",
+                          str(tmp_path / "o"), "--quiet"], capture_output=True, text=True, env=env)
+    assert out.returncode == 5 and "Traceback" not in out.stderr
+    assert str(fake) in out.stderr and "exit status 7" in out.stderr
+    assert len(out.stderr.strip().splitlines()) == 1
 
 
 def test_concurrent_builds_share_one_cache(tmp_path):

@@ -49,9 +49,12 @@ def test_other_lattice_is_refused(kfile):
     p, _, _, _ = kfile
     other = config.load(sets=["network.ranges1=[[-0.5, -0.1], [-0.1, 0.1], [-135.0, -115.0], [-30.0, 30.0], "
                               "[-0.45, -0.15], [-0.015, 0.015], [-0.0015, 0.0015]]"])
-    with pytest.raises(ConfigError, match="another lattice.*network 1, input 0"):
+    # a mismatched file: exit status 6 (docs/exit-status.md), naming what differs
+    with pytest.raises(DataError, match="another lattice.*network 1, input 0: its range differs.*ranges1"):
         knowledge.load(p, other)
-    with pytest.raises(ConfigError, match="q3_input"):
+    with pytest.raises(DataError, match="another lattice.*network 1, input 0: its width differs.*width1"):
+        knowledge.load(p, config.load(sets=["network.width1=2.0"]))
+    with pytest.raises(DataError, match="q3_input"):
         knowledge.load(p, config.load(sets=['network.q3_input="raw"']))
 
 

@@ -1,8 +1,11 @@
 """Closed-loop runs: accuracy against a 10x finer tolerance, files, divergence, bad input."""
 
 import json
+import os
+import stat
 import subprocess
 import sys
+from pathlib import Path
 
 import h5py
 import numpy as np
@@ -10,6 +13,8 @@ import pytest
 
 from heli_sym import config, simulate
 from heli_sym.controller import AUX, pack
+
+ROOT = Path(__file__).resolve().parents[1]
 
 
 def _cli(*args, **kw):
@@ -78,6 +83,70 @@ def test_divergence_writes_partial_results_and_exits_3(tmp_path):
     assert doc["status"] == "diverged" and doc["t_reached"] < 1.0
     with h5py.File(tmp_path / "results.h5") as f:
         assert f["t"].shape[0] > 0
+
+
+def test_short_and_early_diverging_runs_print_their_summary(tmp_path):
+    """Without --quiet: a run shorter than 10 s has no steady metrics (n/a, null in the file);
+    one that diverges before 10 s still exits 3 with one line."""
+    out = _cli("simulate", "--t-final", "0.2", "--out", str(tmp_path / "a"))
+    assert out.returncode == 0, out.stderr
+    assert "n/a" in out.stdout and "Traceback" not in out.stderr
+    assert json.loads((tmp_path / "a" / "summary.json").read_text())["metrics"]["e1"]["rms"] is None
+    out = _cli("simulate", "--t-final", "1", "--out", str(tmp_path / "b"), "--set", "simulation.max_abs_q1=0.16")
+    assert out.returncode == 3 and "Traceback" not in out.stderr
+    assert "diverged at t =" in out.stderr and len(out.stderr.strip().splitlines()) == 1
+
+
+def test_unwritable_outputs_are_refused_before_the_run(tmp_path):
+    f = tmp_path / "afile"
+    f.write_text("x")
+    cases = [["simulate", "--t-final", "0.01", "--quiet", "--out", str(f)],
+             ["simulate", "--t-final", "0.01", "--quiet", "--out", str(f / "sub")],
+             ["analyze", "--out", str(f)],
+             ["generate", "--out", str(f)],
+             ["paper", "--quick", "--out", str(f)],
+             ["sweep", "studies/sweeps/smoke.toml", "--out", str(f)],
+             ["learn", "--t-final", "0.01", "--window", "0:0.01", "--quiet", "--out", str(tmp_path)]]
+    for args in cases:
+        out = _cli(*args, cwd=ROOT)
+        assert out.returncode == 2, (args, out.stderr)
+        assert "--out" in out.stderr and "Traceback" not in out.stderr and len(out.stderr.strip().splitlines()) == 1
+    assert f.read_text() == "x"
+
+
+def test_unreadable_configuration_files_exit_2(tmp_path):
+    binary = tmp_path / "bin.toml"
+    binary.write_bytes(b"\xff\xfe[controller]\n")
+    scalar = tmp_path / "p.toml"
+    scalar.write_text("plant = 3\n")
+    for path, fragment in ((tmp_path, "cannot be read"), (binary, "not UTF-8"), (scalar, "plant: must be a table")):
+        out = _cli("config", "show", "--config", str(path))
+        assert out.returncode == 2 and fragment in out.stderr, out.stderr
+        assert "Traceback" not in out.stderr and len(out.stderr.strip().splitlines()) == 1
+    out = _cli("analyze", "--params", str(tmp_path / "nope.toml"))
+    assert out.returncode == 2 and "parameter file" in out.stderr
+
+
+@pytest.mark.parametrize("args, fragment", [
+    (["paper", "--quick", "--workers", "0", "--out", "unused"], "--workers"),
+    (["learn", "--t-final", "5", "--quiet", "--out", "unused.h5"], "--window"),
+    (["analyze", "--dq3-start", "nan"], "--dq3-start"),
+])
+def test_bad_options_exit_2_before_any_work(tmp_path, args, fragment):
+    out = _cli(*args, cwd=tmp_path)
+    assert out.returncode == 2 and fragment in out.stderr, out.stderr
+    assert "Traceback" not in out.stderr and not list(tmp_path.iterdir())
+
+
+def test_written_files_follow_the_umask(tmp_path):
+    from heli_sym.io import atomic_write_text
+
+    old = os.umask(0o022)
+    try:
+        p = atomic_write_text(tmp_path / "a.json", "{}")
+    finally:
+        os.umask(old)
+    assert stat.S_IMODE(p.stat().st_mode) == 0o644
 
 
 @pytest.mark.parametrize("args, fragment", [
