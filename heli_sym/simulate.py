@@ -329,7 +329,8 @@ def finite_or_none(obj):
 
 
 def write_results(res: Result, out: Path) -> dict:
-    """Write DIR/results.h5 and DIR/summary.json atomically; return the summary."""
+    """Write DIR/results.h5 and DIR/summary.json atomically, as a pair (a lock in DIR); return
+    the summary."""
     import h5py
 
     out.mkdir(parents=True, exist_ok=True)
@@ -361,8 +362,12 @@ def write_results(res: Result, out: Path) -> dict:
             f.create_dataset("final_state", data=res.x_final)
             f.attrs["summary"] = json.dumps(doc)
 
-    atomic_path(out / "results.h5", write)
-    atomic_write_text(out / "summary.json", json.dumps(doc, indent=2) + "\n")
+    from filelock import FileLock
+
+    # each file lands atomically; the lock keeps the pair from one run when two share DIR
+    with FileLock(str(out / ".heli-sym-results.lock"), timeout=600):
+        atomic_path(out / "results.h5", write)
+        atomic_write_text(out / "summary.json", json.dumps(doc, indent=2) + "\n")
     return doc
 
 
