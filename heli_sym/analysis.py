@@ -256,16 +256,21 @@ def write_report(res: dict, out: Path) -> Path:
         *[f"| {_fmt_c(z)} | {sv:.2g} |" for z, sv in zip(lin["finite_zeros"], lin["zero_min_singular_value"])], "",
         f"Over a rotor revolution (m22 depends on q3) the real parts of the poles span "
         f"[{lin['pole_spread_over_azimuth']['min_real']:.4g}, {lin['pole_spread_over_azimuth']['max_real']:.4g}] 1/s: "
-        "the yaw damping m22'(q3) q3' of the Coriolis term changes sign with the azimuth, so the "
-        "open-loop yaw axis is unstable over part of each revolution. The transmission zeros do not "
-        "depend on the azimuth.", "",
+        "the yaw damping m22'(q3) q3' of the Coriolis term changes sign with the azimuth. These are "
+        "frozen-azimuth poles only: at hover the coefficient oscillates at 2 m22_k |q3'*| (about 1030 "
+        "rad/s, 164 Hz) and averages to zero over a revolution, so they say nothing about stability by "
+        "themselves (a periodic system; its average has the poles at q3 = 0 above). The transmission "
+        "zeros do not depend on the azimuth.", "",
         "**Verdict.** "
         + ("One zero sits at the origin: q3 is cyclic (no force depends on the azimuth at hover), so "
            "the rotor angle drifts with any constant speed error; it is the integral of the rotor "
            "speed, not a dynamic of its own, and does not make the system non-minimum phase in the "
            "sense that matters (the rotor speed). " if lin["zero_at_origin"].size else "")
         + ("The other zero(s) lie in the open left half-plane: the rotor-speed zero dynamics is "
-           "**minimum phase**. " if lin["minimum_phase"] else "A zero lies in the right half-plane: **non-minimum phase**. ")
+           "**minimum phase** (in the rotor speed; with the zero at the origin the full zero dynamics "
+           "[q3, q3'] is only weakly minimum phase, and q3 grows without bound, about -124.7 t rad, so "
+           "Theorem 1's 'all signals bounded' holds for the rotor speed, not for the azimuth). "
+           if lin["minimum_phase"] else "A zero lies in the right half-plane: **non-minimum phase**. ")
         + f"The nonzero transmission zero {_fmt_c(res['zd_vs_zero']['zero'])} and the zero-dynamics "
           f"eigenvalue {res['eigenvalue']:.6g} are two routes to one number; they differ by "
           f"{res['zd_vs_zero']['abs_diff']:.2g}.", "",

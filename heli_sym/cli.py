@@ -73,8 +73,8 @@ def cmd_analyze(args) -> int:
     print(f"equilibrium q3'* = {eq['dq3']:.6f} rad/s, tau1* = {eq['tau1']:.6g}, residual {eq['residual']:.2g}")
     print(f"zero-dynamics eigenvalue {doc['zero_dynamics']['eigenvalue']:.6f} 1/s "
           f"(nearest transmission zero {doc['zero_dynamics']['nearest_transmission_zero']:.6f})")
-    print(f"minimum phase: {doc['linearization']['minimum_phase']} "
-          f"(zero at origin: {doc['linearization']['zero_at_origin']}, q3 cyclic)")
+    print(f"minimum phase in the rotor speed: {doc['linearization']['minimum_phase']} "
+          f"(zero at origin: {doc['linearization']['zero_at_origin']}: q3 cyclic, only weakly minimum phase in [q3, q3'])")
     pr = doc["properties"]
     print(f"Property 1 skew: symbolic {pr['skew_symmetry_symbolic']}, max abs {pr['skew_symmetry_max_abs']:.2g}; "
           f"Property 2: symbolic {pr['m22dot_minus_2d22_symbolic']}, max abs {pr['m22dot_minus_2d22_max_abs']:.2g}")

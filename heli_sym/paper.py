@@ -22,6 +22,7 @@ from .config import load
 from .controller import NODES, ClosedLoop, pack
 from .io import atomic_write_text, savefig_atomic
 from .knowledge import default_windows, window_mean
+from .simulate import E_CLEAN_S, S_CLEAN_S, masked_rms, steady_mask, time_weights
 
 # Runs that isolate the network: start on the reference (no initial transient) and use the
 # smoothed reference (the printed one jumps by 0.0032 rad, which dominates e2 for every controller).
@@ -94,6 +95,27 @@ def network_output(W: np.ndarray, Z: np.ndarray, lat: np.ndarray, chunk: int = 4
     return out
 
 
+Z_NAMES = (("q1", "q1'", "q3'", "q3''", "q1d", "q1d'", "q1d''"),
+           ("tau1", "q2", "q2'", "q2d'", "q2d''", "q2d", "q3 input", "q3'", "q3''"))
+
+
+def coverage(res) -> dict:
+    """Share of time (t >= 10 s) each network input spends inside its lattice range (SPEC 3),
+    {"z1": {name: share}, "z2": {...}}; the q3 input is the phase or raw q3 as configured."""
+    inp = pack(res.cfg)
+    z = orbit_inputs(res)
+    m = steady_mask(res.t, STEADY)
+    w = time_weights(res.t) * m
+    out = {}
+    for n, (Z, lat) in enumerate(zip(z, (inp["lat1"], inp["lat2"]))):
+        lo, hi = lat[:, 0], lat[:, 0] + 2 * lat[:, 1]
+        tol = 1e-12 * np.maximum(np.abs(lo), np.abs(hi))
+        inside = (Z >= (lo - tol)) & (Z <= (hi + tol))
+        out[f"z{n + 1}"] = {name: float(np.sum(w * inside[:, j]) / max(w.sum(), 1e-300))
+                            for j, name in enumerate(Z_NAMES[n])}
+    return out
+
+
 def job(spec: dict) -> dict:
     """Run one closed loop and reduce it to what the report needs (runs in a worker)."""
     from .simulate import run
@@ -111,12 +133,19 @@ def job(spec: dict) -> dict:
     nn2 = res.sig("v2") * res.sig("y2")
     m = t >= STEADY
     share = lambda a, b: float(np.sqrt(np.mean(a[m] ** 2)) / max(np.sqrt(np.mean(b[m] ** 2)), 1e-300)) if m.sum() > 2 else float("nan")  # noqa: E731
+    ms_, me_, m0_ = (steady_mask(t, STEADY, S_CLEAN_S), steady_mask(t, STEADY, E_CLEAN_S), steady_mask(t, STEADY))
+    g1 = cfg["controller"]["gamma1"]
     out["metrics"] = {"e1": _rms(t, e1), "e2": _rms(t, e2), "e1_all": _rms(t, e1, 0.0), "e2_all": _rms(t, e2, 0.0),
+                      "s1_clean": masked_rms(res.sig("s1"), t, ms_), "s2_clean": masked_rms(res.sig("s2"), t, ms_),
+                      "e2_clean": masked_rms(e2, t, me_),
+                      "e1_floor": masked_rms(e1[0] * np.exp(-g1 * (t - t[0])), t, m0_) if t.size else float("nan"),
                       "nn_share_tau1": share(nn1, tau1), "nn_share_tau2": share(nn2, tau2),
                       "max_abs_tau": [float(np.max(np.abs(tau1))), float(np.max(np.abs(tau2)))],
                       "dq3_final": float(res.xp[-1, 5]), "dq3_range": [float(res.xp[:, 5].min()), float(res.xp[:, 5].max())],
                       "v1_mean": float(np.mean(res.sig("v1"))), "v2_mean": float(np.mean(res.sig("v2"))),
                       "v1_min": float(res.sig("v1").min()), "v2_min": float(res.sig("v2").min())}
+    if spec.get("coverage"):
+        out["coverage"] = coverage(res)
     if spec.get("series", True):
         step = max(1, t.size // 4000)
         keep = {k: res.sig(k)[::step].tolist() for k in ("q1d", "q2d", "e1", "e2", "tau1", "tau2", "v1", "v2", "y1", "y2")}
@@ -142,7 +171,11 @@ def job(spec: dict) -> dict:
             y1n, y2n = res.sig("y1"), res.sig("y2")
             mm = (t >= STEADY)
             rel = lambda y, f: float(np.sqrt(np.mean((y[mm] - f[mm]) ** 2)) / max(np.sqrt(np.mean(f[mm] ** 2)), 1e-300))  # noqa: E731
+            std = lambda f: float(np.std(f[mm]))  # noqa: E731
             out["approximation"] = {"f1_rel_rms": rel(y1b, f1), "f2_rel_rms": rel(y2b, f2),
+                                    "f1_std": std(f1), "f2_std": std(f2),
+                                    "f1_err_rms": float(np.sqrt(np.mean((y1b[mm] - f1[mm]) ** 2))),
+                                    "f2_err_rms": float(np.sqrt(np.mean((y2b[mm] - f2[mm]) ** 2))),
                                     "f1_rel_rms_adaptive": rel(y1n, f1), "f2_rel_rms_adaptive": rel(y2n, f2),
                                     "f1_rms": float(np.sqrt(np.mean(f1[mm] ** 2))), "f2_rms": float(np.sqrt(np.mean(f2[mm] ** 2)))}
             step = max(1, t.size // 3000)
@@ -157,12 +190,12 @@ def job(spec: dict) -> dict:
 def phase1(tf: float | None = None, gains=GAINS, far_tf: float = FAR_TF, gain_tf: float | None = GAIN_TF) -> list[dict]:
     """Adaptive and independent runs; ``tf`` None means the configuration's 78 s."""
     jobs = [
-        {"name": "adaptive", "learn": True, "approximation": True, "sync": 0.5},
+        {"name": "adaptive", "learn": True, "approximation": True, "coverage": True, "sync": 0.5},
         {"name": "model-based", "sets": ['controller.kind="model-based"']},
         {"name": "model-based-error", "sets": ['controller.kind="model-based"', f"controller.model_error={MODEL_ERROR}"]},
         {"name": "similar/adaptive", "sets": SIMILAR},
         {"name": "similar/model-based", "sets": SIMILAR + ['controller.kind="model-based"']},
-        {"name": "printed-config", "config": "printed"},
+        {"name": "printed-config", "config": "printed", "coverage": True},
         {"name": "printed-sign", "sets": ['controller.weight_law="printed"']},
     ]
     for j in jobs:
@@ -266,8 +299,14 @@ def _m(runs, name, key, sub="rms"):
     r = runs.get(name, {})
     if r.get("status") != "ok":
         return float("nan")
-    v = r["metrics"][key]
+    if key in ("e1_rms", "e2_rms"):
+        key = key[:2]
+    v = r["metrics"].get(key, float("nan"))
     return v[sub] if isinstance(v, dict) else v
+
+
+# the metrics a controller comparison uses: e RMS (t >= 10 s) and s RMS without 0.2 s after each jump
+CMP = ("e1_rms", "e2_rms", "s1_clean", "s2_clean")
 
 
 def build_claims(runs: dict, ana: dict, gains=GAINS) -> dict:
@@ -277,6 +316,9 @@ def build_claims(runs: dict, ana: dict, gains=GAINS) -> dict:
         for e in ("e1", "e2"):
             reuse[traj][f"{e}_rms"] = {"adaptive": _m(runs, pre + "adaptive", e), "learned": _m(runs, pre + "learned", e),
                                        "model_based": _m(runs, pre + "model-based", e)}
+            sn = f"s{e[1]}_clean"
+            reuse[traj][sn] = {"adaptive": _m(runs, pre + "adaptive", sn), "learned": _m(runs, pre + "learned", sn),
+                               "model_based": _m(runs, pre + "model-based", sn)}
             reuse[traj][f"{e}_iae"] = {"adaptive": _m(runs, pre + "adaptive", e, "iae"),
                                        "learned": _m(runs, pre + "learned", e, "iae"),
                                        "model_based": _m(runs, pre + "model-based", e, "iae")}
@@ -301,9 +343,9 @@ def build_claims(runs: dict, ana: dict, gains=GAINS) -> dict:
         "gain_study": gain,
         "convergence": {k: ad["convergence"].get(k) for k in ("period_change", "W1_norm", "W2_norm")},
         "global_stability": glob,
-        "model_based": {"nominal": {"e1_rms": _m(runs, "model-based", "e1"), "e2_rms": _m(runs, "model-based", "e2")},
-                        f"error_{MODEL_ERROR:g}": {"e1_rms": _m(runs, "model-based-error", "e1"),
-                                                   "e2_rms": _m(runs, "model-based-error", "e2")}},
+        "model_based": {"nominal": {k: _m(runs, "model-based", k) for k in CMP},
+                        f"error_{MODEL_ERROR:g}": {k: _m(runs, "model-based-error", k) for k in CMP}},
+        "coverage": {"default": ad.get("coverage"), "printed": runs["printed-config"].get("coverage")},
         "equilibrium": {"dq3": ana["equilibrium"]["dq3"], "eigenvalue": ana["eigenvalue"]},
         "rotor": {"dq3_final": _m(runs, "adaptive", "dq3_final"), "dq3_range": ad["metrics"]["dq3_range"]},
         "inputs": {"max_abs_tau": ad["metrics"]["max_abs_tau"]},
@@ -316,6 +358,8 @@ def build_claims(runs: dict, ana: dict, gains=GAINS) -> dict:
                                     "max_abs_y1": float(np.max(np.abs(runs["printed-sign"].get("series", {}).get("y1", [np.nan])))),
                                     "e1_rms": _m(runs, "printed-sign", "e1"), "e2_rms": _m(runs, "printed-sign", "e2")}},
         "tracking": {"e1_rms": _m(runs, "adaptive", "e1"), "e2_rms": _m(runs, "adaptive", "e2"),
+                     "e1_floor": _m(runs, "adaptive", "e1_floor"), "e2_clean": _m(runs, "adaptive", "e2_clean"),
+                     "s1_clean": _m(runs, "adaptive", "s1_clean"), "s2_clean": _m(runs, "adaptive", "s2_clean"),
                      "e1_max_steady": _m(runs, "adaptive", "e1", "max_abs_steady"),
                      "e2_max_steady": _m(runs, "adaptive", "e2", "max_abs_steady"),
                      "nn_share_tau1": _m(runs, "adaptive", "nn_share_tau1"), "nn_share_tau2": _m(runs, "adaptive", "nn_share_tau2")},
@@ -355,12 +399,12 @@ def figures(runs: dict, out: Path, claims: dict) -> None:
         + ([(tm, np.abs(mb["e1"]) + 1e-12, "model-based", "C3-")] if mb else []), "Fig. 4: tracking error e1", logy=True)
     fig("fig5_e2.png", "|e2| (rad)", [(t, np.abs(ad["e2"]) + 1e-12, "adaptive NN", "C0-")]
         + ([(tm, np.abs(mb["e2"]) + 1e-12, "model-based", "C3-")] if mb else []), "Fig. 5: tracking error e2", logy=True)
-    fig("fig6_tau1.png", "tau1", [(t, ad["tau1"], "tau1", "C0-")], "Fig. 6: control input tau1")
-    fig("fig7_tau2.png", "tau2", [(t, ad["tau2"], "tau2", "C0-")], "Fig. 7: control input tau2")
+    fig("fig6_tau1.png", "tau1 (collective input, 1)", [(t, ad["tau1"], "tau1", "C0-")], "Fig. 6: control input tau1")
+    fig("fig7_tau2.png", "tau2 (collective input, 1)", [(t, ad["tau2"], "tau2", "C0-")], "Fig. 7: control input tau2")
     fig("fig8_dq3.png", "q3' (rad/s)", [(t, ad["dq3"], "q3'", "C0-")], "Fig. 8: main rotor speed")
     for name, ylim in (("fig4_e1_zoom.png", "e1"), ("fig5_e2_zoom.png", "e2")):
         m = t >= STEADY
-        fig(name, f"{ylim}", [(t[m], np.array(ad[ylim])[m], "adaptive NN", "C0-")]
+        fig(name, f"{ylim} ({'m' if ylim == 'e1' else 'rad'})", [(t[m], np.array(ad[ylim])[m], "adaptive NN", "C0-")]
             + ([(tm[tm >= STEADY], np.array(mb[ylim])[tm >= STEADY], "model-based", "C3-")] if mb else [])
             + ([(np.array(runs["learned"]["series"]["t"])[np.array(runs["learned"]["series"]["t"]) >= STEADY],
                  np.array(runs["learned"]["series"][ylim])[np.array(runs["learned"]["series"]["t"]) >= STEADY],
@@ -384,7 +428,7 @@ def figures(runs: dict, out: Path, claims: dict) -> None:
             ax.plot(ap["t"], ap[f"f{i}"], "k-", lw=1, label=f"true f{i}(z{i})")
             ax.plot(ap["t"], ap[f"y{i}bar"], "C2-", lw=1, label=f"W{i}_bar^T S{i}(z{i})")
             ax.plot(ap["t"], ap[f"y{i}"], "C0:", lw=1, label=f"W{i}(t)^T S{i}(z{i}) (adaptive)")
-            ax.set_ylabel(f"f{i}")
+            ax.set_ylabel(f"f{i} (units of tau{i}, 1)")
             ax.grid(alpha=0.3)
             ax.legend(fontsize=7)
             lo, hi = np.percentile(ap[f"f{i}"], [1, 99])
@@ -404,7 +448,7 @@ def figures(runs: dict, out: Path, claims: dict) -> None:
         axs[2].semilogy(s["t"], np.abs(s["e2"]) + np.abs(s["e1"]) + 1e-12, lw=1, label=k)
     axs[0].set_ylabel("v1")
     axs[1].set_ylabel("v2")
-    axs[2].set_ylabel("|e1| + |e2|")
+    axs[2].set_ylabel("|e1| (m) + |e2| (rad)")
     axs[2].set_xlabel("t (s)")
     axs[0].set_title("Global stability: starts far outside the networks' domain")
     for ax in axs:
@@ -446,12 +490,13 @@ def _f(x, fmt=".3g"):
     return "n/a" if x is None or (isinstance(x, float) and not math.isfinite(x)) else format(x, fmt)
 
 
-def _better(a, b):
-    """'better'/'worse' of a against b (lower is better)."""
+def _better(a, b, equal: float = 0.05):
+    """'better'/'worse'/'equal' of a against b (lower is better; within ``equal`` relative: equal)."""
     if not (math.isfinite(a) and math.isfinite(b)):
         return "n/a"
     r = a / b if b else float("inf")
-    return f"{'better' if r < 1 else 'worse'} ({r:.2g}x)"
+    word = "equal" if abs(r - 1) <= equal else ("better" if r < 1 else "worse")
+    return f"{word} ({r:.2g}x)"
 
 
 def report(runs: dict, c: dict, ana: dict) -> str:
@@ -461,50 +506,84 @@ def report(runs: dict, c: dict, ana: dict) -> str:
          f"heli-sym {__version__}; {len(runs)} closed-loop runs in {c['wall_s']:.0f} s. Default configuration "
          "(`heli-sym config show`): the paper's gains k1 = k2 = 1, gamma1 = gamma2 = 1, its initial state and "
          "reference; our choices for what the paper leaves open (see `studies/README.md`) and the corrections "
-         "of `docs/deviations.md`. Metrics `rms` are over t >= 10 s (after the initial transient).", "",
+         "of `docs/deviations.md`. Lattices: 3^7 = 2,187 and 3^9 = 19,683 Gaussian nodes. Metrics: `rms` of e_i over "
+         "t >= 10 s; it still holds the decay of the initial error (e1(0) = 0.05 m decays as exp(-gamma1 t), which "
+         f"alone leaves e1 RMS {_f(tr['e1_floor'])} m whatever the controller does) and of the reference's q2d jumps "
+         "at 12, 30, 48, 66 s (they alone leave e2 RMS of about 5.6e-4 rad). Controllers are therefore compared by "
+         "`s_i clean`: the RMS over t >= 10 s of the filtered error s_i = e_i' + gamma_i e_i that the controller "
+         "regulates, without 0.2 s after each jump; e_i follows s_i through 1 / (p + gamma_i). Within 5 % counts "
+         "as equal.", "",
          "## Claims of the paper against what was measured", "",
          "| # | claim (paper) | measured | verdict |", "|---|---|---|---|"]
     eq = c["equilibrium"]
     L.append(f"| 1 | rotor zero dynamics: equilibrium q3'* ~ -124 rad/s, negative eigenvalue (eq. 64) | "
              f"q3'* = {eq['dq3']:.3f} rad/s, eigenvalue {eq['eigenvalue']:.3f} 1/s (= nonzero transmission zero) | holds |")
-    L.append(f"| 2 | Theorem 1: e1, e2 converge to a small neighbourhood of zero (Figs. 4, 5) | e1 RMS {_f(tr['e1_rms'])} m, "
-             f"e2 RMS {_f(tr['e2_rms'])} rad (max {_f(tr['e2_max_steady'])} rad, set by the reference's 0.0032 rad jumps) | holds |")
+    L.append(f"| 2 | Theorem 1: e1, e2 converge to a small neighbourhood of zero (Figs. 4, 5) | e1 RMS {_f(tr['e1_rms'])} m "
+             f"(the initial error's decay alone: {_f(tr['e1_floor'])}), e2 RMS {_f(tr['e2_rms'])} rad (max "
+             f"{_f(tr['e2_max_steady'])} rad, set by the reference's 0.0032 rad jumps; without 8 s after each: "
+             f"{_f(tr['e2_clean'])}); s1, s2 clean {_f(tr['s1_clean'])} m/s, {_f(tr['s2_clean'])} rad/s | holds |")
     L.append("| 3 | global stability: valid for any initial condition (switching to the robust term) | "
              + "; ".join(f"{k}: {v['status']}, min v1 {_f(v['v1_min'], '.2f')}, min v2 {_f(v['v2_min'], '.2f')}"
                          for k, v in c["global_stability"].items())
-             + f" | {'holds' if all(v['status'] == 'ok' for v in c['global_stability'].values()) else 'does not hold'} (figure global.png) |")
-    L.append(f"| 4 | the NN controller is better than a model-based controller (Figs. 4, 5) | model-based, exact model: "
-             f"e1 {_f(c['model_based']['nominal']['e1_rms'])}, e2 {_f(c['model_based']['nominal']['e2_rms'])}; "
-             f"with {MODEL_ERROR:.0%} parameter error: e1 {_f(c['model_based'][f'error_{MODEL_ERROR:g}']['e1_rms'])}, "
-             f"e2 {_f(c['model_based'][f'error_{MODEL_ERROR:g}']['e2_rms'])}; adaptive NN e1 {_f(tr['e1_rms'])}, e2 {_f(tr['e2_rms'])} | "
-             f"e1: NN {_better(tr['e1_rms'], c['model_based'][f'error_{MODEL_ERROR:g}']['e1_rms'])} than model-based with error, "
-             f"{_better(tr['e1_rms'], c['model_based']['nominal']['e1_rms'])} than exact model |")
+             + f" | {'bounded for the ' + str(len(c['global_stability'])) + ' initial states tried (not a proof for any initial condition)' if all(v['status'] == 'ok' for v in c['global_stability'].values()) else 'does not hold'} (global.png; the feedback's fast modes near -7000 and -5900 1/s take s to zero within milliseconds, docs/integration.md) |")
+    mbn, mbe = c["model_based"]["nominal"], c["model_based"][f"error_{MODEL_ERROR:g}"]
+    L.append(f"| 4 | the NN controller is better than a model-based controller (Figs. 4, 5) | s1, s2 clean: adaptive NN "
+             f"{_f(tr['s1_clean'])}, {_f(tr['s2_clean'])}; model-based, exact model {_f(mbn['s1_clean'])}, {_f(mbn['s2_clean'])}; "
+             f"with {MODEL_ERROR:.0%} error in the inertias, gravity and friction (+) and the input gains (-): "
+             f"{_f(mbe['s1_clean'])}, {_f(mbe['s2_clean'])} (e1 RMS: NN {_f(tr['e1_rms'])}, exact {_f(mbn['e1_rms'])}, with error "
+             f"{_f(mbe['e1_rms'])}; the floor is {_f(tr['e1_floor'])}) | NN against model-based with error: s1 {_better(tr['s1_clean'], mbe['s1_clean'])}, "
+             f"s2 {_better(tr['s2_clean'], mbe['s2_clean'])}; against the exact model: s1 "
+             f"{_better(tr['s1_clean'], mbn['s1_clean'])}, s2 {_better(tr['s2_clean'], mbn['s2_clean'])} |")
     L.append(f"| 5 | rotor speed stays stable (Fig. 8) | q3' in [{c['rotor']['dq3_range'][0]:.2f}, {c['rotor']['dq3_range'][1]:.2f}] rad/s, "
              f"final {c['rotor']['dq3_final']:.3f} | holds |")
     L.append(f"| 6 | control inputs bounded (Figs. 6, 7) | max abs tau1 {_f(c['inputs']['max_abs_tau'][0])}, tau2 "
              f"{_f(c['inputs']['max_abs_tau'][1])} (initial transient) | holds |")
     L.append(f"| 7 | Theorem 2: weights converge along the recurrent orbit | change of W_bar from [6, 42] to [42, 78] s: "
              f"{_f(pc[0])} (W1), {_f(pc[1])} (W2), relative | "
-             + ", ".join(f"W{i + 1} {'converges' if pc[i] < 0.1 else 'still drifts'}" for i in range(2)) + " (convergence.png) |")
-    L.append(f"| 8 | eq. 55: W_bar^T S approximates f_i along the orbit | relative RMS error f1 {_f(ap.get('f1_rel_rms'))}, "
-             f"f2 {_f(ap.get('f2_rel_rms'))} (adaptive W(t): {_f(ap.get('f1_rel_rms_adaptive'))}, {_f(ap.get('f2_rel_rms_adaptive'))}) | "
-             + ", ".join(f"f{i}: {'holds' if ap.get(f'f{i}_rel_rms', 9) < 0.2 else 'does not hold'}" for i in (1, 2))
-             + " (approximation.png; f2's part odd in sin(2 m22_k q3) is invisible to the cos phase input) |")
+             + "W1: not testable in 78 s (z1 follows q1d, period 62.8 s: one period fits), W2 "
+             + ("changes little" if pc[1] < 0.1 else "still drifts")
+             + " between consecutive periods of q2d (the first holds the adaptation transient) (convergence.png) |")
+    def _approx(i):
+        rel, err, sd = ap.get(f"f{i}_rel_rms", 9), ap.get(f"f{i}_err_rms", 9), ap.get(f"f{i}_std", 0)
+        if rel < 0.2 and err < sd:
+            return "holds"
+        return "not shown: a constant does better" if rel < 1 else "fails: zero does better"
+    L.append(f"| 8 | eq. 55: W_bar^T S approximates f_i along the orbit | RMS error relative to RMS f_i: f1 "
+             f"{_f(ap.get('f1_rel_rms'))}, f2 {_f(ap.get('f2_rel_rms'))}; against the best constant (the std of f_i): "
+             f"error {_f(ap.get('f1_err_rms'))} vs std {_f(ap.get('f1_std'))} (f1), {_f(ap.get('f2_err_rms'))} vs "
+             f"{_f(ap.get('f2_std'))} (f2); adaptive W(t): {_f(ap.get('f1_rel_rms_adaptive'))}, "
+             f"{_f(ap.get('f2_rel_rms_adaptive'))} of RMS f_i | "
+             + ", ".join(f"f{i}: {_approx(i)}" for i in (1, 2))
+             + " (approximation.png; with our cos(2 m22_k q3) phase input, docs/deviations.md, f2's part odd in "
+               "sin(2 m22_k q3) is invisible to network 2) |")
     s_, m_ = ru["same"], ru["similar"]
     L.append(f"| 9 | the learned controller (eq. 60) improves tracking | paper trajectory: e1 learned {_f(s_['e1_rms']['learned'])} vs "
              f"adaptive {_f(s_['e1_rms']['adaptive'])}; e2 {_f(s_['e2_rms']['learned'])} vs {_f(s_['e2_rms']['adaptive'])}. Similar "
              f"trajectory: e1 {_f(m_['e1_rms']['learned'])} vs {_f(m_['e1_rms']['adaptive'])}; e2 {_f(m_['e2_rms']['learned'])} vs "
-             f"{_f(m_['e2_rms']['adaptive'])} | e1 learned {_better(s_['e1_rms']['learned'], s_['e1_rms']['adaptive'])}, "
-             f"e2 {_better(s_['e2_rms']['learned'], s_['e2_rms']['adaptive'])} than adaptive |")
+             f"{_f(m_['e2_rms']['adaptive'])} (the similar trajectory's q1d jumps by 0.029 m at 6 s: its e1 is that jump's "
+             f"decay). s1, s2 clean, paper trajectory: learned {_f(s_['s1_clean']['learned'])}, {_f(s_['s2_clean']['learned'])} "
+             f"vs adaptive {_f(s_['s1_clean']['adaptive'])}, {_f(s_['s2_clean']['adaptive'])}; similar: "
+             f"{_f(m_['s1_clean']['learned'])}, {_f(m_['s2_clean']['learned'])} vs {_f(m_['s1_clean']['adaptive'])}, "
+             f"{_f(m_['s2_clean']['adaptive'])} | learned against adaptive, paper trajectory: s1 "
+             f"{_better(s_['s1_clean']['learned'], s_['s1_clean']['adaptive'])}, s2 "
+             f"{_better(s_['s2_clean']['learned'], s_['s2_clean']['adaptive'])}; similar: s1 "
+             f"{_better(m_['s1_clean']['learned'], m_['s1_clean']['adaptive'])}, s2 "
+             f"{_better(m_['s2_clean']['learned'], m_['s2_clean']['adaptive'])} |")
     ps = c["printed"]
     ws = ps["weight_sign"]
-    L.append(f"| 10 | the printed weight law (eq. 27) is stable | printed sign: {ws['status']} at t = {_f(ws['t_reached'], '.4g')} s "
-             f"({ws.get('reason') or 'no reason recorded'}); until then max abs e1 {_f(ws.get('max_abs_e1'))} m, max abs W1^T S1 "
+    L.append(f"| 10 | the printed weight law (eq. 27) is stable | printed sign: {ws['status']}, stopped at t = "
+             f"{_f(ws['t_reached'], '.4g')} s (at the end of the first 2 s chunk: {ws.get('reason') or 'no reason recorded'}); until then max abs e1 {_f(ws.get('max_abs_e1'))} m, max abs W1^T S1 "
              f"{_f(ws.get('max_abs_y1'))} (the hover collective is 4.6e-5) | "
              f"{'does not hold: the printed sign drives the weights away from the error (SPEC 3)' if ws['status'] != 'ok' else 'ran 78 s; see the numbers'} |")
-    L.append(f"| 11 | the printed simulation setup (ranges, widths, q3 raw) | {ps['config']['status']}; network 1 active "
-             f"{_f(ps['config']['v1_mean'], '.0%')}, network 2 active {_f(ps['config']['v2_mean'], '.0%')} of the time; e1 "
-             f"{_f(ps['config']['e1_rms'])}, e2 {_f(ps['config']['e2_rms'])} | the networks do almost nothing |")
+    cov = c.get("coverage") or {}
+    cp = cov.get("printed") or {}
+    outside = [f"{z} {n} {_f(v, '.0%')}" for z in ("z1", "z2") for n, v in (cp.get(z) or {}).items() if v < 0.99]
+    L.append(f"| 11 | the printed simulation setup (ranges, widths, q3 raw) | {ps['config']['status']}; mean v1 "
+             f"{_f(ps['config']['v1_mean'], '.2f')}, mean v2 {_f(ps['config']['v2_mean'], '.2f')}; inputs inside their printed "
+             f"range (share of t >= 10 s): {', '.join(outside) or 'all'}; e1 {_f(ps['config']['e1_rms'])}, e2 "
+             f"{_f(ps['config']['e2_rms'])} | degenerate: the networks hardly act (the ranges miss the operating point; raw "
+             "width 1 on ranges such as [-40000, 0] makes the Gaussians vanish between centres); the robust term carries "
+             "the tracking (coverage table below) |")
     L += ["", "## Figures 2-8 of the paper, redrawn", "",
           "![q1](fig2_q1.png)", "![q2](fig3_q2.png)", "![e1](fig4_e1.png)", "![e2](fig5_e2.png)",
           "![e1 zoom](fig4_e1_zoom.png)", "![e2 zoom](fig5_e2_zoom.png)",
@@ -517,22 +596,35 @@ def report(runs: dict, c: dict, ana: dict) -> str:
           "### What was learned", "",
           f"RMS of W_bar^T S(z) - f_i(z) along the orbit (t >= 10 s), relative to the RMS of the true f_i (from the "
           f"symbolic model): f1 {_f(ap.get('f1_rel_rms'))} (RMS f1 = {_f(ap.get('f1_rms'))}), f2 {_f(ap.get('f2_rel_rms'))} "
-          f"(RMS f2 = {_f(ap.get('f2_rms'))}). The adaptive W(t)^T S tracks f_i to {_f(ap.get('f1_rel_rms_adaptive'))} and "
-          f"{_f(ap.get('f2_rel_rms_adaptive'))}: it follows f_i locally as a fast estimator, while the constant mean "
-          "W_bar has to represent f_i over the whole orbit with 3 centres per dimension.", "", "![approximation](approximation.png)", "",
-          "### Reuse", "", "| trajectory | signal | adaptive from zero | learned (W_bar) | model-based (exact model) |", "|---|---|---|---|---|"]
+          f"(RMS f2 = {_f(ap.get('f2_rms'))}); a value above 1 is worse than the output zero, and an error above the "
+          f"std of f_i (f1 {_f(ap.get('f1_std'))}, f2 {_f(ap.get('f2_std'))}) is worse than the best constant. The "
+          f"adaptive W(t)^T S has errors {_f(ap.get('f1_rel_rms_adaptive'))} and {_f(ap.get('f2_rel_rms_adaptive'))} of "
+          "RMS f_i: W1(t) follows f1 locally as a fast estimator, while the constant mean W_bar has to represent f_i "
+          "over the whole orbit with 3 centres per dimension; network 2 does not follow f2 either way.", "", "![approximation](approximation.png)", "",
+          "### Coverage of the lattice ranges", "",
+          "Share of t >= 10 s each network input spends inside its lattice range (SPEC 3), default and printed "
+          "configurations (the printed one enters q3 raw, the default its phase cos(2 m22_k q3)).", "",
+          "| network | input | default | printed |", "|---|---|---|---|"]
+    for z in ("z1", "z2"):
+        for name in Z_NAMES[int(z[1]) - 1]:
+            L.append(f"| {z[1]} | {name} | {_f((cov.get('default') or {}).get(z, {}).get(name), '.1%')} | "
+                     f"{_f(cp.get(z, {}).get(name), '.1%')} |")
+    L += ["", "### Reuse", "", "| trajectory | signal | adaptive from zero | learned (W_bar) | model-based (exact model) |",
+          "|---|---|---|---|---|"]
     for traj in ("same", "similar"):
         for e in ("e1", "e2"):
-            for met in ("rms", "iae"):
-                d = ru[traj][f"{e}_{met}"]
-                L.append(f"| {'paper' if traj == 'same' else 'similar (q2d x 0.8, q1d phase +pi/4)'} | {e} {met.upper()} | "
+            for met, key in (("RMS", f"{e}_rms"), ("IAE", f"{e}_iae"), ("clean RMS", f"s{e[1]}_clean")):
+                d = ru[traj][key]
+                sig = e if met != "clean RMS" else f"s{e[1]}"
+                L.append(f"| {'paper' if traj == 'same' else 'similar (q2d x 0.8, q1d phase +pi/4)'} | {sig} {met} | "
                          f"{_f(d['adaptive'])} | {_f(d['learned'])} | {_f(d['model_based'])} |")
     L += ["", "![reuse](reuse.png)", "", "### Where learning matters: feedback gains", "",
           "Runs that start on the reference (no initial transient) and follow the smoothed reference (the printed one "
           "jumps by 0.0032 rad at t = 12, 30, 48, 66 s, which dominates e2 for every controller): adaptive from zero, "
           "learned (W_bar of the adaptive run at the same gain) and the feedback alone (the same law with zero "
           f"weights). {GAIN_TF:g} s runs (one period of q2d after the hold; W_bar over [6, {GAIN_TF:g}] s for W2 and "
-          f"[10, {GAIN_TF:g}] s for W1). RMS over t >= 10 s.", "",
+          f"[10, {GAIN_TF:g}] s for W1). RMS over t >= 10 s. Gains k < 1/2 violate Remark 3: these runs set "
+          "`controller.remark3_strict = false` to study them.", "",
           "| k1 = k2 | e1 adaptive | e1 learned | e1 feedback only | e2 adaptive | e2 learned | e2 feedback only | NN share of tau1 (adaptive) |",
           "|---|---|---|---|---|---|---|---|"]
     for g in c["gain_study"]:
@@ -555,8 +647,12 @@ def report(runs: dict, c: dict, ana: dict) -> str:
 def verdict_text(c: dict) -> str:
     rows = []
     for g in c["gain_study"]:
-        a, lnd, fb = g["e1_rms_adaptive"], g["e1_rms_learned"], g["e1_rms_feedback_only"]
-        if all(math.isfinite(v) for v in (a, lnd, fb)):
-            rows.append(f"k = {g['k']:g}: learned/adaptive e1 ratio {lnd / a:.2g}, learned/feedback-only {lnd / fb:.2g}")
+        part = []
+        for e in ("e1", "e2"):
+            a, lnd, fb = g[f"{e}_rms_adaptive"], g[f"{e}_rms_learned"], g[f"{e}_rms_feedback_only"]
+            if all(math.isfinite(v) for v in (a, lnd, fb)):
+                part.append(f"{e} learned/adaptive {lnd / a:.2g}, learned/feedback-only {lnd / fb:.2g}")
+        if part:
+            rows.append(f"k = {g['k']:g}: " + ", ".join(part))
     return ("**Verdict.** " + "; ".join(rows) + ". A ratio below 1 means the constant W_bar beats continued adaptation "
             "(first) or the feedback alone (second).") if rows else ""

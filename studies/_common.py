@@ -47,9 +47,9 @@ from heli_sym.reference import BREAKS
 STUDIES = Path(__file__).resolve().parent
 RESULTS = STUDIES / "results"
 T_STEADY = simulate.STEADY_T
-JUMPS = BREAKS[1::2]              # 12, 30, 48, 66 s: q2d value and velocity jumps (docs/deviations.md row 12)
-E_CLEAN_S = 8.0                    # e decays as exp(-gamma t): exclude 8 s after a jump
-S_CLEAN_S = 0.2                    # s settles in ms: exclude 0.2 s after a jump
+JUMPS = simulate.JUMPS            # 12, 30, 48, 66 s: q2d value and velocity jumps (docs/deviations.md row 12)
+E_CLEAN_S = simulate.E_CLEAN_S     # e decays as exp(-gamma t): exclude 8 s after a jump
+S_CLEAN_S = simulate.S_CLEAN_S     # s settles in ms: exclude 0.2 s after a jump
 FAR_STARTS = {                     # initial q far outside the networks' domain
     "q2=+3pi": [-0.15, 3 * np.pi, -np.pi],
     "q2=-3pi": [-0.15, -3 * np.pi, -np.pi],
@@ -102,22 +102,8 @@ def _trapz(y, t):
     return float(np.sum(0.5 * (y[1:] + y[:-1]) * np.diff(t))) if t.size > 1 else 0.0
 
 
-def weights_dt(t: np.ndarray) -> np.ndarray:
-    """Trapezoidal time weight of each sample."""
-    if t.size < 2:
-        return np.ones_like(t)
-    d = np.diff(t)
-    return np.r_[d[0] / 2, (d[:-1] + d[1:]) / 2, d[-1] / 2]
-
-
-def rms(x, t, mask=None) -> float:
-    """Time-weighted RMS of x over the samples in mask (trapezoidal sample weights)."""
-    w = weights_dt(t)
-    if mask is not None:
-        w = w * mask
-    if w.sum() <= 0:
-        return float("nan")
-    return float(np.sqrt(np.sum(w * np.asarray(x) ** 2) / w.sum()))
+weights_dt = simulate.time_weights      # the package's masks and metrics (heli_sym.simulate)
+rms = simulate.masked_rms
 
 
 def share(mask_bool, t, within=None) -> float:
@@ -128,14 +114,7 @@ def share(mask_bool, t, within=None) -> float:
     return float(np.sum(w * mask_bool) / w.sum()) if w.sum() > 0 else float("nan")
 
 
-def steady_mask(t, t_from=T_STEADY, clean=0.0, t_to=None):
-    m = t >= t_from
-    if t_to is not None:
-        m &= t <= t_to
-    for b in JUMPS:
-        if clean > 0:
-            m &= ~((t >= b - 1e-9) & (t < b + clean))
-    return m
+steady_mask = simulate.steady_mask
 
 
 def tracking(res, t_from=T_STEADY) -> dict:

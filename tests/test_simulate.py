@@ -138,6 +138,20 @@ def test_bad_options_exit_2_before_any_work(tmp_path, args, fragment):
     assert "Traceback" not in out.stderr and not list(tmp_path.iterdir())
 
 
+def test_clean_metrics_leave_out_the_jumps():
+    """steady_mask and masked_rms against a direct construction: a signal that is 1 only within
+    0.2 s after the jumps has clean RMS 0; a constant has RMS 1 whatever the mask."""
+    t = np.linspace(0.0, 78.0, 78_001)
+    jump = np.zeros_like(t)
+    for b in simulate.JUMPS:
+        jump[(t >= b) & (t < b + 0.1)] = 1.0
+    m = simulate.steady_mask(t, 10.0, simulate.S_CLEAN_S)
+    assert simulate.masked_rms(jump, t, m) == 0.0
+    assert simulate.masked_rms(jump, t, simulate.steady_mask(t, 10.0)) > 0.0
+    assert simulate.masked_rms(np.ones_like(t), t, m) == pytest.approx(1.0, rel=1e-12)
+    assert not m[t < 10.0].any() and m[(t > 20.0) & (t < 29.0)].all()
+
+
 def test_written_files_follow_the_umask(tmp_path):
     from heli_sym.io import atomic_write_text
 
