@@ -49,7 +49,8 @@ def fresh_build() -> dict:
 
 def rk4_numpy_per_step(cfg, backend, h=2e-4, n=60) -> float:
     """A hand-written script: fixed-step classical RK4 on the NumPy right-hand side.
-    h = 2e-4 s is about the explicit stability limit (2.8 / 7000 1/s)."""
+    The -7100 1/s mode bounds h by 2.8 / 7100 = 3.9e-4 s; RK4 blew up at 3.9e-4 s within 15 ms and
+    ran at 3e-4 s (docs/integration.md). h = 2e-4 s keeps the margin a hand-written script would."""
     from heli_sym.controller import pack
     inp = pack(cfg)
     x = simulate.initial_full_state(cfg)
@@ -112,7 +113,7 @@ def main() -> None:
     print(f"NumPy {rn.wall_s:.2f} s ({rn.steps} steps), C {wc:.3f} s ({rc[0].steps} steps): C/NumPy speed ratio "
           f"{ratio:.0f}x per simulated second; final states agree to {agree:.1e}")
 
-    print("== hand-written script: NumPy fixed-step RK4 at h = 2e-4 s (explicit stability limit)")
+    print("== hand-written script: NumPy fixed-step RK4 at h = 2e-4 s (the stability bound 3.9e-4 s with a margin)")
     per = rk4_numpy_per_step(cfg, nb)
     est = per * a.t_final / 2e-4
     print(f"{1e3 * per:.2f} ms per step, {a.t_final / 2e-4:.0f} steps -> {est / 60:.1f} min for {a.t_final:g} s; "

@@ -186,7 +186,7 @@ def cmd_generate(args) -> int:
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="heli-sym", description=_MAIN_HELP,
                                  epilog="Exit status: 0 ok, 2 bad input, 3 diverged, 4 no convergence, "
-                                        "5 C toolchain, 6 corrupt file, 1 internal error.")
+                                        "5 C toolchain, 6 corrupt file, 130 interrupted, 1 internal error.")
     ap.add_argument("--version", action="version", version=f"heli-sym {__version__}")
     sub = ap.add_subparsers(dest="command", metavar="COMMAND")
 
@@ -278,6 +278,12 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("heli-sym: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:
+        # the reader of stdout went away (| head): stop quietly, as Unix tools do
+        import os
+
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
 
 
 if __name__ == "__main__":  # pragma: no cover

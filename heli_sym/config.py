@@ -241,8 +241,9 @@ def load(config: str | None = "default", sets: list[str] | None = None,
     if name in NAMED:
         raw = _merge(base, _load_toml(CONFIG_DIR / f"{name}.toml")) if name != "default" else base
     else:
-        raw = _merge(base, _load_toml(Path(name)))
-        raw.setdefault("name", Path(name).stem)
+        given = _load_toml(Path(name))
+        raw = _merge(base, given)
+        raw["name"] = given.get("name", Path(name).stem)  # the file's own name, not default's
     raw = _merge(raw, overrides or {})
     return validate(_merge(raw, parse_set(sets or [])))
 

@@ -398,7 +398,9 @@ def write_results(res: Result, out: Path) -> dict:
             for name, (arr, unit) in cols.items():
                 d = f.create_dataset(name, data=np.asarray(arr), compression="gzip" if arr.size > 10000 else None)
                 d.attrs["units"] = unit
-            f.create_dataset("final_state", data=res.x_final)
+            fs = f.create_dataset("final_state", data=res.x_final)
+            fs.attrs["units"] = "m, rad, rad, m/s, rad/s, rad/s, rad/s, 1 (weights)"
+            fs.attrs["layout"] = "q1, q2, q3, q1', q2', q3', filter state, W1 (2187), W2 (19683)"
             f.attrs["summary"] = json.dumps(doc)
 
     from filelock import FileLock

@@ -17,7 +17,9 @@ ROOT = Path(__file__).resolve().parents[1]
 
 def test_committed_generated_code_is_what_the_generator_produces(tmp_path):
     codegen.generate(tmp_path, scenario=config.load())
-    committed = sorted(p.name for p in (ROOT / "generated").iterdir() if p.is_file() and p.name != "README.md")
+    build = {"README.md", "heli_sim", "libheli.so", "run.csv"}  # README and what `make` leaves (gitignored)
+    committed = sorted(p.name for p in (ROOT / "generated").iterdir()
+                       if p.is_file() and p.name not in build and p.suffix != ".o")
     produced = sorted(p.name for p in tmp_path.iterdir() if p.is_file())
     assert committed == produced
     for name in produced:
