@@ -259,7 +259,8 @@ def write_report(res: dict, out: Path) -> Path:
         "the yaw damping m22'(q3) q3' of the Coriolis term changes sign with the azimuth. These are "
         "frozen-azimuth poles only: at hover the coefficient oscillates at 2 m22_k |q3'*| (about 1030 "
         "rad/s, 164 Hz) and averages to zero over a revolution, so they say nothing about stability by "
-        "themselves (a periodic system; its average has the poles at q3 = 0 above). The transmission "
+        "themselves (a periodic system; the damping term's average, zero, is its value at q3 = 0, "
+        "where the poles above were computed). The transmission "
         "zeros do not depend on the azimuth.", "",
         "**Verdict.** "
         + ("One zero sits at the origin: q3 is cyclic (no force depends on the azimuth at hover), so "
