@@ -33,6 +33,7 @@ FAR = {"q2=+3pi": "initial.q=[-0.15, 9.42477796076938, -3.141592653589793]",
        "q2=-3pi": "initial.q=[-0.15, -9.42477796076938, -3.141592653589793]",
        "q1=+1": "initial.q=[1.0, -3.141592653589793, -3.141592653589793]",
        "q1=-1": "initial.q=[-1.0, -3.141592653589793, -3.141592653589793]"}
+NO_ROBUST = ["controller.f1U=1e-12", "controller.f2U=1e-12"]  # the robust term off (its bound ~0)
 MODEL_ERROR = 0.2
 GAIN_TF = 42.0   # the gain study runs one period of q2d after the 6 s hold (W_bar over [6, 42] s)
 FAR_TF = 15.0    # far initial states: the hand-over happens within the first seconds
@@ -203,6 +204,9 @@ def phase1(tf: float | None = None, gains=GAINS, far_tf: float = FAR_TF, gain_tf
     jobs += [{"name": f"gain/{k:g}/adaptive", "sets": ON_REF + _gain_sets(k), "learn": True, "sync": 0.5, "series": False,
               "t_final": gain_tf} for k in gains]
     jobs += [{"name": f"global/{k}", "sets": [v], "t_final": far_tf} for k, v in FAR.items()]
+    # the same starts without the robust term: does the switching design keep them bounded, or the feedback?
+    jobs += [{"name": f"global/{k}/no-robust", "sets": [v] + NO_ROBUST, "t_final": far_tf, "series": False}
+             for k, v in FAR.items()]
     return jobs
 
 
@@ -335,7 +339,10 @@ def build_claims(runs: dict, ana: dict, gains=GAINS) -> dict:
     glob = {k: {"status": runs[f"global/{k}"]["status"], "v1_min": _m(runs, f"global/{k}", "v1_min"),
                 "v2_min": _m(runs, f"global/{k}", "v2_min"),
                 "e1_final": runs[f"global/{k}"].get("series", {}).get("e1", [float("nan")])[-1],
-                "e2_final": runs[f"global/{k}"].get("series", {}).get("e2", [float("nan")])[-1]} for k in FAR}
+                "e2_final": runs[f"global/{k}"].get("series", {}).get("e2", [float("nan")])[-1],
+                "no_robust_status": runs.get(f"global/{k}/no-robust", {}).get("status"),
+                "no_robust_e1_rms_all": _m(runs, f"global/{k}/no-robust", "e1_all"),
+                "e1_rms_all": _m(runs, f"global/{k}", "e1_all")} for k in FAR}
     return {
         "version": __version__,
         "reuse": reuse,
@@ -525,7 +532,15 @@ def report(runs: dict, c: dict, ana: dict) -> str:
     L.append("| 3 | global stability: valid for any initial condition (switching to the robust term) | "
              + "; ".join(f"{k}: {v['status']}, min v1 {_f(v['v1_min'], '.2f')}, min v2 {_f(v['v2_min'], '.2f')}"
                          for k, v in c["global_stability"].items())
-             + f" | {'bounded for the ' + str(len(c['global_stability'])) + ' initial states tried (not a proof for any initial condition)' if all(v['status'] == 'ok' for v in c['global_stability'].values()) else 'does not hold'} (global.png; the feedback's fast modes near -7000 and -5900 1/s take s to zero within milliseconds, docs/integration.md) |")
+             + "; without the robust term (f_iU = 1e-12): "
+             + ", ".join(f"{k} {v.get('no_robust_status')}" for k, v in c["global_stability"].items())
+             + f" | {'bounded for the ' + str(len(c['global_stability'])) + ' initial states tried (not a proof for any initial condition)' if all(v['status'] == 'ok' for v in c['global_stability'].values()) else 'does not hold'}"
+             + ("; they stay bounded without the robust term too: here the feedback keeps them bounded (its fast "
+                "modes near -7000 and -5900 1/s take s to zero within milliseconds), not the robust term, while the "
+                "switching turns the networks off outside their domain"
+                if all(v.get("no_robust_status") == "ok" for v in c["global_stability"].values()) else
+                "; without the robust term some diverge: the robust term is what keeps them bounded")
+             + " (global.png) |")
     mbn, mbe = c["model_based"]["nominal"], c["model_based"][f"error_{MODEL_ERROR:g}"]
     L.append(f"| 4 | the NN controller is better than a model-based controller (Figs. 4, 5) | s1, s2 clean: adaptive NN "
              f"{_f(tr['s1_clean'])}, {_f(tr['s2_clean'])}; model-based, exact model {_f(mbn['s1_clean'])}, {_f(mbn['s2_clean'])}; "

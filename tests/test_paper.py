@@ -33,6 +33,8 @@ def test_paper_quick_writes_report_claims_and_figures(tmp_path):
     assert min(min(cov["default"][z].values()) for z in ("z1", "z2")) > 0.99
     assert cov["printed"]["z1"]["q3'"] == 0.0 and cov["printed"]["z2"]["q3'"] == 0.0
     assert "Coverage of the lattice ranges" in report
+    # the far starts also run without the robust term (is it the robust term that keeps them bounded?)
+    assert all(v["no_robust_status"] in ("ok", "diverged") for v in c["global_stability"].values())
     # controllers are compared by s clean (the e RMS holds the initial error's decay)
     tr = c["tracking"]
     assert 0 < tr["e1_floor"] <= tr["e1_rms"] and tr["s1_clean"] > 0
