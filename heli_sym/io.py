@@ -10,6 +10,15 @@ from .errors import ConfigError
 
 
 def _umask() -> int:
+    """The process umask: read from /proc where it is there (setting it to read it would leave
+    other threads a moment with umask 0)."""
+    try:
+        with open("/proc/self/status") as fh:
+            for line in fh:
+                if line.startswith("Umask:"):
+                    return int(line.split()[1], 8)
+    except (OSError, ValueError, IndexError):
+        pass
     mask = os.umask(0)
     os.umask(mask)
     return mask
