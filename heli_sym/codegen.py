@@ -647,8 +647,8 @@ def build_library(src_dir: Path | None = None, quiet: bool = True) -> tuple[Path
 
     The cache key is SHA-256 of (generated sources, compiler identity, flags). A library
     whose recorded checksum does not match (corrupt or truncated) is rebuilt. Without a
-    compiler, a verified library built earlier from the same sources and flags is used. Builds are
-    serialized by a file lock and land by atomic rename, so concurrent runs are safe.
+    compiler, a verified library built earlier from the same sources and flags is used.
+    Builds are serialized by a file lock and land by atomic rename, so concurrent runs are safe.
     """
     import json
     import tempfile

@@ -137,7 +137,7 @@ def load(path: Path, cfg: dict | None = None) -> dict:
                                 f"input {j}: its {what} differs from the controller's {field})")
         if attrs["q3_input"] != cfg["network"]["q3_input"]:
             raise DataError(f"knowledge file '{path}': learned with network.q3_input = {attrs['q3_input']!r}, "
-                              f"controller uses {cfg['network']['q3_input']!r}")
+                            f"controller uses {cfg['network']['q3_input']!r}")
     return {"W1": d["W1_bar"], "W2": d["W2_bar"], "config": json.loads(attrs["config"]),
             "windows": json.loads(attrs["windows"]), "path": str(path)}
 
