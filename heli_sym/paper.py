@@ -534,7 +534,8 @@ def report(runs: dict, c: dict, ana: dict) -> str:
                          for k, v in c["global_stability"].items())
              + "; without the robust term (f_iU = 1e-12): "
              + ", ".join(f"{k} {v.get('no_robust_status')}" for k, v in c["global_stability"].items())
-             + f" | {'bounded for the ' + str(len(c['global_stability'])) + ' initial states tried (not a proof for any initial condition)' if all(v['status'] == 'ok' for v in c['global_stability'].values()) else 'does not hold'}"
+             + (f" | bounded for the {len(c['global_stability'])} initial states tried (not a proof for any initial "
+                "condition)" if all(v["status"] == "ok" for v in c["global_stability"].values()) else " | does not hold")
              + ("; they stay bounded without the robust term too: here the feedback keeps them bounded (its fast "
                 "modes near -7000 and -5900 1/s take s to zero within milliseconds), not the robust term, while the "
                 "switching turns the networks off outside their domain"
@@ -615,7 +616,8 @@ def report(runs: dict, c: dict, ana: dict) -> str:
           f"std of f_i (f1 {_f(ap.get('f1_std'))}, f2 {_f(ap.get('f2_std'))}) is worse than the best constant. The "
           f"adaptive W(t)^T S has errors {_f(ap.get('f1_rel_rms_adaptive'))} and {_f(ap.get('f2_rel_rms_adaptive'))} of "
           "RMS f_i: W1(t) follows f1 locally as a fast estimator, while the constant mean W_bar has to represent f_i "
-          "over the whole orbit with 3 centres per dimension; network 2 does not follow f2 either way.", "", "![approximation](approximation.png)", "",
+          "over the whole orbit with 3 centres per dimension; network 2 does not follow f2 either way.", "",
+          "![approximation](approximation.png)", "",
           "### Coverage of the lattice ranges", "",
           "Share of t >= 10 s each network input spends inside its lattice range (SPEC 3), default and printed "
           "configurations (the printed one enters q3 raw, the default its phase cos(2 m22_k q3)).", "",
