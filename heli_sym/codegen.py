@@ -626,19 +626,25 @@ def _sha256_file(path: Path) -> str:
     return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
+def _verified_meta(meta: Path) -> dict | None:
+    """The metadata of a cached library if its recorded checksum matches the library beside it
+    (``libheli-<key>.so``), else None (missing, corrupt or truncated)."""
+    import json
+
+    try:
+        d = json.loads(meta.read_text())
+        return d if isinstance(d, dict) and d.get("sha256") == _sha256_file(meta.with_suffix(".so")) else None
+    except (ValueError, OSError):
+        return None
+
+
 def _cached_build(root: Path, src: str) -> tuple[Path, str] | None:
     """A verified cached library built from the sources with hash ``src`` and our flags by
     any compiler: (path, compiler identity), or None."""
-    import json
-
     for meta in sorted(root.glob("libheli-*.json")) if root.is_dir() else []:
-        try:
-            d = json.loads(meta.read_text())
-            lib = meta.with_suffix(".so")
-            if d.get("source") == src and d.get("flags") == list(CFLAGS) and d.get("sha256") == _sha256_file(lib):
-                return lib, str(d.get("compiler"))
-        except (ValueError, OSError, AttributeError):
-            continue
+        d = _verified_meta(meta)
+        if d is not None and d.get("source") == src and d.get("flags") == list(CFLAGS):
+            return meta.with_suffix(".so"), str(d.get("compiler"))
     return None
 
 
@@ -683,13 +689,8 @@ def build_library(src_dir: Path | None = None, quiet: bool = True) -> tuple[Path
         info = {"key": key, "compiler": cid, "flags": list(CFLAGS), "generate_s": gen_s, "compile_s": 0.0,
                 "cached": True, "path": str(lib)}
         with FileLock(str(root / f"libheli-{key}.lock"), timeout=600):
-            if lib.exists() and meta.exists():
-                try:
-                    ok = json.loads(meta.read_text()).get("sha256") == _sha256_file(lib)
-                except (ValueError, OSError):
-                    ok = False
-                if ok:
-                    return lib, info
+            if _verified_meta(meta) is not None:
+                return lib, info
             t1 = time.perf_counter()
             srcs = [str(f) for f in files if f.name in ("closed_loop.c", "driver.c")]
             out_tmp = root / f".libheli-{key}.{os.getpid()}.so"

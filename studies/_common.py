@@ -98,10 +98,6 @@ def run(cfg: dict, t_final: float | None = None, sync_dt: float | None = None):
 
 
 # --- masks and metrics -------------------------------------------------------------------------
-def _trapz(y, t):
-    return float(np.sum(0.5 * (y[1:] + y[:-1]) * np.diff(t))) if t.size > 1 else 0.0
-
-
 weights_dt = simulate.time_weights      # the package's masks and metrics (heli_sym.simulate)
 rms = simulate.masked_rms
 
