@@ -48,7 +48,18 @@ extern "C" {
 #define casadi_f2 CASADI_PREFIX(f2)
 #define casadi_f20 CASADI_PREFIX(f20)
 #define casadi_f21 CASADI_PREFIX(f21)
+#define casadi_f22 CASADI_PREFIX(f22)
+#define casadi_f23 CASADI_PREFIX(f23)
+#define casadi_f24 CASADI_PREFIX(f24)
+#define casadi_f25 CASADI_PREFIX(f25)
+#define casadi_f26 CASADI_PREFIX(f26)
+#define casadi_f27 CASADI_PREFIX(f27)
+#define casadi_f28 CASADI_PREFIX(f28)
+#define casadi_f29 CASADI_PREFIX(f29)
 #define casadi_f3 CASADI_PREFIX(f3)
+#define casadi_f30 CASADI_PREFIX(f30)
+#define casadi_f31 CASADI_PREFIX(f31)
+#define casadi_f32 CASADI_PREFIX(f32)
 #define casadi_f4 CASADI_PREFIX(f4)
 #define casadi_f5 CASADI_PREFIX(f5)
 #define casadi_f6 CASADI_PREFIX(f6)
@@ -84,6 +95,10 @@ extern "C" {
 #define casadi_s28 CASADI_PREFIX(s28)
 #define casadi_s29 CASADI_PREFIX(s29)
 #define casadi_s3 CASADI_PREFIX(s3)
+#define casadi_s30 CASADI_PREFIX(s30)
+#define casadi_s31 CASADI_PREFIX(s31)
+#define casadi_s32 CASADI_PREFIX(s32)
+#define casadi_s33 CASADI_PREFIX(s33)
 #define casadi_s4 CASADI_PREFIX(s4)
 #define casadi_s5 CASADI_PREFIX(s5)
 #define casadi_s6 CASADI_PREFIX(s6)
@@ -286,24 +301,28 @@ static const casadi_int casadi_s8[6] = {7, 1, 0, 2, 0, 3};
 static const casadi_int casadi_s9[6] = {7, 1, 0, 2, 1, 4};
 static const casadi_int casadi_s10[3] = {1, 1, 1};
 static const casadi_int casadi_s11[3] = {7, 1, 1};
-static const casadi_int casadi_s12[3] = {2376, 1, 1};
-static const casadi_int casadi_s13[3] = {20088, 1, 1};
+static const casadi_int casadi_s12[3] = {288, 1, 1};
+static const casadi_int casadi_s13[3] = {2304, 1, 1};
 static const casadi_int casadi_s14[3] = {2, 1, 1};
-static const casadi_int casadi_s15[3] = {16, 1, 1};
-static const casadi_int casadi_s16[3] = {27, 1, 1};
-static const casadi_int casadi_s17[3] = {7, 3, 1};
-static const casadi_int casadi_s18[3] = {9, 3, 1};
-static const casadi_int casadi_s19[3] = {21877, 1, 1};
-static const casadi_int casadi_s20[3] = {10, 1, 1};
-static const casadi_int casadi_s21[3] = {27, 4, 1};
-static const casadi_int casadi_s22[3] = {88, 4, 1};
-static const casadi_int casadi_s23[3] = {81, 4, 1};
-static const casadi_int casadi_s24[3] = {248, 4, 1};
-static const casadi_int casadi_s25[3] = {17, 1, 1};
-static const casadi_int casadi_s26[3] = {81, 1, 1};
-static const casadi_int casadi_s27[3] = {243, 1, 1};
-static const casadi_int casadi_s28[3] = {21, 1, 1};
-static const casadi_int casadi_s29[3] = {9, 1, 1};
+static const casadi_int casadi_s15[3] = {6, 3, 1};
+static const casadi_int casadi_s16[3] = {16, 1, 1};
+static const casadi_int casadi_s17[3] = {27, 1, 1};
+static const casadi_int casadi_s18[3] = {7, 3, 1};
+static const casadi_int casadi_s19[3] = {9, 3, 1};
+static const casadi_int casadi_s20[3] = {21877, 1, 1};
+static const casadi_int casadi_s21[3] = {10, 1, 1};
+static const casadi_int casadi_s22[3] = {27, 4, 1};
+static const casadi_int casadi_s23[3] = {96, 4, 1};
+static const casadi_int casadi_s24[3] = {81, 4, 1};
+static const casadi_int casadi_s25[3] = {256, 4, 1};
+static const casadi_int casadi_s26[3] = {17, 1, 1};
+static const casadi_int casadi_s27[3] = {81, 1, 1};
+static const casadi_int casadi_s28[3] = {243, 1, 1};
+static const casadi_int casadi_s29[3] = {27, 3, 1};
+static const casadi_int casadi_s30[3] = {2592, 1, 1};
+static const casadi_int casadi_s31[3] = {20736, 1, 1};
+static const casadi_int casadi_s32[3] = {21, 1, 1};
+static const casadi_int casadi_s33[3] = {9, 1, 1};
 
 static const casadi_real casadi_zeros[21877] = 
   {0.};
@@ -4637,46 +4656,41 @@ static int casadi_f13(const casadi_real** arg, casadi_real** res, casadi_int* iw
   {
     casadi_int i, k;
     casadi_real t1[9];
-    for (k = 0; k < 3; ++k) for (i = 0; i < 3; ++i) t1[i + 3 * k] = (phi + 6)[i] * phi[3 + k];
-    for (k = 0; k < 3; ++k) for (i = 0; i < 9; ++i) A[i + 9 * k] = t1[i] * phi[0 + k];
+    for (k = 0; k < 3; ++k) for (i = 0; i < 3; ++i) t1[i + 3 * k] = (phi + 18)[i] * phi[15 + k];
+    for (k = 0; k < 3; ++k) for (i = 0; i < 9; ++i) A[i + 9 * k] = t1[i] * phi[12 + k];
   }
   {
     casadi_int i, k;
-    casadi_real t5[9];
-    for (k = 0; k < 3; ++k) for (i = 0; i < 3; ++i) t5[i + 3 * k] = (phi + 18)[i] * phi[15 + k];
-    casadi_real t4[27];
-    for (k = 0; k < 3; ++k) for (i = 0; i < 9; ++i) t4[i + 9 * k] = t5[i] * phi[12 + k];
-    for (k = 0; k < 3; ++k) for (i = 0; i < 27; ++i) B[i + 27 * k] = t4[i] * phi[9 + k];
+    casadi_real t2[9];
+    for (k = 0; k < 3; ++k) for (i = 0; i < 3; ++i) t2[i + 3 * k] = (phi + 9)[i] * phi[6 + k];
+    casadi_real t1[27];
+    for (k = 0; k < 3; ++k) for (i = 0; i < 9; ++i) t1[i + 9 * k] = t2[i] * phi[3 + k];
+    for (k = 0; k < 3; ++k) for (i = 0; i < 27; ++i) B[i + 27 * k] = t1[i] * phi[0 + k];
   }
   return 0;
 }
 
-/* heli_contract7:(wm[2376],fa[27],fb[81])->(r) */
+/* heli_pdot7_0:(p[288],b[81],phi[21])->(r) */
 static int casadi_f14(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real *r;
-  const casadi_real *fa, *fb, *wm;
-  wm = *arg++;
-  fa = *arg++;
-  fb = *arg++;
+  const casadi_real *b, *p, *phi;
+  p = *arg++;
+  b = *arg++;
+  phi = *arg++;
   r = *res++;
-  /* r = B^T W_mat A with W_mat column-major 81 x 27 in columns of stride 88 (padded to whole
-     64-byte lines, see padded()): acc = W_mat A as axpys along contiguous columns, nine at a
-     time (27 is a power of 3, >= 9), so the loop vectorizes and each load and store of acc
-     serves nine columns; then r = B . acc (a vectorized reduction: a serial sum of 243 products
-     is a chain of 243 dependent additions) */
-  casadi_real acc[81], s = 0;
-  casadi_int i, o;
-  for (i = 0; i < 81; ++i) acc[i] = 0;
-  for (o = 0; o < 27; o += 9) {
-      const casadi_real a0 = fa[o], a1 = fa[o + 1], a2 = fa[o + 2], a3 = fa[o + 3], a4 = fa[o + 4];
-      const casadi_real a5 = fa[o + 5], a6 = fa[o + 6], a7 = fa[o + 7], a8 = fa[o + 8];
-      const casadi_real *w = wm + o * 88;
-      for (i = 0; i < 81; ++i)
-        acc[i] += a0 * w[i] + a1 * w[i + 88] + a2 * w[i + 2 * 88] + a3 * w[i + 3 * 88] + a4 * w[i + 4 * 88]
-                  + a5 * w[i + 5 * 88] + a6 * w[i + 6 * 88] + a7 * w[i + 7 * 88] + a8 * w[i + 8 * 88];
+  /* r = sum_x E[x] (P[(0 1 + x) st : ... + 81] . b): the stage's W^T S from W contracted over
+     the time inputs in advance (driver: precontract, weight_apply), E = the Gaussians of A's
+     other inputs (one 1 if there are none); vectorized reductions */
+  casadi_real s = 0;
+  casadi_int i, x;
+  const casadi_real E[1] = {1};
+  for (x = 0; x < 1; ++x) {
+      const casadi_real *pj = p + (0 * 1 + x) * 96;
+      casadi_real u = 0;
+    #pragma omp simd reduction(+ : u)
+      for (i = 0; i < 81; ++i) u += pj[i] * b[i];
+      s += E[x] * u;
   }
-  #pragma omp simd reduction(+ : s)
-  for (i = 0; i < 81; ++i) s += fb[i] * acc[i];
   r[0] = s;
   return 0;
 }
@@ -4691,68 +4705,179 @@ static int casadi_f15(const casadi_real** arg, casadi_real** res, casadi_int* iw
   {
     casadi_int i, k;
     casadi_real t2[9];
-    for (k = 0; k < 3; ++k) for (i = 0; i < 3; ++i) t2[i + 3 * k] = (phi + 9)[i] * phi[6 + k];
+    for (k = 0; k < 3; ++k) for (i = 0; i < 3; ++i) t2[i + 3 * k] = (phi + 15)[i] * phi[12 + k];
     casadi_real t1[27];
-    for (k = 0; k < 3; ++k) for (i = 0; i < 9; ++i) t1[i + 9 * k] = t2[i] * phi[3 + k];
-    for (k = 0; k < 3; ++k) for (i = 0; i < 27; ++i) A[i + 27 * k] = t1[i] * phi[0 + k];
+    for (k = 0; k < 3; ++k) for (i = 0; i < 9; ++i) t1[i + 9 * k] = t2[i] * phi[9 + k];
+    for (k = 0; k < 3; ++k) for (i = 0; i < 27; ++i) A[i + 27 * k] = t1[i] * phi[6 + k];
   }
   {
     casadi_int i, k;
-    casadi_real t7[9];
-    for (k = 0; k < 3; ++k) for (i = 0; i < 3; ++i) t7[i + 3 * k] = (phi + 24)[i] * phi[21 + k];
-    casadi_real t6[27];
-    for (k = 0; k < 3; ++k) for (i = 0; i < 9; ++i) t6[i + 9 * k] = t7[i] * phi[18 + k];
-    casadi_real t5[81];
-    for (k = 0; k < 3; ++k) for (i = 0; i < 27; ++i) t5[i + 27 * k] = t6[i] * phi[15 + k];
-    for (k = 0; k < 3; ++k) for (i = 0; i < 81; ++i) B[i + 81 * k] = t5[i] * phi[12 + k];
+    casadi_real t3[9];
+    for (k = 0; k < 3; ++k) for (i = 0; i < 3; ++i) t3[i + 3 * k] = (phi + 24)[i] * phi[21 + k];
+    casadi_real t2[27];
+    for (k = 0; k < 3; ++k) for (i = 0; i < 9; ++i) t2[i + 9 * k] = t3[i] * phi[18 + k];
+    casadi_real t1[81];
+    for (k = 0; k < 3; ++k) for (i = 0; i < 27; ++i) t1[i + 27 * k] = t2[i] * phi[3 + k];
+    for (k = 0; k < 3; ++k) for (i = 0; i < 81; ++i) B[i + 81 * k] = t1[i] * phi[0 + k];
   }
   return 0;
 }
 
-/* heli_contract9:(wm[20088],fa[81],fb[243])->(r) */
+/* heli_pdot9_0:(p[2304],b[243],phi[27])->(r) */
 static int casadi_f16(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real *r;
-  const casadi_real *fa, *fb, *wm;
-  wm = *arg++;
-  fa = *arg++;
-  fb = *arg++;
+  const casadi_real *b, *p, *phi;
+  p = *arg++;
+  b = *arg++;
+  phi = *arg++;
   r = *res++;
-  /* r = B^T W_mat A with W_mat column-major 243 x 81 in columns of stride 248 (padded to whole
-     64-byte lines, see padded()): acc = W_mat A as axpys along contiguous columns, nine at a
-     time (81 is a power of 3, >= 9), so the loop vectorizes and each load and store of acc
-     serves nine columns; then r = B . acc (a vectorized reduction: a serial sum of 243 products
-     is a chain of 243 dependent additions) */
-  casadi_real acc[243], s = 0;
-  casadi_int i, o;
-  for (i = 0; i < 243; ++i) acc[i] = 0;
-  for (o = 0; o < 81; o += 9) {
-      const casadi_real a0 = fa[o], a1 = fa[o + 1], a2 = fa[o + 2], a3 = fa[o + 3], a4 = fa[o + 4];
-      const casadi_real a5 = fa[o + 5], a6 = fa[o + 6], a7 = fa[o + 7], a8 = fa[o + 8];
-      const casadi_real *w = wm + o * 248;
-      for (i = 0; i < 243; ++i)
-        acc[i] += a0 * w[i] + a1 * w[i + 248] + a2 * w[i + 2 * 248] + a3 * w[i + 3 * 248] + a4 * w[i + 4 * 248]
-                  + a5 * w[i + 5 * 248] + a6 * w[i + 6 * 248] + a7 * w[i + 7 * 248] + a8 * w[i + 8 * 248];
+  /* r = sum_x E[x] (P[(0 3 + x) st : ... + 243] . b): the stage's W^T S from W contracted over
+     the time inputs in advance (driver: precontract, weight_apply), E = the Gaussians of A's
+     other inputs (one 1 if there are none); vectorized reductions */
+  casadi_real s = 0;
+  casadi_int i, x;
+  casadi_real E[3];
+  {
+    casadi_int i, k;
+    for (k = 0; k < 3; ++k) E[k] = phi[6 + k];
   }
-  #pragma omp simd reduction(+ : s)
-  for (i = 0; i < 243; ++i) s += fb[i] * acc[i];
+
+  for (x = 0; x < 3; ++x) {
+      const casadi_real *pj = p + (0 * 3 + x) * 256;
+      casadi_real u = 0;
+    #pragma omp simd reduction(+ : u)
+      for (i = 0; i < 243; ++i) u += pj[i] * b[i];
+      s += E[x] * u;
+  }
   r[0] = s;
   return 0;
 }
 
-/* heli_step:(t,h,xp[7],w1[2376],w2[20088],ws0[2],pp[16],pc[27],lat1[7x3],lat2[9x3],pm[16],atol[21877],rtol)->(xp_new[7],err_p,c1[10],A1[27x4],B1[88x4],c2[10],A2[81x4],B2[248x4]) */
+/* heli_pdot7_1:(p[288],b[81],phi[21])->(r) */
+static int casadi_f17(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real *r;
+  const casadi_real *b, *p, *phi;
+  p = *arg++;
+  b = *arg++;
+  phi = *arg++;
+  r = *res++;
+  /* r = sum_x E[x] (P[(1 1 + x) st : ... + 81] . b): the stage's W^T S from W contracted over
+     the time inputs in advance (driver: precontract, weight_apply), E = the Gaussians of A's
+     other inputs (one 1 if there are none); vectorized reductions */
+  casadi_real s = 0;
+  casadi_int i, x;
+  const casadi_real E[1] = {1};
+  for (x = 0; x < 1; ++x) {
+      const casadi_real *pj = p + (1 * 1 + x) * 96;
+      casadi_real u = 0;
+    #pragma omp simd reduction(+ : u)
+      for (i = 0; i < 81; ++i) u += pj[i] * b[i];
+      s += E[x] * u;
+  }
+  r[0] = s;
+  return 0;
+}
+
+/* heli_pdot9_1:(p[2304],b[243],phi[27])->(r) */
+static int casadi_f18(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real *r;
+  const casadi_real *b, *p, *phi;
+  p = *arg++;
+  b = *arg++;
+  phi = *arg++;
+  r = *res++;
+  /* r = sum_x E[x] (P[(1 3 + x) st : ... + 243] . b): the stage's W^T S from W contracted over
+     the time inputs in advance (driver: precontract, weight_apply), E = the Gaussians of A's
+     other inputs (one 1 if there are none); vectorized reductions */
+  casadi_real s = 0;
+  casadi_int i, x;
+  casadi_real E[3];
+  {
+    casadi_int i, k;
+    for (k = 0; k < 3; ++k) E[k] = phi[6 + k];
+  }
+
+  for (x = 0; x < 3; ++x) {
+      const casadi_real *pj = p + (1 * 3 + x) * 256;
+      casadi_real u = 0;
+    #pragma omp simd reduction(+ : u)
+      for (i = 0; i < 243; ++i) u += pj[i] * b[i];
+      s += E[x] * u;
+  }
+  r[0] = s;
+  return 0;
+}
+
+/* heli_pdot7_2:(p[288],b[81],phi[21])->(r) */
+static int casadi_f19(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real *r;
+  const casadi_real *b, *p, *phi;
+  p = *arg++;
+  b = *arg++;
+  phi = *arg++;
+  r = *res++;
+  /* r = sum_x E[x] (P[(2 1 + x) st : ... + 81] . b): the stage's W^T S from W contracted over
+     the time inputs in advance (driver: precontract, weight_apply), E = the Gaussians of A's
+     other inputs (one 1 if there are none); vectorized reductions */
+  casadi_real s = 0;
+  casadi_int i, x;
+  const casadi_real E[1] = {1};
+  for (x = 0; x < 1; ++x) {
+      const casadi_real *pj = p + (2 * 1 + x) * 96;
+      casadi_real u = 0;
+    #pragma omp simd reduction(+ : u)
+      for (i = 0; i < 81; ++i) u += pj[i] * b[i];
+      s += E[x] * u;
+  }
+  r[0] = s;
+  return 0;
+}
+
+/* heli_pdot9_2:(p[2304],b[243],phi[27])->(r) */
+static int casadi_f20(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real *r;
+  const casadi_real *b, *p, *phi;
+  p = *arg++;
+  b = *arg++;
+  phi = *arg++;
+  r = *res++;
+  /* r = sum_x E[x] (P[(2 3 + x) st : ... + 243] . b): the stage's W^T S from W contracted over
+     the time inputs in advance (driver: precontract, weight_apply), E = the Gaussians of A's
+     other inputs (one 1 if there are none); vectorized reductions */
+  casadi_real s = 0;
+  casadi_int i, x;
+  casadi_real E[3];
+  {
+    casadi_int i, k;
+    for (k = 0; k < 3; ++k) E[k] = phi[6 + k];
+  }
+
+  for (x = 0; x < 3; ++x) {
+      const casadi_real *pj = p + (2 * 3 + x) * 256;
+      casadi_real u = 0;
+    #pragma omp simd reduction(+ : u)
+      for (i = 0; i < 243; ++i) u += pj[i] * b[i];
+      s += E[x] * u;
+  }
+  r[0] = s;
+  return 0;
+}
+
+/* heli_step:(t,h,xp[7],p1[288],p2[2304],ws0[2],rs[6x3],pp[16],pc[27],lat1[7x3],lat2[9x3],pm[16],atol[21877],rtol)->(xp_new[7],err_p,c1[10],A1[27x4],B1[96x4],c2[10],A2[81x4],B2[256x4]) */
 static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real **res1=res+8, *rr, *w000=w+210, w001, *w002=w+217, w003, w004, w005, *w006=w+224, *w007=w+231, *w008=w+258, *w009=w+285;
-  casadi_real *w010=w+291, w011, w012, *w017=w+293, *w018=w+317, *w019=w+320, *w020=w+322, *w021=w+324, *w022=w+351, w023, w024, w025;
-  casadi_real *w026=w+357, *w027=w+359, w028, *w029=w+368, w030, w031, w032, *w033=w+375, w034, w035, *w036=w+396, w037;
-  casadi_real w038, w039, w040, *w041=w+400, *w042=w+427, *w043=w+476, w044, *w045=w+525, w046, *w047=w+528, *w048=w+535, w049;
-  casadi_real *w051=w+542, *w052=w+563, w053, w054, w055, w056, w057, *w059=w+644, *w060=w+725, w061, w062, w063;
-  casadi_real w064, w065, w066, *w067=w+968, *w068=w+975, *w069=w+996, *w070=w+1023, w071, w072, w073, *w074=w+1104, *w075=w+1131;
-  casadi_real *w076=w+1212, w077, w078, w079, w080, w081, w082, w083, *w084=w+1455, *w085=w+1462, *w086=w+1483, *w087=w+1510;
-  casadi_real w088, w089, *w090=w+1591, *w091=w+1618, *w092=w+1699, w093, w094, w095, w096, w097, w098, w099;
-  casadi_real w100, *w101=w+1942, *w103=w+1949, *w104=w+2030, *w105=w+2273;
+  casadi_real *w010=w+291, w011, *w016=w+293, *w017=w+317, *w018=w+320, *w019=w+322, *w020=w+324, *w021=w+351, w022, w023, w024, *w025=w+357;
+  casadi_real *w026=w+359, w027, *w028=w+368, w029, w030, w031, *w032=w+375, w033, w034, *w035=w+396, w036, w037;
+  casadi_real w038, w039, *w040=w+400, *w041=w+427, *w042=w+476, w043, *w044=w+525, w045, *w047=w+528, *w048=w+535, w049, *w051=w+542;
+  casadi_real *w052=w+563, w053, w054, w055, w056, w057, *w059=w+644, *w060=w+725, w061, w062, w063, w064;
+  casadi_real w065, w066, *w067=w+968, *w068=w+975, *w069=w+996, *w070=w+1023, w071, w072, w073, *w074=w+1104, *w075=w+1131, *w076=w+1212;
+  casadi_real w077, w078, w079, w080, w081, w082, w083, *w084=w+1455, *w085=w+1462, *w086=w+1483, *w087=w+1510, w088;
+  casadi_real w089, w090, *w091=w+1591, *w092=w+1618, *w093=w+1699, w094, w095, w096, w097, w098, w099, w100;
+  casadi_real w101, *w102=w+1942, *w104=w+1949, *w105=w+2030, *w106=w+2045, *w107=w+2288;
   const casadi_int *cii;
-  const casadi_real **arg1=arg+13, *cr, *cs, *wr008, *wr013, *wr014, *wr015, *wr016, *wr048, *wr050, *wr058, *wr102;
+  const casadi_real **arg1=arg+14, *cr, *cs, *wr008, *wr012, *wr013, *wr014, *wr015, *wr021, *wr046, *wr048, *wr050;
+  const casadi_real *wr058, *wr103;
   casadi_copy(arg[2], 7, w000);
   w001 = 4.1847604823191631e+00;
   casadi_clear(w002, 7);
@@ -4763,198 +4888,193 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   for (cii=casadi_s0, rr=w006, cs=(&w005); cii!=casadi_s0+7; ++cii) *rr++ = cs[*cii];
   casadi_project(w006, casadi_s1, w007, casadi_s2, w);
   w005 = arg[0] ? arg[0][0] : 0;
-  wr008 = arg[7] ? arg[7] : casadi_zeros;
+  wr008 = arg[8] ? arg[8] : casadi_zeros;
   arg1[0]=(&w005);
   arg1[1]=wr008;
   res1[0]=w009;
   if (casadi_f1(arg1, res1, iw, w, 0)) return 1;
   casadi_copy(arg[5], 2, w010);
-  for (rr=(&w011), cs=w010+0; cs!=w010+1; cs+=1) *rr++ = *cs;
-  for (rr=(&w012), cs=w010+1; cs!=w010+2; cs+=1) *rr++ = *cs;
-  wr013 = arg[6] ? arg[6] : casadi_zeros;
-  wr014 = arg[8] ? arg[8] : casadi_zeros;
-  wr015 = arg[9] ? arg[9] : casadi_zeros;
-  wr016 = arg[10] ? arg[10] : casadi_zeros;
+  for (rr=(&w005), cs=w010+0; cs!=w010+1; cs+=1) *rr++ = *cs;
+  for (rr=(&w011), cs=w010+1; cs!=w010+2; cs+=1) *rr++ = *cs;
+  wr012 = arg[7] ? arg[7] : casadi_zeros;
+  wr013 = arg[9] ? arg[9] : casadi_zeros;
+  wr014 = arg[10] ? arg[10] : casadi_zeros;
+  wr015 = arg[11] ? arg[11] : casadi_zeros;
   arg1[0]=w009;
   arg1[1]=w000;
-  arg1[2]=(&w011);
-  arg1[3]=(&w012);
-  arg1[4]=wr013;
+  arg1[2]=(&w005);
+  arg1[3]=(&w011);
+  arg1[4]=wr012;
   arg1[5]=wr008;
-  arg1[6]=wr014;
-  arg1[7]=wr015;
-  arg1[8]=wr016;
-  res1[0]=w017;
-  res1[1]=w018;
+  arg1[6]=wr013;
+  arg1[7]=wr014;
+  arg1[8]=wr015;
+  res1[0]=w016;
+  res1[1]=w017;
   res1[2]=w010;
-  res1[3]=w019;
-  res1[4]=w020;
+  res1[3]=w018;
+  res1[4]=w019;
   if (casadi_f2(arg1, res1, iw, w, 0)) return 1;
-  casadi_project(w017, casadi_s3, w021, casadi_s2, w);
-  for (i=0, rr=w007, cs=w021; i<27; ++i) (*rr++) -= (*cs++);
-  casadi_clear(w022, 6);
-  w023 = wr008[17];
-  w024 = wr008[16];
-  w023 *= w024;
-  w024 = wr008[4];
-  w023 *= w024;
+  casadi_project(w016, casadi_s3, w020, casadi_s2, w);
+  for (i=0, rr=w007, cs=w020; i<27; ++i) (*rr++) -= (*cs++);
+  casadi_clear(w021, 6);
+  w022 = wr008[17];
+  w023 = wr008[16];
+  w022 *= w023;
+  w023 = wr008[4];
+  w022 *= w023;
   arg1[0]=w009;
   arg1[1]=w000;
   arg1[2]=wr008;
   res1[0]=w006;
   if (casadi_f3(arg1, res1, iw, w, 0)) return 1;
-  w024 = wr008[12];
-  w025 = wr008[13];
-  rr=w026;
+  w023 = wr008[12];
+  w024 = wr008[13];
+  rr=w025;
+  *rr++ = w023;
   *rr++ = w024;
-  *rr++ = w025;
   arg1[0]=w006;
-  arg1[1]=wr014;
-  arg1[2]=w026;
-  res1[0]=(&w024);
+  arg1[1]=wr013;
+  arg1[2]=w025;
+  res1[0]=(&w023);
   if (casadi_f4(arg1, res1, iw, w, 0)) return 1;
   arg1[0]=w009;
-  arg1[1]=(&w024);
+  arg1[1]=(&w023);
   arg1[2]=w000;
-  arg1[3]=(&w011);
+  arg1[3]=(&w005);
   arg1[4]=wr008;
-  arg1[5]=wr014;
-  arg1[6]=wr016;
-  res1[0]=w027;
+  arg1[5]=wr013;
+  arg1[6]=wr015;
+  res1[0]=w026;
   if (casadi_f5(arg1, res1, iw, w, 0)) return 1;
-  w025 = wr008[14];
-  w028 = wr008[15];
-  rr=w026;
-  *rr++ = w025;
-  *rr++ = w028;
-  arg1[0]=w027;
-  arg1[1]=wr015;
-  arg1[2]=w026;
-  res1[0]=(&w025);
+  w024 = wr008[14];
+  w027 = wr008[15];
+  rr=w025;
+  *rr++ = w024;
+  *rr++ = w027;
+  arg1[0]=w026;
+  arg1[1]=wr014;
+  arg1[2]=w025;
+  res1[0]=(&w024);
   if (casadi_f6(arg1, res1, iw, w, 0)) return 1;
   arg1[0]=w009;
-  arg1[1]=(&w024);
-  arg1[2]=(&w025);
+  arg1[1]=(&w023);
+  arg1[2]=(&w024);
   arg1[3]=w000;
-  arg1[4]=(&w011);
-  arg1[5]=(&w012);
-  arg1[6]=wr013;
+  arg1[4]=(&w005);
+  arg1[5]=(&w011);
+  arg1[6]=wr012;
   arg1[7]=wr008;
-  arg1[8]=wr014;
-  arg1[9]=wr015;
-  arg1[10]=wr016;
-  res1[0]=w029;
-  res1[1]=(&w028);
-  res1[2]=(&w030);
-  res1[3]=(&w031);
-  res1[4]=(&w032);
+  arg1[8]=wr013;
+  arg1[9]=wr014;
+  arg1[10]=wr015;
+  res1[0]=w028;
+  res1[1]=(&w027);
+  res1[2]=(&w029);
+  res1[3]=(&w030);
+  res1[4]=(&w031);
   if (casadi_f7(arg1, res1, iw, w, 0)) return 1;
-  w024  = (w023*w031);
+  w023  = (w022*w030);
   arg1[0]=w006;
-  arg1[1]=wr014;
-  res1[0]=w033;
+  arg1[1]=wr013;
+  res1[0]=w032;
   if (casadi_f8(arg1, res1, iw, w, 0)) return 1;
-  arg1[0]=w033;
-  arg1[1]=w033;
-  res1[0]=(&w025);
+  arg1[0]=w032;
+  arg1[1]=w032;
+  res1[0]=(&w024);
   if (casadi_f9(arg1, res1, iw, w, 0)) return 1;
-  w024 *= w025;
+  w023 *= w024;
   w003 = (1./ w003 );
-  w034 = wr008[6];
-  w035  = (w023*w034);
-  w035  = (w003+w035);
-  w024 /= w035;
-  casadi_copy(w019, 2, w026);
-  for (i=0, rr=w026, cs=w026; i<2; ++i) (*rr++)  = (w024*(*cs++));
-  casadi_mtimes_dense(w018, 3, 1, w026, 2, w022, 0);
-  casadi_project(w022, casadi_s4, w021, casadi_s2, w);
-  for (i=0, rr=w007, cs=w021; i<27; ++i) (*rr++) -= (*cs++);
-  casadi_clear(w036, 4);
-  w024 = wr008[17];
-  w037 = wr008[16];
-  w024 *= w037;
-  w037 = wr008[5];
-  w024 *= w037;
-  w037  = (w024*w032);
-  arg1[0]=w027;
-  arg1[1]=wr015;
-  res1[0]=w021;
+  w033 = wr008[6];
+  w034  = (w022*w033);
+  w034  = (w003+w034);
+  w023 /= w034;
+  casadi_copy(w018, 2, w025);
+  for (i=0, rr=w025, cs=w025; i<2; ++i) (*rr++)  = (w023*(*cs++));
+  casadi_mtimes_dense(w017, 3, 1, w025, 2, w021, 0);
+  casadi_project(w021, casadi_s4, w020, casadi_s2, w);
+  for (i=0, rr=w007, cs=w020; i<27; ++i) (*rr++) -= (*cs++);
+  casadi_clear(w035, 4);
+  w023 = wr008[17];
+  w036 = wr008[16];
+  w023 *= w036;
+  w036 = wr008[5];
+  w023 *= w036;
+  w036  = (w023*w031);
+  arg1[0]=w026;
+  arg1[1]=wr014;
+  res1[0]=w020;
   if (casadi_f10(arg1, res1, iw, w, 0)) return 1;
-  arg1[0]=w021;
-  arg1[1]=w021;
-  res1[0]=(&w038);
+  arg1[0]=w020;
+  arg1[1]=w020;
+  res1[0]=(&w037);
   if (casadi_f11(arg1, res1, iw, w, 0)) return 1;
-  w037 *= w038;
-  w039 = wr008[7];
-  w040  = (w024*w039);
-  w003 += w040;
-  w037 /= w003;
-  casadi_copy(w020, 2, w026);
-  for (i=0, rr=w026, cs=w026; i<2; ++i) (*rr++)  = (w037*(*cs++));
-  casadi_mtimes_dense(w010, 2, 1, w026, 2, w036, 0);
-  casadi_project(w036, casadi_s5, w041, casadi_s2, w);
-  for (i=0, rr=w007, cs=w041; i<27; ++i) (*rr++) -= (*cs++);
-  casadi_densify(w007, casadi_s2, w042, 0);
-  arg1[0]=w042;
-  res1[0]=w043;
+  w036 *= w037;
+  w038 = wr008[7];
+  w039  = (w023*w038);
+  w003 += w039;
+  w036 /= w003;
+  casadi_copy(w019, 2, w025);
+  for (i=0, rr=w025, cs=w025; i<2; ++i) (*rr++)  = (w036*(*cs++));
+  casadi_mtimes_dense(w010, 2, 1, w025, 2, w035, 0);
+  casadi_project(w035, casadi_s5, w040, casadi_s2, w);
+  for (i=0, rr=w007, cs=w040; i<27; ++i) (*rr++) -= (*cs++);
+  casadi_densify(w007, casadi_s2, w041, 0);
+  arg1[0]=w041;
+  res1[0]=w042;
   if (casadi_f12(arg1, res1, iw, w, 0)) return 1;
-  w028  = (w023*w028);
-  w028 *= w031;
-  w037  = (w028*w025);
-  w040  = (w023*w034);
-  w044  = (w040*w011);
-  w037 -= w044;
-  w037 /= w035;
-  for (i=0, rr=w045, cr=w018; i<3; ++i) (*rr++)  = ((*cr++)*w037);
-  casadi_densify(w045, casadi_s6, w006, 0);
-  for (i=0, rr=w029, cs=w006; i<7; ++i) (*rr++) += (*cs++);
-  w030  = (w024*w030);
-  w030 *= w032;
-  w037  = (w030*w038);
-  w044  = (w024*w039);
-  w046  = (w044*w012);
-  w037 -= w046;
-  w037 /= w003;
-  for (i=0, rr=w026, cr=w010; i<2; ++i) (*rr++)  = ((*cr++)*w037);
-  casadi_densify(w026, casadi_s7, w006, 0);
-  for (i=0, rr=w029, cs=w006; i<7; ++i) (*rr++) += (*cs++);
-  casadi_mtimes_dense(w043, 7, 7, w029, 1, w002, 0);
-  for (i=0, rr=w029, cs=w002; i<7; ++i) (*rr++)  = (w001*(*cs++));
+  w027  = (w022*w027);
+  w027 *= w030;
+  w036  = (w027*w024);
+  w039  = (w022*w033);
+  w043  = (w039*w005);
+  w036 -= w043;
+  w036 /= w034;
+  for (i=0, rr=w044, cr=w017; i<3; ++i) (*rr++)  = ((*cr++)*w036);
+  casadi_densify(w044, casadi_s6, w006, 0);
+  for (i=0, rr=w028, cs=w006; i<7; ++i) (*rr++) += (*cs++);
+  w029  = (w023*w029);
+  w029 *= w031;
+  w036  = (w029*w037);
+  w043  = (w023*w038);
+  w045  = (w043*w011);
+  w036 -= w045;
+  w036 /= w003;
+  for (i=0, rr=w025, cr=w010; i<2; ++i) (*rr++)  = ((*cr++)*w036);
+  casadi_densify(w025, casadi_s7, w006, 0);
+  for (i=0, rr=w028, cs=w006; i<7; ++i) (*rr++) += (*cs++);
+  casadi_mtimes_dense(w042, 7, 7, w028, 1, w002, 0);
+  for (i=0, rr=w028, cs=w002; i<7; ++i) (*rr++)  = (w001*(*cs++));
   w001 = -2.8519201735549543e-01;
   casadi_clear(w006, 7);
-  w037 = 8.7173304301691801e-01;
-  w037 *= w004;
-  w037  = (w005+w037);
-  arg1[0]=(&w037);
-  arg1[1]=wr008;
-  res1[0]=w022;
-  if (casadi_f1(arg1, res1, iw, w, 0)) return 1;
-  w037 = 2.0000000000000004e+00;
-  for (i=0, rr=w047, cs=w002; i<7; ++i) (*rr++)  = (w037*(*cs++));
+  wr046 = arg[6] ? arg[6] : casadi_zeros;
+  wr021 = wr046+0;
+  w036 = 2.0000000000000004e+00;
+  for (i=0, rr=w047, cs=w002; i<7; ++i) (*rr++)  = (w036*(*cs++));
   for (i=0, rr=w047, cr=w000, cs=w047; i<7; ++i) (*rr++)  = ((*cr++)+(*cs++));
-  arg1[0]=w022;
+  arg1[0]=wr021;
   arg1[1]=w047;
   arg1[2]=wr008;
   res1[0]=w048;
   if (casadi_f3(arg1, res1, iw, w, 0)) return 1;
-  w037 = wr008[12];
-  w046 = wr008[13];
-  rr=w026;
-  *rr++ = w037;
-  *rr++ = w046;
+  w036 = wr008[12];
+  w045 = wr008[13];
+  rr=w025;
+  *rr++ = w036;
+  *rr++ = w045;
   arg1[0]=w048;
-  arg1[1]=wr014;
-  arg1[2]=w026;
-  res1[0]=(&w037);
+  arg1[1]=wr013;
+  arg1[2]=w025;
+  res1[0]=(&w036);
   if (casadi_f4(arg1, res1, iw, w, 0)) return 1;
-  w046 = 1.;
+  w045 = 1.;
   w049 = 2.0000000000000004e+00;
-  w040 /= w035;
-  w049 *= w040;
-  w046 -= w049;
+  w039 /= w034;
+  w049 *= w039;
+  w045 -= w049;
   wr050 = arg[3] ? arg[3] : casadi_zeros;
   arg1[0]=w048;
-  arg1[1]=wr014;
+  arg1[1]=wr013;
   res1[0]=w051;
   if (casadi_f8(arg1, res1, iw, w, 0)) return 1;
   arg1[0]=w051;
@@ -4962,190 +5082,184 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   res1[1]=w052;
   if (casadi_f13(arg1, res1, iw, w, 0)) return 1;
   arg1[0]=wr050;
-  arg1[1]=w007;
-  arg1[2]=w052;
+  arg1[1]=w052;
+  arg1[2]=w051;
   res1[0]=(&w049);
   if (casadi_f14(arg1, res1, iw, w, 0)) return 1;
-  w049  = (w046*w049);
+  w049  = (w045*w049);
   w053 = 2.0000000000000004e+00;
-  w028 /= w035;
-  w054  = (w023*w031);
-  casadi_sparsify(w002, w026, casadi_s8, 0);
-  w055 = casadi_dot(2, w019, w026);
+  w027 /= w034;
+  w054  = (w022*w030);
+  casadi_sparsify(w002, w025, casadi_s8, 0);
+  w055 = casadi_dot(2, w018, w025);
   w054 *= w055;
-  w054 /= w035;
-  w028 += w054;
-  w053 *= w028;
-  arg1[0]=w033;
+  w054 /= w034;
+  w027 += w054;
+  w053 *= w027;
+  arg1[0]=w032;
   arg1[1]=w051;
   res1[0]=(&w054);
   if (casadi_f9(arg1, res1, iw, w, 0)) return 1;
   w055  = (w053*w054);
   w049 += w055;
-  arg1[0]=w022;
-  arg1[1]=(&w037);
+  arg1[0]=wr021;
+  arg1[1]=(&w036);
   arg1[2]=w047;
   arg1[3]=(&w049);
   arg1[4]=wr008;
-  arg1[5]=wr014;
-  arg1[6]=wr016;
-  res1[0]=w027;
+  arg1[5]=wr013;
+  arg1[6]=wr015;
+  res1[0]=w026;
   if (casadi_f5(arg1, res1, iw, w, 0)) return 1;
   w055 = wr008[14];
   w056 = wr008[15];
-  rr=w026;
+  rr=w025;
   *rr++ = w055;
   *rr++ = w056;
-  arg1[0]=w027;
-  arg1[1]=wr015;
-  arg1[2]=w026;
+  arg1[0]=w026;
+  arg1[1]=wr014;
+  arg1[2]=w025;
   res1[0]=(&w055);
   if (casadi_f6(arg1, res1, iw, w, 0)) return 1;
   w056 = 1.;
   w057 = 2.0000000000000004e+00;
-  w044 /= w003;
-  w057 *= w044;
+  w043 /= w003;
+  w057 *= w043;
   w056 -= w057;
   wr058 = arg[4] ? arg[4] : casadi_zeros;
-  arg1[0]=w027;
-  arg1[1]=wr015;
-  res1[0]=w041;
+  arg1[0]=w026;
+  arg1[1]=wr014;
+  res1[0]=w040;
   if (casadi_f10(arg1, res1, iw, w, 0)) return 1;
-  arg1[0]=w041;
+  arg1[0]=w040;
   res1[0]=w059;
   res1[1]=w060;
   if (casadi_f15(arg1, res1, iw, w, 0)) return 1;
   arg1[0]=wr058;
-  arg1[1]=w059;
-  arg1[2]=w060;
+  arg1[1]=w060;
+  arg1[2]=w040;
   res1[0]=(&w057);
   if (casadi_f16(arg1, res1, iw, w, 0)) return 1;
   w057  = (w056*w057);
   w061 = 2.0000000000000004e+00;
-  w030 /= w003;
-  w062  = (w024*w032);
-  casadi_sparsify(w002, w026, casadi_s9, 0);
-  w063 = casadi_dot(2, w020, w026);
+  w029 /= w003;
+  w062  = (w023*w031);
+  casadi_sparsify(w002, w025, casadi_s9, 0);
+  w063 = casadi_dot(2, w019, w025);
   w062 *= w063;
   w062 /= w003;
-  w030 += w062;
-  w061 *= w030;
-  arg1[0]=w021;
-  arg1[1]=w041;
+  w029 += w062;
+  w061 *= w029;
+  arg1[0]=w020;
+  arg1[1]=w040;
   res1[0]=(&w062);
   if (casadi_f11(arg1, res1, iw, w, 0)) return 1;
   w063  = (w061*w062);
   w057 += w063;
-  arg1[0]=w022;
-  arg1[1]=(&w037);
+  arg1[0]=wr021;
+  arg1[1]=(&w036);
   arg1[2]=(&w055);
   arg1[3]=w047;
   arg1[4]=(&w049);
   arg1[5]=(&w057);
-  arg1[6]=wr013;
+  arg1[6]=wr012;
   arg1[7]=wr008;
-  arg1[8]=wr014;
-  arg1[9]=wr015;
-  arg1[10]=wr016;
+  arg1[8]=wr013;
+  arg1[9]=wr014;
+  arg1[10]=wr015;
   res1[0]=w048;
   res1[1]=(&w063);
   res1[2]=(&w064);
   res1[3]=(&w065);
   res1[4]=(&w066);
   if (casadi_f7(arg1, res1, iw, w, 0)) return 1;
-  w037 = -4.5885607205580836e+00;
-  w037 /= w004;
-  for (i=0, rr=w047, cs=w002; i<7; ++i) (*rr++)  = (w037*(*cs++));
+  w036 = -4.5885607205580836e+00;
+  w036 /= w004;
+  for (i=0, rr=w047, cs=w002; i<7; ++i) (*rr++)  = (w036*(*cs++));
   for (i=0, rr=w048, cs=w047; i<7; ++i) (*rr++) += (*cs++);
-  w037 = -4.5885607205580836e+00;
-  w037 /= w004;
-  w037 *= w028;
-  w055  = (w023*w034);
+  w036 = -4.5885607205580836e+00;
+  w036 /= w004;
+  w036 *= w027;
+  w055  = (w022*w033);
   w055 *= w053;
-  w037 -= w055;
-  w055  = (w037*w025);
+  w036 -= w055;
+  w055  = (w036*w024);
   w053 = -4.5885607205580836e+00;
   w053 /= w004;
-  w053 *= w040;
-  w049  = (w023*w034);
-  w049 *= w046;
+  w053 *= w039;
+  w049  = (w022*w033);
+  w049 *= w045;
   w053 += w049;
-  w049  = (w053*w011);
+  w049  = (w053*w005);
   w055 -= w049;
-  w063  = (w023*w063);
+  w063  = (w022*w063);
   w063 *= w065;
   w065  = (w063*w054);
   w055 += w065;
-  w055 /= w035;
-  for (i=0, rr=w045, cr=w018; i<3; ++i) (*rr++)  = ((*cr++)*w055);
-  casadi_densify(w045, casadi_s6, w047, 0);
+  w055 /= w034;
+  for (i=0, rr=w044, cr=w017; i<3; ++i) (*rr++)  = ((*cr++)*w055);
+  casadi_densify(w044, casadi_s6, w047, 0);
   for (i=0, rr=w048, cs=w047; i<7; ++i) (*rr++) += (*cs++);
   w055 = -4.5885607205580836e+00;
   w055 /= w004;
-  w055 *= w030;
-  w065  = (w024*w039);
+  w055 *= w029;
+  w065  = (w023*w038);
   w065 *= w061;
   w055 -= w065;
-  w065  = (w055*w038);
+  w065  = (w055*w037);
   w061 = -4.5885607205580836e+00;
   w061 /= w004;
-  w061 *= w044;
-  w049  = (w024*w039);
+  w061 *= w043;
+  w049  = (w023*w038);
   w049 *= w056;
   w061 += w049;
-  w049  = (w061*w012);
+  w049  = (w061*w011);
   w065 -= w049;
-  w064  = (w024*w064);
+  w064  = (w023*w064);
   w064 *= w066;
   w066  = (w064*w062);
   w065 += w066;
   w065 /= w003;
-  for (i=0, rr=w026, cr=w010; i<2; ++i) (*rr++)  = ((*cr++)*w065);
-  casadi_densify(w026, casadi_s7, w047, 0);
+  for (i=0, rr=w025, cr=w010; i<2; ++i) (*rr++)  = ((*cr++)*w065);
+  casadi_densify(w025, casadi_s7, w047, 0);
   for (i=0, rr=w048, cs=w047; i<7; ++i) (*rr++) += (*cs++);
-  casadi_mtimes_dense(w043, 7, 7, w048, 1, w006, 0);
+  casadi_mtimes_dense(w042, 7, 7, w048, 1, w006, 0);
   for (i=0, rr=w048, cs=w006; i<7; ++i) (*rr++)  = (w001*(*cs++));
-  for (i=0, rr=w029, cs=w048; i<7; ++i) (*rr++) += (*cs++);
+  for (i=0, rr=w028, cs=w048; i<7; ++i) (*rr++) += (*cs++);
   w001 = 2.2942803602790423e+00;
   casadi_clear(w048, 7);
-  w065 = 7.3157995778885243e-01;
-  w065 *= w004;
-  w065  = (w005+w065);
-  arg1[0]=(&w065);
-  arg1[1]=wr008;
-  res1[0]=w022;
-  if (casadi_f1(arg1, res1, iw, w, 0)) return 1;
+  wr021 = wr046+6;
   w065 = 1.4192173174557652e+00;
   for (i=0, rr=w047, cs=w002; i<7; ++i) (*rr++)  = (w065*(*cs++));
   w065 = -2.5923221167296978e-01;
   for (i=0, rr=w067, cs=w006; i<7; ++i) (*rr++)  = (w065*(*cs++));
   for (i=0, rr=w047, cs=w067; i<7; ++i) (*rr++) += (*cs++);
   for (i=0, rr=w047, cr=w000, cs=w047; i<7; ++i) (*rr++)  = ((*cr++)+(*cs++));
-  arg1[0]=w022;
+  arg1[0]=wr021;
   arg1[1]=w047;
   arg1[2]=wr008;
   res1[0]=w067;
   if (casadi_f3(arg1, res1, iw, w, 0)) return 1;
   w065 = wr008[12];
   w066 = wr008[13];
-  rr=w026;
+  rr=w025;
   *rr++ = w065;
   *rr++ = w066;
   arg1[0]=w067;
-  arg1[1]=wr014;
-  arg1[2]=w026;
+  arg1[1]=wr013;
+  arg1[2]=w025;
   res1[0]=(&w065);
   if (casadi_f4(arg1, res1, iw, w, 0)) return 1;
   w066 = 1.;
   w049 = 1.4192173174557652e+00;
-  w049 *= w040;
+  w049 *= w039;
   w066 -= w049;
   w049 = -2.5923221167296978e-01;
-  w053 /= w035;
+  w053 /= w034;
   w049 *= w053;
   w066 -= w049;
   arg1[0]=w067;
-  arg1[1]=wr014;
+  arg1[1]=wr013;
   res1[0]=w068;
   if (casadi_f8(arg1, res1, iw, w, 0)) return 1;
   arg1[0]=w068;
@@ -5153,31 +5267,31 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   res1[1]=w070;
   if (casadi_f13(arg1, res1, iw, w, 0)) return 1;
   arg1[0]=wr050;
-  arg1[1]=w069;
-  arg1[2]=w070;
+  arg1[1]=w070;
+  arg1[2]=w068;
   res1[0]=(&w049);
-  if (casadi_f14(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f17(arg1, res1, iw, w, 0)) return 1;
   w049  = (w066*w049);
   w056 = 1.4192173174557652e+00;
-  w056 *= w028;
-  w046 = -2.5923221167296978e-01;
-  w037 /= w035;
-  w057  = (w023*w031);
-  casadi_sparsify(w006, w026, casadi_s8, 0);
-  w071 = casadi_dot(2, w019, w026);
+  w056 *= w027;
+  w045 = -2.5923221167296978e-01;
+  w036 /= w034;
+  w057  = (w022*w030);
+  casadi_sparsify(w006, w025, casadi_s8, 0);
+  w071 = casadi_dot(2, w018, w025);
   w057 *= w071;
-  w057 /= w035;
-  w037 += w057;
-  w046 *= w037;
-  w056 += w046;
-  arg1[0]=w033;
+  w057 /= w034;
+  w036 += w057;
+  w045 *= w036;
+  w056 += w045;
+  arg1[0]=w032;
   arg1[1]=w068;
-  res1[0]=(&w046);
+  res1[0]=(&w045);
   if (casadi_f9(arg1, res1, iw, w, 0)) return 1;
-  w057  = (w056*w046);
+  w057  = (w056*w045);
   w049 += w057;
   w057 = -2.5923221167296978e-01;
-  w063 /= w035;
+  w063 /= w034;
   w057 *= w063;
   arg1[0]=w051;
   arg1[1]=w068;
@@ -5185,35 +5299,35 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   if (casadi_f9(arg1, res1, iw, w, 0)) return 1;
   w071  = (w057*w071);
   w049 += w071;
-  arg1[0]=w022;
+  arg1[0]=wr021;
   arg1[1]=(&w065);
   arg1[2]=w047;
   arg1[3]=(&w049);
   arg1[4]=wr008;
-  arg1[5]=wr014;
-  arg1[6]=wr016;
-  res1[0]=w027;
+  arg1[5]=wr013;
+  arg1[6]=wr015;
+  res1[0]=w026;
   if (casadi_f5(arg1, res1, iw, w, 0)) return 1;
   w071 = wr008[14];
   w072 = wr008[15];
-  rr=w026;
+  rr=w025;
   *rr++ = w071;
   *rr++ = w072;
-  arg1[0]=w027;
-  arg1[1]=wr015;
-  arg1[2]=w026;
+  arg1[0]=w026;
+  arg1[1]=wr014;
+  arg1[2]=w025;
   res1[0]=(&w071);
   if (casadi_f6(arg1, res1, iw, w, 0)) return 1;
   w072 = 1.;
   w073 = 1.4192173174557652e+00;
-  w073 *= w044;
+  w073 *= w043;
   w072 -= w073;
   w073 = -2.5923221167296978e-01;
   w061 /= w003;
   w073 *= w061;
   w072 -= w073;
-  arg1[0]=w027;
-  arg1[1]=wr015;
+  arg1[0]=w026;
+  arg1[1]=wr014;
   res1[0]=w074;
   if (casadi_f10(arg1, res1, iw, w, 0)) return 1;
   arg1[0]=w074;
@@ -5221,24 +5335,24 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   res1[1]=w076;
   if (casadi_f15(arg1, res1, iw, w, 0)) return 1;
   arg1[0]=wr058;
-  arg1[1]=w075;
-  arg1[2]=w076;
+  arg1[1]=w076;
+  arg1[2]=w074;
   res1[0]=(&w073);
-  if (casadi_f16(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f18(arg1, res1, iw, w, 0)) return 1;
   w073  = (w072*w073);
   w077 = 1.4192173174557652e+00;
-  w077 *= w030;
+  w077 *= w029;
   w078 = -2.5923221167296978e-01;
   w055 /= w003;
-  w079  = (w024*w032);
-  casadi_sparsify(w006, w026, casadi_s9, 0);
-  w080 = casadi_dot(2, w020, w026);
+  w079  = (w023*w031);
+  casadi_sparsify(w006, w025, casadi_s9, 0);
+  w080 = casadi_dot(2, w019, w025);
   w079 *= w080;
   w079 /= w003;
   w055 += w079;
   w078 *= w055;
   w077 += w078;
-  arg1[0]=w021;
+  arg1[0]=w020;
   arg1[1]=w074;
   res1[0]=(&w078);
   if (casadi_f11(arg1, res1, iw, w, 0)) return 1;
@@ -5247,23 +5361,23 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   w079 = -2.5923221167296978e-01;
   w064 /= w003;
   w079 *= w064;
-  arg1[0]=w041;
+  arg1[0]=w040;
   arg1[1]=w074;
   res1[0]=(&w080);
   if (casadi_f11(arg1, res1, iw, w, 0)) return 1;
   w080  = (w079*w080);
   w073 += w080;
-  arg1[0]=w022;
+  arg1[0]=wr021;
   arg1[1]=(&w065);
   arg1[2]=(&w071);
   arg1[3]=w047;
   arg1[4]=(&w049);
   arg1[5]=(&w073);
-  arg1[6]=wr013;
+  arg1[6]=wr012;
   arg1[7]=wr008;
-  arg1[8]=wr014;
-  arg1[9]=wr015;
-  arg1[10]=wr016;
+  arg1[8]=wr013;
+  arg1[9]=wr014;
+  arg1[10]=wr015;
   res1[0]=w067;
   res1[1]=(&w080);
   res1[2]=(&w081);
@@ -5280,128 +5394,124 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   for (i=0, rr=w067, cs=w047; i<7; ++i) (*rr++) += (*cs++);
   w065 = -4.1847604823191613e+00;
   w065 /= w004;
-  w065 *= w028;
-  w071  = (w023*w034);
+  w065 *= w027;
+  w071  = (w022*w033);
   w071 *= w056;
   w065 -= w071;
   w071 = 2.8519201735549599e-01;
   w071 /= w004;
-  w071 *= w037;
+  w071 *= w036;
   w065 += w071;
-  w071  = (w065*w025);
+  w071  = (w065*w024);
   w056 = 2.8519201735549599e-01;
   w056 /= w004;
   w056 *= w053;
   w049 = -4.1847604823191613e+00;
   w049 /= w004;
-  w049 *= w040;
-  w073  = (w023*w034);
+  w049 *= w039;
+  w073  = (w022*w033);
   w073 *= w066;
   w049 += w073;
   w056 += w049;
-  w049  = (w056*w011);
+  w049  = (w056*w005);
   w071 -= w049;
   w049 = 2.8519201735549599e-01;
   w049 /= w004;
   w049 *= w063;
-  w073  = (w023*w034);
+  w073  = (w022*w033);
   w073 *= w057;
   w049 -= w073;
   w073  = (w049*w054);
   w071 += w073;
-  w080  = (w023*w080);
+  w080  = (w022*w080);
   w080 *= w082;
-  w082  = (w080*w046);
+  w082  = (w080*w045);
   w071 += w082;
-  w071 /= w035;
-  for (i=0, rr=w045, cr=w018; i<3; ++i) (*rr++)  = ((*cr++)*w071);
-  casadi_densify(w045, casadi_s6, w047, 0);
+  w071 /= w034;
+  for (i=0, rr=w044, cr=w017; i<3; ++i) (*rr++)  = ((*cr++)*w071);
+  casadi_densify(w044, casadi_s6, w047, 0);
   for (i=0, rr=w067, cs=w047; i<7; ++i) (*rr++) += (*cs++);
   w071 = -4.1847604823191613e+00;
   w071 /= w004;
-  w071 *= w030;
-  w082  = (w024*w039);
+  w071 *= w029;
+  w082  = (w023*w038);
   w082 *= w077;
   w071 -= w082;
   w082 = 2.8519201735549599e-01;
   w082 /= w004;
   w082 *= w055;
   w071 += w082;
-  w082  = (w071*w038);
+  w082  = (w071*w037);
   w077 = 2.8519201735549599e-01;
   w077 /= w004;
   w077 *= w061;
   w073 = -4.1847604823191613e+00;
   w073 /= w004;
-  w073 *= w044;
-  w057  = (w024*w039);
+  w073 *= w043;
+  w057  = (w023*w038);
   w057 *= w072;
   w073 += w057;
   w077 += w073;
-  w073  = (w077*w012);
+  w073  = (w077*w011);
   w082 -= w073;
   w073 = 2.8519201735549599e-01;
   w073 /= w004;
   w073 *= w064;
-  w057  = (w024*w039);
+  w057  = (w023*w038);
   w057 *= w079;
   w073 -= w057;
   w057  = (w073*w062);
   w082 += w057;
-  w081  = (w024*w081);
+  w081  = (w023*w081);
   w081 *= w083;
   w083  = (w081*w078);
   w082 += w083;
   w082 /= w003;
-  for (i=0, rr=w026, cr=w010; i<2; ++i) (*rr++)  = ((*cr++)*w082);
-  casadi_densify(w026, casadi_s7, w047, 0);
+  for (i=0, rr=w025, cr=w010; i<2; ++i) (*rr++)  = ((*cr++)*w082);
+  casadi_densify(w025, casadi_s7, w047, 0);
   for (i=0, rr=w067, cs=w047; i<7; ++i) (*rr++) += (*cs++);
-  casadi_mtimes_dense(w043, 7, 7, w067, 1, w048, 0);
+  casadi_mtimes_dense(w042, 7, 7, w067, 1, w048, 0);
   for (i=0, rr=w067, cs=w048; i<7; ++i) (*rr++)  = (w001*(*cs++));
-  for (i=0, rr=w029, cs=w067; i<7; ++i) (*rr++) += (*cs++);
+  for (i=0, rr=w028, cs=w067; i<7; ++i) (*rr++) += (*cs++);
   casadi_clear(w067, 7);
-  w005 += w004;
-  arg1[0]=(&w005);
-  arg1[1]=wr008;
-  res1[0]=w022;
-  if (casadi_f1(arg1, res1, iw, w, 0)) return 1;
-  w005 = 4.1847604823191613e+00;
-  for (i=0, rr=w047, cs=w002; i<7; ++i) (*rr++)  = (w005*(*cs++));
-  w005 = -2.8519201735549599e-01;
-  for (i=0, rr=w084, cs=w006; i<7; ++i) (*rr++)  = (w005*(*cs++));
+  wr021 = wr046+12;
+  w001 = 4.1847604823191613e+00;
+  for (i=0, rr=w047, cs=w002; i<7; ++i) (*rr++)  = (w001*(*cs++));
+  w001 = -2.8519201735549599e-01;
+  for (i=0, rr=w084, cs=w006; i<7; ++i) (*rr++)  = (w001*(*cs++));
   for (i=0, rr=w047, cs=w084; i<7; ++i) (*rr++) += (*cs++);
-  w005 = 2.2942803602790423e+00;
-  for (i=0, rr=w084, cs=w048; i<7; ++i) (*rr++)  = (w005*(*cs++));
+  w001 = 2.2942803602790423e+00;
+  for (i=0, rr=w084, cs=w048; i<7; ++i) (*rr++)  = (w001*(*cs++));
   for (i=0, rr=w047, cs=w084; i<7; ++i) (*rr++) += (*cs++);
   for (i=0, rr=w047, cr=w000, cs=w047; i<7; ++i) (*rr++)  = ((*cr++)+(*cs++));
-  arg1[0]=w022;
+  arg1[0]=wr021;
   arg1[1]=w047;
   arg1[2]=wr008;
   res1[0]=w084;
   if (casadi_f3(arg1, res1, iw, w, 0)) return 1;
-  w005 = wr008[12];
-  w001 = wr008[13];
-  rr=w026;
-  *rr++ = w005;
+  w001 = wr008[12];
+  w082 = wr008[13];
+  rr=w025;
   *rr++ = w001;
+  *rr++ = w082;
   arg1[0]=w084;
-  arg1[1]=wr014;
-  arg1[2]=w026;
-  res1[0]=(&w005);
+  arg1[1]=wr013;
+  arg1[2]=w025;
+  res1[0]=(&w001);
   if (casadi_f4(arg1, res1, iw, w, 0)) return 1;
-  w001 = 1.;
-  w082 = 4.1847604823191613e+00;
-  w082 *= w040;
-  w001 -= w082;
-  w082 = -2.8519201735549599e-01;
-  w082 *= w053;
-  w001 -= w082;
-  w082 = 2.2942803602790423e+00;
-  w056 /= w035;
-  w082 *= w056;
-  w001 -= w082;
+  w082 = 1.;
+  w083 = 4.1847604823191613e+00;
+  w083 *= w039;
+  w082 -= w083;
+  w083 = -2.8519201735549599e-01;
+  w083 *= w053;
+  w082 -= w083;
+  w083 = 2.2942803602790423e+00;
+  w056 /= w034;
+  w083 *= w056;
+  w082 -= w083;
   arg1[0]=w084;
-  arg1[1]=wr014;
+  arg1[1]=wr013;
   res1[0]=w085;
   if (casadi_f8(arg1, res1, iw, w, 0)) return 1;
   arg1[0]=w085;
@@ -5409,494 +5519,494 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   res1[1]=w087;
   if (casadi_f13(arg1, res1, iw, w, 0)) return 1;
   arg1[0]=wr050;
-  arg1[1]=w086;
-  arg1[2]=w087;
-  res1[0]=(&w082);
-  if (casadi_f14(arg1, res1, iw, w, 0)) return 1;
-  w082  = (w001*w082);
-  w083 = 4.1847604823191613e+00;
-  w083 *= w028;
-  w057 = -2.8519201735549599e-01;
-  w057 *= w037;
-  w083 += w057;
-  w057 = 2.2942803602790423e+00;
-  w065 /= w035;
-  w079  = (w023*w031);
-  casadi_sparsify(w048, w026, casadi_s8, 0);
-  w072 = casadi_dot(2, w019, w026);
-  w079 *= w072;
-  w079 /= w035;
-  w065 += w079;
-  w057 *= w065;
-  w083 += w057;
-  arg1[0]=w033;
-  arg1[1]=w085;
-  res1[0]=(&w057);
-  if (casadi_f9(arg1, res1, iw, w, 0)) return 1;
-  w079  = (w083*w057);
-  w082 += w079;
+  arg1[1]=w087;
+  arg1[2]=w085;
+  res1[0]=(&w083);
+  if (casadi_f19(arg1, res1, iw, w, 0)) return 1;
+  w083  = (w082*w083);
+  w057 = 4.1847604823191613e+00;
+  w057 *= w027;
   w079 = -2.8519201735549599e-01;
-  w079 *= w063;
-  w072 = 2.2942803602790423e+00;
-  w049 /= w035;
-  w072 *= w049;
-  w079 += w072;
-  arg1[0]=w051;
+  w079 *= w036;
+  w057 += w079;
+  w079 = 2.2942803602790423e+00;
+  w065 /= w034;
+  w072  = (w022*w030);
+  casadi_sparsify(w048, w025, casadi_s8, 0);
+  w066 = casadi_dot(2, w018, w025);
+  w072 *= w066;
+  w072 /= w034;
+  w065 += w072;
+  w079 *= w065;
+  w057 += w079;
+  arg1[0]=w032;
   arg1[1]=w085;
-  res1[0]=(&w072);
+  res1[0]=(&w079);
   if (casadi_f9(arg1, res1, iw, w, 0)) return 1;
-  w072  = (w079*w072);
-  w082 += w072;
-  w072 = 2.2942803602790423e+00;
-  w080 /= w035;
-  w072 *= w080;
-  arg1[0]=w068;
+  w072  = (w057*w079);
+  w083 += w072;
+  w072 = -2.8519201735549599e-01;
+  w072 *= w063;
+  w066 = 2.2942803602790423e+00;
+  w049 /= w034;
+  w066 *= w049;
+  w072 += w066;
+  arg1[0]=w051;
   arg1[1]=w085;
   res1[0]=(&w066);
   if (casadi_f9(arg1, res1, iw, w, 0)) return 1;
   w066  = (w072*w066);
-  w082 += w066;
-  arg1[0]=w022;
-  arg1[1]=(&w005);
+  w083 += w066;
+  w066 = 2.2942803602790423e+00;
+  w080 /= w034;
+  w066 *= w080;
+  arg1[0]=w068;
+  arg1[1]=w085;
+  res1[0]=(&w088);
+  if (casadi_f9(arg1, res1, iw, w, 0)) return 1;
+  w088  = (w066*w088);
+  w083 += w088;
+  arg1[0]=wr021;
+  arg1[1]=(&w001);
   arg1[2]=w047;
-  arg1[3]=(&w082);
+  arg1[3]=(&w083);
   arg1[4]=wr008;
-  arg1[5]=wr014;
-  arg1[6]=wr016;
-  res1[0]=w027;
+  arg1[5]=wr013;
+  arg1[6]=wr015;
+  res1[0]=w026;
   if (casadi_f5(arg1, res1, iw, w, 0)) return 1;
-  w066 = wr008[14];
-  w088 = wr008[15];
-  rr=w026;
-  *rr++ = w066;
+  w088 = wr008[14];
+  w089 = wr008[15];
+  rr=w025;
   *rr++ = w088;
-  arg1[0]=w027;
-  arg1[1]=wr015;
-  arg1[2]=w026;
-  res1[0]=(&w066);
+  *rr++ = w089;
+  arg1[0]=w026;
+  arg1[1]=wr014;
+  arg1[2]=w025;
+  res1[0]=(&w088);
   if (casadi_f6(arg1, res1, iw, w, 0)) return 1;
-  w088 = 1.;
-  w089 = 4.1847604823191613e+00;
-  w089 *= w044;
-  w088 -= w089;
-  w089 = -2.8519201735549599e-01;
-  w089 *= w061;
-  w088 -= w089;
-  w089 = 2.2942803602790423e+00;
+  w089 = 1.;
+  w090 = 4.1847604823191613e+00;
+  w090 *= w043;
+  w089 -= w090;
+  w090 = -2.8519201735549599e-01;
+  w090 *= w061;
+  w089 -= w090;
+  w090 = 2.2942803602790423e+00;
   w077 /= w003;
-  w089 *= w077;
-  w088 -= w089;
-  arg1[0]=w027;
-  arg1[1]=wr015;
-  res1[0]=w090;
-  if (casadi_f10(arg1, res1, iw, w, 0)) return 1;
-  arg1[0]=w090;
+  w090 *= w077;
+  w089 -= w090;
+  arg1[0]=w026;
+  arg1[1]=wr014;
   res1[0]=w091;
-  res1[1]=w092;
+  if (casadi_f10(arg1, res1, iw, w, 0)) return 1;
+  arg1[0]=w091;
+  res1[0]=w092;
+  res1[1]=w093;
   if (casadi_f15(arg1, res1, iw, w, 0)) return 1;
   arg1[0]=wr058;
-  arg1[1]=w091;
-  arg1[2]=w092;
-  res1[0]=(&w089);
-  if (casadi_f16(arg1, res1, iw, w, 0)) return 1;
-  w089  = (w088*w089);
-  w093 = 4.1847604823191613e+00;
-  w093 *= w030;
-  w094 = -2.8519201735549599e-01;
-  w094 *= w055;
-  w093 += w094;
-  w094 = 2.2942803602790423e+00;
-  w071 /= w003;
-  w095  = (w024*w032);
-  casadi_sparsify(w048, w026, casadi_s9, 0);
-  w096 = casadi_dot(2, w020, w026);
-  w095 *= w096;
-  w095 /= w003;
-  w071 += w095;
-  w094 *= w071;
-  w093 += w094;
-  arg1[0]=w021;
-  arg1[1]=w090;
-  res1[0]=(&w094);
-  if (casadi_f11(arg1, res1, iw, w, 0)) return 1;
-  w095  = (w093*w094);
-  w089 += w095;
+  arg1[1]=w093;
+  arg1[2]=w091;
+  res1[0]=(&w090);
+  if (casadi_f20(arg1, res1, iw, w, 0)) return 1;
+  w090  = (w089*w090);
+  w094 = 4.1847604823191613e+00;
+  w094 *= w029;
   w095 = -2.8519201735549599e-01;
-  w095 *= w064;
-  w096 = 2.2942803602790423e+00;
-  w073 /= w003;
-  w096 *= w073;
-  w095 += w096;
-  arg1[0]=w041;
-  arg1[1]=w090;
-  res1[0]=(&w096);
+  w095 *= w055;
+  w094 += w095;
+  w095 = 2.2942803602790423e+00;
+  w071 /= w003;
+  w096  = (w023*w031);
+  casadi_sparsify(w048, w025, casadi_s9, 0);
+  w097 = casadi_dot(2, w019, w025);
+  w096 *= w097;
+  w096 /= w003;
+  w071 += w096;
+  w095 *= w071;
+  w094 += w095;
+  arg1[0]=w020;
+  arg1[1]=w091;
+  res1[0]=(&w095);
   if (casadi_f11(arg1, res1, iw, w, 0)) return 1;
-  w096  = (w095*w096);
-  w089 += w096;
-  w096 = 2.2942803602790423e+00;
-  w081 /= w003;
-  w096 *= w081;
-  arg1[0]=w074;
-  arg1[1]=w090;
+  w096  = (w094*w095);
+  w090 += w096;
+  w096 = -2.8519201735549599e-01;
+  w096 *= w064;
+  w097 = 2.2942803602790423e+00;
+  w073 /= w003;
+  w097 *= w073;
+  w096 += w097;
+  arg1[0]=w040;
+  arg1[1]=w091;
   res1[0]=(&w097);
   if (casadi_f11(arg1, res1, iw, w, 0)) return 1;
   w097  = (w096*w097);
-  w089 += w097;
-  arg1[0]=w022;
-  arg1[1]=(&w005);
-  arg1[2]=(&w066);
+  w090 += w097;
+  w097 = 2.2942803602790423e+00;
+  w081 /= w003;
+  w097 *= w081;
+  arg1[0]=w074;
+  arg1[1]=w091;
+  res1[0]=(&w098);
+  if (casadi_f11(arg1, res1, iw, w, 0)) return 1;
+  w098  = (w097*w098);
+  w090 += w098;
+  arg1[0]=wr021;
+  arg1[1]=(&w001);
+  arg1[2]=(&w088);
   arg1[3]=w047;
-  arg1[4]=(&w082);
-  arg1[5]=(&w089);
-  arg1[6]=wr013;
+  arg1[4]=(&w083);
+  arg1[5]=(&w090);
+  arg1[6]=wr012;
   arg1[7]=wr008;
-  arg1[8]=wr014;
-  arg1[9]=wr015;
-  arg1[10]=wr016;
+  arg1[8]=wr013;
+  arg1[9]=wr014;
+  arg1[10]=wr015;
   res1[0]=w084;
-  res1[1]=(&w097);
-  res1[2]=(&w098);
-  res1[3]=(&w099);
-  res1[4]=(&w100);
+  res1[1]=(&w098);
+  res1[2]=(&w099);
+  res1[3]=(&w100);
+  res1[4]=(&w101);
   if (casadi_f7(arg1, res1, iw, w, 0)) return 1;
-  w005 = -6.3681792001283597e+00;
-  w005 /= w004;
-  for (i=0, rr=w047, cs=w002; i<7; ++i) (*rr++)  = (w005*(*cs++));
+  w001 = -6.3681792001283597e+00;
+  w001 /= w004;
+  for (i=0, rr=w047, cs=w002; i<7; ++i) (*rr++)  = (w001*(*cs++));
+  w001 = -6.7956209444668367e+00;
+  w001 /= w004;
+  for (i=0, rr=w102, cs=w006; i<7; ++i) (*rr++)  = (w001*(*cs++));
+  for (i=0, rr=w047, cs=w102; i<7; ++i) (*rr++) += (*cs++);
+  w001 = 2.8700986043310550e+00;
+  w001 /= w004;
+  for (i=0, rr=w102, cs=w048; i<7; ++i) (*rr++)  = (w001*(*cs++));
+  for (i=0, rr=w047, cs=w102; i<7; ++i) (*rr++) += (*cs++);
+  for (i=0, rr=w084, cs=w047; i<7; ++i) (*rr++) += (*cs++);
+  w001 = -6.3681792001283597e+00;
+  w001 /= w004;
+  w001 *= w027;
+  w088  = (w022*w033);
+  w088 *= w057;
+  w001 -= w088;
+  w088 = -6.7956209444668367e+00;
+  w088 /= w004;
+  w088 *= w036;
+  w001 += w088;
+  w088 = 2.8700986043310550e+00;
+  w088 /= w004;
+  w088 *= w065;
+  w001 += w088;
+  w024  = (w001*w024);
+  w088 = 2.8700986043310550e+00;
+  w088 /= w004;
+  w088 *= w056;
+  w057 = -6.7956209444668367e+00;
+  w057 /= w004;
+  w057 *= w053;
+  w083 = -6.3681792001283597e+00;
+  w083 /= w004;
+  w083 *= w039;
+  w090  = (w022*w033);
+  w090 *= w082;
+  w083 += w090;
+  w057 += w083;
+  w088 += w057;
+  w005  = (w088*w005);
+  w024 -= w005;
   w005 = -6.7956209444668367e+00;
   w005 /= w004;
-  for (i=0, rr=w101, cs=w006; i<7; ++i) (*rr++)  = (w005*(*cs++));
-  for (i=0, rr=w047, cs=w101; i<7; ++i) (*rr++) += (*cs++);
-  w005 = 2.8700986043310550e+00;
-  w005 /= w004;
-  for (i=0, rr=w101, cs=w048; i<7; ++i) (*rr++)  = (w005*(*cs++));
-  for (i=0, rr=w047, cs=w101; i<7; ++i) (*rr++) += (*cs++);
-  for (i=0, rr=w084, cs=w047; i<7; ++i) (*rr++) += (*cs++);
-  w005 = -6.3681792001283597e+00;
-  w005 /= w004;
-  w005 *= w028;
-  w066  = (w023*w034);
-  w066 *= w083;
-  w005 -= w066;
-  w066 = -6.7956209444668367e+00;
-  w066 /= w004;
-  w066 *= w037;
-  w005 += w066;
-  w066 = 2.8700986043310550e+00;
-  w066 /= w004;
-  w066 *= w065;
-  w005 += w066;
-  w025  = (w005*w025);
-  w066 = 2.8700986043310550e+00;
-  w066 /= w004;
-  w066 *= w056;
-  w083 = -6.7956209444668367e+00;
-  w083 /= w004;
-  w083 *= w053;
-  w082 = -6.3681792001283597e+00;
-  w082 /= w004;
-  w082 *= w040;
-  w089  = (w023*w034);
-  w089 *= w001;
-  w082 += w089;
-  w083 += w082;
-  w066 += w083;
-  w011  = (w066*w011);
-  w025 -= w011;
-  w011 = -6.7956209444668367e+00;
-  w011 /= w004;
-  w011 *= w063;
-  w083  = (w023*w034);
-  w083 *= w079;
-  w011 -= w083;
-  w083 = 2.8700986043310550e+00;
-  w083 /= w004;
-  w083 *= w049;
-  w011 += w083;
-  w054  = (w011*w054);
-  w025 += w054;
+  w005 *= w063;
+  w057  = (w022*w033);
+  w057 *= w072;
+  w005 -= w057;
+  w057 = 2.8700986043310550e+00;
+  w057 /= w004;
+  w057 *= w049;
+  w005 += w057;
+  w054  = (w005*w054);
+  w024 += w054;
   w054 = 2.8700986043310550e+00;
   w054 /= w004;
   w054 *= w080;
-  w034  = (w023*w034);
-  w034 *= w072;
-  w054 -= w034;
-  w046  = (w054*w046);
-  w025 += w046;
-  w097  = (w023*w097);
-  w097 *= w099;
-  w057  = (w097*w057);
-  w025 += w057;
-  w025 /= w035;
-  for (i=0, rr=w018; i<3; ++i) (*rr++) *= w025;
-  casadi_densify(w018, casadi_s6, w047, 0);
+  w033  = (w022*w033);
+  w033 *= w066;
+  w054 -= w033;
+  w045  = (w054*w045);
+  w024 += w045;
+  w098  = (w022*w098);
+  w098 *= w100;
+  w079  = (w098*w079);
+  w024 += w079;
+  w024 /= w034;
+  for (i=0, rr=w017; i<3; ++i) (*rr++) *= w024;
+  casadi_densify(w017, casadi_s6, w047, 0);
   for (i=0, rr=w084, cs=w047; i<7; ++i) (*rr++) += (*cs++);
-  w025 = -6.3681792001283597e+00;
-  w025 /= w004;
-  w025 *= w030;
-  w057  = (w024*w039);
-  w057 *= w093;
-  w025 -= w057;
-  w057 = -6.7956209444668367e+00;
-  w057 /= w004;
-  w057 *= w055;
-  w025 += w057;
-  w057 = 2.8700986043310550e+00;
-  w057 /= w004;
-  w057 *= w071;
-  w025 += w057;
-  w038  = (w025*w038);
-  w057 = 2.8700986043310550e+00;
-  w057 /= w004;
-  w057 *= w077;
-  w093 = -6.7956209444668367e+00;
-  w093 /= w004;
-  w093 *= w061;
-  w099 = -6.3681792001283597e+00;
-  w099 /= w004;
-  w099 *= w044;
-  w046  = (w024*w039);
-  w046 *= w088;
-  w099 += w046;
-  w093 += w099;
-  w057 += w093;
-  w012  = (w057*w012);
-  w038 -= w012;
-  w012 = -6.7956209444668367e+00;
-  w012 /= w004;
-  w012 *= w064;
-  w093  = (w024*w039);
-  w093 *= w095;
-  w012 -= w093;
-  w093 = 2.8700986043310550e+00;
-  w093 /= w004;
-  w093 *= w073;
-  w012 += w093;
-  w062  = (w012*w062);
-  w038 += w062;
+  w024 = -6.3681792001283597e+00;
+  w024 /= w004;
+  w024 *= w029;
+  w079  = (w023*w038);
+  w079 *= w094;
+  w024 -= w079;
+  w079 = -6.7956209444668367e+00;
+  w079 /= w004;
+  w079 *= w055;
+  w024 += w079;
+  w079 = 2.8700986043310550e+00;
+  w079 /= w004;
+  w079 *= w071;
+  w024 += w079;
+  w037  = (w024*w037);
+  w079 = 2.8700986043310550e+00;
+  w079 /= w004;
+  w079 *= w077;
+  w094 = -6.7956209444668367e+00;
+  w094 /= w004;
+  w094 *= w061;
+  w100 = -6.3681792001283597e+00;
+  w100 /= w004;
+  w100 *= w043;
+  w045  = (w023*w038);
+  w045 *= w089;
+  w100 += w045;
+  w094 += w100;
+  w079 += w094;
+  w011  = (w079*w011);
+  w037 -= w011;
+  w011 = -6.7956209444668367e+00;
+  w011 /= w004;
+  w011 *= w064;
+  w094  = (w023*w038);
+  w094 *= w096;
+  w011 -= w094;
+  w094 = 2.8700986043310550e+00;
+  w094 /= w004;
+  w094 *= w073;
+  w011 += w094;
+  w062  = (w011*w062);
+  w037 += w062;
   w062 = 2.8700986043310550e+00;
   w062 /= w004;
   w062 *= w081;
-  w039  = (w024*w039);
-  w039 *= w096;
-  w062 -= w039;
+  w038  = (w023*w038);
+  w038 *= w097;
+  w062 -= w038;
   w078  = (w062*w078);
-  w038 += w078;
-  w098  = (w024*w098);
-  w098 *= w100;
-  w094  = (w098*w094);
-  w038 += w094;
-  w038 /= w003;
-  for (i=0, rr=w010; i<2; ++i) (*rr++) *= w038;
+  w037 += w078;
+  w099  = (w023*w099);
+  w099 *= w101;
+  w095  = (w099*w095);
+  w037 += w095;
+  w037 /= w003;
+  for (i=0, rr=w010; i<2; ++i) (*rr++) *= w037;
   casadi_densify(w010, casadi_s7, w047, 0);
   for (i=0, rr=w084, cs=w047; i<7; ++i) (*rr++) += (*cs++);
-  casadi_mtimes_dense(w043, 7, 7, w084, 1, w067, 0);
-  for (i=0, rr=w029, cs=w067; i<7; ++i) (*rr++) += (*cs++);
-  for (i=0, rr=w029, cr=w000, cs=w029; i<7; ++i) (*rr++)  = ((*cr++)+(*cs++));
-  casadi_copy(w029, 7, res[0]);
-  w038 = 2.7774994764797034e-01;
-  for (i=0, rr=w002, cs=w002; i<7; ++i) (*rr++)  = (w038*(*cs++));
-  w038 = -1.4032398951759986e+00;
-  for (i=0, rr=w006, cs=w006; i<7; ++i) (*rr++)  = (w038*(*cs++));
+  casadi_mtimes_dense(w042, 7, 7, w084, 1, w067, 0);
+  for (i=0, rr=w028, cs=w067; i<7; ++i) (*rr++) += (*cs++);
+  for (i=0, rr=w028, cr=w000, cs=w028; i<7; ++i) (*rr++)  = ((*cr++)+(*cs++));
+  casadi_copy(w028, 7, res[0]);
+  w037 = 2.7774994764797034e-01;
+  for (i=0, rr=w002, cs=w002; i<7; ++i) (*rr++)  = (w037*(*cs++));
+  w037 = -1.4032398951759986e+00;
+  for (i=0, rr=w006, cs=w006; i<7; ++i) (*rr++)  = (w037*(*cs++));
   for (i=0, rr=w002, cs=w006; i<7; ++i) (*rr++) += (*cs++);
-  w038 = 1.7726301276675511e+00;
-  for (i=0, rr=w048, cs=w048; i<7; ++i) (*rr++)  = (w038*(*cs++));
+  w037 = 1.7726301276675511e+00;
+  for (i=0, rr=w048, cs=w048; i<7; ++i) (*rr++)  = (w037*(*cs++));
   for (i=0, rr=w002, cs=w048; i<7; ++i) (*rr++) += (*cs++);
-  w038 = 5.0000000000000000e-01;
-  for (i=0, rr=w048, cs=w067; i<7; ++i) (*rr++)  = (w038*(*cs++));
+  w037 = 5.0000000000000000e-01;
+  for (i=0, rr=w048, cs=w067; i<7; ++i) (*rr++)  = (w037*(*cs++));
   for (i=0, rr=w002, cs=w048; i<7; ++i) (*rr++) += (*cs++);
-  wr102 = arg[11] ? arg[11] : casadi_zeros;
-  wr048 = wr102+0;
-  w038 = arg[12] ? arg[12][0] : 0;
-  w094 = 5.0000000000000000e-01;
+  wr103 = arg[12] ? arg[12] : casadi_zeros;
+  wr048 = wr103+0;
+  w037 = arg[13] ? arg[13][0] : 0;
+  w095 = 5.0000000000000000e-01;
   for (i=0, rr=w000, cs=w000; i<7; ++i) *rr++ = casadi_fabs( *cs++ );
-  for (i=0, rr=w029, cs=w029; i<7; ++i) *rr++ = casadi_fabs( *cs++ );
-  for (i=0, rr=w006, cr=w000, cs=w029; i<7; ++i) (*rr++)  = ((*cr++)+(*cs++));
-  for (i=0, rr=w000, cs=w029; i<7; ++i) (*rr++) -= (*cs++);
+  for (i=0, rr=w028, cs=w028; i<7; ++i) *rr++ = casadi_fabs( *cs++ );
+  for (i=0, rr=w006, cr=w000, cs=w028; i<7; ++i) (*rr++)  = ((*cr++)+(*cs++));
+  for (i=0, rr=w000, cs=w028; i<7; ++i) (*rr++) -= (*cs++);
   for (i=0, rr=w000, cs=w000; i<7; ++i) *rr++ = casadi_fabs( *cs++ );
   for (i=0, rr=w006, cs=w000; i<7; ++i) (*rr++) += (*cs++);
-  for (i=0, rr=w006, cs=w006; i<7; ++i) (*rr++)  = (w094*(*cs++));
-  for (i=0, rr=w006, cs=w006; i<7; ++i) (*rr++)  = (w038*(*cs++));
+  for (i=0, rr=w006, cs=w006; i<7; ++i) (*rr++)  = (w095*(*cs++));
+  for (i=0, rr=w006, cs=w006; i<7; ++i) (*rr++)  = (w037*(*cs++));
   for (i=0, rr=w048, cr=wr048, cs=w006; i<7; ++i) (*rr++)  = ((*cr++)+(*cs++));
   for (i=0, rr=w002, cs=w048; i<7; ++i) (*rr++) /= (*cs++);
-  w038 = casadi_norm_inf(7, w002);
-  if (res[1]) res[1][0] = w038;
-  w038 = 1.;
-  w094 = 4.1847604823191631e+00;
-  w094 *= w040;
-  w038 -= w094;
-  w094 = -2.8519201735549543e-01;
-  w094 *= w053;
-  w038 -= w094;
-  w094 = 2.2942803602790423e+00;
-  w094 *= w056;
-  w038 -= w094;
-  w066 /= w035;
-  w038 -= w066;
-  if (res[2]) res[2][0] = w038;
-  w038 = 4.1847604823191631e+00;
-  w038 *= w028;
-  w094 = -2.8519201735549543e-01;
-  w094 *= w037;
-  w038 += w094;
-  w094 = 2.2942803602790423e+00;
-  w094 *= w065;
-  w038 += w094;
-  w005 /= w035;
-  w023 *= w031;
+  w037 = casadi_norm_inf(7, w002);
+  if (res[1]) res[1][0] = w037;
+  w037 = 1.;
+  w095 = 4.1847604823191631e+00;
+  w095 *= w039;
+  w037 -= w095;
+  w095 = -2.8519201735549543e-01;
+  w095 *= w053;
+  w037 -= w095;
+  w095 = 2.2942803602790423e+00;
+  w095 *= w056;
+  w037 -= w095;
+  w088 /= w034;
+  w037 -= w088;
+  if (res[2]) res[2][0] = w037;
+  w037 = 4.1847604823191631e+00;
+  w037 *= w027;
+  w095 = -2.8519201735549543e-01;
+  w095 *= w036;
+  w037 += w095;
+  w095 = 2.2942803602790423e+00;
+  w095 *= w065;
+  w037 += w095;
+  w001 /= w034;
+  w022 *= w030;
   casadi_sparsify(w067, w010, casadi_s8, 0);
-  w031 = casadi_dot(2, w019, w010);
-  w023 *= w031;
-  w023 /= w035;
-  w005 += w023;
-  w038 += w005;
-  if (res[2]) res[2][1] = w038;
-  w038 = -2.8519201735549543e-01;
-  w038 *= w063;
-  w023 = 2.2942803602790423e+00;
-  w023 *= w049;
-  w038 += w023;
-  w011 /= w035;
-  w038 += w011;
-  if (res[2]) res[2][2] = w038;
-  w038 = 2.2942803602790423e+00;
-  w038 *= w080;
-  w054 /= w035;
-  w038 += w054;
-  if (res[2]) res[2][3] = w038;
-  w097 /= w035;
-  if (res[2]) res[2][4] = w097;
-  w035 = 5.0000000000000000e-01;
-  w035 *= w066;
-  w066 = 1.7726301276675511e+00;
-  w066 *= w056;
+  w030 = casadi_dot(2, w018, w010);
+  w022 *= w030;
+  w022 /= w034;
+  w001 += w022;
+  w037 += w001;
+  if (res[2]) res[2][1] = w037;
+  w037 = -2.8519201735549543e-01;
+  w037 *= w063;
+  w022 = 2.2942803602790423e+00;
+  w022 *= w049;
+  w037 += w022;
+  w005 /= w034;
+  w037 += w005;
+  if (res[2]) res[2][2] = w037;
+  w037 = 2.2942803602790423e+00;
+  w037 *= w080;
+  w054 /= w034;
+  w037 += w054;
+  if (res[2]) res[2][3] = w037;
+  w098 /= w034;
+  if (res[2]) res[2][4] = w098;
+  w034 = 5.0000000000000000e-01;
+  w034 *= w088;
+  w088 = 1.7726301276675511e+00;
+  w088 *= w056;
   w056 = -1.4032398951759986e+00;
   w056 *= w053;
   w053 = 2.7774994764797034e-01;
-  w053 *= w040;
+  w053 *= w039;
   w056 += w053;
-  w066 += w056;
-  w035 += w066;
-  w035 = (- w035 );
-  if (res[2]) res[2][5] = w035;
-  w035 = 2.7774994764797034e-01;
-  w035 *= w028;
-  w028 = -1.4032398951759986e+00;
-  w028 *= w037;
-  w035 += w028;
-  w028 = 1.7726301276675511e+00;
-  w028 *= w065;
-  w035 += w028;
-  w028 = 5.0000000000000000e-01;
-  w028 *= w005;
-  w035 += w028;
-  if (res[2]) res[2][6] = w035;
-  w035 = -1.4032398951759986e+00;
-  w035 *= w063;
+  w088 += w056;
+  w034 += w088;
+  w034 = (- w034 );
+  if (res[2]) res[2][5] = w034;
+  w034 = 2.7774994764797034e-01;
+  w034 *= w027;
+  w027 = -1.4032398951759986e+00;
+  w027 *= w036;
+  w034 += w027;
+  w027 = 1.7726301276675511e+00;
+  w027 *= w065;
+  w034 += w027;
+  w027 = 5.0000000000000000e-01;
+  w027 *= w001;
+  w034 += w027;
+  if (res[2]) res[2][6] = w034;
+  w034 = -1.4032398951759986e+00;
+  w034 *= w063;
   w063 = 1.7726301276675511e+00;
   w063 *= w049;
-  w035 += w063;
+  w034 += w063;
   w063 = 5.0000000000000000e-01;
-  w063 *= w011;
-  w035 += w063;
-  if (res[2]) res[2][7] = w035;
-  w035 = 1.7726301276675511e+00;
-  w035 *= w080;
+  w063 *= w005;
+  w034 += w063;
+  if (res[2]) res[2][7] = w034;
+  w034 = 1.7726301276675511e+00;
+  w034 *= w080;
   w080 = 5.0000000000000000e-01;
   w080 *= w054;
-  w035 += w080;
-  if (res[2]) res[2][8] = w035;
-  w035 = 5.0000000000000000e-01;
-  w035 *= w097;
-  if (res[2]) res[2][9] = w035;
-  arg1[0]=w033;
+  w034 += w080;
+  if (res[2]) res[2][8] = w034;
+  w034 = 5.0000000000000000e-01;
+  w034 *= w098;
+  if (res[2]) res[2][9] = w034;
+  arg1[0]=w032;
   res1[0]=w008;
-  res1[1]=w103;
+  res1[1]=w104;
   if (casadi_f13(arg1, res1, iw, w, 0)) return 1;
   casadi_copy(w008, 27, res[3]);
   if (res[3]) casadi_copy(w007, 27, res[3]+27);
   if (res[3]) casadi_copy(w069, 27, res[3]+54);
   if (res[3]) casadi_copy(w086, 27, res[3]+81);
-  casadi_copy(w103, 81, res[4]);
-  casadi_clear(w002, 7);
-  if (res[4]) casadi_copy(w002, 7, res[4]+81);
-  if (res[4]) casadi_copy(w052, 81, res[4]+88);
-  casadi_clear(w002, 7);
-  if (res[4]) casadi_copy(w002, 7, res[4]+169);
-  if (res[4]) casadi_copy(w070, 81, res[4]+176);
-  casadi_clear(w002, 7);
-  if (res[4]) casadi_copy(w002, 7, res[4]+257);
-  if (res[4]) casadi_copy(w087, 81, res[4]+264);
-  casadi_clear(w002, 7);
-  if (res[4]) casadi_copy(w002, 7, res[4]+345);
-  w035 = 1.;
-  w097 = 4.1847604823191631e+00;
-  w097 *= w044;
-  w035 -= w097;
-  w097 = -2.8519201735549543e-01;
-  w097 *= w061;
-  w035 -= w097;
-  w097 = 2.2942803602790423e+00;
-  w097 *= w077;
-  w035 -= w097;
-  w057 /= w003;
-  w035 -= w057;
-  if (res[5]) res[5][0] = w035;
-  w035 = 4.1847604823191631e+00;
-  w035 *= w030;
-  w097 = -2.8519201735549543e-01;
-  w097 *= w055;
-  w035 += w097;
-  w097 = 2.2942803602790423e+00;
-  w097 *= w071;
-  w035 += w097;
-  w025 /= w003;
-  w024 *= w032;
-  casadi_sparsify(w067, w019, casadi_s9, 0);
-  w032 = casadi_dot(2, w020, w019);
-  w024 *= w032;
+  casadi_copy(w104, 81, res[4]);
+  casadi_clear(w105, 15);
+  if (res[4]) casadi_copy(w105, 15, res[4]+81);
+  if (res[4]) casadi_copy(w052, 81, res[4]+96);
+  casadi_clear(w105, 15);
+  if (res[4]) casadi_copy(w105, 15, res[4]+177);
+  if (res[4]) casadi_copy(w070, 81, res[4]+192);
+  casadi_clear(w105, 15);
+  if (res[4]) casadi_copy(w105, 15, res[4]+273);
+  if (res[4]) casadi_copy(w087, 81, res[4]+288);
+  casadi_clear(w105, 15);
+  if (res[4]) casadi_copy(w105, 15, res[4]+369);
+  w034 = 1.;
+  w098 = 4.1847604823191631e+00;
+  w098 *= w043;
+  w034 -= w098;
+  w098 = -2.8519201735549543e-01;
+  w098 *= w061;
+  w034 -= w098;
+  w098 = 2.2942803602790423e+00;
+  w098 *= w077;
+  w034 -= w098;
+  w079 /= w003;
+  w034 -= w079;
+  if (res[5]) res[5][0] = w034;
+  w034 = 4.1847604823191631e+00;
+  w034 *= w029;
+  w098 = -2.8519201735549543e-01;
+  w098 *= w055;
+  w034 += w098;
+  w098 = 2.2942803602790423e+00;
+  w098 *= w071;
+  w034 += w098;
   w024 /= w003;
-  w025 += w024;
-  w035 += w025;
-  if (res[5]) res[5][1] = w035;
-  w035 = -2.8519201735549543e-01;
-  w035 *= w064;
-  w024 = 2.2942803602790423e+00;
-  w024 *= w073;
-  w035 += w024;
-  w012 /= w003;
-  w035 += w012;
-  if (res[5]) res[5][2] = w035;
-  w035 = 2.2942803602790423e+00;
-  w035 *= w081;
+  w023 *= w031;
+  casadi_sparsify(w067, w018, casadi_s9, 0);
+  w031 = casadi_dot(2, w019, w018);
+  w023 *= w031;
+  w023 /= w003;
+  w024 += w023;
+  w034 += w024;
+  if (res[5]) res[5][1] = w034;
+  w034 = -2.8519201735549543e-01;
+  w034 *= w064;
+  w023 = 2.2942803602790423e+00;
+  w023 *= w073;
+  w034 += w023;
+  w011 /= w003;
+  w034 += w011;
+  if (res[5]) res[5][2] = w034;
+  w034 = 2.2942803602790423e+00;
+  w034 *= w081;
   w062 /= w003;
-  w035 += w062;
-  if (res[5]) res[5][3] = w035;
-  w098 /= w003;
-  if (res[5]) res[5][4] = w098;
+  w034 += w062;
+  if (res[5]) res[5][3] = w034;
+  w099 /= w003;
+  if (res[5]) res[5][4] = w099;
   w003 = 5.0000000000000000e-01;
-  w003 *= w057;
-  w057 = 1.7726301276675511e+00;
-  w057 *= w077;
+  w003 *= w079;
+  w079 = 1.7726301276675511e+00;
+  w079 *= w077;
   w077 = -1.4032398951759986e+00;
   w077 *= w061;
   w061 = 2.7774994764797034e-01;
-  w061 *= w044;
+  w061 *= w043;
   w077 += w061;
-  w057 += w077;
-  w003 += w057;
+  w079 += w077;
+  w003 += w079;
   w003 = (- w003 );
   if (res[5]) res[5][5] = w003;
   w003 = 2.7774994764797034e-01;
-  w003 *= w030;
-  w030 = -1.4032398951759986e+00;
-  w030 *= w055;
-  w003 += w030;
-  w030 = 1.7726301276675511e+00;
-  w030 *= w071;
-  w003 += w030;
-  w030 = 5.0000000000000000e-01;
-  w030 *= w025;
-  w003 += w030;
+  w003 *= w029;
+  w029 = -1.4032398951759986e+00;
+  w029 *= w055;
+  w003 += w029;
+  w029 = 1.7726301276675511e+00;
+  w029 *= w071;
+  w003 += w029;
+  w029 = 5.0000000000000000e-01;
+  w029 *= w024;
+  w003 += w029;
   if (res[5]) res[5][6] = w003;
   w003 = -1.4032398951759986e+00;
   w003 *= w064;
@@ -5904,7 +6014,7 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   w064 *= w073;
   w003 += w064;
   w064 = 5.0000000000000000e-01;
-  w064 *= w012;
+  w064 *= w011;
   w003 += w064;
   if (res[5]) res[5][7] = w003;
   w003 = 1.7726301276675511e+00;
@@ -5914,28 +6024,28 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   w003 += w081;
   if (res[5]) res[5][8] = w003;
   w003 = 5.0000000000000000e-01;
-  w003 *= w098;
+  w003 *= w099;
   if (res[5]) res[5][9] = w003;
-  arg1[0]=w021;
+  arg1[0]=w020;
   res1[0]=w087;
-  res1[1]=w104;
+  res1[1]=w106;
   if (casadi_f15(arg1, res1, iw, w, 0)) return 1;
   casadi_copy(w087, 81, res[6]);
   if (res[6]) casadi_copy(w059, 81, res[6]+81);
   if (res[6]) casadi_copy(w075, 81, res[6]+162);
-  if (res[6]) casadi_copy(w091, 81, res[6]+243);
-  casadi_copy(w104, 243, res[7]);
-  casadi_clear(w105, 5);
-  if (res[7]) casadi_copy(w105, 5, res[7]+243);
-  if (res[7]) casadi_copy(w060, 243, res[7]+248);
-  casadi_clear(w105, 5);
-  if (res[7]) casadi_copy(w105, 5, res[7]+491);
-  if (res[7]) casadi_copy(w076, 243, res[7]+496);
-  casadi_clear(w105, 5);
-  if (res[7]) casadi_copy(w105, 5, res[7]+739);
-  if (res[7]) casadi_copy(w092, 243, res[7]+744);
-  casadi_clear(w105, 5);
-  if (res[7]) casadi_copy(w105, 5, res[7]+987);
+  if (res[6]) casadi_copy(w092, 81, res[6]+243);
+  casadi_copy(w106, 243, res[7]);
+  casadi_clear(w107, 13);
+  if (res[7]) casadi_copy(w107, 13, res[7]+243);
+  if (res[7]) casadi_copy(w060, 243, res[7]+256);
+  casadi_clear(w107, 13);
+  if (res[7]) casadi_copy(w107, 13, res[7]+499);
+  if (res[7]) casadi_copy(w076, 243, res[7]+512);
+  casadi_clear(w107, 13);
+  if (res[7]) casadi_copy(w107, 13, res[7]+755);
+  if (res[7]) casadi_copy(w093, 243, res[7]+768);
+  casadi_clear(w107, 13);
+  if (res[7]) casadi_copy(w107, 13, res[7]+1011);
   return 0;
 }
 
@@ -5956,7 +6066,7 @@ CASADI_SYMBOL_EXPORT void heli_step_incref(void) {
 CASADI_SYMBOL_EXPORT void heli_step_decref(void) {
 }
 
-CASADI_SYMBOL_EXPORT casadi_int heli_step_n_in(void) { return 13;}
+CASADI_SYMBOL_EXPORT casadi_int heli_step_n_in(void) { return 14;}
 
 CASADI_SYMBOL_EXPORT casadi_int heli_step_n_out(void) { return 8;}
 
@@ -5971,16 +6081,17 @@ CASADI_SYMBOL_EXPORT const char* heli_step_name_in(casadi_int i) {
     case 0: return "t";
     case 1: return "h";
     case 2: return "xp";
-    case 3: return "w1";
-    case 4: return "w2";
+    case 3: return "p1";
+    case 4: return "p2";
     case 5: return "ws0";
-    case 6: return "pp";
-    case 7: return "pc";
-    case 8: return "lat1";
-    case 9: return "lat2";
-    case 10: return "pm";
-    case 11: return "atol";
-    case 12: return "rtol";
+    case 6: return "rs";
+    case 7: return "pp";
+    case 8: return "pc";
+    case 9: return "lat1";
+    case 10: return "lat2";
+    case 11: return "pm";
+    case 12: return "atol";
+    case 13: return "rtol";
     default: return 0;
   }
 }
@@ -6011,9 +6122,10 @@ CASADI_SYMBOL_EXPORT const casadi_int* heli_step_sparsity_in(casadi_int i) {
     case 7: return casadi_s16;
     case 8: return casadi_s17;
     case 9: return casadi_s18;
-    case 10: return casadi_s15;
-    case 11: return casadi_s19;
-    case 12: return casadi_s10;
+    case 10: return casadi_s19;
+    case 11: return casadi_s16;
+    case 12: return casadi_s20;
+    case 13: return casadi_s10;
     default: return 0;
   }
 }
@@ -6022,34 +6134,34 @@ CASADI_SYMBOL_EXPORT const casadi_int* heli_step_sparsity_out(casadi_int i) {
   switch (i) {
     case 0: return casadi_s11;
     case 1: return casadi_s10;
-    case 2: return casadi_s20;
-    case 3: return casadi_s21;
-    case 4: return casadi_s22;
-    case 5: return casadi_s20;
-    case 6: return casadi_s23;
-    case 7: return casadi_s24;
+    case 2: return casadi_s21;
+    case 3: return casadi_s22;
+    case 4: return casadi_s23;
+    case 5: return casadi_s21;
+    case 6: return casadi_s24;
+    case 7: return casadi_s25;
     default: return 0;
   }
 }
 
 CASADI_SYMBOL_EXPORT int heli_step_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
-  if (sz_arg) *sz_arg = 24;
+  if (sz_arg) *sz_arg = 25;
   if (sz_res) *sz_res = 13;
   if (sz_iw) *sz_iw = 0;
-  if (sz_w) *sz_w = 2278;
+  if (sz_w) *sz_w = 2301;
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int heli_step_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
-  if (sz_arg) *sz_arg = 24*sizeof(const casadi_real*);
+  if (sz_arg) *sz_arg = 25*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 13*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
-  if (sz_w) *sz_w = 2278*sizeof(casadi_real);
+  if (sz_w) *sz_w = 2301*sizeof(casadi_real);
   return 0;
 }
 
 /* heli_rhs:(t,x[21877],pp[16],pc[27],lat1[7x3],lat2[9x3],pm[16])->(xdot[21877],y[2]) */
-static int casadi_f17(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f21(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real **res1=res+2, *rr, w00, *w02=w+6561, *w05=w+6567, w07, *w08=w+6574, *w09=w+6576, *w10=w+8763, *w11=w+10950, *w12=w+11679, *w13=w+11922;
   casadi_real *w14=w+12003, *w15=w+12030, *w16=w+12039, *w17=w+12060, *w18=w+12063, w20, w21, *w22=w+12066, *w23=w+31749, *w24=w+51432, *w25=w+57993, *w26=w+60180;
@@ -6205,7 +6317,7 @@ static int casadi_f17(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int heli_rhs(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f17(arg, res, iw, w, mem);
+  return casadi_f21(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int heli_rhs_checkout(void) {
@@ -6255,19 +6367,19 @@ CASADI_SYMBOL_EXPORT const char* heli_rhs_name_out(casadi_int i) {
 CASADI_SYMBOL_EXPORT const casadi_int* heli_rhs_sparsity_in(casadi_int i) {
   switch (i) {
     case 0: return casadi_s10;
-    case 1: return casadi_s19;
-    case 2: return casadi_s15;
-    case 3: return casadi_s16;
-    case 4: return casadi_s17;
-    case 5: return casadi_s18;
-    case 6: return casadi_s15;
+    case 1: return casadi_s20;
+    case 2: return casadi_s16;
+    case 3: return casadi_s17;
+    case 4: return casadi_s18;
+    case 5: return casadi_s19;
+    case 6: return casadi_s16;
     default: return 0;
   }
 }
 
 CASADI_SYMBOL_EXPORT const casadi_int* heli_rhs_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s19;
+    case 0: return casadi_s20;
     case 1: return casadi_s14;
     default: return 0;
   }
@@ -6290,7 +6402,7 @@ CASADI_SYMBOL_EXPORT int heli_rhs_work_bytes(casadi_int *sz_arg, casadi_int* sz_
 }
 
 /* cl_aux_r:(r[6],xp[7],y1,y2,pp[16],pc[27],lat1[7x3],lat2[9x3],pm[16])->(aux[17]) */
-static int casadi_f19(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f23(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
   casadi_real a24, a25, a26, a27, a28, a29;
@@ -6962,7 +7074,7 @@ static int casadi_f19(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 /* heli_aux:(t,xp[7],y[2],pp[16],pc[27],lat1[7x3],lat2[9x3],pm[16])->(aux[17]) */
-static int casadi_f18(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f22(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *rr, w00, *w02=w+56, *w03=w+62, *w04=w+69, w05, *w10=w+71;
   const casadi_real **arg1=arg+8, *cs, *wr01, *wr06, *wr07, *wr08, *wr09;
   w00 = arg[0] ? arg[0][0] : 0;
@@ -6989,13 +7101,13 @@ static int casadi_f18(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[7]=wr08;
   arg1[8]=wr09;
   res1[0]=w10;
-  if (casadi_f19(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f23(arg1, res1, iw, w, 0)) return 1;
   casadi_copy(w10, 17, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int heli_aux(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f18(arg, res, iw, w, mem);
+  return casadi_f22(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int heli_aux_checkout(void) {
@@ -7047,18 +7159,18 @@ CASADI_SYMBOL_EXPORT const casadi_int* heli_aux_sparsity_in(casadi_int i) {
     case 0: return casadi_s10;
     case 1: return casadi_s11;
     case 2: return casadi_s14;
-    case 3: return casadi_s15;
-    case 4: return casadi_s16;
-    case 5: return casadi_s17;
-    case 6: return casadi_s18;
-    case 7: return casadi_s15;
+    case 3: return casadi_s16;
+    case 4: return casadi_s17;
+    case 5: return casadi_s18;
+    case 6: return casadi_s19;
+    case 7: return casadi_s16;
     default: return 0;
   }
 }
 
 CASADI_SYMBOL_EXPORT const casadi_int* heli_aux_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s25;
+    case 0: return casadi_s26;
     default: return 0;
   }
 }
@@ -7080,7 +7192,7 @@ CASADI_SYMBOL_EXPORT int heli_aux_work_bytes(casadi_int *sz_arg, casadi_int* sz_
 }
 
 /* heli_fac1:(t,xp[7],pc[27],lat1[7x3])->(A[27],B[81]) */
-static int casadi_f20(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f24(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+2, w0, *w1=w+56, *w2=w+83, *w3=w+89, *w4=w+96, *w6=w+103, *w7=w+124;
   const casadi_real **arg1=arg+4, *wr1, *wr5;
   w0 = arg[0] ? arg[0][0] : 0;
@@ -7110,7 +7222,7 @@ static int casadi_f20(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int heli_fac1(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f20(arg, res, iw, w, mem);
+  return casadi_f24(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int heli_fac1_checkout(void) {
@@ -7158,16 +7270,16 @@ CASADI_SYMBOL_EXPORT const casadi_int* heli_fac1_sparsity_in(casadi_int i) {
   switch (i) {
     case 0: return casadi_s10;
     case 1: return casadi_s11;
-    case 2: return casadi_s16;
-    case 3: return casadi_s17;
+    case 2: return casadi_s17;
+    case 3: return casadi_s18;
     default: return 0;
   }
 }
 
 CASADI_SYMBOL_EXPORT const casadi_int* heli_fac1_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s16;
-    case 1: return casadi_s26;
+    case 0: return casadi_s17;
+    case 1: return casadi_s27;
     default: return 0;
   }
 }
@@ -7189,7 +7301,7 @@ CASADI_SYMBOL_EXPORT int heli_fac1_work_bytes(casadi_int *sz_arg, casadi_int* sz
 }
 
 /* heli_fac2:(t,xp[7],y1,pc[27],lat1[7x3],lat2[9x3],pm[16])->(A[81],B[243]) */
-static int casadi_f21(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f25(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+2, *rr, w00, *w02=w+56, *w03=w+62, *w04=w+69, w06, *w07=w+76, *w09=w+78, *w10=w+87, *w11=w+114, *w12=w+195;
   const casadi_real **arg1=arg+7, *wr01, *wr05, *wr08;
   w00 = arg[0] ? arg[0][0] : 0;
@@ -7241,7 +7353,7 @@ static int casadi_f21(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int heli_fac2(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f21(arg, res, iw, w, mem);
+  return casadi_f25(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int heli_fac2_checkout(void) {
@@ -7293,18 +7405,18 @@ CASADI_SYMBOL_EXPORT const casadi_int* heli_fac2_sparsity_in(casadi_int i) {
     case 0: return casadi_s10;
     case 1: return casadi_s11;
     case 2: return casadi_s10;
-    case 3: return casadi_s16;
-    case 4: return casadi_s17;
-    case 5: return casadi_s18;
-    case 6: return casadi_s15;
+    case 3: return casadi_s17;
+    case 4: return casadi_s18;
+    case 5: return casadi_s19;
+    case 6: return casadi_s16;
     default: return 0;
   }
 }
 
 CASADI_SYMBOL_EXPORT const casadi_int* heli_fac2_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s26;
-    case 1: return casadi_s27;
+    case 0: return casadi_s27;
+    case 1: return casadi_s28;
     default: return 0;
   }
 }
@@ -7325,8 +7437,316 @@ CASADI_SYMBOL_EXPORT int heli_fac2_work_bytes(casadi_int *sz_arg, casadi_int* sz
   return 0;
 }
 
+/* cl_zref1:(r[6],pc[27])->(zr[3]) */
+static int casadi_f27(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real a0;
+  a0=arg[0]? arg[0][0] : 0;
+  if (res[0]!=0) res[0][0]=a0;
+  a0=arg[0]? arg[0][1] : 0;
+  if (res[0]!=0) res[0][1]=a0;
+  a0=arg[0]? arg[0][2] : 0;
+  if (res[0]!=0) res[0][2]=a0;
+  return 0;
+}
+
+/* heli_gauss3:(z[3],lat[3x3])->(phi[9]) */
+static int casadi_f28(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real *phi;
+  const casadi_real *lat, *z;
+  z = *arg++;
+  lat = *arg++;
+  phi = *res++;
+  /* phi[3 j + k] = exp(-((z_j - c_jk) / w_j)^2), c_jk = lat(j, 0) + k lat(j, 1), w_j = lat(j, 2):
+     the arguments first, then exp in one loop that vectorizes (libm's exp is a call per value);
+     0 where the argument is below -708 (e^x subnormal, flushed to zero during the integration
+     anyway); NaN stays NaN. */
+  casadi_real a[9];
+  casadi_int i, j, k;
+  for (j = 0; j < 3; ++j) {
+      const casadi_real iw = 1 / lat[j + 6];
+      for (k = 0; k < 3; ++k) {
+          const casadi_real u = (z[j] - (lat[j] + k * lat[j + 3])) * iw;
+          a[3 * j + k] = -u * u;
+        }
+  }
+  #pragma omp simd
+  for (i = 0; i < 9; ++i) {
+      const casadi_real x0 = a[i], x = x0 >= -708.0 ? x0 : -708.0;
+      casadi_real e;
+      {
+        const casadi_real sh = 6755399441055744.0;                      /* 1.5 2^52 */
+        const casadi_real kd = (x * 1.4426950408889634 + sh) - sh;      /* round(x / ln2) */
+        const casadi_real r = (x - kd * 6.93147180369123816490e-01) - kd * 1.90821492927058770002e-10;
+        casadi_real p = 1.0 / 6227020800.0;
+        union { casadi_real d; long long i; } sc;
+        p = p * r + 1.0 / 479001600.0; p = p * r + 1.0 / 39916800.0; p = p * r + 1.0 / 3628800.0;
+        p = p * r + 1.0 / 362880.0; p = p * r + 1.0 / 40320.0; p = p * r + 1.0 / 5040.0; p = p * r + 1.0 / 720.0;
+        p = p * r + 1.0 / 120.0; p = p * r + 1.0 / 24.0; p = p * r + 1.0 / 6.0; p = p * r + 0.5;
+        p = p * r + 1.0; p = p * r + 1.0;
+        sc.i = ((long long)kd + 1023) << 52;
+        e = p * sc.d;
+    }
+
+      phi[i] = x0 >= -708.0 ? e : (x0 == x0 ? 0.0 : x0);
+  }
+  return 0;
+}
+
+/* heli_kron3:(phi[9])->(S[27]) */
+static int casadi_f29(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real *S;
+  const casadi_real *phi;
+  phi = *arg++;
+  S = *res++;
+  {
+    casadi_int i, k;
+    casadi_real t1[9];
+    for (k = 0; k < 3; ++k) for (i = 0; i < 3; ++i) t1[i + 3 * k] = (phi + 6)[i] * phi[3 + k];
+    for (k = 0; k < 3; ++k) for (i = 0; i < 9; ++i) S[i + 9 * k] = t1[i] * phi[0 + k];
+  }
+  return 0;
+}
+
+/* cl_zref2:(r[6],pc[27])->(zr[3]) */
+static int casadi_f30(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real a0;
+  a0=arg[0]? arg[0][4] : 0;
+  if (res[0]!=0) res[0][0]=a0;
+  a0=arg[0]? arg[0][5] : 0;
+  if (res[0]!=0) res[0][1]=a0;
+  a0=arg[0]? arg[0][3] : 0;
+  if (res[0]!=0) res[0][2]=a0;
+  return 0;
+}
+
+/* heli_stagefac:(t,h,pc[27],lat1[7x3],lat2[9x3])->(rs[6x3],R1[27x3],R2[27x3]) */
+static int casadi_f26(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real **res1=res+3, *rr, w00, w01, w02, *w04=w+56, *w05=w+62, *w06=w+68, *w07=w+74, *w09=w+77, *w10=w+86, *w11=w+95;
+  casadi_real *w12=w+122;
+  const casadi_real **arg1=arg+5, *cs, *ct, *wr03, *wr08, *wr11;
+  w00 = arg[0] ? arg[0][0] : 0;
+  w01 = 8.7173304301691801e-01;
+  w02 = arg[1] ? arg[1][0] : 0;
+  w01 *= w02;
+  w01  = (w00+w01);
+  wr03 = arg[2] ? arg[2] : casadi_zeros;
+  arg1[0]=(&w01);
+  arg1[1]=wr03;
+  res1[0]=w04;
+  if (casadi_f1(arg1, res1, iw, w, 0)) return 1;
+  casadi_copy(w04, 6, res[0]);
+  w01 = 7.3157995778885243e-01;
+  w01 *= w02;
+  w01  = (w00+w01);
+  arg1[0]=(&w01);
+  arg1[1]=wr03;
+  res1[0]=w05;
+  if (casadi_f1(arg1, res1, iw, w, 0)) return 1;
+  if (res[0]) casadi_copy(w05, 6, res[0]+6);
+  w00 += w02;
+  arg1[0]=(&w00);
+  arg1[1]=wr03;
+  res1[0]=w06;
+  if (casadi_f1(arg1, res1, iw, w, 0)) return 1;
+  if (res[0]) casadi_copy(w06, 6, res[0]+12);
+  arg1[0]=w04;
+  arg1[1]=wr03;
+  res1[0]=w07;
+  if (casadi_f27(arg1, res1, iw, w, 0)) return 1;
+  wr08 = arg[3] ? arg[3] : casadi_zeros;
+  for (rr=w09, cs=wr08+0; cs!=wr08+21; cs+=7) for (ct=cs+4; ct!=cs+7; ct+=1) *rr++ = *ct;
+  arg1[0]=w07;
+  arg1[1]=w09;
+  res1[0]=w10;
+  if (casadi_f28(arg1, res1, iw, w, 0)) return 1;
+  arg1[0]=w10;
+  res1[0]=w11;
+  if (casadi_f29(arg1, res1, iw, w, 0)) return 1;
+  casadi_copy(w11, 27, res[1]);
+  arg1[0]=w05;
+  arg1[1]=wr03;
+  res1[0]=w07;
+  if (casadi_f27(arg1, res1, iw, w, 0)) return 1;
+  for (rr=w10, cs=wr08+0; cs!=wr08+21; cs+=7) for (ct=cs+4; ct!=cs+7; ct+=1) *rr++ = *ct;
+  arg1[0]=w07;
+  arg1[1]=w10;
+  res1[0]=w09;
+  if (casadi_f28(arg1, res1, iw, w, 0)) return 1;
+  arg1[0]=w09;
+  res1[0]=w11;
+  if (casadi_f29(arg1, res1, iw, w, 0)) return 1;
+  if (res[1]) casadi_copy(w11, 27, res[1]+27);
+  arg1[0]=w06;
+  arg1[1]=wr03;
+  res1[0]=w07;
+  if (casadi_f27(arg1, res1, iw, w, 0)) return 1;
+  for (rr=w09, cs=wr08+0; cs!=wr08+21; cs+=7) for (ct=cs+4; ct!=cs+7; ct+=1) *rr++ = *ct;
+  arg1[0]=w07;
+  arg1[1]=w09;
+  res1[0]=w10;
+  if (casadi_f28(arg1, res1, iw, w, 0)) return 1;
+  arg1[0]=w10;
+  res1[0]=w11;
+  if (casadi_f29(arg1, res1, iw, w, 0)) return 1;
+  if (res[1]) casadi_copy(w11, 27, res[1]+54);
+  arg1[0]=w04;
+  arg1[1]=wr03;
+  res1[0]=w07;
+  if (casadi_f30(arg1, res1, iw, w, 0)) return 1;
+  wr11 = arg[4] ? arg[4] : casadi_zeros;
+  for (rr=w10, cs=wr11+0; cs!=wr11+27; cs+=9) for (ct=cs+3; ct!=cs+6; ct+=1) *rr++ = *ct;
+  arg1[0]=w07;
+  arg1[1]=w10;
+  res1[0]=w09;
+  if (casadi_f28(arg1, res1, iw, w, 0)) return 1;
+  arg1[0]=w09;
+  res1[0]=w12;
+  if (casadi_f29(arg1, res1, iw, w, 0)) return 1;
+  casadi_copy(w12, 27, res[2]);
+  arg1[0]=w05;
+  arg1[1]=wr03;
+  res1[0]=w07;
+  if (casadi_f30(arg1, res1, iw, w, 0)) return 1;
+  for (rr=w09, cs=wr11+0; cs!=wr11+27; cs+=9) for (ct=cs+3; ct!=cs+6; ct+=1) *rr++ = *ct;
+  arg1[0]=w07;
+  arg1[1]=w09;
+  res1[0]=w10;
+  if (casadi_f28(arg1, res1, iw, w, 0)) return 1;
+  arg1[0]=w10;
+  res1[0]=w12;
+  if (casadi_f29(arg1, res1, iw, w, 0)) return 1;
+  if (res[2]) casadi_copy(w12, 27, res[2]+27);
+  arg1[0]=w06;
+  arg1[1]=wr03;
+  res1[0]=w07;
+  if (casadi_f30(arg1, res1, iw, w, 0)) return 1;
+  for (rr=w10, cs=wr11+0; cs!=wr11+27; cs+=9) for (ct=cs+3; ct!=cs+6; ct+=1) *rr++ = *ct;
+  arg1[0]=w07;
+  arg1[1]=w10;
+  res1[0]=w09;
+  if (casadi_f28(arg1, res1, iw, w, 0)) return 1;
+  arg1[0]=w09;
+  res1[0]=w11;
+  if (casadi_f29(arg1, res1, iw, w, 0)) return 1;
+  if (res[2]) casadi_copy(w11, 27, res[2]+54);
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int heli_stagefac(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f26(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int heli_stagefac_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void heli_stagefac_release(int mem) {
+}
+
+CASADI_SYMBOL_EXPORT void heli_stagefac_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void heli_stagefac_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int heli_stagefac_n_in(void) { return 5;}
+
+CASADI_SYMBOL_EXPORT casadi_int heli_stagefac_n_out(void) { return 3;}
+
+CASADI_SYMBOL_EXPORT casadi_real heli_stagefac_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* heli_stagefac_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "t";
+    case 1: return "h";
+    case 2: return "pc";
+    case 3: return "lat1";
+    case 4: return "lat2";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* heli_stagefac_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "rs";
+    case 1: return "R1";
+    case 2: return "R2";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* heli_stagefac_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s10;
+    case 1: return casadi_s10;
+    case 2: return casadi_s17;
+    case 3: return casadi_s18;
+    case 4: return casadi_s19;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* heli_stagefac_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s15;
+    case 1: return casadi_s29;
+    case 2: return casadi_s29;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int heli_stagefac_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 7;
+  if (sz_res) *sz_res = 4;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 149;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int heli_stagefac_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 7*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 4*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 149*sizeof(casadi_real);
+  return 0;
+}
+
+/* heli_contract7:(wm[2592],fa[27],fb[81])->(r) */
+static int casadi_f31(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real *r;
+  const casadi_real *fa, *fb, *wm;
+  wm = *arg++;
+  fa = *arg++;
+  fb = *arg++;
+  r = *res++;
+  /* r = B^T W_mat A with W_mat column-major 81 x 27 in columns of stride 96 (padded to whole
+     64-byte lines, see padded()): acc = W_mat A as axpys along contiguous columns, nine at a
+     time (27 is a power of 3, >= 9), so the loop vectorizes and each load and store of acc
+     serves nine columns; then r = B . acc (a vectorized reduction: a serial sum of 243 products
+     is a chain of 243 dependent additions) */
+  casadi_real acc[81], s = 0;
+  casadi_int i, o;
+  for (i = 0; i < 81; ++i) acc[i] = 0;
+  for (o = 0; o < 27; o += 9) {
+      const casadi_real a0 = fa[o], a1 = fa[o + 1], a2 = fa[o + 2], a3 = fa[o + 3], a4 = fa[o + 4];
+      const casadi_real a5 = fa[o + 5], a6 = fa[o + 6], a7 = fa[o + 7], a8 = fa[o + 8];
+      const casadi_real *w = wm + o * 96;
+      for (i = 0; i < 81; ++i)
+        acc[i] += a0 * w[i] + a1 * w[i + 96] + a2 * w[i + 2 * 96] + a3 * w[i + 3 * 96] + a4 * w[i + 4 * 96]
+                  + a5 * w[i + 5 * 96] + a6 * w[i + 6 * 96] + a7 * w[i + 7 * 96] + a8 * w[i + 8 * 96];
+  }
+  #pragma omp simd reduction(+ : s)
+  for (i = 0; i < 81; ++i) s += fb[i] * acc[i];
+  r[0] = s;
+  return 0;
+}
+
 CASADI_SYMBOL_EXPORT int heli_contract7(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f14(arg, res, iw, w, mem);
+  return casadi_f31(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int heli_contract7_checkout(void) {
@@ -7370,9 +7790,9 @@ CASADI_SYMBOL_EXPORT const char* heli_contract7_name_out(casadi_int i) {
 
 CASADI_SYMBOL_EXPORT const casadi_int* heli_contract7_sparsity_in(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s12;
-    case 1: return casadi_s16;
-    case 2: return casadi_s26;
+    case 0: return casadi_s30;
+    case 1: return casadi_s17;
+    case 2: return casadi_s27;
     default: return 0;
   }
 }
@@ -7400,8 +7820,38 @@ CASADI_SYMBOL_EXPORT int heli_contract7_work_bytes(casadi_int *sz_arg, casadi_in
   return 0;
 }
 
+/* heli_contract9:(wm[20736],fa[81],fb[243])->(r) */
+static int casadi_f32(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real *r;
+  const casadi_real *fa, *fb, *wm;
+  wm = *arg++;
+  fa = *arg++;
+  fb = *arg++;
+  r = *res++;
+  /* r = B^T W_mat A with W_mat column-major 243 x 81 in columns of stride 256 (padded to whole
+     64-byte lines, see padded()): acc = W_mat A as axpys along contiguous columns, nine at a
+     time (81 is a power of 3, >= 9), so the loop vectorizes and each load and store of acc
+     serves nine columns; then r = B . acc (a vectorized reduction: a serial sum of 243 products
+     is a chain of 243 dependent additions) */
+  casadi_real acc[243], s = 0;
+  casadi_int i, o;
+  for (i = 0; i < 243; ++i) acc[i] = 0;
+  for (o = 0; o < 81; o += 9) {
+      const casadi_real a0 = fa[o], a1 = fa[o + 1], a2 = fa[o + 2], a3 = fa[o + 3], a4 = fa[o + 4];
+      const casadi_real a5 = fa[o + 5], a6 = fa[o + 6], a7 = fa[o + 7], a8 = fa[o + 8];
+      const casadi_real *w = wm + o * 256;
+      for (i = 0; i < 243; ++i)
+        acc[i] += a0 * w[i] + a1 * w[i + 256] + a2 * w[i + 2 * 256] + a3 * w[i + 3 * 256] + a4 * w[i + 4 * 256]
+                  + a5 * w[i + 5 * 256] + a6 * w[i + 6 * 256] + a7 * w[i + 7 * 256] + a8 * w[i + 8 * 256];
+  }
+  #pragma omp simd reduction(+ : s)
+  for (i = 0; i < 243; ++i) s += fb[i] * acc[i];
+  r[0] = s;
+  return 0;
+}
+
 CASADI_SYMBOL_EXPORT int heli_contract9(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f16(arg, res, iw, w, mem);
+  return casadi_f32(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int heli_contract9_checkout(void) {
@@ -7445,9 +7895,9 @@ CASADI_SYMBOL_EXPORT const char* heli_contract9_name_out(casadi_int i) {
 
 CASADI_SYMBOL_EXPORT const casadi_int* heli_contract9_sparsity_in(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s13;
-    case 1: return casadi_s26;
-    case 2: return casadi_s27;
+    case 0: return casadi_s31;
+    case 1: return casadi_s27;
+    case 2: return casadi_s28;
     default: return 0;
   }
 }
@@ -7520,14 +7970,14 @@ CASADI_SYMBOL_EXPORT const char* heli_gauss7_name_out(casadi_int i) {
 CASADI_SYMBOL_EXPORT const casadi_int* heli_gauss7_sparsity_in(casadi_int i) {
   switch (i) {
     case 0: return casadi_s11;
-    case 1: return casadi_s17;
+    case 1: return casadi_s18;
     default: return 0;
   }
 }
 
 CASADI_SYMBOL_EXPORT const casadi_int* heli_gauss7_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s28;
+    case 0: return casadi_s32;
     default: return 0;
   }
 }
@@ -7592,15 +8042,15 @@ CASADI_SYMBOL_EXPORT const char* heli_gauss9_name_out(casadi_int i) {
 
 CASADI_SYMBOL_EXPORT const casadi_int* heli_gauss9_sparsity_in(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s29;
-    case 1: return casadi_s18;
+    case 0: return casadi_s33;
+    case 1: return casadi_s19;
     default: return 0;
   }
 }
 
 CASADI_SYMBOL_EXPORT const casadi_int* heli_gauss9_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s16;
+    case 0: return casadi_s17;
     default: return 0;
   }
 }
@@ -7667,7 +8117,7 @@ CASADI_SYMBOL_EXPORT const char* heli_switch7_name_out(casadi_int i) {
 CASADI_SYMBOL_EXPORT const casadi_int* heli_switch7_sparsity_in(casadi_int i) {
   switch (i) {
     case 0: return casadi_s11;
-    case 1: return casadi_s17;
+    case 1: return casadi_s18;
     case 2: return casadi_s14;
     default: return 0;
   }
@@ -7741,8 +8191,8 @@ CASADI_SYMBOL_EXPORT const char* heli_switch9_name_out(casadi_int i) {
 
 CASADI_SYMBOL_EXPORT const casadi_int* heli_switch9_sparsity_in(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s29;
-    case 1: return casadi_s18;
+    case 0: return casadi_s33;
+    case 1: return casadi_s19;
     case 2: return casadi_s14;
     default: return 0;
   }
@@ -7815,15 +8265,15 @@ CASADI_SYMBOL_EXPORT const char* heli_factors7_name_out(casadi_int i) {
 
 CASADI_SYMBOL_EXPORT const casadi_int* heli_factors7_sparsity_in(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s28;
+    case 0: return casadi_s32;
     default: return 0;
   }
 }
 
 CASADI_SYMBOL_EXPORT const casadi_int* heli_factors7_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s16;
-    case 1: return casadi_s26;
+    case 0: return casadi_s17;
+    case 1: return casadi_s27;
     default: return 0;
   }
 }
@@ -7888,15 +8338,15 @@ CASADI_SYMBOL_EXPORT const char* heli_factors9_name_out(casadi_int i) {
 
 CASADI_SYMBOL_EXPORT const casadi_int* heli_factors9_sparsity_in(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s16;
+    case 0: return casadi_s17;
     default: return 0;
   }
 }
 
 CASADI_SYMBOL_EXPORT const casadi_int* heli_factors9_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s26;
-    case 1: return casadi_s27;
+    case 0: return casadi_s27;
+    case 1: return casadi_s28;
     default: return 0;
   }
 }

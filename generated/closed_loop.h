@@ -14,16 +14,25 @@
 #define HELI_D1 7
 #define HELI_D2 9
 #define HELI_N_AUX 17
+#define HELI_N_REF 6
 #define HELI_NO1 27
 #define HELI_NI1 81
-#define HELI_ST1 88
+#define HELI_ST1 96
+#define HELI_PRE1 81
+#define HELI_POST1 1
+#define HELI_NX1 1
+#define HELI_NR1 27
 #define HELI_CONTRACT1 heli_contract7
 #define HELI_GAUSS1 heli_gauss7
 #define HELI_SWITCH1 heli_switch7
 #define HELI_FACTORS1 heli_factors7
 #define HELI_NO2 81
 #define HELI_NI2 243
-#define HELI_ST2 248
+#define HELI_ST2 256
+#define HELI_PRE2 9
+#define HELI_POST2 27
+#define HELI_NX2 3
+#define HELI_NR2 27
 #define HELI_CONTRACT2 heli_contract9
 #define HELI_GAUSS2 heli_gauss9
 #define HELI_SWITCH2 heli_switch9
@@ -54,10 +63,10 @@ const casadi_int* heli_step_sparsity_in(casadi_int i);
 const casadi_int* heli_step_sparsity_out(casadi_int i);
 int heli_step_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int heli_step_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define heli_step_SZ_ARG 24
+#define heli_step_SZ_ARG 25
 #define heli_step_SZ_RES 13
 #define heli_step_SZ_IW 0
-#define heli_step_SZ_W 2278
+#define heli_step_SZ_W 2301
 int heli_rhs(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int heli_rhs_checkout(void);
 void heli_rhs_release(int mem);
@@ -130,6 +139,24 @@ int heli_fac2_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_
 #define heli_fac2_SZ_RES 4
 #define heli_fac2_SZ_IW 0
 #define heli_fac2_SZ_W 438
+int heli_stagefac(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int heli_stagefac_checkout(void);
+void heli_stagefac_release(int mem);
+void heli_stagefac_incref(void);
+void heli_stagefac_decref(void);
+casadi_int heli_stagefac_n_in(void);
+casadi_int heli_stagefac_n_out(void);
+casadi_real heli_stagefac_default_in(casadi_int i);
+const char* heli_stagefac_name_in(casadi_int i);
+const char* heli_stagefac_name_out(casadi_int i);
+const casadi_int* heli_stagefac_sparsity_in(casadi_int i);
+const casadi_int* heli_stagefac_sparsity_out(casadi_int i);
+int heli_stagefac_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int heli_stagefac_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define heli_stagefac_SZ_ARG 7
+#define heli_stagefac_SZ_RES 4
+#define heli_stagefac_SZ_IW 0
+#define heli_stagefac_SZ_W 149
 int heli_contract7(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int heli_contract7_checkout(void);
 void heli_contract7_release(int mem);

@@ -2,16 +2,20 @@
 
 The generated functions (CasADi MX, so the networks become loops, not straight-line code):
 
-- ``heli_step(t, h, xp, w1, w2, ws0, pp, pc, lat1, lat2, pm, atol, rtol) -> (xp_new, err_p, c1, A1, B1, c2, A2, B2)``:
+- ``heli_step(t, h, xp, p1, p2, ws0, rs, pp, pc, lat1, lat2, pm, atol, rtol) -> (xp_new, err_p, c1, A1, B1, c2, A2, B2)``:
   one step of the Rosenbrock-W method ROS34PW2 (Rang & Angermann 2005: 4 stages, order 3,
   L-stable, embedded order 2). Its approximate Jacobian keeps the structure of the problem: the
   7 x 7 plant-controller block with the network outputs frozen, the diagonal weight block
   ``-kappa sigma I``, and the rank-one couplings ``xp_dot <- y_i = W_i^T S_i`` and
   ``W_i' <- kappa_i v_i S_i s_i(xp)``. The stage systems are solved by a Schur complement
-  onto the 7 plant states, so a step costs three network contractions (stage 0's outputs
-  ``ws0`` come in) and O(1) coefficient algebra; the weights' new values and error estimate
-  come out as coefficients ``c`` and rank-4 Kronecker factors ``A, B`` for the driver. The
-  weights ``w1, w2`` come in the driver's padded layout (``padded``).
+  onto the 7 plant states, and the step never reads the weights: stage 0's outputs ``ws0``
+  come in, and so do ``p1, p2``, the weights contracted over each network's time inputs (the
+  inputs that depend on the reference alone) at the stage times 1..3, from which a later
+  stage's ``W^T S`` costs 3^5 x 3 flops (``layout``), and ``rs``, the reference values there.
+  The weights' new values and error estimate come out as coefficients ``c`` and rank-4
+  Kronecker factors ``A, B`` for the driver.
+- ``heli_stagefac(t, h, pc, lat1, lat2) -> (rs, R1, R2)``: the reference values and each
+  network's time factor at the stage times 1..3 of a step (the driver's contractions ``p``).
 - ``heli_fac1/heli_fac2(t, xp, ...) -> (A, B)``: the Kronecker factors of S1, S2 at a state
   (the driver's stage-0 contractions), and the kernels the step inlines, exported for the
   driver and its test hooks: ``heli_contract7/9`` (W^T S), ``heli_gauss7/9`` (the Gaussians),
@@ -36,7 +40,7 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from .controller import AUX, CTRL, DIMS, N_XP, NODES, ClosedLoop
+from .controller import AUX, CTRL, DIMS, N_XP, NODES, REF, ClosedLoop
 from .errors import BuildError
 from .model import PARAMETERS
 from .tableau import transformed
@@ -234,54 +238,133 @@ def inverse_7() -> ca.Function:
     return ca.Function(f"{PREFIX}inv7", [K], [ca.solve(K, ca.SX.eye(N_XP))], ["K"], ["Kinv"])
 
 
+@lru_cache(maxsize=1)
+def _closed_loop() -> ClosedLoop:
+    return ClosedLoop()
+
+
+@lru_cache(maxsize=None)
+def layout(m: int) -> dict:
+    """How the driver stores the weights of the network over m inputs, and the Kronecker split
+    of its regressor S = A (x) B. A runs over the network's time inputs (``rdims``: those that
+    depend on the reference alone, ``ClosedLoop.time_dims``) and the ``e`` inputs before them
+    (``adims``, m // 2 inputs in all: 3^4 x 3^5 for W2 measured fastest), B over the rest
+    (``ndims``).
+
+    W is held as a column-major ni x no matrix (a column per node of A's inputs) with a column
+    stride ``st`` of whole 128-byte blocks (ni rounded up to 16 doubles) in a 64-byte aligned
+    buffer, the padding zero. Since the time inputs of every stage are known before the step,
+    the driver contracts W over them for all stage times in one pass (docs/integration.md).
+    A's inputs must be consecutive (both networks' are): the canonical node (first input
+    slowest) ``(p no + c) post + q`` is then at ``c st + p post + q``.
+    """
+    n = DIMS.index(m)
+    rd = _closed_loop().time_dims(n)
+    if not rd or list(rd) != list(range(rd[0], rd[0] + len(rd))):
+        raise ValueError(f"network {n + 1}: its time inputs {rd} are not consecutive inputs")
+    e = max(0, min(m // 2 - len(rd), rd[0]))
+    ad = tuple(range(rd[0] - e, rd[-1] + 1))
+    nd = tuple(j for j in range(m) if j not in ad)
+    no, ni = 3 ** len(ad), 3 ** len(nd)
+    return {"rdims": rd, "adims": ad, "ndims": nd, "no": no, "ni": ni, "nx": 3 ** e, "nr": 3 ** len(rd),
+            "st": -(-ni // 16) * 16, "pre": 3 ** ad[0], "post": 3 ** (m - ad[-1] - 1)}
+
+
 def padded(m: int) -> tuple[int, int, int]:
-    """(no, ni, stride) of a network's weights as the generated step reads them: W_mat's ni x no
-    columns stored with a stride of whole 64-byte lines (ni rounded up to 8 doubles) in a 64-byte
-    aligned buffer of the driver. Aligned rows make each vector load a single cache line: the W2
-    contraction takes 1.57 us instead of 1.88 us (measured alone)."""
-    no, ni = 3 ** split_dims(m), 3 ** (m - split_dims(m))
-    return no, ni, -(-ni // 8) * 8
+    """(no, ni, stride) of a network's weights in the driver's layout (``layout``)."""
+    lay = layout(m)
+    return lay["no"], lay["ni"], lay["st"]
 
 
-def split_dims(m: int) -> int:
-    """Number of leading (slow) dimensions in the outer factor: S = kron(A, B), A over them
-    (3^4 x 3^5 for W2 measured fastest, against 3^5 x 3^4 and 3^3 x 3^6)."""
-    return m // 2
+def node_order(m: int) -> np.ndarray:
+    """The canonical node index (first input slowest, as ``kron``) of each position r st + i of
+    the driver's layout, -1 in the padding: W_layout = W[node_order] where >= 0."""
+    lay = layout(m)
+    no, ni, st, post = lay["no"], lay["ni"], lay["st"], lay["post"]
+    out = np.full(no * st, -1, dtype=np.int64)
+    i = np.arange(ni)
+    for c in range(no):
+        out[c * st + i] = (i // post * no + c) * post + i % post
+    return out
 
 
-def _kron_c(first: int, last: int, out: str) -> str:
-    """C for out = phi_first (x) ... (x) phi_(last-1), dimensions of phi[3 j + k] (first slowest,
-    as kron()): grown one dimension at a time from the last, each level into its own array
-    with constant trip counts, so that gcc unrolls and vectorizes it."""
-    lines, src, n = [], f"(phi + {3 * (last - 1)})", 3
-    for j in range(last - 2, first - 1, -1):
-        dst = out if j == first else f"t{j}"
-        if j != first:
+def _kron_c(dims: list[int], out: str) -> str:
+    """C for out = phi_d0 (x) phi_d1 (x) ... over the given dimensions of phi[3 j + k] (the first
+    slowest, as kron()): grown one dimension at a time from the last, each level into its own
+    array with constant trip counts, so that gcc unrolls and vectorizes it (products only: the
+    result does not depend on how the compiler fuses operations)."""
+    lines, src, n = [], f"(phi + {3 * dims[-1]})", 3
+    for pos in range(len(dims) - 2, -1, -1):
+        j = dims[pos]
+        dst = out if pos == 0 else f"t{pos}"
+        if pos != 0:
             lines.append(f"casadi_real {dst}[{3 * n}];")
         lines.append(f"for (k = 0; k < 3; ++k) for (i = 0; i < {n}; ++i) "
                      f"{dst}[i + {n} * k] = {src}[i] * phi[{3 * j} + k];")
         src, n = dst, 3 * n
-    if last - first == 1:
-        lines.append(f"for (k = 0; k < 3; ++k) {out}[k] = phi[{3 * first} + k];")
+    if len(dims) == 1:
+        lines.append(f"for (k = 0; k < 3; ++k) {out}[k] = phi[{3 * dims[0]} + k];")
     return "{\ncasadi_int i, k;\n" + "\n".join(lines) + "\n}\n"
 
 
 @lru_cache(maxsize=None)
 def factors_kernel(m: int) -> ca.Function:
-    """``phi[3m] -> (A, B)``: the Kronecker factors of S = A (x) B (``split_dims``) as a C kernel
+    """``phi[3m] -> (A, B)``: the Kronecker factors of S = A (x) B (``layout``) as a C kernel
     that CasADi inlines; as MX outer products each level costs a call, a clear and a copy."""
-    mo = split_dims(m)
-    body = _kron_c(0, mo, "A") + _kron_c(mo, m, "B")
+    lay = layout(m)
+    body = _kron_c(list(lay["adims"]), "A") + _kron_c(list(lay["ndims"]), "B")
     return ca.Function.jit(f"{PREFIX}factors{m}", body, ["phi"], ["A", "B"], [ca.Sparsity.dense(3 * m, 1)],
-                           [ca.Sparsity.dense(3 ** mo, 1), ca.Sparsity.dense(3 ** (m - mo), 1)],
+                           [ca.Sparsity.dense(lay["no"], 1), ca.Sparsity.dense(lay["ni"], 1)],
+                           {"buffered": False, "jit": False})
+
+
+@lru_cache(maxsize=None)
+def kron_kernel(k: int) -> ca.Function:
+    """``phi[3k] -> S = phi_0 (x) ... (x) phi_{k-1}`` as a C kernel (the time factor A of a
+    stage, ``Generator.stage_factors``)."""
+    return ca.Function.jit(f"{PREFIX}kron{k}", _kron_c(list(range(k)), "S"), ["phi"], ["S"],
+                           [ca.Sparsity.dense(3 * k, 1)], [ca.Sparsity.dense(3 ** k, 1)],
                            {"buffered": False, "jit": False})
 
 
 def factors(phi: ca.MX) -> tuple[ca.MX, ca.MX]:
-    """S = A (x) B with A = kron of the leading dimensions, B of the rest (phi as from
-    ``gaussians``); as a column-major matrix S_mat = B A^T (3^rest x 3^lead), the same memory as
-    the node vector S. Built by ``factors_kernel`` (generated C only)."""
+    """S = A (x) B (``layout``; phi as from ``gaussians``); as a column-major matrix S_mat =
+    B A^T (ni x no), the driver's layout of the weights. Built by ``factors_kernel`` (generated
+    C only)."""
     return factors_kernel(phi.numel() // 3)(phi)
+
+
+_PDOT_BODY = """/* r = sum_x E[x] (P[(J NX + x) st : ... + NI] . b): the stage's W^T S from W contracted over
+   the time inputs in advance (driver: precontract, weight_apply), E = the Gaussians of A's
+   other inputs (one 1 if there are none); vectorized reductions */
+casadi_real s = 0;
+casadi_int i, x;
+KRON
+for (x = 0; x < NX; ++x) {
+  const casadi_real *pj = p + (J * NX + x) * ST;
+  casadi_real u = 0;
+#pragma omp simd reduction(+ : u)
+  for (i = 0; i < NI; ++i) u += pj[i] * b[i];
+  s += E[x] * u;
+}
+r[0] = s;
+"""
+
+
+@lru_cache(maxsize=None)
+def pdot_kernel(m: int, j: int) -> ca.Function:
+    """``(P, b, phi) -> W^T S`` at stage j + 1 of a step, for the network over m inputs: P holds
+    W contracted over its time inputs at the stage times 1..3 (``3 nx`` columns of stride st),
+    b is the stage's factor B, phi its Gaussians (for A's inputs other than the time inputs)."""
+    lay = layout(m)
+    ex = [d for d in lay["adims"] if d not in lay["rdims"]]
+    kron = (f"casadi_real E[{lay['nx']}];\n" + _kron_c(ex, "E")) if ex else "const casadi_real E[1] = {1};"
+    body = _PDOT_BODY.replace("KRON", kron).replace("NX", str(lay["nx"])).replace("NI", str(lay["ni"]))
+    body = body.replace("ST", str(lay["st"])).replace("J", str(j))
+    return ca.Function.jit(f"{PREFIX}pdot{m}_{j}", body, ["p", "b", "phi"], ["r"],
+                           [ca.Sparsity.dense(3 * lay["nx"] * lay["st"], 1), ca.Sparsity.dense(lay["ni"], 1),
+                            ca.Sparsity.dense(3 * m, 1)], [ca.Sparsity.dense(1, 1)],
+                           {"buffered": False, "jit": False})
 
 
 def vmax(a: ca.MX, b: ca.MX) -> ca.MX:
@@ -306,12 +389,14 @@ class Generator:
     """Builds the MX functions from the symbolic closed loop."""
 
     def __init__(self):
-        self.cl = ClosedLoop()
+        self.cl = _closed_loop()
         self.t = ca.MX.sym("t")
         self.h = ca.MX.sym("h")
         self.x = ca.MX.sym("x", N_STATE)
         self.xp = ca.MX.sym("xp", N_XP)
-        self.wp = [ca.MX.sym(f"w{n + 1}", padded(m)[0] * padded(m)[2]) for n, m in enumerate(DIMS)]
+        # W contracted over the time inputs at the stage times 1..3 of a step (driver: precontract)
+        self.P = [ca.MX.sym(f"p{n + 1}", 3 * layout(m)["nx"] * layout(m)["st"]) for n, m in enumerate(DIMS)]
+        self.rs = ca.MX.sym("rs", len(REF), 3)  # the reference values at the stage times 1..3
         self.pp = ca.MX.sym("pp", len(PARAMETERS))
         self.pc = ca.MX.sym("pc", len(CTRL))
         self.lat1 = ca.MX.sym("lat1", DIMS[0], 3)
@@ -361,12 +446,12 @@ class Generator:
 
         The weight dynamics are linear and the weights enter only through W^T S, so every
         weight-space vector of the step lies in span{W, S(stage 0..3)}: the stages carry
-        5 coefficients per network instead of 21,870 numbers. Products W^T S are Kronecker
-        contractions (no S built; stage 0's come in as ``ws0``), and
-        S_a^T S_b = prod_d phi_a,d^T phi_b,d costs 27 flops.
+        5 coefficients per network instead of 21,870 numbers. Products W^T S come from the
+        driver's contractions (stage 0's as ``ws0``, the later stages' from ``P``: no S built),
+        and S_a^T S_b = prod_d phi_a,d^T phi_b,d costs 27 flops.
         """
         co = ros_transformed()
-        t, h, xp, W = self.t, self.h, self.xp, self.wp
+        t, h, xp = self.t, self.h, self.xp
         lats, dims = (self.lat1, self.lat2), DIMS
         kap = [self.pc_("adapt") * self.pc_("wsign") * self.pc_(f"Gamma{i + 1}") for i in range(2)]
         sig = [self.pc_(f"sigma{i + 1}") for i in range(2)]
@@ -391,17 +476,18 @@ class Generator:
             phis[n].append(gaussians(z, lats[n], dims[n]))
             A, B = factors(phis[n][-1])
             fac[n].append((A, B))
-            # stage 0 is at (t, x) for every attempt: its W^T S comes in (driver: first_stage)
-            wdots[n].append(self.ws0[n] if i == 0 else contraction(dims[n])(W[n], A, B))
+            # stage 0 is at (t, x) for every attempt: its W^T S comes in (driver: first_stage);
+            # the later stages' from W contracted over the time inputs in advance (P)
+            wdots[n].append(self.ws0[n] if i == 0 else pdot_kernel(dims[n], i - 1)(self.P[n], B, phis[n][-1]))
             return sum(coef[k] * gram(n, k, i) for k in range(len(coef)) if not _is_zero(coef[k]))
 
         hg = 1 / (h * co["gamma"])
         Up, UW = [], ([], [])
         for i in range(4):
-            ti = t + co["alpha"][i] * h
             Xp = xp + sum((co["A"][i, j] * Up[j] for j in range(i) if co["A"][i, j] != 0), ca.MX.zeros(N_XP))
             XW = [_comb([co["A"][i, j] for j in range(i)], UW[n], base=True) for n in range(2)]
-            ri = self.f["ref"](ti, self.pc)
+            # the later stages' reference values come in (the driver formed them for P)
+            ri = self.f["ref"](t, self.pc) if i == 0 else self.rs[:, i - 1]
             z1 = self.f["z1"](ri, Xp, self.pc)
             y1 = net_output(0, z1, XW[0], i)
             sw1 = self.switching(0, z1)
@@ -453,10 +539,30 @@ class Generator:
             Bp = [ca.vertcat(b, ca.MX.zeros(st - ni)) if st > ni else b for _, b in fac[n]]
             outs += [ca.vertcat(*cn, *ce), ca.horzcat(*[a for a, _ in fac[n]]), ca.horzcat(*Bp)]
         names = ["xp_new", "err_p", "c1", "A1", "B1", "c2", "A2", "B2"]
-        return ca.Function("heli_step", [t, h, xp, *W, self.ws0, self.pp, self.pc, self.lat1, self.lat2, self.pm,
-                                          self.atol, self.rtol],
-                           outs, ["t", "h", "xp", "w1", "w2", "ws0", "pp", "pc", "lat1", "lat2", "pm", "atol", "rtol"],
-                           names)
+        return ca.Function("heli_step", [t, h, xp, *self.P, self.ws0, self.rs, self.pp, self.pc, self.lat1, self.lat2,
+                                          self.pm, self.atol, self.rtol],
+                           outs, ["t", "h", "xp", "p1", "p2", "ws0", "rs", "pp", "pc", "lat1", "lat2", "pm", "atol",
+                                  "rtol"], names)
+
+    def stage_factors(self) -> ca.Function:
+        """``heli_stagefac(t, h, pc, lat1, lat2) -> (rs, R1, R2)``: the reference values at the
+        stage times 1..3 of a step of size h from t (the step takes them) and per network the
+        Kronecker factor A of its time inputs there (3 columns), with which the driver contracts
+        the weights before the step (precontract, weight_apply)."""
+        co = ros_transformed()
+        rs, Rn = [], ([], [])
+        zref = [self.cl.zref_fn(n) for n in range(2)]
+        for i in range(1, 4):
+            r = self.f["ref"](self.t + co["alpha"][i] * self.h, self.pc)
+            rs.append(r)
+            for n, m in enumerate(DIMS):
+                rd = list(layout(m)["rdims"])
+                lat = (self.lat1, self.lat2)[n][rd, :]
+                phi = gauss_kernel(len(rd))(zref[n](r, self.pc), lat)
+                Rn[n].append(kron_kernel(len(rd))(phi))
+        return ca.Function("heli_stagefac", [self.t, self.h, self.pc, self.lat1, self.lat2],
+                           [ca.horzcat(*rs), ca.horzcat(*Rn[0]), ca.horzcat(*Rn[1])],
+                           ["t", "h", "pc", "lat1", "lat2"], ["rs", "R1", "R2"])
 
     def first_factors(self) -> tuple[ca.Function, ca.Function]:
         """Kronecker factors (A, B) of S1 and S2 at (t, xp) (S2 also needs y1 = W1^T S1): the
@@ -496,7 +602,7 @@ def functions() -> dict[str, ca.Function]:
     """The MX functions (built once per process)."""
     g = Generator()
     fac1, fac2 = g.first_factors()
-    return {"step": g.step(), "rhs": g.rhs(), "aux": g.aux(), "fac1": fac1, "fac2": fac2,
+    return {"step": g.step(), "rhs": g.rhs(), "aux": g.aux(), "fac1": fac1, "fac2": fac2, "stagefac": g.stage_factors(),
             "contract1": contraction(DIMS[0]), "contract2": contraction(DIMS[1]),
             "gauss1": gauss_kernel(DIMS[0]), "gauss2": gauss_kernel(DIMS[1]),
             "switch1": switch_kernel(DIMS[0]), "switch2": switch_kernel(DIMS[1]),
@@ -506,11 +612,14 @@ def functions() -> dict[str, ca.Function]:
 def _header_defines() -> str:
     lines = [f"#define HELI_N_STATE {N_STATE}", f"#define HELI_N_XP {N_XP}", f"#define HELI_N1 {NODES[0]}",
              f"#define HELI_N2 {NODES[1]}", f"#define HELI_N_PP {len(PARAMETERS)}", f"#define HELI_N_PC {len(CTRL)}",
-             f"#define HELI_D1 {DIMS[0]}", f"#define HELI_D2 {DIMS[1]}", f"#define HELI_N_AUX {len(AUX)}"]
+             f"#define HELI_D1 {DIMS[0]}", f"#define HELI_D2 {DIMS[1]}", f"#define HELI_N_AUX {len(AUX)}",
+             f"#define HELI_N_REF {len(REF)}"]
     for n, m in enumerate(DIMS, start=1):
-        mo = split_dims(m)
-        lines += [f"#define HELI_NO{n} {3 ** mo}", f"#define HELI_NI{n} {3 ** (m - mo)}",
-                  f"#define HELI_ST{n} {padded(m)[2]}",
+        lay = layout(m)
+        lines += [f"#define HELI_NO{n} {lay['no']}", f"#define HELI_NI{n} {lay['ni']}",
+                  f"#define HELI_ST{n} {lay['st']}", f"#define HELI_PRE{n} {lay['pre']}",
+                  f"#define HELI_POST{n} {lay['post']}", f"#define HELI_NX{n} {lay['nx']}",
+                  f"#define HELI_NR{n} {lay['nr']}",
                   f"#define HELI_CONTRACT{n} {contraction(m).name()}", f"#define HELI_GAUSS{n} {gauss_kernel(m).name()}",
                   f"#define HELI_SWITCH{n} {switch_kernel(m).name()}",
                   f"#define HELI_FACTORS{n} {factors_kernel(m).name()}"]
@@ -589,9 +698,10 @@ def source_hash(files: list[Path]) -> str:
 # --- compile and cache ---------------------------------------------------------------------
 # -ffp-contract=fast: fused multiply-adds (ISO C mode turns them off); -fopenmp-simd: the
 # driver's "omp simd" max reductions vectorize (no threads, no OpenMP runtime); on x86-64, 512-bit
-# vectors where the CPU has them (measured 9 % faster per step than the 256-bit default).
-CFLAGS = ("-O3", "-march=native", "-fPIC", "-shared", "-std=c99", "-fno-semantic-interposition", "-ffp-contract=fast",
-          "-fopenmp-simd",
+# vectors where the CPU has them (measured 9 % faster per step than the 256-bit default). Not
+# -fno-semantic-interposition: it lets gcc inline the exported kernels into the step, and libm's
+# tanh (SSE code) then ran about 4x slower per call (perf): 15.6 against 13.5 us an attempt.
+CFLAGS = ("-O3", "-march=native", "-fPIC", "-shared", "-std=c99", "-ffp-contract=fast", "-fopenmp-simd",
           *(("-mprefer-vector-width=512",) if platform.machine().lower() in ("x86_64", "amd64") else ()))
 
 

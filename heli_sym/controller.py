@@ -210,6 +210,22 @@ class ClosedLoop:
             self._staged[kind] = self._fn(f"cl_{kind}_r", ["r", *sw, *ins], outs)
         return self._staged[kind]
 
+    def time_dims(self, n: int) -> tuple[int, ...]:
+        """The inputs of network n (0, 1) that depend on the reference alone (not on the state,
+        the other network, the switching or the parameters of plant and lattice): their
+        Gaussians are known at every stage time before the stage is formed, which the
+        generated step uses to contract the weights over them in advance (codegen.layout)."""
+        S = self.sym
+        z = self.pieces["z1" if n == 0 else "z2"]
+        others = ca.vertcat(S.xp, S.y1, S.y2, S.sw1, S.sw2, S.pp, S.pm, ca.vec(S.lat1), ca.vec(S.lat2))
+        return tuple(j for j in range(z.numel()) if not ca.depends_on(z[j], others))
+
+    def zref_fn(self, n: int) -> ca.Function:
+        """(r, pc) -> the time_dims(n) inputs of network n."""
+        z = self.pieces["z1" if n == 0 else "z2"]
+        zr = ca.vertcat(*(z[j] for j in self.time_dims(n)))
+        return ca.Function(f"cl_zref{n + 1}", [self.sym.r, self.sym.pc], [zr], ["r", "pc"], ["zr"])
+
     @cached_property
     def ref_fn(self) -> ca.Function:
         """(t, pc) -> r, the reference values REF."""

@@ -47,14 +47,18 @@ def test_kronecker_regressor_and_contraction_match_explicit_centres(m, rng, cbac
     assert cbackend.lib.heli_gauss_net(n, _ptr(z), _ptr(lat.T.ravel()), _ptr(phi)) == 0
     ps = [ca.MX.sym(f"p{j}", 3) for j in range(m)]
     S = np.asarray(ca.Function("f", ps, [codegen.kron(ps)])(*np.split(phi, m))).ravel()
-    mo = codegen.split_dims(m)
-    a, b = np.zeros(3**mo), np.zeros(3 ** (m - mo))
+    no, ni, st = codegen.padded(m)
+    a, b = np.zeros(no), np.zeros(ni)
     assert cbackend.lib.heli_factors_net(n, _ptr(phi), _ptr(a), _ptr(b)) == 0
-    S2 = np.outer(a, b).ravel()  # node = i + o * ni, A over the leading dimensions
+    # the driver's layout: position r st + i holds node order[r st + i] (A over the time inputs)
+    S2 = np.outer(a, np.r_[b, np.zeros(st - ni)]).ravel()
+    order = codegen.node_order(m)
     w = rng.normal(size=3**m)
     expect = _explicit_regressor(z, lat)
     np.testing.assert_allclose(S, expect, rtol=1e-13, atol=1e-300)
-    np.testing.assert_allclose(S2, expect, rtol=1e-13, atol=1e-300)
+    assert sorted(order[order >= 0]) == list(range(3**m))
+    np.testing.assert_allclose(S2[order >= 0], expect[order[order >= 0]], rtol=1e-13, atol=1e-300)
+    assert np.all(S2[order < 0] == 0)
     fn = cbackend.lib.heli_contract_net
     fn.restype = ctypes.c_double
     assert fn(n, _ptr(w), _ptr(a), _ptr(b)) == pytest.approx(w @ expect, rel=1e-12)
@@ -238,7 +242,7 @@ def test_weight_error_max_by_row_bounds_equals_a_full_scan(rng, cbackend):
     """The driver finds max |eps| (the weights' error without W) by row 2-norm bounds; a plain
     scan over all nodes is the reference, on random data, on a row whose 2-norm is the largest
     but whose max is not, and on stages that nearly cancel."""
-    no, ni = 81, 243
+    no, ni = codegen.padded(9)[:2]  # network 2's layout (27 x 729)
 
     def scan(c, A, B):
         return np.max(np.abs(B @ (c[6:10][:, None] * A.T)))
@@ -246,7 +250,7 @@ def test_weight_error_max_by_row_bounds_equals_a_full_scan(rng, cbackend):
     c = rng.normal(size=10)
     A, B = rng.uniform(0, 1, (no, 4)), rng.uniform(0, 1, (ni, 4))
     assert _eps_max_c(cbackend, c, A, B) == pytest.approx(scan(c, A, B), rel=1e-12)
-    # row 0: spread (2-norm 1.56, max 0.1); row 1: a spike (2-norm 0.5, max 0.5)
+    # row 0: spread (2-norm 2.7, max 0.1); row 1: a spike (2-norm 0.5, max 0.5)
     A, B = np.zeros((no, 4)), np.zeros((ni, 4))
     B[:, 0], B[0, 1] = 0.1, 1.0
     A[0, 0], A[1, 1] = 1.0, 0.5

@@ -156,6 +156,7 @@ def test_run_matches_c(cb, nb):
     rn = run(cfg, nb, t_final=0.01)
     assert rc.status == rn.status == "ok"
     assert abs(rn.steps - rc.steps) <= max(2, rc.steps // 200) and rn.steps > 100
+    assert rc.rejected > 0  # a retry's own contraction pass (driver: precontract) is exercised
     np.testing.assert_allclose(rn.x_final[:N_XP], rc.x_final[:N_XP], rtol=1e-8, atol=1e-12)
     W = rc.x_final[N_XP:]
     assert np.max(np.abs(W)) > 0

@@ -2,8 +2,9 @@
    Step-size control with the embedded order-2 solution (max-norm, err <= 1 accepted),
    landing exactly on the reference's breakpoints, thinned logging, divergence checks; and
    the passes over the weights, which the generated step leaves to it: the weights' error
-   (from the factors, no W read), and on acceptance the in-place update fused with the next
-   step's stage-0 contraction (docs/integration.md). */
+   (from the factors, no W read), the weights contracted over the networks' time inputs at
+   the step's later stage times, and on acceptance the in-place update fused with the next
+   step's contractions (docs/integration.md). */
 #include <math.h>
 #include <stdint.h>
 #include <stdlib.h>
@@ -31,50 +32,64 @@ static const double **g_arg = NULL;
 static double **g_res = NULL;
 static size_t g_nw = 0, g_niw = 0;
 
-/* The weights during an integration, in the layout the generated step reads (codegen.padded):
-   network n's W_mat columns with a stride of HELI_ST<n> doubles (whole 64-byte lines), 64-byte
-   aligned, the padding zero. heli_advance copies them in from x and back out at its end. */
+/* The weights during an integration, in the layout the generated step reads (codegen.layout):
+   network n's W as a column-major HELI_NI<n> x HELI_NO<n> matrix, a column per node of the
+   network's time inputs, with a column stride of HELI_ST<n> doubles (whole 256-byte blocks),
+   64-byte aligned, the padding zero. heli_advance copies them in from x and back out at its
+   end (x holds them in node order, first input slowest). */
 #define HELI_NP1 ((size_t)HELI_NO1 * HELI_ST1)
 #define HELI_NP2 ((size_t)HELI_NO2 * HELI_ST2)
+#define HELI_NOMAX (HELI_NO1 > HELI_NO2 ? HELI_NO1 : HELI_NO2)
 static double *g_wp[2] = {NULL, NULL};
-/* the step's B factors (4 columns of stride HELI_ST<n>, padding zero) and the update's
-   accumulator, in the same aligned pool */
-static double *g_bp[2] = {NULL, NULL}, *g_acc = NULL;
-#define HELI_POOL (HELI_NP1 + HELI_NP2 + 4 * ((size_t)HELI_ST1 + HELI_ST2) + HELI_ST2 + 8)
+/* in the same aligned pool: the step's B factors (4 columns of stride HELI_ST<n>, padding
+   zero), W contracted over the time inputs at the stage times 1..3 (3 nx such columns), and the
+   B factor of the next step's stage 0 */
+static double *g_bp[2] = {NULL, NULL}, *g_P[2] = {NULL, NULL}, *g_bn[2] = {NULL, NULL};
+#define HELI_POOL (HELI_NP1 + HELI_NP2 + (5 + 3 * HELI_NX1) * (size_t)HELI_ST1 + (5 + 3 * HELI_NX2) * (size_t)HELI_ST2 + 8)
 static const int g_no[2] = {HELI_NO1, HELI_NO2}, g_ni[2] = {HELI_NI1, HELI_NI2}, g_st[2] = {HELI_ST1, HELI_ST2};
+static const int g_pre[2] = {HELI_PRE1, HELI_PRE2}, g_post[2] = {HELI_POST1, HELI_POST2};
+static const int g_nx[2] = {HELI_NX1, HELI_NX2}, g_nr[2] = {HELI_NR1, HELI_NR2};
+/* the stage times 1..3 the contractions P were formed for, their reference values and the
+   networks' time factors there (heli_stagefac) */
+static double g_rs[HELI_N_REF * 3], g_R[2][(HELI_NR1 > HELI_NR2 ? HELI_NR1 : HELI_NR2) * 3], g_pre_t = 0, g_pre_h = 0;
+static int g_pre_ok = 0;
+
+/* Canonical node (p no + r) post + q (x's order) <-> layout position r st + p post + q
+   (codegen.node_order): the time inputs are consecutive inputs of each network. */
+static void weights_copy(int n, double *lay, double *canon, int in) {
+  const int no = g_no[n], st = g_st[n], post = g_post[n];
+  int p, r;
+  for (p = 0; p < g_pre[n]; p++)
+    for (r = 0; r < no; r++) {
+      double *a = lay + (size_t)r * st + (size_t)p * post, *b = canon + ((size_t)p * no + r) * post;
+      if (in) memcpy(a, b, post * sizeof(double));
+      else memcpy(b, a, post * sizeof(double));
+    }
+}
 
 static void weights_in(const double *x) {
-  const double *src = x + HELI_N_XP;
-  int n, o;
-  for (n = 0; n < 2; n++) {
-    for (o = 0; o < g_no[n]; o++)
-      memcpy(g_wp[n] + (size_t)o * g_st[n], src + (size_t)o * g_ni[n], g_ni[n] * sizeof(double));
-    src += (size_t)g_no[n] * g_ni[n];
-  }
+  weights_copy(0, g_wp[0], (double *)x + HELI_N_XP, 1);
+  weights_copy(1, g_wp[1], (double *)x + HELI_N_XP + HELI_N1, 1);
+  g_pre_ok = 0;
 }
 
 static void weights_out(double *x) {
-  double *dst = x + HELI_N_XP;
-  int n, o;
-  for (n = 0; n < 2; n++) {
-    for (o = 0; o < g_no[n]; o++)
-      memcpy(dst + (size_t)o * g_ni[n], g_wp[n] + (size_t)o * g_st[n], g_ni[n] * sizeof(double));
-    dst += (size_t)g_no[n] * g_ni[n];
-  }
+  weights_copy(0, g_wp[0], x + HELI_N_XP, 0);
+  weights_copy(1, g_wp[1], x + HELI_N_XP + HELI_N1, 0);
 }
 
 static int ensure_work(void) {
   /* one work area large enough for every generated function (arg/res are scratch too) */
   casadi_int a, r, i, w;
   size_t need_w = 0, need_iw = 0, need_arg = 0, need_res = 0;
-  int (*work[13])(casadi_int *, casadi_int *, casadi_int *, casadi_int *) = {
-      heli_step_work, heli_rhs_work, heli_aux_work, heli_fac1_work, heli_fac2_work, HELI_WORK(HELI_CONTRACT1),
-      HELI_WORK(HELI_CONTRACT2), HELI_WORK(HELI_GAUSS1), HELI_WORK(HELI_GAUSS2), HELI_WORK(HELI_FACTORS1),
-      HELI_WORK(HELI_FACTORS2), HELI_WORK(HELI_SWITCH1), HELI_WORK(HELI_SWITCH2)};
+  int (*work[14])(casadi_int *, casadi_int *, casadi_int *, casadi_int *) = {
+      heli_step_work, heli_rhs_work, heli_aux_work, heli_fac1_work, heli_fac2_work, heli_stagefac_work,
+      HELI_WORK(HELI_CONTRACT1), HELI_WORK(HELI_CONTRACT2), HELI_WORK(HELI_GAUSS1), HELI_WORK(HELI_GAUSS2),
+      HELI_WORK(HELI_FACTORS1), HELI_WORK(HELI_FACTORS2), HELI_WORK(HELI_SWITCH1), HELI_WORK(HELI_SWITCH2)};
   int k;
   static double *wp_raw = NULL;
   if (g_w && g_iw && g_arg && g_res && wp_raw) return 0;
-  for (k = 0; k < 13; k++) {
+  for (k = 0; k < 14; k++) {
     work[k](&a, &r, &i, &w);
     if ((size_t)a > need_arg) need_arg = (size_t)a;
     if ((size_t)r > need_res) need_res = (size_t)r;
@@ -91,7 +106,10 @@ static int ensure_work(void) {
     g_wp[1] = g_wp[0] + HELI_NP1;
     g_bp[0] = g_wp[1] + HELI_NP2;
     g_bp[1] = g_bp[0] + 4 * (size_t)HELI_ST1;
-    g_acc = g_bp[1] + 4 * (size_t)HELI_ST2;
+    g_P[0] = g_bp[1] + 4 * (size_t)HELI_ST2;
+    g_P[1] = g_P[0] + 3 * HELI_NX1 * (size_t)HELI_ST1;
+    g_bn[0] = g_P[1] + 3 * HELI_NX2 * (size_t)HELI_ST2;
+    g_bn[1] = g_bn[0] + HELI_ST1;
   }
   g_nw = need_w; g_niw = need_iw;
   return (g_w && g_iw && g_arg && g_res && wp_raw) ? 0 : -1;
@@ -244,41 +262,108 @@ static double weight_error(const heli_wstep *s, const double *W, double atmin, d
   return emax > m ? emax : m;
 }
 
-/* Accept: W <- W_new in place, and in the same pass W_new^T (An (x) Bn), the next step's stage-0
-   network output (An, Bn: the factors of S at the new state). *wmax is advanced to a bound on
-   max |W_new|: |c0| wmax + sum_k |c_{1+k}| (the Gaussians are <= 1). */
-static double weight_apply(const heli_wstep *s, double *W, const double *An, const double *Bn, double *wmax) {
-  double *restrict acc = g_acc;  /* restrict: W, acc and B never overlap */
-  const double *c = s->c, *A = s->A, *restrict B = s->B;
-  const int no = s->no, ni = s->ni, st = s->st;
-  const double c0 = c[0];  /* a local: the stores to W cannot change it */
-  double r = 0.0;
-  int o, i, j;
+/* Vectors of doubles (GNU C vector extension, gcc and clang) as wide as the target's registers:
+   the kernels below block the weights by registers, which gcc does not do for plain loops here.
+   A block is 16 rows, HELI_NV vectors. may_alias: they are read and written through pointers
+   into double arrays. */
+#if defined(__AVX512F__)
+#define HELI_VL 8
+#elif defined(__AVX__)
+#define HELI_VL 4
+#else
+#define HELI_VL 2
+#endif
+#define HELI_NV (16 / HELI_VL)
+typedef double heli_vd __attribute__((vector_size(8 * HELI_VL), may_alias));
+
+/* P[j, x] = W[:, x nr : (x + 1) nr] R[:, j] (j = 0..2, x < nx): W contracted over the time
+   inputs (the last nr of A's no = nx nr columns) at the stage times 1..3 (R: nr x 3), read-only,
+   16 rows at a time across the columns so that the accumulators stay in registers. */
+static void precontract(int n) {
+  const double *W = g_wp[n], *R = g_R[n];
+  double *P = g_P[n];
+  const int nx = g_nx[n], nr = g_nr[n], st = g_st[n], sx = nx * st / HELI_VL;  /* P's stride over j, in vectors */
+  int n0, x, r, q;
+  for (n0 = 0; n0 < st; n0 += 16)
+    for (x = 0; x < nx; x++) {
+      heli_vd p0[HELI_NV], p1[HELI_NV], p2[HELI_NV];
+      heli_vd *o = (heli_vd *)(P + (size_t)x * st + n0);
+      for (q = 0; q < HELI_NV; q++) p0[q] = p1[q] = p2[q] = (heli_vd){0};
+      for (r = 0; r < nr; r++) {
+        const heli_vd *w = (const heli_vd *)(W + (size_t)(x * nr + r) * st + n0);
+        const double e0 = R[r], e1 = R[r + nr], e2 = R[r + 2 * nr];
+        for (q = 0; q < HELI_NV; q++) { p0[q] += e0 * w[q]; p1[q] += e1 * w[q]; p2[q] += e2 * w[q]; }
+      }
+      for (q = 0; q < HELI_NV; q++) { o[q] = p0[q]; o[sx + q] = p1[q]; o[2 * sx + q] = p2[q]; }
+    }
+}
+
+/* Accept: W <- W_new = c0 W + sum_k c_{1+k} B[:,k] A[:,k]^T in place, and from W_new in the
+   same pass the next step's contractions: its stage-0 output W_new^T (An (x) Bn) (returned)
+   and P (as precontract, at its stage times 1..3: g_R[n], set by the caller). 16 rows at a
+   time across all columns: the rows' B values (4 x 16) and the accumulators (4 x 16) stay in
+   registers, each weight is loaded and stored once (docs/integration.md).
+   *wmax is advanced to a bound on max |W_new|: |c0| wmax + sum_k |c_{1+k}| (Gaussians <= 1). */
+static double weight_apply(int n, const heli_wstep *s, const double *An, const double *Bn, double *wmax) {
+  double *W = g_wp[n], *P = g_P[n];
+  const double *c = s->c, *A = s->A, *R = g_R[n];
+  const int no = s->no, st = s->st, sv = st / HELI_VL, nx = g_nx[n], nr = g_nr[n], sx = nx * sv;
+  const double c0 = c[0];
+  double ca[HELI_NOMAX][4], ee[HELI_NOMAX][4];  /* per column: the update's and the contractions' factors */
+  double out = 0.0;
+  heli_vd rr = {0};
+  int n0, x, r, k, q;
   *wmax = fabs(c0) * *wmax + fabs(c[1]) + fabs(c[2]) + fabs(c[3]) + fabs(c[4]);
-  for (i = 0; i < ni; i++) acc[i] = 0.0;
-  /* three rows at a time (no is a power of 3): each load of B and acc serves three rows
-     (6.9 -> 5.0 us for W2 measured alone; a plain scaling pass of W2 takes 3.3 us) */
-  for (o = 0; o < no; o += 3) {
-    double a[3][4], an[3];
-    double *restrict w0 = W + (size_t)o * st, *restrict w1 = w0 + st, *restrict w2 = w1 + st;
-    for (j = 0; j < 3; j++) {
-      a[j][0] = c[1] * A[o + j]; a[j][1] = c[2] * A[o + j + no];
-      a[j][2] = c[3] * A[o + j + 2 * no]; a[j][3] = c[4] * A[o + j + 3 * no];
-      an[j] = An[o + j];
-    }
-#pragma omp simd
-    for (i = 0; i < ni; i++) {
-      const double b0 = B[i], b1 = B[i + st], b2 = B[i + 2 * st], b3 = B[i + 3 * st];
-      const double v0 = c0 * w0[i] + a[0][0] * b0 + a[0][1] * b1 + a[0][2] * b2 + a[0][3] * b3;
-      const double v1 = c0 * w1[i] + a[1][0] * b0 + a[1][1] * b1 + a[1][2] * b2 + a[1][3] * b3;
-      const double v2 = c0 * w2[i] + a[2][0] * b0 + a[2][1] * b1 + a[2][2] * b2 + a[2][3] * b3;
-      w0[i] = v0; w1[i] = v1; w2[i] = v2;
-      acc[i] += an[0] * v0 + an[1] * v1 + an[2] * v2;
-    }
+  for (k = 0; k < no; k++) {
+    r = k % nr;
+    ca[k][0] = c[1] * A[k]; ca[k][1] = c[2] * A[k + no]; ca[k][2] = c[3] * A[k + 2 * no]; ca[k][3] = c[4] * A[k + 3 * no];
+    ee[k][0] = An[k]; ee[k][1] = R[r]; ee[k][2] = R[r + nr]; ee[k][3] = R[r + 2 * nr];
   }
-#pragma omp simd reduction(+ : r)
-  for (i = 0; i < ni; i++) r += Bn[i] * acc[i];
-  return r;
+  for (n0 = 0; n0 < st; n0 += 16) {
+    const heli_vd *b = (const heli_vd *)(s->B + n0), *bn = (const heli_vd *)(Bn + n0);
+    heli_vd b0[HELI_NV], b1[HELI_NV], b2[HELI_NV], b3[HELI_NV], a0[HELI_NV];
+    for (q = 0; q < HELI_NV; q++) {
+      b0[q] = b[q]; b1[q] = b[sv + q]; b2[q] = b[2 * sv + q]; b3[q] = b[3 * sv + q]; a0[q] = (heli_vd){0};
+    }
+    for (x = 0; x < nx; x++) {
+      heli_vd p1[HELI_NV], p2[HELI_NV], p3[HELI_NV];
+      heli_vd *o = (heli_vd *)(P + (size_t)x * st + n0);
+      for (q = 0; q < HELI_NV; q++) p1[q] = p2[q] = p3[q] = (heli_vd){0};
+      for (k = x * nr; k < (x + 1) * nr; k++) {
+        heli_vd *w = (heli_vd *)(W + (size_t)k * st + n0);
+        const double k0 = ca[k][0], k1 = ca[k][1], k2 = ca[k][2], k3 = ca[k][3];
+        const double e0 = ee[k][0], e1 = ee[k][1], e2 = ee[k][2], e3 = ee[k][3];
+        for (q = 0; q < HELI_NV; q++) {
+          const heli_vd v = c0 * w[q] + k0 * b0[q] + k1 * b1[q] + k2 * b2[q] + k3 * b3[q];
+          w[q] = v;
+          a0[q] += e0 * v; p1[q] += e1 * v; p2[q] += e2 * v; p3[q] += e3 * v;
+        }
+      }
+      for (q = 0; q < HELI_NV; q++) { o[q] = p1[q]; o[sx + q] = p2[q]; o[2 * sx + q] = p3[q]; }
+    }
+    for (q = 0; q < HELI_NV; q++) rr += bn[q] * a0[q];
+  }
+  for (q = 0; q < HELI_VL; q++) out += rr[q];
+  return out;
+}
+
+/* The reference values and the networks' time factors at the stage times 1..3 of a step of
+   size h from t (into g_rs, g_R). */
+static int stage_refs(double t, double h, const double *pc, const double *lat1, const double *lat2) {
+  g_arg[0] = &t; g_arg[1] = &h; g_arg[2] = pc; g_arg[3] = lat1; g_arg[4] = lat2;
+  g_res[0] = g_rs; g_res[1] = g_R[0]; g_res[2] = g_R[1];
+  return heli_stagefac(g_arg, g_res, g_iw, g_w, 0);
+}
+
+/* Make g_rs, g_R and the contractions P those of a step of size h from t (unless they are:
+   the accepted step before formed them for its successor in the update's pass). */
+static int prepare(double t, double h, const double *pc, const double *lat1, const double *lat2) {
+  if (g_pre_ok && g_pre_t == t && g_pre_h == h) return 0;
+  if (stage_refs(t, h, pc, lat1, lat2)) return -1;
+  precontract(0);
+  precontract(1);
+  g_pre_ok = 1; g_pre_t = t; g_pre_h = h;
+  return 0;
 }
 
 static int call_fac(int n, double t, const double *xp, double y1, const double *pc, const double *lat1,
@@ -301,13 +386,12 @@ static double call_contract(int n, const double *W, const double *A, const doubl
   return r;
 }
 
-/* W^T (A (x) B) for network n (0, 1) by the generated kernel (for tests; W as in x, copied into
-   the padded buffer first). */
+/* W^T (A (x) B) for network n (0, 1) by the generated kernel (for tests; W in node order as in
+   x, copied into the layout first). */
 double heli_contract_net(int n, const double *W, const double *A, const double *B) {
-  int o;
   if (ensure_work()) return NAN;
-  for (o = 0; o < g_no[n]; o++)
-    memcpy(g_wp[n] + (size_t)o * g_st[n], W + (size_t)o * g_ni[n], g_ni[n] * sizeof(double));
+  weights_copy(n, g_wp[n], (double *)W, 1);
+  g_pre_ok = 0;
   return call_contract(n, g_wp[n], A, B);
 }
 
@@ -355,10 +439,11 @@ static int attempt(double t, double h, const double *xp, const double *ws, const
                    const double *lat1, const double *lat2, const double *pm, const double *atol,
                    const double *atmin, const double *wmax, double rtol, double *xp_new, double *err,
                    heli_wstep *w1, heli_wstep *w2) {
-  int rc;
-  g_arg[0] = &t; g_arg[1] = &h; g_arg[2] = xp; g_arg[3] = g_wp[0]; g_arg[4] = g_wp[1]; g_arg[5] = ws;
-  g_arg[6] = pp; g_arg[7] = pc; g_arg[8] = lat1; g_arg[9] = lat2; g_arg[10] = pm; g_arg[11] = atol;
-  g_arg[12] = &rtol;
+  int rc = prepare(t, h, pc, lat1, lat2);
+  if (rc) return rc;
+  g_arg[0] = &t; g_arg[1] = &h; g_arg[2] = xp; g_arg[3] = g_P[0]; g_arg[4] = g_P[1]; g_arg[5] = ws;
+  g_arg[6] = g_rs; g_arg[7] = pp; g_arg[8] = pc; g_arg[9] = lat1; g_arg[10] = lat2; g_arg[11] = pm;
+  g_arg[12] = atol; g_arg[13] = &rtol;
   g_res[0] = xp_new; g_res[1] = err; g_res[2] = w1->c; g_res[3] = w1->A; g_res[4] = w1->B;
   g_res[5] = w2->c; g_res[6] = w2->A; g_res[7] = w2->B;
   rc = heli_step(g_arg, g_res, g_iw, g_w, 0);
@@ -368,17 +453,19 @@ static int attempt(double t, double h, const double *xp, const double *ws, const
   return 0;
 }
 
-/* Move xp and the padded weights to the step's new state in place and compute the next stage-0
-   outputs ws at (t_new, x). */
-static void accept(double t_new, double *xp, const double *xp_new, const heli_wstep *w1, const heli_wstep *w2,
-                   const double *pc, const double *lat1, const double *lat2, const double *pm, double *ws,
-                   double *wmax) {
-  static double A1[HELI_NO1], B1[HELI_NI1], A2[HELI_NO2], B2[HELI_NI2];
+/* Move xp and the weights to the step's new state in place, and compute for the next step,
+   of size h_next, its stage-0 outputs ws at (t_new, x) and its contractions P (prepare). */
+static void accept(double t_new, double h_next, double *xp, const double *xp_new, const heli_wstep *w1,
+                   const heli_wstep *w2, const double *pc, const double *lat1, const double *lat2,
+                   const double *pm, double *ws, double *wmax) {
+  static double A1[HELI_NO1], A2[HELI_NO2];
+  const int ok = stage_refs(t_new, h_next, pc, lat1, lat2) == 0;
   memcpy(xp, xp_new, HELI_N_XP * sizeof(double));
-  call_fac(0, t_new, xp, 0.0, pc, lat1, lat2, pm, A1, B1);
-  ws[0] = weight_apply(w1, g_wp[0], A1, B1, &wmax[0]);
-  call_fac(1, t_new, xp, ws[0], pc, lat1, lat2, pm, A2, B2);
-  ws[1] = weight_apply(w2, g_wp[1], A2, B2, &wmax[1]);
+  call_fac(0, t_new, xp, 0.0, pc, lat1, lat2, pm, A1, g_bn[0]);
+  ws[0] = weight_apply(0, w1, A1, g_bn[0], &wmax[0]);
+  call_fac(1, t_new, xp, ws[0], pc, lat1, lat2, pm, A2, g_bn[1]);
+  ws[1] = weight_apply(1, w2, A2, g_bn[1], &wmax[1]);
+  g_pre_ok = ok; g_pre_t = t_new; g_pre_h = h_next;
 }
 
 static double min_of(const double *a, int n) {
@@ -419,7 +506,7 @@ int heli_step_full(double t, double h, const double *x, const double *pp, const 
   rc = attempt(t, h, x, y, pp, pc, lat1, lat2, pm, atol, atmin, wmax, rtol, xp_new, err, &g_w1, &g_w2);
   if (!rc) {
     memcpy(x_new, x, HELI_N_STATE * sizeof(double));
-    accept(t + h, x_new, xp_new, &g_w1, &g_w2, pc, lat1, lat2, pm, ws, wmax);
+    accept(t + h, h, x_new, xp_new, &g_w1, &g_w2, pc, lat1, lat2, pm, ws, wmax);
     weights_out(x_new);
   }
   HELI_FTZ_OFF(fpmode);
@@ -458,6 +545,25 @@ static int out_of_bounds(const double *x, const double *bounds) {
   return 0;
 }
 
+/* The size of the attempt from t for the controller's step size h: at most h_max, landing
+   exactly on the next breakpoint (or t_end), and halving the rest where a full step would
+   leave a sliver before it. Sets the target, whether the attempt hits it, and h_keep (the
+   size before landing: the controller's basis after a landing step). */
+static double plan(double t, double h, double t_end, double h_max, const double *breaks, int n_breaks,
+                   double *target, int *hit_break, double *h_keep) {
+  double tg = t_end;
+  int k;
+  for (k = 0; k < n_breaks; k++)
+    if (breaks[k] > t * (1 + 1e-15) + 1e-15 && breaks[k] < tg) tg = breaks[k];
+  if (h > h_max) h = h_max;
+  *h_keep = h;
+  *hit_break = 0;
+  if (t + h >= tg - 1e-13 * fabs(tg)) { h = tg - t; *hit_break = 1; }
+  else if (t + 2 * h > tg) h = 0.5 * (tg - t);
+  *target = tg;
+  return h;
+}
+
 int heli_advance(double t0, double t_end, double *x, double *h_io,
                  const double *pp, const double *pc, const double *lat1, const double *lat2,
                  const double *pm, const double *atol, double rtol, double h_max, double h_restart,
@@ -475,15 +581,9 @@ int heli_advance(double t0, double t_end, double *x, double *h_io,
   for (k = 0; k < n_breaks; k++)
     if (fabs(t0 - breaks[k]) <= 1e-12 * (1 + fabs(t0)) && h > h_restart) h = h_restart;
   while (t < t_end) {
-    double target = t_end;
+    double target, t_new;
     if ((long long)stats[0] >= max_steps) { status = HELI_STEP_FAIL; stats[5] = 2; break; }
-    for (k = 0; k < n_breaks; k++)
-      if (breaks[k] > t * (1 + 1e-15) + 1e-15 && breaks[k] < target) target = breaks[k];
-    if (h > h_max) h = h_max;
-    h_keep = h;
-    hit_break = 0;
-    if (t + h >= target - 1e-13 * fabs(target)) { h = target - t; hit_break = 1; }
-    else if (t + 2 * h > target) h = 0.5 * (target - t);
+    h = plan(t, h, t_end, h_max, breaks, n_breaks, &target, &hit_break, &h_keep);
     if (attempt(t, h, x, ws, pp, pc, lat1, lat2, pm, atol, atmin, wmax, rtol, xp_new, &err, &g_w1, &g_w2)) err = 1e10;
     if (!isfinite(err)) err = 1e10;
     if (err <= 1.0) {
@@ -495,12 +595,10 @@ int heli_advance(double t0, double t_end, double *x, double *h_io,
         (*log_n)++;
         *log_last = t;
       }
-      t = hit_break ? target : t + h;
-      accept(t, x, xp_new, &g_w1, &g_w2, pc, lat1, lat2, pm, ws, wmax);
+      t_new = hit_break ? target : t + h;
       stats[0] += 1;
       if (stats[2] == 0 || h < stats[2]) stats[2] = h;
       if (h > stats[3]) stats[3] = h;
-      if (out_of_bounds(x, bounds)) { status = HELI_DIVERGED; break; }
       {
         /* elementary controller, exponent 1/(embedded order + 1); a predictive (Gustafsson)
            controller and smaller safety factors were measured: more work here, because the
@@ -520,6 +618,15 @@ int heli_advance(double t0, double t_end, double *x, double *h_io,
       rejected_last = 0;
       /* the reference is not smooth at a breakpoint: restart with a small step */
       if (hit_break && target < t_end && h > h_restart) { h = h_restart; h_ceil = HUGE_VAL; }
+      {
+        /* the next attempt's size is known now: its contractions are formed in the update's pass */
+        double tg_next, hk_next;
+        int hb_next;
+        const double h_next = plan(t_new, h, t_end, h_max, breaks, n_breaks, &tg_next, &hb_next, &hk_next);
+        accept(t_new, h_next, x, xp_new, &g_w1, &g_w2, pc, lat1, lat2, pm, ws, wmax);
+      }
+      t = t_new;
+      if (out_of_bounds(x, bounds)) { status = HELI_DIVERGED; break; }
     } else {
       double fac = 0.9 * pow(err, -1.0 / 3.0);
       if (fac < 0.1) fac = 0.1;
