@@ -60,6 +60,7 @@ extern "C" {
 #define casadi_f30 CASADI_PREFIX(f30)
 #define casadi_f31 CASADI_PREFIX(f31)
 #define casadi_f32 CASADI_PREFIX(f32)
+#define casadi_f33 CASADI_PREFIX(f33)
 #define casadi_f4 CASADI_PREFIX(f4)
 #define casadi_f5 CASADI_PREFIX(f5)
 #define casadi_f6 CASADI_PREFIX(f6)
@@ -99,6 +100,7 @@ extern "C" {
 #define casadi_s31 CASADI_PREFIX(s31)
 #define casadi_s32 CASADI_PREFIX(s32)
 #define casadi_s33 CASADI_PREFIX(s33)
+#define casadi_s34 CASADI_PREFIX(s34)
 #define casadi_s4 CASADI_PREFIX(s4)
 #define casadi_s5 CASADI_PREFIX(s5)
 #define casadi_s6 CASADI_PREFIX(s6)
@@ -305,553 +307,31 @@ static const casadi_int casadi_s12[3] = {288, 1, 1};
 static const casadi_int casadi_s13[3] = {2304, 1, 1};
 static const casadi_int casadi_s14[3] = {2, 1, 1};
 static const casadi_int casadi_s15[3] = {6, 3, 1};
-static const casadi_int casadi_s16[3] = {16, 1, 1};
-static const casadi_int casadi_s17[3] = {27, 1, 1};
-static const casadi_int casadi_s18[3] = {7, 3, 1};
-static const casadi_int casadi_s19[3] = {9, 3, 1};
-static const casadi_int casadi_s20[3] = {21877, 1, 1};
-static const casadi_int casadi_s21[3] = {10, 1, 1};
-static const casadi_int casadi_s22[3] = {27, 4, 1};
-static const casadi_int casadi_s23[3] = {96, 4, 1};
-static const casadi_int casadi_s24[3] = {81, 4, 1};
-static const casadi_int casadi_s25[3] = {256, 4, 1};
-static const casadi_int casadi_s26[3] = {17, 1, 1};
-static const casadi_int casadi_s27[3] = {81, 1, 1};
-static const casadi_int casadi_s28[3] = {243, 1, 1};
-static const casadi_int casadi_s29[3] = {27, 3, 1};
-static const casadi_int casadi_s30[3] = {2592, 1, 1};
-static const casadi_int casadi_s31[3] = {20736, 1, 1};
-static const casadi_int casadi_s32[3] = {21, 1, 1};
-static const casadi_int casadi_s33[3] = {9, 1, 1};
+static const casadi_int casadi_s16[3] = {6, 1, 1};
+static const casadi_int casadi_s17[3] = {16, 1, 1};
+static const casadi_int casadi_s18[3] = {27, 1, 1};
+static const casadi_int casadi_s19[3] = {7, 3, 1};
+static const casadi_int casadi_s20[3] = {9, 3, 1};
+static const casadi_int casadi_s21[3] = {21877, 1, 1};
+static const casadi_int casadi_s22[3] = {10, 1, 1};
+static const casadi_int casadi_s23[3] = {27, 4, 1};
+static const casadi_int casadi_s24[3] = {96, 4, 1};
+static const casadi_int casadi_s25[3] = {81, 4, 1};
+static const casadi_int casadi_s26[3] = {256, 4, 1};
+static const casadi_int casadi_s27[3] = {17, 1, 1};
+static const casadi_int casadi_s28[3] = {81, 1, 1};
+static const casadi_int casadi_s29[3] = {243, 1, 1};
+static const casadi_int casadi_s30[3] = {27, 3, 1};
+static const casadi_int casadi_s31[3] = {2592, 1, 1};
+static const casadi_int casadi_s32[3] = {20736, 1, 1};
+static const casadi_int casadi_s33[3] = {21, 1, 1};
+static const casadi_int casadi_s34[3] = {9, 1, 1};
 
 static const casadi_real casadi_zeros[21877] = 
   {0.};
 
-/* cl_ref:(t,pc[27])->(r[6]) */
-static int casadi_f1(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
-  casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
-  casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
-  casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
-  casadi_real a36, a37, a38, a39, a40, a41, a42, a43, a44, a45, a46, a47;
-  casadi_real a48, a49, a50, a51, a52, a53, a54, a55;
-  a00=1.;
-  a01=arg[1]? arg[1][22] : 0;
-  a02=(a00-a01);
-  a03=arg[0]? arg[0][0] : 0;
-  a04=6.;
-  a05=(a03<=a04);
-  a06=-2.0000000000000001e-01;
-  a07=(a05?a06:0);
-  a05=(!a05);
-  a08=1.0000000000000001e-01;
-  a09=(a03-a04);
-  a09=(a08*a09);
-  a10=arg[1]? arg[1][21] : 0;
-  a09=(a09+a10);
-  a10=cos(a09);
-  a08=(a08*a10);
-  a10=2.9999999999999999e-01;
-  a08=(a08-a10);
-  a10=(a05?a08:0);
-  a07=(a07+a10);
-  a07=(a02*a07);
-  a10=2.0000000000000001e-01;
-  a08=(a08+a10);
-  a10=5.0000000000000000e-01;
-  a11=(a03-a04);
-  a12=arg[1]? arg[1][23] : 0;
-  a11=(a11/a12);
-  a11=tanh(a11);
-  a13=(a00+a11);
-  a13=(a10*a13);
-  a14=1000000000.;
-  a14=(a03-a14);
-  a14=(a14/a12);
-  a14=tanh(a14);
-  a15=(a00+a14);
-  a15=(a10*a15);
-  a13=(a13-a15);
-  a15=(a08*a13);
-  a06=(a06+a15);
-  a06=(a01*a06);
-  a07=(a07+a06);
-  if (res[0]!=0) res[0][0]=a07;
-  a07=1.0000000000000002e-02;
-  a06=sin(a09);
-  a06=(a07*a06);
-  a15=(a02*a06);
-  a15=(-a15);
-  a15=(a05?a15:0);
-  a16=casadi_sq(a11);
-  a16=(a00-a16);
-  a16=(a16/a12);
-  a16=(a10*a16);
-  a17=casadi_sq(a14);
-  a17=(a00-a17);
-  a17=(a17/a12);
-  a17=(a10*a17);
-  a16=(a16-a17);
-  a17=(a08*a16);
-  a18=(a13*a06);
-  a17=(a17-a18);
-  a17=(a01*a17);
-  a15=(a15+a17);
-  if (res[0]!=0) res[0][1]=a15;
-  a15=1.0000000000000002e-03;
-  a17=cos(a09);
-  a15=(a15*a17);
-  a02=(a02*a15);
-  a02=(-a02);
-  a05=(a05?a02:0);
-  a02=(2.*a14);
-  a14=casadi_sq(a14);
-  a14=(a00-a14);
-  a14=(a14/a12);
-  a02=(a02*a14);
-  a02=(a02/a12);
-  a02=(a10*a02);
-  a17=(2.*a11);
-  a11=casadi_sq(a11);
-  a11=(a00-a11);
-  a11=(a11/a12);
-  a17=(a17*a11);
-  a17=(a17/a12);
-  a17=(a10*a17);
-  a02=(a02-a17);
-  a08=(a08*a02);
-  a09=sin(a09);
-  a07=(a07*a09);
-  a16=(a16*a07);
-  a08=(a08-a16);
-  a11=(a10*a11);
-  a14=(a10*a14);
-  a11=(a11-a14);
-  a06=(a06*a11);
-  a13=(a13*a15);
-  a06=(a06+a13);
-  a08=(a08-a06);
-  a08=(a01*a08);
-  a05=(a05+a08);
-  if (res[0]!=0) res[0][2]=a05;
-  a05=arg[1]? arg[1][20] : 0;
-  a08=(a00-a01);
-  a06=(a04<=a03);
-  a13=12.;
-  a15=(a03<a13);
-  a06=(a06&&a15);
-  a15=(a03-a04);
-  a11=casadi_sq(a15);
-  a14=50.;
-  a11=(a11/a14);
-  a11=(-a11);
-  a11=exp(a11);
-  a16=(a00-a11);
-  a07=(a06?a16:0);
-  a09=(a13<=a03);
-  a02=24.;
-  a17=(a03<a02);
-  a09=(a09&&a17);
-  a17=5.1000000000000001e-01;
-  a09=(a09?a17:0);
-  a07=(a07+a09);
-  a09=(a02<=a03);
-  a18=30.;
-  a19=(a03<a18);
-  a09=(a09&&a19);
-  a19=(a03-a02);
-  a20=casadi_sq(a19);
-  a20=(a20/a14);
-  a20=(-a20);
-  a20=exp(a20);
-  a21=4.8999999999999999e-01;
-  a22=(a20-a21);
-  a23=(a09?a22:0);
-  a07=(a07+a23);
-  a23=42.;
-  a24=(a23<=a03);
-  a25=48.;
-  a26=(a03<a25);
-  a24=(a24&&a26);
-  a26=(a03-a23);
-  a27=casadi_sq(a26);
-  a27=(a27/a14);
-  a27=(-a27);
-  a27=exp(a27);
-  a28=(a00-a27);
-  a29=(a24?a28:0);
-  a07=(a07+a29);
-  a29=(a25<=a03);
-  a30=60.;
-  a31=(a03<a30);
-  a29=(a29&&a31);
-  a29=(a29?a17:0);
-  a07=(a07+a29);
-  a29=(a30<=a03);
-  a31=66.;
-  a32=(a03<a31);
-  a29=(a29&&a32);
-  a32=(a03-a30);
-  a33=casadi_sq(a32);
-  a33=(a33/a14);
-  a33=(-a33);
-  a33=exp(a33);
-  a21=(a33-a21);
-  a14=(a29?a21:0);
-  a07=(a07+a14);
-  a07=(a08*a07);
-  a04=(a03-a04);
-  a04=(a04/a12);
-  a04=tanh(a04);
-  a14=(a00+a04);
-  a14=(a10*a14);
-  a34=(a03-a13);
-  a34=(a34/a12);
-  a34=tanh(a34);
-  a35=(a00+a34);
-  a35=(a10*a35);
-  a14=(a14-a35);
-  a35=(a16*a14);
-  a13=(a03-a13);
-  a13=(a13/a12);
-  a13=tanh(a13);
-  a36=(a00+a13);
-  a36=(a10*a36);
-  a37=(a03-a02);
-  a37=(a37/a12);
-  a37=tanh(a37);
-  a38=(a00+a37);
-  a38=(a10*a38);
-  a36=(a36-a38);
-  a36=(a17*a36);
-  a35=(a35+a36);
-  a02=(a03-a02);
-  a02=(a02/a12);
-  a02=tanh(a02);
-  a36=(a00+a02);
-  a36=(a10*a36);
-  a18=(a03-a18);
-  a18=(a18/a12);
-  a18=tanh(a18);
-  a38=(a00+a18);
-  a38=(a10*a38);
-  a36=(a36-a38);
-  a38=(a22*a36);
-  a35=(a35+a38);
-  a23=(a03-a23);
-  a23=(a23/a12);
-  a23=tanh(a23);
-  a38=(a00+a23);
-  a38=(a10*a38);
-  a39=(a03-a25);
-  a39=(a39/a12);
-  a39=tanh(a39);
-  a40=(a00+a39);
-  a40=(a10*a40);
-  a38=(a38-a40);
-  a40=(a28*a38);
-  a35=(a35+a40);
-  a25=(a03-a25);
-  a25=(a25/a12);
-  a25=tanh(a25);
-  a40=(a00+a25);
-  a40=(a10*a40);
-  a41=(a03-a30);
-  a41=(a41/a12);
-  a41=tanh(a41);
-  a42=(a00+a41);
-  a42=(a10*a42);
-  a40=(a40-a42);
-  a40=(a17*a40);
-  a35=(a35+a40);
-  a30=(a03-a30);
-  a30=(a30/a12);
-  a30=tanh(a30);
-  a40=(a00+a30);
-  a40=(a10*a40);
-  a03=(a03-a31);
-  a03=(a03/a12);
-  a03=tanh(a03);
-  a31=(a00+a03);
-  a31=(a10*a31);
-  a40=(a40-a31);
-  a31=(a21*a40);
-  a35=(a35+a31);
-  a35=(a01*a35);
-  a07=(a07+a35);
-  a07=(a05*a07);
-  if (res[0]!=0) res[0][3]=a07;
-  a07=4.0000000000000001e-02;
-  a35=(a07*a15);
-  a31=(a11*a35);
-  a42=(a06?a31:0);
-  a43=(a07*a19);
-  a44=(a20*a43);
-  a45=(-a44);
-  a45=(a09?a45:0);
-  a42=(a42+a45);
-  a45=(a07*a26);
-  a46=(a27*a45);
-  a47=(a24?a46:0);
-  a42=(a42+a47);
-  a47=(a07*a32);
-  a48=(a33*a47);
-  a49=(-a48);
-  a49=(a29?a49:0);
-  a42=(a42+a49);
-  a42=(a08*a42);
-  a49=(a14*a31);
-  a50=casadi_sq(a04);
-  a50=(a00-a50);
-  a50=(a50/a12);
-  a50=(a10*a50);
-  a51=casadi_sq(a34);
-  a51=(a00-a51);
-  a51=(a51/a12);
-  a51=(a10*a51);
-  a50=(a50-a51);
-  a51=(a16*a50);
-  a49=(a49+a51);
-  a51=casadi_sq(a13);
-  a51=(a00-a51);
-  a51=(a51/a12);
-  a51=(a10*a51);
-  a52=casadi_sq(a37);
-  a52=(a00-a52);
-  a52=(a52/a12);
-  a52=(a10*a52);
-  a51=(a51-a52);
-  a51=(a17*a51);
-  a49=(a49+a51);
-  a51=casadi_sq(a02);
-  a51=(a00-a51);
-  a51=(a51/a12);
-  a51=(a10*a51);
-  a52=casadi_sq(a18);
-  a52=(a00-a52);
-  a52=(a52/a12);
-  a52=(a10*a52);
-  a51=(a51-a52);
-  a52=(a22*a51);
-  a53=(a36*a44);
-  a52=(a52-a53);
-  a49=(a49+a52);
-  a52=(a38*a46);
-  a53=casadi_sq(a23);
-  a53=(a00-a53);
-  a53=(a53/a12);
-  a53=(a10*a53);
-  a54=casadi_sq(a39);
-  a54=(a00-a54);
-  a54=(a54/a12);
-  a54=(a10*a54);
-  a53=(a53-a54);
-  a54=(a28*a53);
-  a52=(a52+a54);
-  a49=(a49+a52);
-  a52=casadi_sq(a25);
-  a52=(a00-a52);
-  a52=(a52/a12);
-  a52=(a10*a52);
-  a54=casadi_sq(a41);
-  a54=(a00-a54);
-  a54=(a54/a12);
-  a54=(a10*a54);
-  a52=(a52-a54);
-  a52=(a17*a52);
-  a49=(a49+a52);
-  a52=casadi_sq(a30);
-  a52=(a00-a52);
-  a52=(a52/a12);
-  a52=(a10*a52);
-  a54=casadi_sq(a03);
-  a54=(a00-a54);
-  a54=(a54/a12);
-  a54=(a10*a54);
-  a52=(a52-a54);
-  a54=(a21*a52);
-  a55=(a40*a48);
-  a54=(a54-a55);
-  a49=(a49+a54);
-  a49=(a01*a49);
-  a42=(a42+a49);
-  a42=(a05*a42);
-  if (res[0]!=0) res[0][4]=a42;
-  a42=(a07*a11);
-  a15=(a07*a15);
-  a11=(a11*a15);
-  a35=(a35*a11);
-  a42=(a42-a35);
-  a06=(a06?a42:0);
-  a35=(a07*a20);
-  a19=(a07*a19);
-  a20=(a20*a19);
-  a43=(a43*a20);
-  a35=(a35-a43);
-  a43=(-a35);
-  a09=(a09?a43:0);
-  a06=(a06+a09);
-  a09=(a07*a27);
-  a26=(a07*a26);
-  a27=(a27*a26);
-  a45=(a45*a27);
-  a09=(a09-a45);
-  a24=(a24?a09:0);
-  a06=(a06+a24);
-  a24=(a07*a33);
-  a07=(a07*a32);
-  a33=(a33*a07);
-  a47=(a47*a33);
-  a24=(a24-a47);
-  a47=(-a24);
-  a29=(a29?a47:0);
-  a06=(a06+a29);
-  a08=(a08*a06);
-  a06=casadi_sq(a04);
-  a06=(a00-a06);
-  a06=(a06/a12);
-  a29=(a10*a06);
-  a47=casadi_sq(a34);
-  a47=(a00-a47);
-  a47=(a47/a12);
-  a07=(a10*a47);
-  a29=(a29-a07);
-  a31=(a31*a29);
-  a14=(a14*a42);
-  a31=(a31+a14);
-  a50=(a50*a11);
-  a34=(2.*a34);
-  a34=(a34*a47);
-  a34=(a34/a12);
-  a34=(a10*a34);
-  a04=(2.*a04);
-  a04=(a04*a06);
-  a04=(a04/a12);
-  a04=(a10*a04);
-  a34=(a34-a04);
-  a16=(a16*a34);
-  a50=(a50+a16);
-  a31=(a31+a50);
-  a50=(2.*a37);
-  a37=casadi_sq(a37);
-  a37=(a00-a37);
-  a37=(a37/a12);
-  a50=(a50*a37);
-  a50=(a50/a12);
-  a50=(a10*a50);
-  a37=(2.*a13);
-  a13=casadi_sq(a13);
-  a13=(a00-a13);
-  a13=(a13/a12);
-  a37=(a37*a13);
-  a37=(a37/a12);
-  a37=(a10*a37);
-  a50=(a50-a37);
-  a50=(a17*a50);
-  a31=(a31+a50);
-  a50=(2.*a18);
-  a18=casadi_sq(a18);
-  a18=(a00-a18);
-  a18=(a18/a12);
-  a50=(a50*a18);
-  a50=(a50/a12);
-  a50=(a10*a50);
-  a37=(2.*a02);
-  a02=casadi_sq(a02);
-  a02=(a00-a02);
-  a02=(a02/a12);
-  a37=(a37*a02);
-  a37=(a37/a12);
-  a37=(a10*a37);
-  a50=(a50-a37);
-  a22=(a22*a50);
-  a51=(a51*a20);
-  a22=(a22-a51);
-  a02=(a10*a02);
-  a18=(a10*a18);
-  a02=(a02-a18);
-  a44=(a44*a02);
-  a36=(a36*a35);
-  a44=(a44+a36);
-  a22=(a22-a44);
-  a31=(a31+a22);
-  a22=casadi_sq(a23);
-  a22=(a00-a22);
-  a22=(a22/a12);
-  a44=(a10*a22);
-  a36=casadi_sq(a39);
-  a36=(a00-a36);
-  a36=(a36/a12);
-  a35=(a10*a36);
-  a44=(a44-a35);
-  a46=(a46*a44);
-  a38=(a38*a09);
-  a46=(a46+a38);
-  a53=(a53*a27);
-  a39=(2.*a39);
-  a39=(a39*a36);
-  a39=(a39/a12);
-  a39=(a10*a39);
-  a23=(2.*a23);
-  a23=(a23*a22);
-  a23=(a23/a12);
-  a23=(a10*a23);
-  a39=(a39-a23);
-  a28=(a28*a39);
-  a53=(a53+a28);
-  a46=(a46+a53);
-  a31=(a31+a46);
-  a46=(2.*a41);
-  a41=casadi_sq(a41);
-  a41=(a00-a41);
-  a41=(a41/a12);
-  a46=(a46*a41);
-  a46=(a46/a12);
-  a46=(a10*a46);
-  a41=(2.*a25);
-  a25=casadi_sq(a25);
-  a25=(a00-a25);
-  a25=(a25/a12);
-  a41=(a41*a25);
-  a41=(a41/a12);
-  a41=(a10*a41);
-  a46=(a46-a41);
-  a17=(a17*a46);
-  a31=(a31+a17);
-  a17=(2.*a03);
-  a03=casadi_sq(a03);
-  a03=(a00-a03);
-  a03=(a03/a12);
-  a17=(a17*a03);
-  a17=(a17/a12);
-  a17=(a10*a17);
-  a46=(2.*a30);
-  a30=casadi_sq(a30);
-  a00=(a00-a30);
-  a00=(a00/a12);
-  a46=(a46*a00);
-  a46=(a46/a12);
-  a46=(a10*a46);
-  a17=(a17-a46);
-  a21=(a21*a17);
-  a52=(a52*a33);
-  a21=(a21-a52);
-  a00=(a10*a00);
-  a10=(a10*a03);
-  a00=(a00-a10);
-  a48=(a48*a00);
-  a40=(a40*a24);
-  a48=(a48+a40);
-  a21=(a21-a48);
-  a31=(a31+a21);
-  a01=(a01*a31);
-  a08=(a08+a01);
-  a05=(a05*a08);
-  if (res[0]!=0) res[0][5]=a05;
-  return 0;
-}
-
 /* cl_jac_r:(r[6],xp[7],y1,y2,pp[16],pc[27],lat1[7x3],lat2[9x3],pm[16])->(Jpp[7x7,24nz],g1[7x1,3nz],g2[7x1,2nz],c1[7x1,2nz],c2[7x1,2nz]) */
-static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f1(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a000, a001, a002, a003, a004, a005, a006, a007, a008, a009, a010, a011;
   casadi_real a012, a013, a014, a015, a016, a017, a018, a019, a020, a021, a022, a023;
   casadi_real a024, a025, a026, a027, a028, a029, a030, a031, a032, a033, a034, a035;
@@ -2640,7 +2120,7 @@ static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw,
 }
 
 /* cl_z1_r:(r[6],xp[7],pc[27])->(z1[7]) */
-static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a0, a1;
   a0=arg[1]? arg[1][0] : 0;
   if (res[0]!=0) res[0][0]=a0;
@@ -2663,7 +2143,7 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
 }
 
 /* heli_switch7:(z[7],lat[7x3],rr[2])->(sw) */
-static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real *sw;
   const casadi_real *lat, *rr, *z;
   z = *arg++;
@@ -2708,7 +2188,7 @@ static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw,
 }
 
 /* cl_z2_r:(r[6],sw1,xp[7],y1,pc[27],lat1[7x3],pm[16])->(z2[9]) */
-static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15;
   a00=arg[4]? arg[4][0] : 0;
@@ -2805,7 +2285,7 @@ static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw,
 }
 
 /* heli_switch9:(z[9],lat[9x3],rr[2])->(sw) */
-static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real *sw;
   const casadi_real *lat, *rr, *z;
   z = *arg++;
@@ -2850,7 +2330,7 @@ static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw,
 }
 
 /* cl_core_r:(r[6],sw1,sw2,xp[7],y1,y2,pp[16],pc[27],lat1[7x3],lat2[9x3],pm[16])->(xp_dot[7],s1,s2,v1,v2) */
-static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
   casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
@@ -3190,7 +2670,7 @@ static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw,
 }
 
 /* heli_gauss7:(z[7],lat[7x3])->(phi[21]) */
-static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real *phi;
   const casadi_real *lat, *z;
   z = *arg++;
@@ -3233,7 +2713,7 @@ static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw,
 }
 
 /* heli_gram7:(phi_a[21],phi_b[21])->(g) */
-static int casadi_f9(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a0, a1, a2, a3;
   a0=arg[0]? arg[0][0] : 0;
   a1=arg[1]? arg[1][0] : 0;
@@ -3323,7 +2803,7 @@ static int casadi_f9(const casadi_real** arg, casadi_real** res, casadi_int* iw,
 }
 
 /* heli_gauss9:(z[9],lat[9x3])->(phi[27]) */
-static int casadi_f10(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f9(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real *phi;
   const casadi_real *lat, *z;
   z = *arg++;
@@ -3366,7 +2846,7 @@ static int casadi_f10(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 /* heli_gram9:(phi_a[27],phi_b[27])->(g) */
-static int casadi_f11(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f10(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a0, a1, a2, a3;
   a0=arg[0]? arg[0][0] : 0;
   a1=arg[1]? arg[1][0] : 0;
@@ -3480,7 +2960,7 @@ static int casadi_f11(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 /* heli_inv7:(K[7x7])->(Kinv[7x7]) */
-static int casadi_f12(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f11(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
   casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
@@ -4647,7 +4127,7 @@ static int casadi_f12(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 /* heli_factors7:(phi[21])->(A[27],B[81]) */
-static int casadi_f13(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f12(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real *A, *B;
   const casadi_real *phi;
   phi = *arg++;
@@ -4671,7 +4151,7 @@ static int casadi_f13(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 /* heli_pdot7_0:(p[288],b[81],phi[21])->(r) */
-static int casadi_f14(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f13(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real *r;
   const casadi_real *b, *p, *phi;
   p = *arg++;
@@ -4696,7 +4176,7 @@ static int casadi_f14(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 /* heli_factors9:(phi[27])->(A[81],B[243]) */
-static int casadi_f15(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f14(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real *A, *B;
   const casadi_real *phi;
   phi = *arg++;
@@ -4724,7 +4204,7 @@ static int casadi_f15(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 /* heli_pdot9_0:(p[2304],b[243],phi[27])->(r) */
-static int casadi_f16(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f15(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real *r;
   const casadi_real *b, *p, *phi;
   p = *arg++;
@@ -4754,7 +4234,7 @@ static int casadi_f16(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 /* heli_pdot7_1:(p[288],b[81],phi[21])->(r) */
-static int casadi_f17(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f16(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real *r;
   const casadi_real *b, *p, *phi;
   p = *arg++;
@@ -4779,7 +4259,7 @@ static int casadi_f17(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 /* heli_pdot9_1:(p[2304],b[243],phi[27])->(r) */
-static int casadi_f18(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f17(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real *r;
   const casadi_real *b, *p, *phi;
   p = *arg++;
@@ -4809,7 +4289,7 @@ static int casadi_f18(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 /* heli_pdot7_2:(p[288],b[81],phi[21])->(r) */
-static int casadi_f19(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f18(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real *r;
   const casadi_real *b, *p, *phi;
   p = *arg++;
@@ -4834,7 +4314,7 @@ static int casadi_f19(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 /* heli_pdot9_2:(p[2304],b[243],phi[27])->(r) */
-static int casadi_f20(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f19(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real *r;
   const casadi_real *b, *p, *phi;
   p = *arg++;
@@ -4863,11 +4343,11 @@ static int casadi_f20(const casadi_real** arg, casadi_real** res, casadi_int* iw
   return 0;
 }
 
-/* heli_step:(t,h,xp[7],p1[288],p2[2304],ws0[2],rs[6x3],pp[16],pc[27],lat1[7x3],lat2[9x3],pm[16],atol[21877],rtol)->(xp_new[7],err_p,c1[10],A1[27x4],B1[96x4],c2[10],A2[81x4],B2[256x4]) */
+/* heli_step:(t,h,xp[7],p1[288],p2[2304],ws0[2],rs[6x3],r0[6],pp[16],pc[27],lat1[7x3],lat2[9x3],pm[16],atol[21877],rtol)->(xp_new[7],err_p,c1[10],A1[27x4],B1[96x4],c2[10],A2[81x4],B2[256x4]) */
 static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
-  casadi_real **res1=res+8, *rr, *w000=w+210, w001, *w002=w+217, w003, w004, w005, *w006=w+224, *w007=w+231, *w008=w+258, *w009=w+285;
-  casadi_real *w010=w+291, w011, *w016=w+293, *w017=w+317, *w018=w+320, *w019=w+322, *w020=w+324, *w021=w+351, w022, w023, w024, *w025=w+357;
+  casadi_real **res1=res+8, *rr, *w000=w+210, w001, *w002=w+217, w003, w004, w005, *w006=w+224, *w007=w+231, *w008=w+258, *w009=w+264;
+  casadi_real w010, *w012=w+266, *w016=w+293, *w017=w+317, *w018=w+320, *w019=w+322, *w020=w+324, *w021=w+351, w022, w023, w024, *w025=w+357;
   casadi_real *w026=w+359, w027, *w028=w+368, w029, w030, w031, *w032=w+375, w033, w034, *w035=w+396, w036, w037;
   casadi_real w038, w039, *w040=w+400, *w041=w+427, *w042=w+476, w043, *w044=w+525, w045, *w047=w+528, *w048=w+535, w049, *w051=w+542;
   casadi_real *w052=w+563, w053, w054, w055, w056, w057, *w059=w+644, *w060=w+725, w061, w062, w063, w064;
@@ -4876,7 +4356,7 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   casadi_real w089, w090, *w091=w+1591, *w092=w+1618, *w093=w+1699, w094, w095, w096, w097, w098, w099, w100;
   casadi_real w101, *w102=w+1942, *w104=w+1949, *w105=w+2030, *w106=w+2045, *w107=w+2288;
   const casadi_int *cii;
-  const casadi_real **arg1=arg+14, *cr, *cs, *wr008, *wr012, *wr013, *wr014, *wr015, *wr021, *wr046, *wr048, *wr050;
+  const casadi_real **arg1=arg+15, *cr, *cs, *wr011, *wr012, *wr013, *wr014, *wr015, *wr021, *wr046, *wr048, *wr050;
   const casadi_real *wr058, *wr103;
   casadi_copy(arg[2], 7, w000);
   w001 = 4.1847604823191631e+00;
@@ -4887,49 +4367,45 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   w005 = (1./ w003 );
   for (cii=casadi_s0, rr=w006, cs=(&w005); cii!=casadi_s0+7; ++cii) *rr++ = cs[*cii];
   casadi_project(w006, casadi_s1, w007, casadi_s2, w);
-  w005 = arg[0] ? arg[0][0] : 0;
-  wr008 = arg[8] ? arg[8] : casadi_zeros;
-  arg1[0]=(&w005);
-  arg1[1]=wr008;
-  res1[0]=w009;
-  if (casadi_f1(arg1, res1, iw, w, 0)) return 1;
-  casadi_copy(arg[5], 2, w010);
-  for (rr=(&w005), cs=w010+0; cs!=w010+1; cs+=1) *rr++ = *cs;
-  for (rr=(&w011), cs=w010+1; cs!=w010+2; cs+=1) *rr++ = *cs;
-  wr012 = arg[7] ? arg[7] : casadi_zeros;
-  wr013 = arg[9] ? arg[9] : casadi_zeros;
-  wr014 = arg[10] ? arg[10] : casadi_zeros;
-  wr015 = arg[11] ? arg[11] : casadi_zeros;
-  arg1[0]=w009;
+  casadi_copy(arg[7], 6, w008);
+  casadi_copy(arg[5], 2, w009);
+  for (rr=(&w005), cs=w009+0; cs!=w009+1; cs+=1) *rr++ = *cs;
+  for (rr=(&w010), cs=w009+1; cs!=w009+2; cs+=1) *rr++ = *cs;
+  wr011 = arg[8] ? arg[8] : casadi_zeros;
+  wr012 = arg[9] ? arg[9] : casadi_zeros;
+  wr013 = arg[10] ? arg[10] : casadi_zeros;
+  wr014 = arg[11] ? arg[11] : casadi_zeros;
+  wr015 = arg[12] ? arg[12] : casadi_zeros;
+  arg1[0]=w008;
   arg1[1]=w000;
   arg1[2]=(&w005);
-  arg1[3]=(&w011);
-  arg1[4]=wr012;
-  arg1[5]=wr008;
+  arg1[3]=(&w010);
+  arg1[4]=wr011;
+  arg1[5]=wr012;
   arg1[6]=wr013;
   arg1[7]=wr014;
   arg1[8]=wr015;
   res1[0]=w016;
   res1[1]=w017;
-  res1[2]=w010;
+  res1[2]=w009;
   res1[3]=w018;
   res1[4]=w019;
-  if (casadi_f2(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f1(arg1, res1, iw, w, 0)) return 1;
   casadi_project(w016, casadi_s3, w020, casadi_s2, w);
   for (i=0, rr=w007, cs=w020; i<27; ++i) (*rr++) -= (*cs++);
   casadi_clear(w021, 6);
-  w022 = wr008[17];
-  w023 = wr008[16];
+  w022 = wr012[17];
+  w023 = wr012[16];
   w022 *= w023;
-  w023 = wr008[4];
+  w023 = wr012[4];
   w022 *= w023;
-  arg1[0]=w009;
+  arg1[0]=w008;
   arg1[1]=w000;
-  arg1[2]=wr008;
+  arg1[2]=wr012;
   res1[0]=w006;
-  if (casadi_f3(arg1, res1, iw, w, 0)) return 1;
-  w023 = wr008[12];
-  w024 = wr008[13];
+  if (casadi_f2(arg1, res1, iw, w, 0)) return 1;
+  w023 = wr012[12];
+  w024 = wr012[13];
   rr=w025;
   *rr++ = w023;
   *rr++ = w024;
@@ -4937,18 +4413,18 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   arg1[1]=wr013;
   arg1[2]=w025;
   res1[0]=(&w023);
-  if (casadi_f4(arg1, res1, iw, w, 0)) return 1;
-  arg1[0]=w009;
+  if (casadi_f3(arg1, res1, iw, w, 0)) return 1;
+  arg1[0]=w008;
   arg1[1]=(&w023);
   arg1[2]=w000;
   arg1[3]=(&w005);
-  arg1[4]=wr008;
+  arg1[4]=wr012;
   arg1[5]=wr013;
   arg1[6]=wr015;
   res1[0]=w026;
-  if (casadi_f5(arg1, res1, iw, w, 0)) return 1;
-  w024 = wr008[14];
-  w027 = wr008[15];
+  if (casadi_f4(arg1, res1, iw, w, 0)) return 1;
+  w024 = wr012[14];
+  w027 = wr012[15];
   rr=w025;
   *rr++ = w024;
   *rr++ = w027;
@@ -4956,15 +4432,15 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   arg1[1]=wr014;
   arg1[2]=w025;
   res1[0]=(&w024);
-  if (casadi_f6(arg1, res1, iw, w, 0)) return 1;
-  arg1[0]=w009;
+  if (casadi_f5(arg1, res1, iw, w, 0)) return 1;
+  arg1[0]=w008;
   arg1[1]=(&w023);
   arg1[2]=(&w024);
   arg1[3]=w000;
   arg1[4]=(&w005);
-  arg1[5]=(&w011);
-  arg1[6]=wr012;
-  arg1[7]=wr008;
+  arg1[5]=(&w010);
+  arg1[6]=wr011;
+  arg1[7]=wr012;
   arg1[8]=wr013;
   arg1[9]=wr014;
   arg1[10]=wr015;
@@ -4973,19 +4449,19 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   res1[2]=(&w029);
   res1[3]=(&w030);
   res1[4]=(&w031);
-  if (casadi_f7(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f6(arg1, res1, iw, w, 0)) return 1;
   w023  = (w022*w030);
   arg1[0]=w006;
   arg1[1]=wr013;
   res1[0]=w032;
-  if (casadi_f8(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f7(arg1, res1, iw, w, 0)) return 1;
   arg1[0]=w032;
   arg1[1]=w032;
   res1[0]=(&w024);
-  if (casadi_f9(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f8(arg1, res1, iw, w, 0)) return 1;
   w023 *= w024;
   w003 = (1./ w003 );
-  w033 = wr008[6];
+  w033 = wr012[6];
   w034  = (w022*w033);
   w034  = (w003+w034);
   w023 /= w034;
@@ -4995,34 +4471,34 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   casadi_project(w021, casadi_s4, w020, casadi_s2, w);
   for (i=0, rr=w007, cs=w020; i<27; ++i) (*rr++) -= (*cs++);
   casadi_clear(w035, 4);
-  w023 = wr008[17];
-  w036 = wr008[16];
+  w023 = wr012[17];
+  w036 = wr012[16];
   w023 *= w036;
-  w036 = wr008[5];
+  w036 = wr012[5];
   w023 *= w036;
   w036  = (w023*w031);
   arg1[0]=w026;
   arg1[1]=wr014;
   res1[0]=w020;
-  if (casadi_f10(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f9(arg1, res1, iw, w, 0)) return 1;
   arg1[0]=w020;
   arg1[1]=w020;
   res1[0]=(&w037);
-  if (casadi_f11(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f10(arg1, res1, iw, w, 0)) return 1;
   w036 *= w037;
-  w038 = wr008[7];
+  w038 = wr012[7];
   w039  = (w023*w038);
   w003 += w039;
   w036 /= w003;
   casadi_copy(w019, 2, w025);
   for (i=0, rr=w025, cs=w025; i<2; ++i) (*rr++)  = (w036*(*cs++));
-  casadi_mtimes_dense(w010, 2, 1, w025, 2, w035, 0);
+  casadi_mtimes_dense(w009, 2, 1, w025, 2, w035, 0);
   casadi_project(w035, casadi_s5, w040, casadi_s2, w);
   for (i=0, rr=w007, cs=w040; i<27; ++i) (*rr++) -= (*cs++);
   casadi_densify(w007, casadi_s2, w041, 0);
   arg1[0]=w041;
   res1[0]=w042;
-  if (casadi_f12(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f11(arg1, res1, iw, w, 0)) return 1;
   w027  = (w022*w027);
   w027 *= w030;
   w036  = (w027*w024);
@@ -5037,10 +4513,10 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   w029 *= w031;
   w036  = (w029*w037);
   w043  = (w023*w038);
-  w045  = (w043*w011);
+  w045  = (w043*w010);
   w036 -= w045;
   w036 /= w003;
-  for (i=0, rr=w025, cr=w010; i<2; ++i) (*rr++)  = ((*cr++)*w036);
+  for (i=0, rr=w025, cr=w009; i<2; ++i) (*rr++)  = ((*cr++)*w036);
   casadi_densify(w025, casadi_s7, w006, 0);
   for (i=0, rr=w028, cs=w006; i<7; ++i) (*rr++) += (*cs++);
   casadi_mtimes_dense(w042, 7, 7, w028, 1, w002, 0);
@@ -5054,11 +4530,11 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   for (i=0, rr=w047, cr=w000, cs=w047; i<7; ++i) (*rr++)  = ((*cr++)+(*cs++));
   arg1[0]=wr021;
   arg1[1]=w047;
-  arg1[2]=wr008;
+  arg1[2]=wr012;
   res1[0]=w048;
-  if (casadi_f3(arg1, res1, iw, w, 0)) return 1;
-  w036 = wr008[12];
-  w045 = wr008[13];
+  if (casadi_f2(arg1, res1, iw, w, 0)) return 1;
+  w036 = wr012[12];
+  w045 = wr012[13];
   rr=w025;
   *rr++ = w036;
   *rr++ = w045;
@@ -5066,7 +4542,7 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   arg1[1]=wr013;
   arg1[2]=w025;
   res1[0]=(&w036);
-  if (casadi_f4(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f3(arg1, res1, iw, w, 0)) return 1;
   w045 = 1.;
   w049 = 2.0000000000000004e+00;
   w039 /= w034;
@@ -5076,16 +4552,16 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   arg1[0]=w048;
   arg1[1]=wr013;
   res1[0]=w051;
-  if (casadi_f8(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f7(arg1, res1, iw, w, 0)) return 1;
   arg1[0]=w051;
   res1[0]=w007;
   res1[1]=w052;
-  if (casadi_f13(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f12(arg1, res1, iw, w, 0)) return 1;
   arg1[0]=wr050;
   arg1[1]=w052;
   arg1[2]=w051;
   res1[0]=(&w049);
-  if (casadi_f14(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f13(arg1, res1, iw, w, 0)) return 1;
   w049  = (w045*w049);
   w053 = 2.0000000000000004e+00;
   w027 /= w034;
@@ -5099,20 +4575,20 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   arg1[0]=w032;
   arg1[1]=w051;
   res1[0]=(&w054);
-  if (casadi_f9(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f8(arg1, res1, iw, w, 0)) return 1;
   w055  = (w053*w054);
   w049 += w055;
   arg1[0]=wr021;
   arg1[1]=(&w036);
   arg1[2]=w047;
   arg1[3]=(&w049);
-  arg1[4]=wr008;
+  arg1[4]=wr012;
   arg1[5]=wr013;
   arg1[6]=wr015;
   res1[0]=w026;
-  if (casadi_f5(arg1, res1, iw, w, 0)) return 1;
-  w055 = wr008[14];
-  w056 = wr008[15];
+  if (casadi_f4(arg1, res1, iw, w, 0)) return 1;
+  w055 = wr012[14];
+  w056 = wr012[15];
   rr=w025;
   *rr++ = w055;
   *rr++ = w056;
@@ -5120,7 +4596,7 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   arg1[1]=wr014;
   arg1[2]=w025;
   res1[0]=(&w055);
-  if (casadi_f6(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f5(arg1, res1, iw, w, 0)) return 1;
   w056 = 1.;
   w057 = 2.0000000000000004e+00;
   w043 /= w003;
@@ -5130,16 +4606,16 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   arg1[0]=w026;
   arg1[1]=wr014;
   res1[0]=w040;
-  if (casadi_f10(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f9(arg1, res1, iw, w, 0)) return 1;
   arg1[0]=w040;
   res1[0]=w059;
   res1[1]=w060;
-  if (casadi_f15(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f14(arg1, res1, iw, w, 0)) return 1;
   arg1[0]=wr058;
   arg1[1]=w060;
   arg1[2]=w040;
   res1[0]=(&w057);
-  if (casadi_f16(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f15(arg1, res1, iw, w, 0)) return 1;
   w057  = (w056*w057);
   w061 = 2.0000000000000004e+00;
   w029 /= w003;
@@ -5153,7 +4629,7 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   arg1[0]=w020;
   arg1[1]=w040;
   res1[0]=(&w062);
-  if (casadi_f11(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f10(arg1, res1, iw, w, 0)) return 1;
   w063  = (w061*w062);
   w057 += w063;
   arg1[0]=wr021;
@@ -5162,8 +4638,8 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   arg1[3]=w047;
   arg1[4]=(&w049);
   arg1[5]=(&w057);
-  arg1[6]=wr012;
-  arg1[7]=wr008;
+  arg1[6]=wr011;
+  arg1[7]=wr012;
   arg1[8]=wr013;
   arg1[9]=wr014;
   arg1[10]=wr015;
@@ -5172,7 +4648,7 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   res1[2]=(&w064);
   res1[3]=(&w065);
   res1[4]=(&w066);
-  if (casadi_f7(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f6(arg1, res1, iw, w, 0)) return 1;
   w036 = -4.5885607205580836e+00;
   w036 /= w004;
   for (i=0, rr=w047, cs=w002; i<7; ++i) (*rr++)  = (w036*(*cs++));
@@ -5213,14 +4689,14 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   w049  = (w023*w038);
   w049 *= w056;
   w061 += w049;
-  w049  = (w061*w011);
+  w049  = (w061*w010);
   w065 -= w049;
   w064  = (w023*w064);
   w064 *= w066;
   w066  = (w064*w062);
   w065 += w066;
   w065 /= w003;
-  for (i=0, rr=w025, cr=w010; i<2; ++i) (*rr++)  = ((*cr++)*w065);
+  for (i=0, rr=w025, cr=w009; i<2; ++i) (*rr++)  = ((*cr++)*w065);
   casadi_densify(w025, casadi_s7, w047, 0);
   for (i=0, rr=w048, cs=w047; i<7; ++i) (*rr++) += (*cs++);
   casadi_mtimes_dense(w042, 7, 7, w048, 1, w006, 0);
@@ -5237,11 +4713,11 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   for (i=0, rr=w047, cr=w000, cs=w047; i<7; ++i) (*rr++)  = ((*cr++)+(*cs++));
   arg1[0]=wr021;
   arg1[1]=w047;
-  arg1[2]=wr008;
+  arg1[2]=wr012;
   res1[0]=w067;
-  if (casadi_f3(arg1, res1, iw, w, 0)) return 1;
-  w065 = wr008[12];
-  w066 = wr008[13];
+  if (casadi_f2(arg1, res1, iw, w, 0)) return 1;
+  w065 = wr012[12];
+  w066 = wr012[13];
   rr=w025;
   *rr++ = w065;
   *rr++ = w066;
@@ -5249,7 +4725,7 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   arg1[1]=wr013;
   arg1[2]=w025;
   res1[0]=(&w065);
-  if (casadi_f4(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f3(arg1, res1, iw, w, 0)) return 1;
   w066 = 1.;
   w049 = 1.4192173174557652e+00;
   w049 *= w039;
@@ -5261,16 +4737,16 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   arg1[0]=w067;
   arg1[1]=wr013;
   res1[0]=w068;
-  if (casadi_f8(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f7(arg1, res1, iw, w, 0)) return 1;
   arg1[0]=w068;
   res1[0]=w069;
   res1[1]=w070;
-  if (casadi_f13(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f12(arg1, res1, iw, w, 0)) return 1;
   arg1[0]=wr050;
   arg1[1]=w070;
   arg1[2]=w068;
   res1[0]=(&w049);
-  if (casadi_f17(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f16(arg1, res1, iw, w, 0)) return 1;
   w049  = (w066*w049);
   w056 = 1.4192173174557652e+00;
   w056 *= w027;
@@ -5287,7 +4763,7 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   arg1[0]=w032;
   arg1[1]=w068;
   res1[0]=(&w045);
-  if (casadi_f9(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f8(arg1, res1, iw, w, 0)) return 1;
   w057  = (w056*w045);
   w049 += w057;
   w057 = -2.5923221167296978e-01;
@@ -5296,20 +4772,20 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   arg1[0]=w051;
   arg1[1]=w068;
   res1[0]=(&w071);
-  if (casadi_f9(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f8(arg1, res1, iw, w, 0)) return 1;
   w071  = (w057*w071);
   w049 += w071;
   arg1[0]=wr021;
   arg1[1]=(&w065);
   arg1[2]=w047;
   arg1[3]=(&w049);
-  arg1[4]=wr008;
+  arg1[4]=wr012;
   arg1[5]=wr013;
   arg1[6]=wr015;
   res1[0]=w026;
-  if (casadi_f5(arg1, res1, iw, w, 0)) return 1;
-  w071 = wr008[14];
-  w072 = wr008[15];
+  if (casadi_f4(arg1, res1, iw, w, 0)) return 1;
+  w071 = wr012[14];
+  w072 = wr012[15];
   rr=w025;
   *rr++ = w071;
   *rr++ = w072;
@@ -5317,7 +4793,7 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   arg1[1]=wr014;
   arg1[2]=w025;
   res1[0]=(&w071);
-  if (casadi_f6(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f5(arg1, res1, iw, w, 0)) return 1;
   w072 = 1.;
   w073 = 1.4192173174557652e+00;
   w073 *= w043;
@@ -5329,16 +4805,16 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   arg1[0]=w026;
   arg1[1]=wr014;
   res1[0]=w074;
-  if (casadi_f10(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f9(arg1, res1, iw, w, 0)) return 1;
   arg1[0]=w074;
   res1[0]=w075;
   res1[1]=w076;
-  if (casadi_f15(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f14(arg1, res1, iw, w, 0)) return 1;
   arg1[0]=wr058;
   arg1[1]=w076;
   arg1[2]=w074;
   res1[0]=(&w073);
-  if (casadi_f18(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f17(arg1, res1, iw, w, 0)) return 1;
   w073  = (w072*w073);
   w077 = 1.4192173174557652e+00;
   w077 *= w029;
@@ -5355,7 +4831,7 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   arg1[0]=w020;
   arg1[1]=w074;
   res1[0]=(&w078);
-  if (casadi_f11(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f10(arg1, res1, iw, w, 0)) return 1;
   w079  = (w077*w078);
   w073 += w079;
   w079 = -2.5923221167296978e-01;
@@ -5364,7 +4840,7 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   arg1[0]=w040;
   arg1[1]=w074;
   res1[0]=(&w080);
-  if (casadi_f11(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f10(arg1, res1, iw, w, 0)) return 1;
   w080  = (w079*w080);
   w073 += w080;
   arg1[0]=wr021;
@@ -5373,8 +4849,8 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   arg1[3]=w047;
   arg1[4]=(&w049);
   arg1[5]=(&w073);
-  arg1[6]=wr012;
-  arg1[7]=wr008;
+  arg1[6]=wr011;
+  arg1[7]=wr012;
   arg1[8]=wr013;
   arg1[9]=wr014;
   arg1[10]=wr015;
@@ -5383,7 +4859,7 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   res1[2]=(&w081);
   res1[3]=(&w082);
   res1[4]=(&w083);
-  if (casadi_f7(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f6(arg1, res1, iw, w, 0)) return 1;
   w065 = -4.1847604823191613e+00;
   w065 /= w004;
   for (i=0, rr=w047, cs=w002; i<7; ++i) (*rr++)  = (w065*(*cs++));
@@ -5452,7 +4928,7 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   w057 *= w072;
   w073 += w057;
   w077 += w073;
-  w073  = (w077*w011);
+  w073  = (w077*w010);
   w082 -= w073;
   w073 = 2.8519201735549599e-01;
   w073 /= w004;
@@ -5467,7 +4943,7 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   w083  = (w081*w078);
   w082 += w083;
   w082 /= w003;
-  for (i=0, rr=w025, cr=w010; i<2; ++i) (*rr++)  = ((*cr++)*w082);
+  for (i=0, rr=w025, cr=w009; i<2; ++i) (*rr++)  = ((*cr++)*w082);
   casadi_densify(w025, casadi_s7, w047, 0);
   for (i=0, rr=w067, cs=w047; i<7; ++i) (*rr++) += (*cs++);
   casadi_mtimes_dense(w042, 7, 7, w067, 1, w048, 0);
@@ -5486,11 +4962,11 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   for (i=0, rr=w047, cr=w000, cs=w047; i<7; ++i) (*rr++)  = ((*cr++)+(*cs++));
   arg1[0]=wr021;
   arg1[1]=w047;
-  arg1[2]=wr008;
+  arg1[2]=wr012;
   res1[0]=w084;
-  if (casadi_f3(arg1, res1, iw, w, 0)) return 1;
-  w001 = wr008[12];
-  w082 = wr008[13];
+  if (casadi_f2(arg1, res1, iw, w, 0)) return 1;
+  w001 = wr012[12];
+  w082 = wr012[13];
   rr=w025;
   *rr++ = w001;
   *rr++ = w082;
@@ -5498,7 +4974,7 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   arg1[1]=wr013;
   arg1[2]=w025;
   res1[0]=(&w001);
-  if (casadi_f4(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f3(arg1, res1, iw, w, 0)) return 1;
   w082 = 1.;
   w083 = 4.1847604823191613e+00;
   w083 *= w039;
@@ -5513,16 +4989,16 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   arg1[0]=w084;
   arg1[1]=wr013;
   res1[0]=w085;
-  if (casadi_f8(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f7(arg1, res1, iw, w, 0)) return 1;
   arg1[0]=w085;
   res1[0]=w086;
   res1[1]=w087;
-  if (casadi_f13(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f12(arg1, res1, iw, w, 0)) return 1;
   arg1[0]=wr050;
   arg1[1]=w087;
   arg1[2]=w085;
   res1[0]=(&w083);
-  if (casadi_f19(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f18(arg1, res1, iw, w, 0)) return 1;
   w083  = (w082*w083);
   w057 = 4.1847604823191613e+00;
   w057 *= w027;
@@ -5542,7 +5018,7 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   arg1[0]=w032;
   arg1[1]=w085;
   res1[0]=(&w079);
-  if (casadi_f9(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f8(arg1, res1, iw, w, 0)) return 1;
   w072  = (w057*w079);
   w083 += w072;
   w072 = -2.8519201735549599e-01;
@@ -5554,7 +5030,7 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   arg1[0]=w051;
   arg1[1]=w085;
   res1[0]=(&w066);
-  if (casadi_f9(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f8(arg1, res1, iw, w, 0)) return 1;
   w066  = (w072*w066);
   w083 += w066;
   w066 = 2.2942803602790423e+00;
@@ -5563,20 +5039,20 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   arg1[0]=w068;
   arg1[1]=w085;
   res1[0]=(&w088);
-  if (casadi_f9(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f8(arg1, res1, iw, w, 0)) return 1;
   w088  = (w066*w088);
   w083 += w088;
   arg1[0]=wr021;
   arg1[1]=(&w001);
   arg1[2]=w047;
   arg1[3]=(&w083);
-  arg1[4]=wr008;
+  arg1[4]=wr012;
   arg1[5]=wr013;
   arg1[6]=wr015;
   res1[0]=w026;
-  if (casadi_f5(arg1, res1, iw, w, 0)) return 1;
-  w088 = wr008[14];
-  w089 = wr008[15];
+  if (casadi_f4(arg1, res1, iw, w, 0)) return 1;
+  w088 = wr012[14];
+  w089 = wr012[15];
   rr=w025;
   *rr++ = w088;
   *rr++ = w089;
@@ -5584,7 +5060,7 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   arg1[1]=wr014;
   arg1[2]=w025;
   res1[0]=(&w088);
-  if (casadi_f6(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f5(arg1, res1, iw, w, 0)) return 1;
   w089 = 1.;
   w090 = 4.1847604823191613e+00;
   w090 *= w043;
@@ -5599,16 +5075,16 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   arg1[0]=w026;
   arg1[1]=wr014;
   res1[0]=w091;
-  if (casadi_f10(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f9(arg1, res1, iw, w, 0)) return 1;
   arg1[0]=w091;
   res1[0]=w092;
   res1[1]=w093;
-  if (casadi_f15(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f14(arg1, res1, iw, w, 0)) return 1;
   arg1[0]=wr058;
   arg1[1]=w093;
   arg1[2]=w091;
   res1[0]=(&w090);
-  if (casadi_f20(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f19(arg1, res1, iw, w, 0)) return 1;
   w090  = (w089*w090);
   w094 = 4.1847604823191613e+00;
   w094 *= w029;
@@ -5628,7 +5104,7 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   arg1[0]=w020;
   arg1[1]=w091;
   res1[0]=(&w095);
-  if (casadi_f11(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f10(arg1, res1, iw, w, 0)) return 1;
   w096  = (w094*w095);
   w090 += w096;
   w096 = -2.8519201735549599e-01;
@@ -5640,7 +5116,7 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   arg1[0]=w040;
   arg1[1]=w091;
   res1[0]=(&w097);
-  if (casadi_f11(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f10(arg1, res1, iw, w, 0)) return 1;
   w097  = (w096*w097);
   w090 += w097;
   w097 = 2.2942803602790423e+00;
@@ -5649,7 +5125,7 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   arg1[0]=w074;
   arg1[1]=w091;
   res1[0]=(&w098);
-  if (casadi_f11(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f10(arg1, res1, iw, w, 0)) return 1;
   w098  = (w097*w098);
   w090 += w098;
   arg1[0]=wr021;
@@ -5658,8 +5134,8 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   arg1[3]=w047;
   arg1[4]=(&w083);
   arg1[5]=(&w090);
-  arg1[6]=wr012;
-  arg1[7]=wr008;
+  arg1[6]=wr011;
+  arg1[7]=wr012;
   arg1[8]=wr013;
   arg1[9]=wr014;
   arg1[10]=wr015;
@@ -5668,7 +5144,7 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   res1[2]=(&w099);
   res1[3]=(&w100);
   res1[4]=(&w101);
-  if (casadi_f7(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f6(arg1, res1, iw, w, 0)) return 1;
   w001 = -6.3681792001283597e+00;
   w001 /= w004;
   for (i=0, rr=w047, cs=w002; i<7; ++i) (*rr++)  = (w001*(*cs++));
@@ -5769,19 +5245,19 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   w100 += w045;
   w094 += w100;
   w079 += w094;
-  w011  = (w079*w011);
-  w037 -= w011;
-  w011 = -6.7956209444668367e+00;
-  w011 /= w004;
-  w011 *= w064;
+  w010  = (w079*w010);
+  w037 -= w010;
+  w010 = -6.7956209444668367e+00;
+  w010 /= w004;
+  w010 *= w064;
   w094  = (w023*w038);
   w094 *= w096;
-  w011 -= w094;
+  w010 -= w094;
   w094 = 2.8700986043310550e+00;
   w094 /= w004;
   w094 *= w073;
-  w011 += w094;
-  w062  = (w011*w062);
+  w010 += w094;
+  w062  = (w010*w062);
   w037 += w062;
   w062 = 2.8700986043310550e+00;
   w062 /= w004;
@@ -5796,8 +5272,8 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   w095  = (w099*w095);
   w037 += w095;
   w037 /= w003;
-  for (i=0, rr=w010; i<2; ++i) (*rr++) *= w037;
-  casadi_densify(w010, casadi_s7, w047, 0);
+  for (i=0, rr=w009; i<2; ++i) (*rr++) *= w037;
+  casadi_densify(w009, casadi_s7, w047, 0);
   for (i=0, rr=w084, cs=w047; i<7; ++i) (*rr++) += (*cs++);
   casadi_mtimes_dense(w042, 7, 7, w084, 1, w067, 0);
   for (i=0, rr=w028, cs=w067; i<7; ++i) (*rr++) += (*cs++);
@@ -5814,9 +5290,9 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   w037 = 5.0000000000000000e-01;
   for (i=0, rr=w048, cs=w067; i<7; ++i) (*rr++)  = (w037*(*cs++));
   for (i=0, rr=w002, cs=w048; i<7; ++i) (*rr++) += (*cs++);
-  wr103 = arg[12] ? arg[12] : casadi_zeros;
+  wr103 = arg[13] ? arg[13] : casadi_zeros;
   wr048 = wr103+0;
-  w037 = arg[13] ? arg[13][0] : 0;
+  w037 = arg[14] ? arg[14][0] : 0;
   w095 = 5.0000000000000000e-01;
   for (i=0, rr=w000, cs=w000; i<7; ++i) *rr++ = casadi_fabs( *cs++ );
   for (i=0, rr=w028, cs=w028; i<7; ++i) *rr++ = casadi_fabs( *cs++ );
@@ -5853,8 +5329,8 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   w037 += w095;
   w001 /= w034;
   w022 *= w030;
-  casadi_sparsify(w067, w010, casadi_s8, 0);
-  w030 = casadi_dot(2, w018, w010);
+  casadi_sparsify(w067, w009, casadi_s8, 0);
+  w030 = casadi_dot(2, w018, w009);
   w022 *= w030;
   w022 /= w034;
   w001 += w022;
@@ -5919,10 +5395,10 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   w034 *= w098;
   if (res[2]) res[2][9] = w034;
   arg1[0]=w032;
-  res1[0]=w008;
+  res1[0]=w012;
   res1[1]=w104;
-  if (casadi_f13(arg1, res1, iw, w, 0)) return 1;
-  casadi_copy(w008, 27, res[3]);
+  if (casadi_f12(arg1, res1, iw, w, 0)) return 1;
+  casadi_copy(w012, 27, res[3]);
   if (res[3]) casadi_copy(w007, 27, res[3]+27);
   if (res[3]) casadi_copy(w069, 27, res[3]+54);
   if (res[3]) casadi_copy(w086, 27, res[3]+81);
@@ -5973,8 +5449,8 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   w023 = 2.2942803602790423e+00;
   w023 *= w073;
   w034 += w023;
-  w011 /= w003;
-  w034 += w011;
+  w010 /= w003;
+  w034 += w010;
   if (res[5]) res[5][2] = w034;
   w034 = 2.2942803602790423e+00;
   w034 *= w081;
@@ -6014,7 +5490,7 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   w064 *= w073;
   w003 += w064;
   w064 = 5.0000000000000000e-01;
-  w064 *= w011;
+  w064 *= w010;
   w003 += w064;
   if (res[5]) res[5][7] = w003;
   w003 = 1.7726301276675511e+00;
@@ -6029,7 +5505,7 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   arg1[0]=w020;
   res1[0]=w087;
   res1[1]=w106;
-  if (casadi_f15(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f14(arg1, res1, iw, w, 0)) return 1;
   casadi_copy(w087, 81, res[6]);
   if (res[6]) casadi_copy(w059, 81, res[6]+81);
   if (res[6]) casadi_copy(w075, 81, res[6]+162);
@@ -6066,7 +5542,7 @@ CASADI_SYMBOL_EXPORT void heli_step_incref(void) {
 CASADI_SYMBOL_EXPORT void heli_step_decref(void) {
 }
 
-CASADI_SYMBOL_EXPORT casadi_int heli_step_n_in(void) { return 14;}
+CASADI_SYMBOL_EXPORT casadi_int heli_step_n_in(void) { return 15;}
 
 CASADI_SYMBOL_EXPORT casadi_int heli_step_n_out(void) { return 8;}
 
@@ -6085,13 +5561,14 @@ CASADI_SYMBOL_EXPORT const char* heli_step_name_in(casadi_int i) {
     case 4: return "p2";
     case 5: return "ws0";
     case 6: return "rs";
-    case 7: return "pp";
-    case 8: return "pc";
-    case 9: return "lat1";
-    case 10: return "lat2";
-    case 11: return "pm";
-    case 12: return "atol";
-    case 13: return "rtol";
+    case 7: return "r0";
+    case 8: return "pp";
+    case 9: return "pc";
+    case 10: return "lat1";
+    case 11: return "lat2";
+    case 12: return "pm";
+    case 13: return "atol";
+    case 14: return "rtol";
     default: return 0;
   }
 }
@@ -6123,9 +5600,10 @@ CASADI_SYMBOL_EXPORT const casadi_int* heli_step_sparsity_in(casadi_int i) {
     case 8: return casadi_s17;
     case 9: return casadi_s18;
     case 10: return casadi_s19;
-    case 11: return casadi_s16;
-    case 12: return casadi_s20;
-    case 13: return casadi_s10;
+    case 11: return casadi_s20;
+    case 12: return casadi_s17;
+    case 13: return casadi_s21;
+    case 14: return casadi_s10;
     default: return 0;
   }
 }
@@ -6134,18 +5612,18 @@ CASADI_SYMBOL_EXPORT const casadi_int* heli_step_sparsity_out(casadi_int i) {
   switch (i) {
     case 0: return casadi_s11;
     case 1: return casadi_s10;
-    case 2: return casadi_s21;
-    case 3: return casadi_s22;
-    case 4: return casadi_s23;
-    case 5: return casadi_s21;
-    case 6: return casadi_s24;
-    case 7: return casadi_s25;
+    case 2: return casadi_s22;
+    case 3: return casadi_s23;
+    case 4: return casadi_s24;
+    case 5: return casadi_s22;
+    case 6: return casadi_s25;
+    case 7: return casadi_s26;
     default: return 0;
   }
 }
 
 CASADI_SYMBOL_EXPORT int heli_step_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
-  if (sz_arg) *sz_arg = 25;
+  if (sz_arg) *sz_arg = 26;
   if (sz_res) *sz_res = 13;
   if (sz_iw) *sz_iw = 0;
   if (sz_w) *sz_w = 2301;
@@ -6153,15 +5631,538 @@ CASADI_SYMBOL_EXPORT int heli_step_work(casadi_int *sz_arg, casadi_int* sz_res, 
 }
 
 CASADI_SYMBOL_EXPORT int heli_step_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
-  if (sz_arg) *sz_arg = 25*sizeof(const casadi_real*);
+  if (sz_arg) *sz_arg = 26*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 13*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
   if (sz_w) *sz_w = 2301*sizeof(casadi_real);
   return 0;
 }
 
-/* heli_rhs:(t,x[21877],pp[16],pc[27],lat1[7x3],lat2[9x3],pm[16])->(xdot[21877],y[2]) */
+/* cl_ref:(t,pc[27])->(r[6]) */
 static int casadi_f21(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
+  casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
+  casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
+  casadi_real a36, a37, a38, a39, a40, a41, a42, a43, a44, a45, a46, a47;
+  casadi_real a48, a49, a50, a51, a52, a53, a54, a55;
+  a00=1.;
+  a01=arg[1]? arg[1][22] : 0;
+  a02=(a00-a01);
+  a03=arg[0]? arg[0][0] : 0;
+  a04=6.;
+  a05=(a03<=a04);
+  a06=-2.0000000000000001e-01;
+  a07=(a05?a06:0);
+  a05=(!a05);
+  a08=1.0000000000000001e-01;
+  a09=(a03-a04);
+  a09=(a08*a09);
+  a10=arg[1]? arg[1][21] : 0;
+  a09=(a09+a10);
+  a10=cos(a09);
+  a08=(a08*a10);
+  a10=2.9999999999999999e-01;
+  a08=(a08-a10);
+  a10=(a05?a08:0);
+  a07=(a07+a10);
+  a07=(a02*a07);
+  a10=2.0000000000000001e-01;
+  a08=(a08+a10);
+  a10=5.0000000000000000e-01;
+  a11=(a03-a04);
+  a12=arg[1]? arg[1][23] : 0;
+  a11=(a11/a12);
+  a11=tanh(a11);
+  a13=(a00+a11);
+  a13=(a10*a13);
+  a14=1000000000.;
+  a14=(a03-a14);
+  a14=(a14/a12);
+  a14=tanh(a14);
+  a15=(a00+a14);
+  a15=(a10*a15);
+  a13=(a13-a15);
+  a15=(a08*a13);
+  a06=(a06+a15);
+  a06=(a01*a06);
+  a07=(a07+a06);
+  if (res[0]!=0) res[0][0]=a07;
+  a07=1.0000000000000002e-02;
+  a06=sin(a09);
+  a06=(a07*a06);
+  a15=(a02*a06);
+  a15=(-a15);
+  a15=(a05?a15:0);
+  a16=casadi_sq(a11);
+  a16=(a00-a16);
+  a16=(a16/a12);
+  a16=(a10*a16);
+  a17=casadi_sq(a14);
+  a17=(a00-a17);
+  a17=(a17/a12);
+  a17=(a10*a17);
+  a16=(a16-a17);
+  a17=(a08*a16);
+  a18=(a13*a06);
+  a17=(a17-a18);
+  a17=(a01*a17);
+  a15=(a15+a17);
+  if (res[0]!=0) res[0][1]=a15;
+  a15=1.0000000000000002e-03;
+  a17=cos(a09);
+  a15=(a15*a17);
+  a02=(a02*a15);
+  a02=(-a02);
+  a05=(a05?a02:0);
+  a02=(2.*a14);
+  a14=casadi_sq(a14);
+  a14=(a00-a14);
+  a14=(a14/a12);
+  a02=(a02*a14);
+  a02=(a02/a12);
+  a02=(a10*a02);
+  a17=(2.*a11);
+  a11=casadi_sq(a11);
+  a11=(a00-a11);
+  a11=(a11/a12);
+  a17=(a17*a11);
+  a17=(a17/a12);
+  a17=(a10*a17);
+  a02=(a02-a17);
+  a08=(a08*a02);
+  a09=sin(a09);
+  a07=(a07*a09);
+  a16=(a16*a07);
+  a08=(a08-a16);
+  a11=(a10*a11);
+  a14=(a10*a14);
+  a11=(a11-a14);
+  a06=(a06*a11);
+  a13=(a13*a15);
+  a06=(a06+a13);
+  a08=(a08-a06);
+  a08=(a01*a08);
+  a05=(a05+a08);
+  if (res[0]!=0) res[0][2]=a05;
+  a05=arg[1]? arg[1][20] : 0;
+  a08=(a00-a01);
+  a06=(a04<=a03);
+  a13=12.;
+  a15=(a03<a13);
+  a06=(a06&&a15);
+  a15=(a03-a04);
+  a11=casadi_sq(a15);
+  a14=50.;
+  a11=(a11/a14);
+  a11=(-a11);
+  a11=exp(a11);
+  a16=(a00-a11);
+  a07=(a06?a16:0);
+  a09=(a13<=a03);
+  a02=24.;
+  a17=(a03<a02);
+  a09=(a09&&a17);
+  a17=5.1000000000000001e-01;
+  a09=(a09?a17:0);
+  a07=(a07+a09);
+  a09=(a02<=a03);
+  a18=30.;
+  a19=(a03<a18);
+  a09=(a09&&a19);
+  a19=(a03-a02);
+  a20=casadi_sq(a19);
+  a20=(a20/a14);
+  a20=(-a20);
+  a20=exp(a20);
+  a21=4.8999999999999999e-01;
+  a22=(a20-a21);
+  a23=(a09?a22:0);
+  a07=(a07+a23);
+  a23=42.;
+  a24=(a23<=a03);
+  a25=48.;
+  a26=(a03<a25);
+  a24=(a24&&a26);
+  a26=(a03-a23);
+  a27=casadi_sq(a26);
+  a27=(a27/a14);
+  a27=(-a27);
+  a27=exp(a27);
+  a28=(a00-a27);
+  a29=(a24?a28:0);
+  a07=(a07+a29);
+  a29=(a25<=a03);
+  a30=60.;
+  a31=(a03<a30);
+  a29=(a29&&a31);
+  a29=(a29?a17:0);
+  a07=(a07+a29);
+  a29=(a30<=a03);
+  a31=66.;
+  a32=(a03<a31);
+  a29=(a29&&a32);
+  a32=(a03-a30);
+  a33=casadi_sq(a32);
+  a33=(a33/a14);
+  a33=(-a33);
+  a33=exp(a33);
+  a21=(a33-a21);
+  a14=(a29?a21:0);
+  a07=(a07+a14);
+  a07=(a08*a07);
+  a04=(a03-a04);
+  a04=(a04/a12);
+  a04=tanh(a04);
+  a14=(a00+a04);
+  a14=(a10*a14);
+  a34=(a03-a13);
+  a34=(a34/a12);
+  a34=tanh(a34);
+  a35=(a00+a34);
+  a35=(a10*a35);
+  a14=(a14-a35);
+  a35=(a16*a14);
+  a13=(a03-a13);
+  a13=(a13/a12);
+  a13=tanh(a13);
+  a36=(a00+a13);
+  a36=(a10*a36);
+  a37=(a03-a02);
+  a37=(a37/a12);
+  a37=tanh(a37);
+  a38=(a00+a37);
+  a38=(a10*a38);
+  a36=(a36-a38);
+  a36=(a17*a36);
+  a35=(a35+a36);
+  a02=(a03-a02);
+  a02=(a02/a12);
+  a02=tanh(a02);
+  a36=(a00+a02);
+  a36=(a10*a36);
+  a18=(a03-a18);
+  a18=(a18/a12);
+  a18=tanh(a18);
+  a38=(a00+a18);
+  a38=(a10*a38);
+  a36=(a36-a38);
+  a38=(a22*a36);
+  a35=(a35+a38);
+  a23=(a03-a23);
+  a23=(a23/a12);
+  a23=tanh(a23);
+  a38=(a00+a23);
+  a38=(a10*a38);
+  a39=(a03-a25);
+  a39=(a39/a12);
+  a39=tanh(a39);
+  a40=(a00+a39);
+  a40=(a10*a40);
+  a38=(a38-a40);
+  a40=(a28*a38);
+  a35=(a35+a40);
+  a25=(a03-a25);
+  a25=(a25/a12);
+  a25=tanh(a25);
+  a40=(a00+a25);
+  a40=(a10*a40);
+  a41=(a03-a30);
+  a41=(a41/a12);
+  a41=tanh(a41);
+  a42=(a00+a41);
+  a42=(a10*a42);
+  a40=(a40-a42);
+  a40=(a17*a40);
+  a35=(a35+a40);
+  a30=(a03-a30);
+  a30=(a30/a12);
+  a30=tanh(a30);
+  a40=(a00+a30);
+  a40=(a10*a40);
+  a03=(a03-a31);
+  a03=(a03/a12);
+  a03=tanh(a03);
+  a31=(a00+a03);
+  a31=(a10*a31);
+  a40=(a40-a31);
+  a31=(a21*a40);
+  a35=(a35+a31);
+  a35=(a01*a35);
+  a07=(a07+a35);
+  a07=(a05*a07);
+  if (res[0]!=0) res[0][3]=a07;
+  a07=4.0000000000000001e-02;
+  a35=(a07*a15);
+  a31=(a11*a35);
+  a42=(a06?a31:0);
+  a43=(a07*a19);
+  a44=(a20*a43);
+  a45=(-a44);
+  a45=(a09?a45:0);
+  a42=(a42+a45);
+  a45=(a07*a26);
+  a46=(a27*a45);
+  a47=(a24?a46:0);
+  a42=(a42+a47);
+  a47=(a07*a32);
+  a48=(a33*a47);
+  a49=(-a48);
+  a49=(a29?a49:0);
+  a42=(a42+a49);
+  a42=(a08*a42);
+  a49=(a14*a31);
+  a50=casadi_sq(a04);
+  a50=(a00-a50);
+  a50=(a50/a12);
+  a50=(a10*a50);
+  a51=casadi_sq(a34);
+  a51=(a00-a51);
+  a51=(a51/a12);
+  a51=(a10*a51);
+  a50=(a50-a51);
+  a51=(a16*a50);
+  a49=(a49+a51);
+  a51=casadi_sq(a13);
+  a51=(a00-a51);
+  a51=(a51/a12);
+  a51=(a10*a51);
+  a52=casadi_sq(a37);
+  a52=(a00-a52);
+  a52=(a52/a12);
+  a52=(a10*a52);
+  a51=(a51-a52);
+  a51=(a17*a51);
+  a49=(a49+a51);
+  a51=casadi_sq(a02);
+  a51=(a00-a51);
+  a51=(a51/a12);
+  a51=(a10*a51);
+  a52=casadi_sq(a18);
+  a52=(a00-a52);
+  a52=(a52/a12);
+  a52=(a10*a52);
+  a51=(a51-a52);
+  a52=(a22*a51);
+  a53=(a36*a44);
+  a52=(a52-a53);
+  a49=(a49+a52);
+  a52=(a38*a46);
+  a53=casadi_sq(a23);
+  a53=(a00-a53);
+  a53=(a53/a12);
+  a53=(a10*a53);
+  a54=casadi_sq(a39);
+  a54=(a00-a54);
+  a54=(a54/a12);
+  a54=(a10*a54);
+  a53=(a53-a54);
+  a54=(a28*a53);
+  a52=(a52+a54);
+  a49=(a49+a52);
+  a52=casadi_sq(a25);
+  a52=(a00-a52);
+  a52=(a52/a12);
+  a52=(a10*a52);
+  a54=casadi_sq(a41);
+  a54=(a00-a54);
+  a54=(a54/a12);
+  a54=(a10*a54);
+  a52=(a52-a54);
+  a52=(a17*a52);
+  a49=(a49+a52);
+  a52=casadi_sq(a30);
+  a52=(a00-a52);
+  a52=(a52/a12);
+  a52=(a10*a52);
+  a54=casadi_sq(a03);
+  a54=(a00-a54);
+  a54=(a54/a12);
+  a54=(a10*a54);
+  a52=(a52-a54);
+  a54=(a21*a52);
+  a55=(a40*a48);
+  a54=(a54-a55);
+  a49=(a49+a54);
+  a49=(a01*a49);
+  a42=(a42+a49);
+  a42=(a05*a42);
+  if (res[0]!=0) res[0][4]=a42;
+  a42=(a07*a11);
+  a15=(a07*a15);
+  a11=(a11*a15);
+  a35=(a35*a11);
+  a42=(a42-a35);
+  a06=(a06?a42:0);
+  a35=(a07*a20);
+  a19=(a07*a19);
+  a20=(a20*a19);
+  a43=(a43*a20);
+  a35=(a35-a43);
+  a43=(-a35);
+  a09=(a09?a43:0);
+  a06=(a06+a09);
+  a09=(a07*a27);
+  a26=(a07*a26);
+  a27=(a27*a26);
+  a45=(a45*a27);
+  a09=(a09-a45);
+  a24=(a24?a09:0);
+  a06=(a06+a24);
+  a24=(a07*a33);
+  a07=(a07*a32);
+  a33=(a33*a07);
+  a47=(a47*a33);
+  a24=(a24-a47);
+  a47=(-a24);
+  a29=(a29?a47:0);
+  a06=(a06+a29);
+  a08=(a08*a06);
+  a06=casadi_sq(a04);
+  a06=(a00-a06);
+  a06=(a06/a12);
+  a29=(a10*a06);
+  a47=casadi_sq(a34);
+  a47=(a00-a47);
+  a47=(a47/a12);
+  a07=(a10*a47);
+  a29=(a29-a07);
+  a31=(a31*a29);
+  a14=(a14*a42);
+  a31=(a31+a14);
+  a50=(a50*a11);
+  a34=(2.*a34);
+  a34=(a34*a47);
+  a34=(a34/a12);
+  a34=(a10*a34);
+  a04=(2.*a04);
+  a04=(a04*a06);
+  a04=(a04/a12);
+  a04=(a10*a04);
+  a34=(a34-a04);
+  a16=(a16*a34);
+  a50=(a50+a16);
+  a31=(a31+a50);
+  a50=(2.*a37);
+  a37=casadi_sq(a37);
+  a37=(a00-a37);
+  a37=(a37/a12);
+  a50=(a50*a37);
+  a50=(a50/a12);
+  a50=(a10*a50);
+  a37=(2.*a13);
+  a13=casadi_sq(a13);
+  a13=(a00-a13);
+  a13=(a13/a12);
+  a37=(a37*a13);
+  a37=(a37/a12);
+  a37=(a10*a37);
+  a50=(a50-a37);
+  a50=(a17*a50);
+  a31=(a31+a50);
+  a50=(2.*a18);
+  a18=casadi_sq(a18);
+  a18=(a00-a18);
+  a18=(a18/a12);
+  a50=(a50*a18);
+  a50=(a50/a12);
+  a50=(a10*a50);
+  a37=(2.*a02);
+  a02=casadi_sq(a02);
+  a02=(a00-a02);
+  a02=(a02/a12);
+  a37=(a37*a02);
+  a37=(a37/a12);
+  a37=(a10*a37);
+  a50=(a50-a37);
+  a22=(a22*a50);
+  a51=(a51*a20);
+  a22=(a22-a51);
+  a02=(a10*a02);
+  a18=(a10*a18);
+  a02=(a02-a18);
+  a44=(a44*a02);
+  a36=(a36*a35);
+  a44=(a44+a36);
+  a22=(a22-a44);
+  a31=(a31+a22);
+  a22=casadi_sq(a23);
+  a22=(a00-a22);
+  a22=(a22/a12);
+  a44=(a10*a22);
+  a36=casadi_sq(a39);
+  a36=(a00-a36);
+  a36=(a36/a12);
+  a35=(a10*a36);
+  a44=(a44-a35);
+  a46=(a46*a44);
+  a38=(a38*a09);
+  a46=(a46+a38);
+  a53=(a53*a27);
+  a39=(2.*a39);
+  a39=(a39*a36);
+  a39=(a39/a12);
+  a39=(a10*a39);
+  a23=(2.*a23);
+  a23=(a23*a22);
+  a23=(a23/a12);
+  a23=(a10*a23);
+  a39=(a39-a23);
+  a28=(a28*a39);
+  a53=(a53+a28);
+  a46=(a46+a53);
+  a31=(a31+a46);
+  a46=(2.*a41);
+  a41=casadi_sq(a41);
+  a41=(a00-a41);
+  a41=(a41/a12);
+  a46=(a46*a41);
+  a46=(a46/a12);
+  a46=(a10*a46);
+  a41=(2.*a25);
+  a25=casadi_sq(a25);
+  a25=(a00-a25);
+  a25=(a25/a12);
+  a41=(a41*a25);
+  a41=(a41/a12);
+  a41=(a10*a41);
+  a46=(a46-a41);
+  a17=(a17*a46);
+  a31=(a31+a17);
+  a17=(2.*a03);
+  a03=casadi_sq(a03);
+  a03=(a00-a03);
+  a03=(a03/a12);
+  a17=(a17*a03);
+  a17=(a17/a12);
+  a17=(a10*a17);
+  a46=(2.*a30);
+  a30=casadi_sq(a30);
+  a00=(a00-a30);
+  a00=(a00/a12);
+  a46=(a46*a00);
+  a46=(a46/a12);
+  a46=(a10*a46);
+  a17=(a17-a46);
+  a21=(a21*a17);
+  a52=(a52*a33);
+  a21=(a21-a52);
+  a00=(a10*a00);
+  a10=(a10*a03);
+  a00=(a00-a10);
+  a48=(a48*a00);
+  a40=(a40*a24);
+  a48=(a48+a40);
+  a21=(a21-a48);
+  a31=(a31+a21);
+  a01=(a01*a31);
+  a08=(a08+a01);
+  a05=(a05*a08);
+  if (res[0]!=0) res[0][5]=a05;
+  return 0;
+}
+
+/* heli_rhs:(t,x[21877],pp[16],pc[27],lat1[7x3],lat2[9x3],pm[16])->(xdot[21877],y[2]) */
+static int casadi_f20(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real **res1=res+2, *rr, w00, *w02=w+6561, *w05=w+6567, w07, *w08=w+6574, *w09=w+6576, *w10=w+8763, *w11=w+10950, *w12=w+11679, *w13=w+11922;
   casadi_real *w14=w+12003, *w15=w+12030, *w16=w+12039, *w17=w+12060, *w18=w+12063, w20, w21, *w22=w+12066, *w23=w+31749, *w24=w+51432, *w25=w+57993, *w26=w+60180;
@@ -6172,14 +6173,14 @@ static int casadi_f21(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[0]=(&w00);
   arg1[1]=wr01;
   res1[0]=w02;
-  if (casadi_f1(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f21(arg1, res1, iw, w, 0)) return 1;
   wr03 = arg[1] ? arg[1] : casadi_zeros;
   wr04 = wr03+0;
   arg1[0]=w02;
   arg1[1]=wr04;
   arg1[2]=wr01;
   res1[0]=w05;
-  if (casadi_f3(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f2(arg1, res1, iw, w, 0)) return 1;
   wr06 = arg[4] ? arg[4] : casadi_zeros;
   w00 = wr01[12];
   w07 = wr01[13];
@@ -6190,7 +6191,7 @@ static int casadi_f21(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[1]=wr06;
   arg1[2]=w08;
   res1[0]=(&w00);
-  if (casadi_f4(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f3(arg1, res1, iw, w, 0)) return 1;
   wr09 = wr03+7;
   casadi_clear(w10, 2187);
   casadi_clear(w11, 729);
@@ -6201,7 +6202,7 @@ static int casadi_f21(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[0]=w05;
   arg1[1]=wr06;
   res1[0]=w16;
-  if (casadi_f8(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f7(arg1, res1, iw, w, 0)) return 1;
   for (rr=w17, cs=w16+18; cs!=w16+21; cs+=1) *rr++ = *cs;
   for (rr=w18, cs=w16+15; cs!=w16+18; cs+=1) *rr++ = *cs;
   casadi_mtimes_dense(w17, 3, 1, w18, 3, w15, 0);
@@ -6225,7 +6226,7 @@ static int casadi_f21(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[5]=wr06;
   arg1[6]=wr19;
   res1[0]=w15;
-  if (casadi_f5(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f4(arg1, res1, iw, w, 0)) return 1;
   wr14 = arg[5] ? arg[5] : casadi_zeros;
   w20 = wr01[14];
   w21 = wr01[15];
@@ -6236,7 +6237,7 @@ static int casadi_f21(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[1]=wr14;
   arg1[2]=w08;
   res1[0]=(&w20);
-  if (casadi_f6(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f5(arg1, res1, iw, w, 0)) return 1;
   wr22 = wr03+2194;
   casadi_clear(w23, 19683);
   casadi_clear(w24, 6561);
@@ -6249,7 +6250,7 @@ static int casadi_f21(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[0]=w15;
   arg1[1]=wr14;
   res1[0]=w28;
-  if (casadi_f10(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f9(arg1, res1, iw, w, 0)) return 1;
   for (rr=w17, cs=w28+24; cs!=w28+27; cs+=1) *rr++ = *cs;
   for (rr=w18, cs=w28+21; cs!=w28+24; cs+=1) *rr++ = *cs;
   casadi_mtimes_dense(w17, 3, 1, w18, 3, w27, 0);
@@ -6285,7 +6286,7 @@ static int casadi_f21(const casadi_real** arg, casadi_real** res, casadi_int* iw
   res1[2]=(&w31);
   res1[3]=(&w32);
   res1[4]=(&w33);
-  if (casadi_f7(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f6(arg1, res1, iw, w, 0)) return 1;
   casadi_copy(w05, 7, res[0]);
   w00 = wr01[17];
   w20 = wr01[16];
@@ -6317,7 +6318,7 @@ static int casadi_f21(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int heli_rhs(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f21(arg, res, iw, w, mem);
+  return casadi_f20(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int heli_rhs_checkout(void) {
@@ -6367,19 +6368,19 @@ CASADI_SYMBOL_EXPORT const char* heli_rhs_name_out(casadi_int i) {
 CASADI_SYMBOL_EXPORT const casadi_int* heli_rhs_sparsity_in(casadi_int i) {
   switch (i) {
     case 0: return casadi_s10;
-    case 1: return casadi_s20;
-    case 2: return casadi_s16;
-    case 3: return casadi_s17;
-    case 4: return casadi_s18;
-    case 5: return casadi_s19;
-    case 6: return casadi_s16;
+    case 1: return casadi_s21;
+    case 2: return casadi_s17;
+    case 3: return casadi_s18;
+    case 4: return casadi_s19;
+    case 5: return casadi_s20;
+    case 6: return casadi_s17;
     default: return 0;
   }
 }
 
 CASADI_SYMBOL_EXPORT const casadi_int* heli_rhs_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s20;
+    case 0: return casadi_s21;
     case 1: return casadi_s14;
     default: return 0;
   }
@@ -7082,7 +7083,7 @@ static int casadi_f22(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[0]=(&w00);
   arg1[1]=wr01;
   res1[0]=w02;
-  if (casadi_f1(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f21(arg1, res1, iw, w, 0)) return 1;
   casadi_copy(arg[1], 7, w03);
   casadi_copy(arg[2], 2, w04);
   for (rr=(&w00), cs=w04+0; cs!=w04+1; cs+=1) *rr++ = *cs;
@@ -7159,18 +7160,18 @@ CASADI_SYMBOL_EXPORT const casadi_int* heli_aux_sparsity_in(casadi_int i) {
     case 0: return casadi_s10;
     case 1: return casadi_s11;
     case 2: return casadi_s14;
-    case 3: return casadi_s16;
-    case 4: return casadi_s17;
-    case 5: return casadi_s18;
-    case 6: return casadi_s19;
-    case 7: return casadi_s16;
+    case 3: return casadi_s17;
+    case 4: return casadi_s18;
+    case 5: return casadi_s19;
+    case 6: return casadi_s20;
+    case 7: return casadi_s17;
     default: return 0;
   }
 }
 
 CASADI_SYMBOL_EXPORT const casadi_int* heli_aux_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s26;
+    case 0: return casadi_s27;
     default: return 0;
   }
 }
@@ -7191,33 +7192,29 @@ CASADI_SYMBOL_EXPORT int heli_aux_work_bytes(casadi_int *sz_arg, casadi_int* sz_
   return 0;
 }
 
-/* heli_fac1:(t,xp[7],pc[27],lat1[7x3])->(A[27],B[81]) */
+/* heli_fac1:(r[6],xp[7],pc[27],lat1[7x3])->(A[27],B[81]) */
 static int casadi_f24(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
-  casadi_real **res1=res+2, w0, *w1=w+56, *w2=w+83, *w3=w+89, *w4=w+96, *w6=w+103, *w7=w+124;
-  const casadi_real **arg1=arg+4, *wr1, *wr5;
-  w0 = arg[0] ? arg[0][0] : 0;
-  wr1 = arg[2] ? arg[2] : casadi_zeros;
-  arg1[0]=(&w0);
-  arg1[1]=wr1;
+  casadi_real **res1=res+2, *w0=w+2, *w1=w+8, *w2=w+15, *w3=w+42, *w5=w+49, *w6=w+70;
+  const casadi_real **arg1=arg+4, *wr2, *wr4;
+  casadi_copy(arg[0], 6, w0);
+  casadi_copy(arg[1], 7, w1);
+  wr2 = arg[2] ? arg[2] : casadi_zeros;
+  arg1[0]=w0;
+  arg1[1]=w1;
+  arg1[2]=wr2;
+  res1[0]=w3;
+  if (casadi_f2(arg1, res1, iw, w, 0)) return 1;
+  wr4 = arg[3] ? arg[3] : casadi_zeros;
+  arg1[0]=w3;
+  arg1[1]=wr4;
+  res1[0]=w5;
+  if (casadi_f7(arg1, res1, iw, w, 0)) return 1;
+  arg1[0]=w5;
   res1[0]=w2;
-  if (casadi_f1(arg1, res1, iw, w, 0)) return 1;
-  casadi_copy(arg[1], 7, w3);
-  arg1[0]=w2;
-  arg1[1]=w3;
-  arg1[2]=wr1;
-  res1[0]=w4;
-  if (casadi_f3(arg1, res1, iw, w, 0)) return 1;
-  wr5 = arg[3] ? arg[3] : casadi_zeros;
-  arg1[0]=w4;
-  arg1[1]=wr5;
-  res1[0]=w6;
-  if (casadi_f8(arg1, res1, iw, w, 0)) return 1;
-  arg1[0]=w6;
-  res1[0]=w1;
-  res1[1]=w7;
-  if (casadi_f13(arg1, res1, iw, w, 0)) return 1;
-  casadi_copy(w1, 27, res[0]);
-  casadi_copy(w7, 81, res[1]);
+  res1[1]=w6;
+  if (casadi_f12(arg1, res1, iw, w, 0)) return 1;
+  casadi_copy(w2, 27, res[0]);
+  casadi_copy(w6, 81, res[1]);
   return 0;
 }
 
@@ -7250,7 +7247,7 @@ CASADI_SYMBOL_EXPORT casadi_real heli_fac1_default_in(casadi_int i) {
 
 CASADI_SYMBOL_EXPORT const char* heli_fac1_name_in(casadi_int i) {
   switch (i) {
-    case 0: return "t";
+    case 0: return "r";
     case 1: return "xp";
     case 2: return "pc";
     case 3: return "lat1";
@@ -7268,18 +7265,18 @@ CASADI_SYMBOL_EXPORT const char* heli_fac1_name_out(casadi_int i) {
 
 CASADI_SYMBOL_EXPORT const casadi_int* heli_fac1_sparsity_in(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s10;
+    case 0: return casadi_s16;
     case 1: return casadi_s11;
-    case 2: return casadi_s17;
-    case 3: return casadi_s18;
+    case 2: return casadi_s18;
+    case 3: return casadi_s19;
     default: return 0;
   }
 }
 
 CASADI_SYMBOL_EXPORT const casadi_int* heli_fac1_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s17;
-    case 1: return casadi_s27;
+    case 0: return casadi_s18;
+    case 1: return casadi_s28;
     default: return 0;
   }
 }
@@ -7288,7 +7285,7 @@ CASADI_SYMBOL_EXPORT int heli_fac1_work(casadi_int *sz_arg, casadi_int* sz_res, 
   if (sz_arg) *sz_arg = 7;
   if (sz_res) *sz_res = 4;
   if (sz_iw) *sz_iw = 0;
-  if (sz_w) *sz_w = 205;
+  if (sz_w) *sz_w = 151;
   return 0;
 }
 
@@ -7296,57 +7293,53 @@ CASADI_SYMBOL_EXPORT int heli_fac1_work_bytes(casadi_int *sz_arg, casadi_int* sz
   if (sz_arg) *sz_arg = 7*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 4*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
-  if (sz_w) *sz_w = 205*sizeof(casadi_real);
+  if (sz_w) *sz_w = 151*sizeof(casadi_real);
   return 0;
 }
 
-/* heli_fac2:(t,xp[7],y1,pc[27],lat1[7x3],lat2[9x3],pm[16])->(A[81],B[243]) */
+/* heli_fac2:(r[6],xp[7],y1,pc[27],lat1[7x3],lat2[9x3],pm[16])->(A[81],B[243]) */
 static int casadi_f25(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
-  casadi_real **res1=res+2, *rr, w00, *w02=w+56, *w03=w+62, *w04=w+69, w06, *w07=w+76, *w09=w+78, *w10=w+87, *w11=w+114, *w12=w+195;
-  const casadi_real **arg1=arg+7, *wr01, *wr05, *wr08;
-  w00 = arg[0] ? arg[0][0] : 0;
-  wr01 = arg[3] ? arg[3] : casadi_zeros;
-  arg1[0]=(&w00);
-  arg1[1]=wr01;
-  res1[0]=w02;
-  if (casadi_f1(arg1, res1, iw, w, 0)) return 1;
-  casadi_copy(arg[1], 7, w03);
-  arg1[0]=w02;
-  arg1[1]=w03;
-  arg1[2]=wr01;
-  res1[0]=w04;
-  if (casadi_f3(arg1, res1, iw, w, 0)) return 1;
-  wr05 = arg[4] ? arg[4] : casadi_zeros;
-  w00 = wr01[12];
-  w06 = wr01[13];
+  casadi_real **res1=res+2, *rr, *w00=w+16, *w01=w+22, *w03=w+29, w05, w06, *w07=w+36, *w09=w+38, *w10=w+47, *w11=w+74, *w12=w+155;
+  const casadi_real **arg1=arg+7, *wr02, *wr04, *wr08;
+  casadi_copy(arg[0], 6, w00);
+  casadi_copy(arg[1], 7, w01);
+  wr02 = arg[3] ? arg[3] : casadi_zeros;
+  arg1[0]=w00;
+  arg1[1]=w01;
+  arg1[2]=wr02;
+  res1[0]=w03;
+  if (casadi_f2(arg1, res1, iw, w, 0)) return 1;
+  wr04 = arg[4] ? arg[4] : casadi_zeros;
+  w05 = wr02[12];
+  w06 = wr02[13];
   rr=w07;
-  *rr++ = w00;
+  *rr++ = w05;
   *rr++ = w06;
-  arg1[0]=w04;
-  arg1[1]=wr05;
+  arg1[0]=w03;
+  arg1[1]=wr04;
   arg1[2]=w07;
-  res1[0]=(&w00);
-  if (casadi_f4(arg1, res1, iw, w, 0)) return 1;
+  res1[0]=(&w05);
+  if (casadi_f3(arg1, res1, iw, w, 0)) return 1;
   w06 = arg[2] ? arg[2][0] : 0;
   wr08 = arg[6] ? arg[6] : casadi_zeros;
-  arg1[0]=w02;
-  arg1[1]=(&w00);
-  arg1[2]=w03;
+  arg1[0]=w00;
+  arg1[1]=(&w05);
+  arg1[2]=w01;
   arg1[3]=(&w06);
-  arg1[4]=wr01;
-  arg1[5]=wr05;
+  arg1[4]=wr02;
+  arg1[5]=wr04;
   arg1[6]=wr08;
   res1[0]=w09;
-  if (casadi_f5(arg1, res1, iw, w, 0)) return 1;
-  wr01 = arg[5] ? arg[5] : casadi_zeros;
+  if (casadi_f4(arg1, res1, iw, w, 0)) return 1;
+  wr02 = arg[5] ? arg[5] : casadi_zeros;
   arg1[0]=w09;
-  arg1[1]=wr01;
+  arg1[1]=wr02;
   res1[0]=w10;
-  if (casadi_f10(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f9(arg1, res1, iw, w, 0)) return 1;
   arg1[0]=w10;
   res1[0]=w11;
   res1[1]=w12;
-  if (casadi_f15(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f14(arg1, res1, iw, w, 0)) return 1;
   casadi_copy(w11, 81, res[0]);
   casadi_copy(w12, 243, res[1]);
   return 0;
@@ -7381,7 +7374,7 @@ CASADI_SYMBOL_EXPORT casadi_real heli_fac2_default_in(casadi_int i) {
 
 CASADI_SYMBOL_EXPORT const char* heli_fac2_name_in(casadi_int i) {
   switch (i) {
-    case 0: return "t";
+    case 0: return "r";
     case 1: return "xp";
     case 2: return "y1";
     case 3: return "pc";
@@ -7402,21 +7395,21 @@ CASADI_SYMBOL_EXPORT const char* heli_fac2_name_out(casadi_int i) {
 
 CASADI_SYMBOL_EXPORT const casadi_int* heli_fac2_sparsity_in(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s10;
+    case 0: return casadi_s16;
     case 1: return casadi_s11;
     case 2: return casadi_s10;
-    case 3: return casadi_s17;
-    case 4: return casadi_s18;
-    case 5: return casadi_s19;
-    case 6: return casadi_s16;
+    case 3: return casadi_s18;
+    case 4: return casadi_s19;
+    case 5: return casadi_s20;
+    case 6: return casadi_s17;
     default: return 0;
   }
 }
 
 CASADI_SYMBOL_EXPORT const casadi_int* heli_fac2_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s27;
-    case 1: return casadi_s28;
+    case 0: return casadi_s28;
+    case 1: return casadi_s29;
     default: return 0;
   }
 }
@@ -7425,7 +7418,7 @@ CASADI_SYMBOL_EXPORT int heli_fac2_work(casadi_int *sz_arg, casadi_int* sz_res, 
   if (sz_arg) *sz_arg = 14;
   if (sz_res) *sz_res = 4;
   if (sz_iw) *sz_iw = 0;
-  if (sz_w) *sz_w = 438;
+  if (sz_w) *sz_w = 398;
   return 0;
 }
 
@@ -7433,7 +7426,7 @@ CASADI_SYMBOL_EXPORT int heli_fac2_work_bytes(casadi_int *sz_arg, casadi_int* sz
   if (sz_arg) *sz_arg = 14*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 4*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
-  if (sz_w) *sz_w = 438*sizeof(casadi_real);
+  if (sz_w) *sz_w = 398*sizeof(casadi_real);
   return 0;
 }
 
@@ -7533,7 +7526,7 @@ static int casadi_f26(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[0]=(&w01);
   arg1[1]=wr03;
   res1[0]=w04;
-  if (casadi_f1(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f21(arg1, res1, iw, w, 0)) return 1;
   casadi_copy(w04, 6, res[0]);
   w01 = 7.3157995778885243e-01;
   w01 *= w02;
@@ -7541,13 +7534,13 @@ static int casadi_f26(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[0]=(&w01);
   arg1[1]=wr03;
   res1[0]=w05;
-  if (casadi_f1(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f21(arg1, res1, iw, w, 0)) return 1;
   if (res[0]) casadi_copy(w05, 6, res[0]+6);
   w00 += w02;
   arg1[0]=(&w00);
   arg1[1]=wr03;
   res1[0]=w06;
-  if (casadi_f1(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f21(arg1, res1, iw, w, 0)) return 1;
   if (res[0]) casadi_copy(w06, 6, res[0]+12);
   arg1[0]=w04;
   arg1[1]=wr03;
@@ -7683,9 +7676,9 @@ CASADI_SYMBOL_EXPORT const casadi_int* heli_stagefac_sparsity_in(casadi_int i) {
   switch (i) {
     case 0: return casadi_s10;
     case 1: return casadi_s10;
-    case 2: return casadi_s17;
-    case 3: return casadi_s18;
-    case 4: return casadi_s19;
+    case 2: return casadi_s18;
+    case 3: return casadi_s19;
+    case 4: return casadi_s20;
     default: return 0;
   }
 }
@@ -7693,8 +7686,8 @@ CASADI_SYMBOL_EXPORT const casadi_int* heli_stagefac_sparsity_in(casadi_int i) {
 CASADI_SYMBOL_EXPORT const casadi_int* heli_stagefac_sparsity_out(casadi_int i) {
   switch (i) {
     case 0: return casadi_s15;
-    case 1: return casadi_s29;
-    case 2: return casadi_s29;
+    case 1: return casadi_s30;
+    case 2: return casadi_s30;
     default: return 0;
   }
 }
@@ -7715,8 +7708,95 @@ CASADI_SYMBOL_EXPORT int heli_stagefac_work_bytes(casadi_int *sz_arg, casadi_int
   return 0;
 }
 
-/* heli_contract7:(wm[2592],fa[27],fb[81])->(r) */
+/* heli_ref:(t,pc[27])->(r[6]) */
 static int casadi_f31(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real **res1=res+1, w0, *w2=w+56;
+  const casadi_real **arg1=arg+2, *wr1;
+  w0 = arg[0] ? arg[0][0] : 0;
+  wr1 = arg[1] ? arg[1] : casadi_zeros;
+  arg1[0]=(&w0);
+  arg1[1]=wr1;
+  res1[0]=w2;
+  if (casadi_f21(arg1, res1, iw, w, 0)) return 1;
+  casadi_copy(w2, 6, res[0]);
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int heli_ref(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f31(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int heli_ref_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void heli_ref_release(int mem) {
+}
+
+CASADI_SYMBOL_EXPORT void heli_ref_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void heli_ref_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int heli_ref_n_in(void) { return 2;}
+
+CASADI_SYMBOL_EXPORT casadi_int heli_ref_n_out(void) { return 1;}
+
+CASADI_SYMBOL_EXPORT casadi_real heli_ref_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* heli_ref_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "t";
+    case 1: return "pc";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* heli_ref_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "r";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* heli_ref_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s10;
+    case 1: return casadi_s18;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* heli_ref_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s16;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int heli_ref_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 4;
+  if (sz_res) *sz_res = 2;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 62;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int heli_ref_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 4*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 2*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 62*sizeof(casadi_real);
+  return 0;
+}
+
+/* heli_contract7:(wm[2592],fa[27],fb[81])->(r) */
+static int casadi_f32(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real *r;
   const casadi_real *fa, *fb, *wm;
   wm = *arg++;
@@ -7746,7 +7826,7 @@ static int casadi_f31(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int heli_contract7(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f31(arg, res, iw, w, mem);
+  return casadi_f32(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int heli_contract7_checkout(void) {
@@ -7790,9 +7870,9 @@ CASADI_SYMBOL_EXPORT const char* heli_contract7_name_out(casadi_int i) {
 
 CASADI_SYMBOL_EXPORT const casadi_int* heli_contract7_sparsity_in(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s30;
-    case 1: return casadi_s17;
-    case 2: return casadi_s27;
+    case 0: return casadi_s31;
+    case 1: return casadi_s18;
+    case 2: return casadi_s28;
     default: return 0;
   }
 }
@@ -7821,7 +7901,7 @@ CASADI_SYMBOL_EXPORT int heli_contract7_work_bytes(casadi_int *sz_arg, casadi_in
 }
 
 /* heli_contract9:(wm[20736],fa[81],fb[243])->(r) */
-static int casadi_f32(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f33(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real *r;
   const casadi_real *fa, *fb, *wm;
   wm = *arg++;
@@ -7851,7 +7931,7 @@ static int casadi_f32(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int heli_contract9(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f32(arg, res, iw, w, mem);
+  return casadi_f33(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int heli_contract9_checkout(void) {
@@ -7895,9 +7975,9 @@ CASADI_SYMBOL_EXPORT const char* heli_contract9_name_out(casadi_int i) {
 
 CASADI_SYMBOL_EXPORT const casadi_int* heli_contract9_sparsity_in(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s31;
-    case 1: return casadi_s27;
-    case 2: return casadi_s28;
+    case 0: return casadi_s32;
+    case 1: return casadi_s28;
+    case 2: return casadi_s29;
     default: return 0;
   }
 }
@@ -7926,7 +8006,7 @@ CASADI_SYMBOL_EXPORT int heli_contract9_work_bytes(casadi_int *sz_arg, casadi_in
 }
 
 CASADI_SYMBOL_EXPORT int heli_gauss7(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f8(arg, res, iw, w, mem);
+  return casadi_f7(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int heli_gauss7_checkout(void) {
@@ -7970,14 +8050,14 @@ CASADI_SYMBOL_EXPORT const char* heli_gauss7_name_out(casadi_int i) {
 CASADI_SYMBOL_EXPORT const casadi_int* heli_gauss7_sparsity_in(casadi_int i) {
   switch (i) {
     case 0: return casadi_s11;
-    case 1: return casadi_s18;
+    case 1: return casadi_s19;
     default: return 0;
   }
 }
 
 CASADI_SYMBOL_EXPORT const casadi_int* heli_gauss7_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s32;
+    case 0: return casadi_s33;
     default: return 0;
   }
 }
@@ -7999,7 +8079,7 @@ CASADI_SYMBOL_EXPORT int heli_gauss7_work_bytes(casadi_int *sz_arg, casadi_int* 
 }
 
 CASADI_SYMBOL_EXPORT int heli_gauss9(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f10(arg, res, iw, w, mem);
+  return casadi_f9(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int heli_gauss9_checkout(void) {
@@ -8042,15 +8122,15 @@ CASADI_SYMBOL_EXPORT const char* heli_gauss9_name_out(casadi_int i) {
 
 CASADI_SYMBOL_EXPORT const casadi_int* heli_gauss9_sparsity_in(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s33;
-    case 1: return casadi_s19;
+    case 0: return casadi_s34;
+    case 1: return casadi_s20;
     default: return 0;
   }
 }
 
 CASADI_SYMBOL_EXPORT const casadi_int* heli_gauss9_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s17;
+    case 0: return casadi_s18;
     default: return 0;
   }
 }
@@ -8072,7 +8152,7 @@ CASADI_SYMBOL_EXPORT int heli_gauss9_work_bytes(casadi_int *sz_arg, casadi_int* 
 }
 
 CASADI_SYMBOL_EXPORT int heli_switch7(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f4(arg, res, iw, w, mem);
+  return casadi_f3(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int heli_switch7_checkout(void) {
@@ -8117,7 +8197,7 @@ CASADI_SYMBOL_EXPORT const char* heli_switch7_name_out(casadi_int i) {
 CASADI_SYMBOL_EXPORT const casadi_int* heli_switch7_sparsity_in(casadi_int i) {
   switch (i) {
     case 0: return casadi_s11;
-    case 1: return casadi_s18;
+    case 1: return casadi_s19;
     case 2: return casadi_s14;
     default: return 0;
   }
@@ -8147,7 +8227,7 @@ CASADI_SYMBOL_EXPORT int heli_switch7_work_bytes(casadi_int *sz_arg, casadi_int*
 }
 
 CASADI_SYMBOL_EXPORT int heli_switch9(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f6(arg, res, iw, w, mem);
+  return casadi_f5(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int heli_switch9_checkout(void) {
@@ -8191,8 +8271,8 @@ CASADI_SYMBOL_EXPORT const char* heli_switch9_name_out(casadi_int i) {
 
 CASADI_SYMBOL_EXPORT const casadi_int* heli_switch9_sparsity_in(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s33;
-    case 1: return casadi_s19;
+    case 0: return casadi_s34;
+    case 1: return casadi_s20;
     case 2: return casadi_s14;
     default: return 0;
   }
@@ -8222,7 +8302,7 @@ CASADI_SYMBOL_EXPORT int heli_switch9_work_bytes(casadi_int *sz_arg, casadi_int*
 }
 
 CASADI_SYMBOL_EXPORT int heli_factors7(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f13(arg, res, iw, w, mem);
+  return casadi_f12(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int heli_factors7_checkout(void) {
@@ -8265,15 +8345,15 @@ CASADI_SYMBOL_EXPORT const char* heli_factors7_name_out(casadi_int i) {
 
 CASADI_SYMBOL_EXPORT const casadi_int* heli_factors7_sparsity_in(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s32;
+    case 0: return casadi_s33;
     default: return 0;
   }
 }
 
 CASADI_SYMBOL_EXPORT const casadi_int* heli_factors7_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s17;
-    case 1: return casadi_s27;
+    case 0: return casadi_s18;
+    case 1: return casadi_s28;
     default: return 0;
   }
 }
@@ -8295,7 +8375,7 @@ CASADI_SYMBOL_EXPORT int heli_factors7_work_bytes(casadi_int *sz_arg, casadi_int
 }
 
 CASADI_SYMBOL_EXPORT int heli_factors9(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f15(arg, res, iw, w, mem);
+  return casadi_f14(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int heli_factors9_checkout(void) {
@@ -8338,15 +8418,15 @@ CASADI_SYMBOL_EXPORT const char* heli_factors9_name_out(casadi_int i) {
 
 CASADI_SYMBOL_EXPORT const casadi_int* heli_factors9_sparsity_in(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s17;
+    case 0: return casadi_s18;
     default: return 0;
   }
 }
 
 CASADI_SYMBOL_EXPORT const casadi_int* heli_factors9_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s27;
-    case 1: return casadi_s28;
+    case 0: return casadi_s28;
+    case 1: return casadi_s29;
     default: return 0;
   }
 }

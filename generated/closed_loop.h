@@ -63,7 +63,7 @@ const casadi_int* heli_step_sparsity_in(casadi_int i);
 const casadi_int* heli_step_sparsity_out(casadi_int i);
 int heli_step_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int heli_step_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define heli_step_SZ_ARG 25
+#define heli_step_SZ_ARG 26
 #define heli_step_SZ_RES 13
 #define heli_step_SZ_IW 0
 #define heli_step_SZ_W 2301
@@ -120,7 +120,7 @@ int heli_fac1_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_
 #define heli_fac1_SZ_ARG 7
 #define heli_fac1_SZ_RES 4
 #define heli_fac1_SZ_IW 0
-#define heli_fac1_SZ_W 205
+#define heli_fac1_SZ_W 151
 int heli_fac2(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int heli_fac2_checkout(void);
 void heli_fac2_release(int mem);
@@ -138,7 +138,7 @@ int heli_fac2_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_
 #define heli_fac2_SZ_ARG 14
 #define heli_fac2_SZ_RES 4
 #define heli_fac2_SZ_IW 0
-#define heli_fac2_SZ_W 438
+#define heli_fac2_SZ_W 398
 int heli_stagefac(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int heli_stagefac_checkout(void);
 void heli_stagefac_release(int mem);
@@ -157,6 +157,24 @@ int heli_stagefac_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int 
 #define heli_stagefac_SZ_RES 4
 #define heli_stagefac_SZ_IW 0
 #define heli_stagefac_SZ_W 149
+int heli_ref(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int heli_ref_checkout(void);
+void heli_ref_release(int mem);
+void heli_ref_incref(void);
+void heli_ref_decref(void);
+casadi_int heli_ref_n_in(void);
+casadi_int heli_ref_n_out(void);
+casadi_real heli_ref_default_in(casadi_int i);
+const char* heli_ref_name_in(casadi_int i);
+const char* heli_ref_name_out(casadi_int i);
+const casadi_int* heli_ref_sparsity_in(casadi_int i);
+const casadi_int* heli_ref_sparsity_out(casadi_int i);
+int heli_ref_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int heli_ref_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define heli_ref_SZ_ARG 4
+#define heli_ref_SZ_RES 2
+#define heli_ref_SZ_IW 0
+#define heli_ref_SZ_W 62
 int heli_contract7(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int heli_contract7_checkout(void);
 void heli_contract7_release(int mem);

@@ -147,6 +147,20 @@ def latex_of(expr: ca.SX, plant: Plant, extra: list[ca.SX] = ()) -> str:
 
 
 # --- pictures -----------------------------------------------------------------------------
+def _multiplicities(pts: np.ndarray, tol: float = 1e-6) -> list[tuple[complex, int]]:
+    """Distinct points of pts (within tol relative to their size, at least tol absolute) and
+    how many times each occurs."""
+    out: list[list] = []
+    for v in np.asarray(pts, dtype=complex).ravel():
+        for o in out:
+            if abs(v - o[0]) <= tol * max(1.0, abs(o[0])):
+                o[1] += 1
+                break
+        else:
+            out.append([v, 1])
+    return [(v, n) for v, n in out]
+
+
 def plot_pole_zero(lin: dict, path: Path) -> None:
     """Pole-zero map of the hover linearization (PNG)."""
     import matplotlib.pyplot as plt
@@ -155,6 +169,12 @@ def plot_pole_zero(lin: dict, path: Path) -> None:
     p, z = lin["poles"], lin["finite_zeros"]
     ax.scatter(p.real, p.imag, marker="x", s=70, label="poles")
     ax.scatter(z.real, z.imag, marker="o", s=70, facecolors="none", edgecolors="C3", label="transmission zeros")
+    # coincident points (e.g. repeated poles at the origin) are labelled with their count
+    for pts, dy in ((p, 8), (z, -14)):
+        for v, n in _multiplicities(pts):
+            if n > 1:
+                ax.annotate(f"x{n}" if pts is p else f"o{n}", (v.real, v.imag), textcoords="offset points",
+                            xytext=(6, dy), fontsize=8)
     ax.axvline(0, color="k", lw=0.6)
     ax.axhline(0, color="k", lw=0.6)
     ax.set_xlabel("Re (1/s)")

@@ -16,7 +16,9 @@ The generated functions (CasADi MX, so the networks become loops, not straight-l
   Kronecker factors ``A, B`` for the driver.
 - ``heli_stagefac(t, h, pc, lat1, lat2) -> (rs, R1, R2)``: the reference values and each
   network's time factor at the stage times 1..3 of a step (the driver's contractions ``p``).
-- ``heli_fac1/heli_fac2(t, xp, ...) -> (A, B)``: the Kronecker factors of S1, S2 at a state
+- ``heli_ref(t, pc) -> r``: the reference values at t (the step takes stage 0's as ``r0``: the
+  driver keeps them from the step before, whose last stage time is the new time).
+- ``heli_fac1/heli_fac2(r, xp, ...) -> (A, B)``: the Kronecker factors of S1, S2 at a state
   (the driver's stage-0 contractions), and the kernels the step inlines, exported for the
   driver and its test hooks: ``heli_contract7/9`` (W^T S), ``heli_gauss7/9`` (the Gaussians),
   ``heli_factors7/9`` (the Kronecker factors), ``heli_switch7/9`` (the switching functions).
@@ -397,6 +399,7 @@ class Generator:
         # W contracted over the time inputs at the stage times 1..3 of a step (driver: precontract)
         self.P = [ca.MX.sym(f"p{n + 1}", 3 * layout(m)["nx"] * layout(m)["st"]) for n, m in enumerate(DIMS)]
         self.rs = ca.MX.sym("rs", len(REF), 3)  # the reference values at the stage times 1..3
+        self.r0 = ca.MX.sym("r0", len(REF))  # and at t (the driver keeps them from the step before)
         self.pp = ca.MX.sym("pp", len(PARAMETERS))
         self.pc = ca.MX.sym("pc", len(CTRL))
         self.lat1 = ca.MX.sym("lat1", DIMS[0], 3)
@@ -487,7 +490,7 @@ class Generator:
             Xp = xp + sum((co["A"][i, j] * Up[j] for j in range(i) if co["A"][i, j] != 0), ca.MX.zeros(N_XP))
             XW = [_comb([co["A"][i, j] for j in range(i)], UW[n], base=True) for n in range(2)]
             # the later stages' reference values come in (the driver formed them for P)
-            ri = self.f["ref"](t, self.pc) if i == 0 else self.rs[:, i - 1]
+            ri = self.r0 if i == 0 else self.rs[:, i - 1]
             z1 = self.f["z1"](ri, Xp, self.pc)
             y1 = net_output(0, z1, XW[0], i)
             sw1 = self.switching(0, z1)
@@ -539,10 +542,10 @@ class Generator:
             Bp = [ca.vertcat(b, ca.MX.zeros(st - ni)) if st > ni else b for _, b in fac[n]]
             outs += [ca.vertcat(*cn, *ce), ca.horzcat(*[a for a, _ in fac[n]]), ca.horzcat(*Bp)]
         names = ["xp_new", "err_p", "c1", "A1", "B1", "c2", "A2", "B2"]
-        return ca.Function("heli_step", [t, h, xp, *self.P, self.ws0, self.rs, self.pp, self.pc, self.lat1, self.lat2,
-                                          self.pm, self.atol, self.rtol],
-                           outs, ["t", "h", "xp", "p1", "p2", "ws0", "rs", "pp", "pc", "lat1", "lat2", "pm", "atol",
-                                  "rtol"], names)
+        return ca.Function("heli_step", [t, h, xp, *self.P, self.ws0, self.rs, self.r0, self.pp, self.pc, self.lat1,
+                                          self.lat2, self.pm, self.atol, self.rtol],
+                           outs, ["t", "h", "xp", "p1", "p2", "ws0", "rs", "r0", "pp", "pc", "lat1", "lat2", "pm",
+                                  "atol", "rtol"], names)
 
     def stage_factors(self) -> ca.Function:
         """``heli_stagefac(t, h, pc, lat1, lat2) -> (rs, R1, R2)``: the reference values at the
@@ -565,18 +568,22 @@ class Generator:
                            ["t", "h", "pc", "lat1", "lat2"], ["rs", "R1", "R2"])
 
     def first_factors(self) -> tuple[ca.Function, ca.Function]:
-        """Kronecker factors (A, B) of S1 and S2 at (t, xp) (S2 also needs y1 = W1^T S1): the
-        driver contracts the weights with them for the next step's stage 0, fused into the
-        pass that updates the weights."""
-        xp, y1 = ca.MX.sym("xp", N_XP), ca.MX.sym("y1")
-        r = self.f["ref"](self.t, self.pc)
+        """Kronecker factors (A, B) of S1 and S2 at (t, xp) with r the reference values at t
+        (S2 also needs y1 = W1^T S1): the driver contracts the weights with them for the next
+        step's stage 0, fused into the pass that updates the weights."""
+        xp, y1, r = ca.MX.sym("xp", N_XP), ca.MX.sym("y1"), self.r0
         z1 = self.f["z1"](r, xp, self.pc)
         z2 = self.f["z2"](r, self.switching(0, z1), xp, y1, self.pc, self.lat1, self.pm)
         A1, B1 = factors(gaussians(z1, self.lat1, DIMS[0]))
         A2, B2 = factors(gaussians(z2, self.lat2, DIMS[1]))
-        return (ca.Function("heli_fac1", [self.t, xp, self.pc, self.lat1], [A1, B1], ["t", "xp", "pc", "lat1"], ["A", "B"]),
-                ca.Function("heli_fac2", [self.t, xp, y1, self.pc, self.lat1, self.lat2, self.pm], [A2, B2],
-                            ["t", "xp", "y1", "pc", "lat1", "lat2", "pm"], ["A", "B"]))
+        return (ca.Function("heli_fac1", [r, xp, self.pc, self.lat1], [A1, B1], ["r", "xp", "pc", "lat1"], ["A", "B"]),
+                ca.Function("heli_fac2", [r, xp, y1, self.pc, self.lat1, self.lat2, self.pm], [A2, B2],
+                            ["r", "xp", "y1", "pc", "lat1", "lat2", "pm"], ["A", "B"]))
+
+    def reference(self) -> ca.Function:
+        """``heli_ref(t, pc) -> r``: the reference values at t (the driver's, where no step
+        formed them: at the start and after a step that landed on a breakpoint)."""
+        return ca.Function("heli_ref", [self.t, self.pc], [self.f["ref"](self.t, self.pc)], ["t", "pc"], ["r"])
 
     def _jacobian(self, args):
         Jpp, g1, g2, c1, c2 = self.f["jac"](*args)
@@ -603,6 +610,7 @@ def functions() -> dict[str, ca.Function]:
     g = Generator()
     fac1, fac2 = g.first_factors()
     return {"step": g.step(), "rhs": g.rhs(), "aux": g.aux(), "fac1": fac1, "fac2": fac2, "stagefac": g.stage_factors(),
+            "ref": g.reference(),
             "contract1": contraction(DIMS[0]), "contract2": contraction(DIMS[1]),
             "gauss1": gauss_kernel(DIMS[0]), "gauss2": gauss_kernel(DIMS[1]),
             "switch1": switch_kernel(DIMS[0]), "switch2": switch_kernel(DIMS[1]),

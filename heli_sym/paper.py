@@ -462,6 +462,21 @@ def figures(runs: dict, out: Path, claims: dict) -> None:
         ax.grid(alpha=0.3)
         ax.legend(fontsize=7)
     savefig_atomic(f, out / "global.png")
+    # the printed weight-law sign against the stable one, over the time the printed one ran
+    ps_ = runs["printed-sign"].get("series")
+    if ps_ and len(ps_["t"]):
+        tp = np.array(ps_["t"])
+        sel = t <= tp[-1]
+        f, axs = plt.subplots(2, 1, figsize=(7, 5), sharex=True)
+        for ax, k, lab in ((axs[0], "e1", "|e1| (m)"), (axs[1], "y1", "|W1^T S1| (collective, 1)")):
+            ax.semilogy(t[sel], np.abs(np.array(ad[k])[sel]) + 1e-14, "C0-", lw=1, label="stable sign (ours, SPEC 3)")
+            ax.semilogy(tp, np.abs(np.array(ps_[k])) + 1e-14, "C3-", lw=1, label="printed sign (eq. 27)")
+            ax.set_ylabel(lab)
+            ax.grid(alpha=0.3)
+            ax.legend(fontsize=8)
+        axs[1].set_xlabel("t (s)")
+        axs[0].set_title("The printed weight-law sign: the network output grows and the error with it")
+        savefig_atomic(f, out / "weight_sign.png")
     # gain study
     g = claims["gain_study"]
     f, axs = plt.subplots(1, 2, figsize=(9, 3.6))
@@ -650,6 +665,9 @@ def report(runs: dict, c: dict, ana: dict) -> str:
     L += ["", "![gain study](gain_study.png)", "", verdict_text(c), "",
           "### Global stability", "", "Initial states far outside the networks' domain; the switching functions v1, v2 hand "
           "control to the robust term and back.", "", "![global](global.png)", "",
+          "### The printed weight-law sign", "", "Claim 10: the weight law as printed (eq. 27) against the stable sign "
+          "of SPEC 3, default configuration otherwise, until the printed one stopped.", "",
+          "![weight sign](weight_sign.png)", "",
           "## Deviations from the paper", "",
           "All corrections and our choices are listed with their reasons in `docs/deviations.md` (weight-law sign, "
           "switching radii, Christoffel D, lattice ranges and q3 phase input, derivative filter for q3'', the "

@@ -87,3 +87,16 @@ def test_nonconverging_rootfinder_exits_nonzero(tmp_path):
     assert out.returncode == 4
     assert "did not converge" in out.stderr and "residual" in out.stderr
     assert not (tmp_path / "a.json").exists()
+
+
+
+def test_pole_zero_map_counts_coincident_points():
+    """The pole-zero map labels repeated points with their count (poles at the origin of the
+    hover linearization coincide); points 1e-3 apart stay distinct."""
+    import numpy as np
+
+    from heli_sym.analysis import _multiplicities
+    got = sorted((round(v.real, 3), round(v.imag, 3), n)
+                 for v, n in _multiplicities(np.array([0, 0, 1e-12, -2.438, -2.438 + 1e-9, 5j])))
+    assert got == [(-2.438, 0.0, 2), (0.0, 0.0, 3), (0.0, 5.0, 1)]
+    assert sorted(n for _, n in _multiplicities(np.array([1.0, 2.0, 1.0 + 1e-3]))) == [1, 1, 1]

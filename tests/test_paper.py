@@ -23,7 +23,7 @@ def test_paper_quick_writes_report_claims_and_figures(tmp_path):
     report = (tmp_path / "REPORT.md").read_text()
     assert "Claims of the paper against what was measured" in report
     for png in ("fig2_q1", "fig3_q2", "fig4_e1", "fig5_e2", "fig6_tau1", "fig7_tau2", "fig8_dq3", "convergence",
-                "approximation", "global", "gain_study", "reuse"):
+                "approximation", "global", "gain_study", "reuse", "weight_sign"):
         assert (tmp_path / f"{png}.png").read_bytes()[:4] == b"\x89PNG", png
         assert f"{png}.png" in report
     assert (tmp_path / "knowledge.h5").exists()

@@ -51,7 +51,7 @@ static const int g_pre[2] = {HELI_PRE1, HELI_PRE2}, g_post[2] = {HELI_POST1, HEL
 static const int g_nx[2] = {HELI_NX1, HELI_NX2}, g_nr[2] = {HELI_NR1, HELI_NR2};
 /* the stage times 1..3 the contractions P were formed for, their reference values and the
    networks' time factors there (heli_stagefac) */
-static double g_rs[HELI_N_REF * 3], g_R[2][(HELI_NR1 > HELI_NR2 ? HELI_NR1 : HELI_NR2) * 3], g_pre_t = 0, g_pre_h = 0;
+static double g_r0[HELI_N_REF], g_rs[HELI_N_REF * 3], g_R[2][(HELI_NR1 > HELI_NR2 ? HELI_NR1 : HELI_NR2) * 3], g_pre_t = 0, g_pre_h = 0;
 static int g_pre_ok = 0;
 
 /* Canonical node (p no + r) post + q (x's order) <-> layout position r st + p post + q
@@ -82,14 +82,15 @@ static int ensure_work(void) {
   /* one work area large enough for every generated function (arg/res are scratch too) */
   casadi_int a, r, i, w;
   size_t need_w = 0, need_iw = 0, need_arg = 0, need_res = 0;
-  int (*work[14])(casadi_int *, casadi_int *, casadi_int *, casadi_int *) = {
+  int (*work[15])(casadi_int *, casadi_int *, casadi_int *, casadi_int *) = {
       heli_step_work, heli_rhs_work, heli_aux_work, heli_fac1_work, heli_fac2_work, heli_stagefac_work,
-      HELI_WORK(HELI_CONTRACT1), HELI_WORK(HELI_CONTRACT2), HELI_WORK(HELI_GAUSS1), HELI_WORK(HELI_GAUSS2),
-      HELI_WORK(HELI_FACTORS1), HELI_WORK(HELI_FACTORS2), HELI_WORK(HELI_SWITCH1), HELI_WORK(HELI_SWITCH2)};
+      heli_ref_work, HELI_WORK(HELI_CONTRACT1), HELI_WORK(HELI_CONTRACT2), HELI_WORK(HELI_GAUSS1),
+      HELI_WORK(HELI_GAUSS2), HELI_WORK(HELI_FACTORS1), HELI_WORK(HELI_FACTORS2), HELI_WORK(HELI_SWITCH1),
+      HELI_WORK(HELI_SWITCH2)};
   int k;
   static double *wp_raw = NULL;
   if (g_w && g_iw && g_arg && g_res && wp_raw) return 0;
-  for (k = 0; k < 14; k++) {
+  for (k = 0; k < 15; k++) {
     work[k](&a, &r, &i, &w);
     if ((size_t)a > need_arg) need_arg = (size_t)a;
     if ((size_t)r > need_res) need_res = (size_t)r;
@@ -366,14 +367,21 @@ static int prepare(double t, double h, const double *pc, const double *lat1, con
   return 0;
 }
 
-static int call_fac(int n, double t, const double *xp, double y1, const double *pc, const double *lat1,
+/* The reference values at t into g_r0 (stage 0's: the step and the factors take them). */
+static int set_r0(double t, const double *pc) {
+  g_arg[0] = &t; g_arg[1] = pc; g_res[0] = g_r0;
+  return heli_ref(g_arg, g_res, g_iw, g_w, 0);
+}
+
+/* The Kronecker factors A, B of network n's regressor at (g_r0, xp). */
+static int call_fac(int n, const double *xp, double y1, const double *pc, const double *lat1,
                     const double *lat2, const double *pm, double *A, double *B) {
   if (n == 0) {
-    g_arg[0] = &t; g_arg[1] = xp; g_arg[2] = pc; g_arg[3] = lat1;
+    g_arg[0] = g_r0; g_arg[1] = xp; g_arg[2] = pc; g_arg[3] = lat1;
     g_res[0] = A; g_res[1] = B;
     return heli_fac1(g_arg, g_res, g_iw, g_w, 0);
   }
-  g_arg[0] = &t; g_arg[1] = xp; g_arg[2] = &y1; g_arg[3] = pc; g_arg[4] = lat1; g_arg[5] = lat2; g_arg[6] = pm;
+  g_arg[0] = g_r0; g_arg[1] = xp; g_arg[2] = &y1; g_arg[3] = pc; g_arg[4] = lat1; g_arg[5] = lat2; g_arg[6] = pm;
   g_res[0] = A; g_res[1] = B;
   return heli_fac2(g_arg, g_res, g_iw, g_w, 0);
 }
@@ -426,9 +434,10 @@ double heli_switch_net(int n, const double *z, const double *lat, const double *
 static void first_stage(double t, const double *xp, const double *pc, const double *lat1, const double *lat2,
                         const double *pm, double *ws) {
   static double A1[HELI_NO1], B1[HELI_NI1], A2[HELI_NO2], B2[HELI_NI2];
-  call_fac(0, t, xp, 0.0, pc, lat1, lat2, pm, A1, B1);
+  set_r0(t, pc);
+  call_fac(0, xp, 0.0, pc, lat1, lat2, pm, A1, B1);
   ws[0] = call_contract(0, g_wp[0], A1, B1);
-  call_fac(1, t, xp, ws[0], pc, lat1, lat2, pm, A2, B2);
+  call_fac(1, xp, ws[0], pc, lat1, lat2, pm, A2, B2);
   ws[1] = call_contract(1, g_wp[1], A2, B2);
 }
 
@@ -442,8 +451,8 @@ static int attempt(double t, double h, const double *xp, const double *ws, const
   int rc = prepare(t, h, pc, lat1, lat2);
   if (rc) return rc;
   g_arg[0] = &t; g_arg[1] = &h; g_arg[2] = xp; g_arg[3] = g_P[0]; g_arg[4] = g_P[1]; g_arg[5] = ws;
-  g_arg[6] = g_rs; g_arg[7] = pp; g_arg[8] = pc; g_arg[9] = lat1; g_arg[10] = lat2; g_arg[11] = pm;
-  g_arg[12] = atol; g_arg[13] = &rtol;
+  g_arg[6] = g_rs; g_arg[7] = g_r0; g_arg[8] = pp; g_arg[9] = pc; g_arg[10] = lat1; g_arg[11] = lat2;
+  g_arg[12] = pm; g_arg[13] = atol; g_arg[14] = &rtol;
   g_res[0] = xp_new; g_res[1] = err; g_res[2] = w1->c; g_res[3] = w1->A; g_res[4] = w1->B;
   g_res[5] = w2->c; g_res[6] = w2->A; g_res[7] = w2->B;
   rc = heli_step(g_arg, g_res, g_iw, g_w, 0);
@@ -453,17 +462,24 @@ static int attempt(double t, double h, const double *xp, const double *ws, const
   return 0;
 }
 
-/* Move xp and the weights to the step's new state in place, and compute for the next step,
-   of size h_next, its stage-0 outputs ws at (t_new, x) and its contractions P (prepare). */
-static void accept(double t_new, double h_next, double *xp, const double *xp_new, const heli_wstep *w1,
-                   const heli_wstep *w2, const double *pc, const double *lat1, const double *lat2,
-                   const double *pm, double *ws, double *wmax) {
+/* Move xp and the weights to the new state in place after the step of size h from t, and
+   compute for the next step, of size h_next, its stage-0 outputs ws at (t_new, x) and its
+   contractions P (prepare). The reference at t_new is the accepted step's last stage's
+   (alpha_4 = 1), unless the step landed on a breakpoint (t_new is then not t + h bitwise). */
+static void accept(double t, double h, double t_new, double h_next, double *xp, const double *xp_new,
+                   const heli_wstep *w1, const heli_wstep *w2, const double *pc, const double *lat1,
+                   const double *lat2, const double *pm, double *ws, double *wmax) {
   static double A1[HELI_NO1], A2[HELI_NO2];
-  const int ok = stage_refs(t_new, h_next, pc, lat1, lat2) == 0;
+  int ok;
+  if (g_pre_ok && g_pre_t == t && g_pre_h == h && t + h == t_new)
+    memcpy(g_r0, g_rs + 2 * HELI_N_REF, HELI_N_REF * sizeof(double));
+  else
+    set_r0(t_new, pc);
+  ok = stage_refs(t_new, h_next, pc, lat1, lat2) == 0;
   memcpy(xp, xp_new, HELI_N_XP * sizeof(double));
-  call_fac(0, t_new, xp, 0.0, pc, lat1, lat2, pm, A1, g_bn[0]);
+  call_fac(0, xp, 0.0, pc, lat1, lat2, pm, A1, g_bn[0]);
   ws[0] = weight_apply(0, w1, A1, g_bn[0], &wmax[0]);
-  call_fac(1, t_new, xp, ws[0], pc, lat1, lat2, pm, A2, g_bn[1]);
+  call_fac(1, xp, ws[0], pc, lat1, lat2, pm, A2, g_bn[1]);
   ws[1] = weight_apply(1, w2, A2, g_bn[1], &wmax[1]);
   g_pre_ok = ok; g_pre_t = t_new; g_pre_h = h_next;
 }
@@ -506,7 +522,7 @@ int heli_step_full(double t, double h, const double *x, const double *pp, const 
   rc = attempt(t, h, x, y, pp, pc, lat1, lat2, pm, atol, atmin, wmax, rtol, xp_new, err, &g_w1, &g_w2);
   if (!rc) {
     memcpy(x_new, x, HELI_N_STATE * sizeof(double));
-    accept(t + h, h, x_new, xp_new, &g_w1, &g_w2, pc, lat1, lat2, pm, ws, wmax);
+    accept(t, h, t + h, h, x_new, xp_new, &g_w1, &g_w2, pc, lat1, lat2, pm, ws, wmax);
     weights_out(x_new);
   }
   HELI_FTZ_OFF(fpmode);
@@ -623,7 +639,7 @@ int heli_advance(double t0, double t_end, double *x, double *h_io,
         double tg_next, hk_next;
         int hb_next;
         const double h_next = plan(t_new, h, t_end, h_max, breaks, n_breaks, &tg_next, &hb_next, &hk_next);
-        accept(t_new, h_next, x, xp_new, &g_w1, &g_w2, pc, lat1, lat2, pm, ws, wmax);
+        accept(t, h, t_new, h_next, x, xp_new, &g_w1, &g_w2, pc, lat1, lat2, pm, ws, wmax);
       }
       t = t_new;
       if (out_of_bounds(x, bounds)) { status = HELI_DIVERGED; break; }
