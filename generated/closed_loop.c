@@ -60,7 +60,6 @@ extern "C" {
 #define casadi_f30 CASADI_PREFIX(f30)
 #define casadi_f31 CASADI_PREFIX(f31)
 #define casadi_f32 CASADI_PREFIX(f32)
-#define casadi_f33 CASADI_PREFIX(f33)
 #define casadi_f4 CASADI_PREFIX(f4)
 #define casadi_f5 CASADI_PREFIX(f5)
 #define casadi_f6 CASADI_PREFIX(f6)
@@ -7430,7 +7429,7 @@ CASADI_SYMBOL_EXPORT int heli_fac2_work_bytes(casadi_int *sz_arg, casadi_int* sz
   return 0;
 }
 
-/* cl_zref1:(r[6],pc[27])->(zr[3]) */
+/* cl_zref:(r[6],pc[27])->(zr[6]) */
 static int casadi_f27(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a0;
   a0=arg[0]? arg[0][0] : 0;
@@ -7439,10 +7438,16 @@ static int casadi_f27(const casadi_real** arg, casadi_real** res, casadi_int* iw
   if (res[0]!=0) res[0][1]=a0;
   a0=arg[0]? arg[0][2] : 0;
   if (res[0]!=0) res[0][2]=a0;
+  a0=arg[0]? arg[0][4] : 0;
+  if (res[0]!=0) res[0][3]=a0;
+  a0=arg[0]? arg[0][5] : 0;
+  if (res[0]!=0) res[0][4]=a0;
+  a0=arg[0]? arg[0][3] : 0;
+  if (res[0]!=0) res[0][5]=a0;
   return 0;
 }
 
-/* heli_gauss3:(z[3],lat[3x3])->(phi[9]) */
+/* heli_gauss18:(z[18],lat[18x3])->(phi[54]) */
 static int casadi_f28(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real *phi;
   const casadi_real *lat, *z;
@@ -7453,17 +7458,17 @@ static int casadi_f28(const casadi_real** arg, casadi_real** res, casadi_int* iw
      the arguments first, then exp in one loop that vectorizes (libm's exp is a call per value);
      0 where the argument is below -708 (e^x subnormal, flushed to zero during the integration
      anyway); NaN stays NaN. */
-  casadi_real a[9];
+  casadi_real a[54];
   casadi_int i, j, k;
-  for (j = 0; j < 3; ++j) {
-      const casadi_real iw = 1 / lat[j + 6];
+  for (j = 0; j < 18; ++j) {
+      const casadi_real iw = 1 / lat[j + 36];
       for (k = 0; k < 3; ++k) {
-          const casadi_real u = (z[j] - (lat[j] + k * lat[j + 3])) * iw;
+          const casadi_real u = (z[j] - (lat[j] + k * lat[j + 18])) * iw;
           a[3 * j + k] = -u * u;
         }
   }
   #pragma omp simd
-  for (i = 0; i < 9; ++i) {
+  for (i = 0; i < 54; ++i) {
       const casadi_real x0 = a[i], x = x0 >= -708.0 ? x0 : -708.0;
       casadi_real e;
       {
@@ -7485,38 +7490,58 @@ static int casadi_f28(const casadi_real** arg, casadi_real** res, casadi_int* iw
   return 0;
 }
 
-/* heli_kron3:(phi[9])->(S[27]) */
+/* heli_stagekron:(phi[54])->(R1[27x3],R2[27x3]) */
 static int casadi_f29(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
-  casadi_real *S;
+  casadi_real *R1, *R2;
   const casadi_real *phi;
   phi = *arg++;
-  S = *res++;
+  R1 = *res++;
+  R2 = *res++;
   {
     casadi_int i, k;
     casadi_real t1[9];
     for (k = 0; k < 3; ++k) for (i = 0; i < 3; ++i) t1[i + 3 * k] = (phi + 6)[i] * phi[3 + k];
-    for (k = 0; k < 3; ++k) for (i = 0; i < 9; ++i) S[i + 9 * k] = t1[i] * phi[0 + k];
+    for (k = 0; k < 3; ++k) for (i = 0; i < 9; ++i) (R1 + 0)[i + 9 * k] = t1[i] * phi[0 + k];
   }
-  return 0;
-}
-
-/* cl_zref2:(r[6],pc[27])->(zr[3]) */
-static int casadi_f30(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
-  casadi_real a0;
-  a0=arg[0]? arg[0][4] : 0;
-  if (res[0]!=0) res[0][0]=a0;
-  a0=arg[0]? arg[0][5] : 0;
-  if (res[0]!=0) res[0][1]=a0;
-  a0=arg[0]? arg[0][3] : 0;
-  if (res[0]!=0) res[0][2]=a0;
+  {
+    casadi_int i, k;
+    casadi_real t1[9];
+    for (k = 0; k < 3; ++k) for (i = 0; i < 3; ++i) t1[i + 3 * k] = (phi + 15)[i] * phi[12 + k];
+    for (k = 0; k < 3; ++k) for (i = 0; i < 9; ++i) (R2 + 0)[i + 9 * k] = t1[i] * phi[9 + k];
+  }
+  {
+    casadi_int i, k;
+    casadi_real t1[9];
+    for (k = 0; k < 3; ++k) for (i = 0; i < 3; ++i) t1[i + 3 * k] = (phi + 24)[i] * phi[21 + k];
+    for (k = 0; k < 3; ++k) for (i = 0; i < 9; ++i) (R1 + 27)[i + 9 * k] = t1[i] * phi[18 + k];
+  }
+  {
+    casadi_int i, k;
+    casadi_real t1[9];
+    for (k = 0; k < 3; ++k) for (i = 0; i < 3; ++i) t1[i + 3 * k] = (phi + 33)[i] * phi[30 + k];
+    for (k = 0; k < 3; ++k) for (i = 0; i < 9; ++i) (R2 + 27)[i + 9 * k] = t1[i] * phi[27 + k];
+  }
+  {
+    casadi_int i, k;
+    casadi_real t1[9];
+    for (k = 0; k < 3; ++k) for (i = 0; i < 3; ++i) t1[i + 3 * k] = (phi + 42)[i] * phi[39 + k];
+    for (k = 0; k < 3; ++k) for (i = 0; i < 9; ++i) (R1 + 54)[i + 9 * k] = t1[i] * phi[36 + k];
+  }
+  {
+    casadi_int i, k;
+    casadi_real t1[9];
+    for (k = 0; k < 3; ++k) for (i = 0; i < 3; ++i) t1[i + 3 * k] = (phi + 51)[i] * phi[48 + k];
+    for (k = 0; k < 3; ++k) for (i = 0; i < 9; ++i) (R2 + 54)[i + 9 * k] = t1[i] * phi[45 + k];
+  }
   return 0;
 }
 
 /* heli_stagefac:(t,h,pc[27],lat1[7x3],lat2[9x3])->(rs[6x3],R1[27x3],R2[27x3]) */
 static int casadi_f26(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
-  casadi_real **res1=res+3, *rr, w00, w01, w02, *w04=w+56, *w05=w+62, *w06=w+68, *w07=w+74, *w09=w+77, *w10=w+86, *w11=w+95;
-  casadi_real *w12=w+122;
-  const casadi_real **arg1=arg+5, *cs, *ct, *wr03, *wr08, *wr11;
+  casadi_int i, j;
+  casadi_real **res1=res+3, *rr, w00, w01, w02, *w04=w+56, *w05=w+62, *w06=w+68, *w07=w+74, *w08=w+80, *w10=w+98, *w11=w+107;
+  casadi_real *w12=w+116, *w13=w+125, *w14=w+179, *w15=w+233, *w16=w+314;
+  const casadi_real **arg1=arg+5, *cs, *ct, *wr03, *wr09;
   w00 = arg[0] ? arg[0][0] : 0;
   w01 = 8.7173304301691801e-01;
   w02 = arg[1] ? arg[1][0] : 0;
@@ -7546,82 +7571,42 @@ static int casadi_f26(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[1]=wr03;
   res1[0]=w07;
   if (casadi_f27(arg1, res1, iw, w, 0)) return 1;
-  wr08 = arg[3] ? arg[3] : casadi_zeros;
-  for (rr=w09, cs=wr08+0; cs!=wr08+21; cs+=7) for (ct=cs+4; ct!=cs+7; ct+=1) *rr++ = *ct;
-  arg1[0]=w07;
-  arg1[1]=w09;
-  res1[0]=w10;
-  if (casadi_f28(arg1, res1, iw, w, 0)) return 1;
-  arg1[0]=w10;
-  res1[0]=w11;
-  if (casadi_f29(arg1, res1, iw, w, 0)) return 1;
-  casadi_copy(w11, 27, res[1]);
   arg1[0]=w05;
   arg1[1]=wr03;
-  res1[0]=w07;
+  res1[0]=w04;
   if (casadi_f27(arg1, res1, iw, w, 0)) return 1;
-  for (rr=w10, cs=wr08+0; cs!=wr08+21; cs+=7) for (ct=cs+4; ct!=cs+7; ct+=1) *rr++ = *ct;
-  arg1[0]=w07;
-  arg1[1]=w10;
-  res1[0]=w09;
-  if (casadi_f28(arg1, res1, iw, w, 0)) return 1;
-  arg1[0]=w09;
-  res1[0]=w11;
-  if (casadi_f29(arg1, res1, iw, w, 0)) return 1;
-  if (res[1]) casadi_copy(w11, 27, res[1]+27);
   arg1[0]=w06;
   arg1[1]=wr03;
-  res1[0]=w07;
+  res1[0]=w05;
   if (casadi_f27(arg1, res1, iw, w, 0)) return 1;
-  for (rr=w09, cs=wr08+0; cs!=wr08+21; cs+=7) for (ct=cs+4; ct!=cs+7; ct+=1) *rr++ = *ct;
-  arg1[0]=w07;
-  arg1[1]=w09;
-  res1[0]=w10;
+  rr=w08;
+  for (i=0, cs=w07; i<6; ++i) *rr++ = *cs++;
+  for (i=0, cs=w04; i<6; ++i) *rr++ = *cs++;
+  for (i=0, cs=w05; i<6; ++i) *rr++ = *cs++;
+  wr09 = arg[3] ? arg[3] : casadi_zeros;
+  for (rr=w10, cs=wr09+0; cs!=wr09+21; cs+=7) for (ct=cs+4; ct!=cs+7; ct+=1) *rr++ = *ct;
+  for (i=0, rr=w11, cs=w10; i<3; ++i) for (j=0; j<3; ++j) rr[i+j*3] = *cs++;
+  wr03 = arg[4] ? arg[4] : casadi_zeros;
+  for (rr=w10, cs=wr03+0; cs!=wr03+27; cs+=9) for (ct=cs+3; ct!=cs+6; ct+=1) *rr++ = *ct;
+  for (i=0, rr=w12, cs=w10; i<3; ++i) for (j=0; j<3; ++j) rr[i+j*3] = *cs++;
+  rr=w13;
+  for (i=0, cs=w11; i<9; ++i) *rr++ = *cs++;
+  for (i=0, cs=w12; i<9; ++i) *rr++ = *cs++;
+  for (i=0, cs=w11; i<9; ++i) *rr++ = *cs++;
+  for (i=0, cs=w12; i<9; ++i) *rr++ = *cs++;
+  for (i=0, cs=w11; i<9; ++i) *rr++ = *cs++;
+  for (i=0, cs=w12; i<9; ++i) *rr++ = *cs++;
+  for (i=0, rr=w14, cs=w13; i<18; ++i) for (j=0; j<3; ++j) rr[i+j*18] = *cs++;
+  arg1[0]=w08;
+  arg1[1]=w14;
+  res1[0]=w13;
   if (casadi_f28(arg1, res1, iw, w, 0)) return 1;
-  arg1[0]=w10;
-  res1[0]=w11;
+  arg1[0]=w13;
+  res1[0]=w15;
+  res1[1]=w16;
   if (casadi_f29(arg1, res1, iw, w, 0)) return 1;
-  if (res[1]) casadi_copy(w11, 27, res[1]+54);
-  arg1[0]=w04;
-  arg1[1]=wr03;
-  res1[0]=w07;
-  if (casadi_f30(arg1, res1, iw, w, 0)) return 1;
-  wr11 = arg[4] ? arg[4] : casadi_zeros;
-  for (rr=w10, cs=wr11+0; cs!=wr11+27; cs+=9) for (ct=cs+3; ct!=cs+6; ct+=1) *rr++ = *ct;
-  arg1[0]=w07;
-  arg1[1]=w10;
-  res1[0]=w09;
-  if (casadi_f28(arg1, res1, iw, w, 0)) return 1;
-  arg1[0]=w09;
-  res1[0]=w12;
-  if (casadi_f29(arg1, res1, iw, w, 0)) return 1;
-  casadi_copy(w12, 27, res[2]);
-  arg1[0]=w05;
-  arg1[1]=wr03;
-  res1[0]=w07;
-  if (casadi_f30(arg1, res1, iw, w, 0)) return 1;
-  for (rr=w09, cs=wr11+0; cs!=wr11+27; cs+=9) for (ct=cs+3; ct!=cs+6; ct+=1) *rr++ = *ct;
-  arg1[0]=w07;
-  arg1[1]=w09;
-  res1[0]=w10;
-  if (casadi_f28(arg1, res1, iw, w, 0)) return 1;
-  arg1[0]=w10;
-  res1[0]=w12;
-  if (casadi_f29(arg1, res1, iw, w, 0)) return 1;
-  if (res[2]) casadi_copy(w12, 27, res[2]+27);
-  arg1[0]=w06;
-  arg1[1]=wr03;
-  res1[0]=w07;
-  if (casadi_f30(arg1, res1, iw, w, 0)) return 1;
-  for (rr=w10, cs=wr11+0; cs!=wr11+27; cs+=9) for (ct=cs+3; ct!=cs+6; ct+=1) *rr++ = *ct;
-  arg1[0]=w07;
-  arg1[1]=w10;
-  res1[0]=w09;
-  if (casadi_f28(arg1, res1, iw, w, 0)) return 1;
-  arg1[0]=w09;
-  res1[0]=w11;
-  if (casadi_f29(arg1, res1, iw, w, 0)) return 1;
-  if (res[2]) casadi_copy(w11, 27, res[2]+54);
+  casadi_copy(w15, 81, res[1]);
+  casadi_copy(w16, 81, res[2]);
   return 0;
 }
 
@@ -7693,23 +7678,23 @@ CASADI_SYMBOL_EXPORT const casadi_int* heli_stagefac_sparsity_out(casadi_int i) 
 }
 
 CASADI_SYMBOL_EXPORT int heli_stagefac_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
-  if (sz_arg) *sz_arg = 7;
-  if (sz_res) *sz_res = 4;
+  if (sz_arg) *sz_arg = 11;
+  if (sz_res) *sz_res = 5;
   if (sz_iw) *sz_iw = 0;
-  if (sz_w) *sz_w = 149;
+  if (sz_w) *sz_w = 395;
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int heli_stagefac_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
-  if (sz_arg) *sz_arg = 7*sizeof(const casadi_real*);
-  if (sz_res) *sz_res = 4*sizeof(casadi_real*);
+  if (sz_arg) *sz_arg = 11*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 5*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
-  if (sz_w) *sz_w = 149*sizeof(casadi_real);
+  if (sz_w) *sz_w = 395*sizeof(casadi_real);
   return 0;
 }
 
 /* heli_ref:(t,pc[27])->(r[6]) */
-static int casadi_f31(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f30(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, w0, *w2=w+56;
   const casadi_real **arg1=arg+2, *wr1;
   w0 = arg[0] ? arg[0][0] : 0;
@@ -7723,7 +7708,7 @@ static int casadi_f31(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int heli_ref(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f31(arg, res, iw, w, mem);
+  return casadi_f30(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int heli_ref_checkout(void) {
@@ -7796,7 +7781,7 @@ CASADI_SYMBOL_EXPORT int heli_ref_work_bytes(casadi_int *sz_arg, casadi_int* sz_
 }
 
 /* heli_contract7:(wm[2592],fa[27],fb[81])->(r) */
-static int casadi_f32(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f31(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real *r;
   const casadi_real *fa, *fb, *wm;
   wm = *arg++;
@@ -7826,7 +7811,7 @@ static int casadi_f32(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int heli_contract7(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f32(arg, res, iw, w, mem);
+  return casadi_f31(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int heli_contract7_checkout(void) {
@@ -7901,7 +7886,7 @@ CASADI_SYMBOL_EXPORT int heli_contract7_work_bytes(casadi_int *sz_arg, casadi_in
 }
 
 /* heli_contract9:(wm[20736],fa[81],fb[243])->(r) */
-static int casadi_f33(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f32(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real *r;
   const casadi_real *fa, *fb, *wm;
   wm = *arg++;
@@ -7931,7 +7916,7 @@ static int casadi_f33(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int heli_contract9(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f33(arg, res, iw, w, mem);
+  return casadi_f32(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int heli_contract9_checkout(void) {

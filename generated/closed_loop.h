@@ -153,10 +153,10 @@ const casadi_int* heli_stagefac_sparsity_in(casadi_int i);
 const casadi_int* heli_stagefac_sparsity_out(casadi_int i);
 int heli_stagefac_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int heli_stagefac_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define heli_stagefac_SZ_ARG 7
-#define heli_stagefac_SZ_RES 4
+#define heli_stagefac_SZ_ARG 11
+#define heli_stagefac_SZ_RES 5
 #define heli_stagefac_SZ_IW 0
-#define heli_stagefac_SZ_W 149
+#define heli_stagefac_SZ_W 395
 int heli_ref(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int heli_ref_checkout(void);
 void heli_ref_release(int mem);

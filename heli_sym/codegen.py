@@ -321,11 +321,16 @@ def factors_kernel(m: int) -> ca.Function:
 
 
 @lru_cache(maxsize=None)
-def kron_kernel(k: int) -> ca.Function:
-    """``phi[3k] -> S = phi_0 (x) ... (x) phi_{k-1}`` as a C kernel (the time factor A of a
-    stage, ``Generator.stage_factors``)."""
-    return ca.Function.jit(f"{PREFIX}kron{k}", _kron_c(list(range(k)), "S"), ["phi"], ["S"],
-                           [ca.Sparsity.dense(3 * k, 1)], [ca.Sparsity.dense(3 ** k, 1)],
+def stage_kron_kernel(k1: int, k2: int) -> ca.Function:
+    """``phi -> (R1, R2)``: the Kronecker products of the two networks' time inputs at three
+    stage times as a C kernel (``Generator.stage_factors``); phi holds per stage time the
+    Gaussians of network 1's k1 inputs, then network 2's k2; R_n has a column per stage time."""
+    k, body = k1 + k2, ""
+    for s_ in range(3):
+        body += _kron_c(list(range(s_ * k, s_ * k + k1)), f"(R1 + {s_ * 3 ** k1})")
+        body += _kron_c(list(range(s_ * k + k1, s_ * k + k)), f"(R2 + {s_ * 3 ** k2})")
+    return ca.Function.jit(f"{PREFIX}stagekron", body, ["phi"], ["R1", "R2"], [ca.Sparsity.dense(9 * k, 1)],
+                           [ca.Sparsity.dense(3 ** k1, 3), ca.Sparsity.dense(3 ** k2, 3)],
                            {"buffered": False, "jit": False})
 
 
@@ -553,18 +558,16 @@ class Generator:
         Kronecker factor A of its time inputs there (3 columns), with which the driver contracts
         the weights before the step (precontract, weight_apply)."""
         co = ros_transformed()
-        rs, Rn = [], ([], [])
-        zref = [self.cl.zref_fn(n) for n in range(2)]
-        for i in range(1, 4):
-            r = self.f["ref"](self.t + co["alpha"][i] * self.h, self.pc)
-            rs.append(r)
-            for n, m in enumerate(DIMS):
-                rd = list(layout(m)["rdims"])
-                lat = (self.lat1, self.lat2)[n][rd, :]
-                phi = gauss_kernel(len(rd))(zref[n](r, self.pc), lat)
-                Rn[n].append(kron_kernel(len(rd))(phi))
+        rds = [list(layout(m)["rdims"]) for m in DIMS]
+        zref = self.cl.zref_fn()
+        rs = [self.f["ref"](self.t + co["alpha"][i] * self.h, self.pc) for i in range(1, 4)]
+        # the time inputs of both networks at the three stage times: one Gaussian kernel (54 exp
+        # in one vectorized loop) and one kernel for the six Kronecker products
+        lat = ca.vertcat(self.lat1[rds[0], :], self.lat2[rds[1], :])
+        phi = gauss_kernel(3 * lat.size1())(ca.vertcat(*(zref(r, self.pc) for r in rs)), ca.repmat(lat, 3, 1))
+        R1, R2 = stage_kron_kernel(len(rds[0]), len(rds[1]))(phi)
         return ca.Function("heli_stagefac", [self.t, self.h, self.pc, self.lat1, self.lat2],
-                           [ca.horzcat(*rs), ca.horzcat(*Rn[0]), ca.horzcat(*Rn[1])],
+                           [ca.horzcat(*rs), R1, R2],
                            ["t", "h", "pc", "lat1", "lat2"], ["rs", "R1", "R2"])
 
     def first_factors(self) -> tuple[ca.Function, ca.Function]:

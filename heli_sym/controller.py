@@ -220,11 +220,11 @@ class ClosedLoop:
         others = ca.vertcat(S.xp, S.y1, S.y2, S.sw1, S.sw2, S.pp, S.pm, ca.vec(S.lat1), ca.vec(S.lat2))
         return tuple(j for j in range(z.numel()) if not ca.depends_on(z[j], others))
 
-    def zref_fn(self, n: int) -> ca.Function:
-        """(r, pc) -> the time_dims(n) inputs of network n."""
-        z = self.pieces["z1" if n == 0 else "z2"]
-        zr = ca.vertcat(*(z[j] for j in self.time_dims(n)))
-        return ca.Function(f"cl_zref{n + 1}", [self.sym.r, self.sym.pc], [zr], ["r", "pc"], ["zr"])
+    def zref_fn(self) -> ca.Function:
+        """(r, pc) -> the time_dims inputs of network 1, then those of network 2."""
+        p = self.pieces
+        zr = ca.vertcat(*(p[k][j] for n, k in enumerate(("z1", "z2")) for j in self.time_dims(n)))
+        return ca.Function("cl_zref", [self.sym.r, self.sym.pc], [zr], ["r", "pc"], ["zr"])
 
     @cached_property
     def ref_fn(self) -> ca.Function:
