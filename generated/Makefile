@@ -1,5 +1,6 @@
 # Builds the standalone scenario runner and the shared library from the generated sources.
-# Needs only a C99 compiler and libm: the generated code has no CasADi runtime dependency.
+# Needs only gcc or clang (C99 with GNU C vector extensions) and libm: the generated code has
+# no CasADi runtime dependency.
 CC ?= cc
 # portable default; with gcc or clang the Python side uses (2.5x faster here: the 78 s run in
 # 1.15 s against 2.85 s, since the kernels then vectorize with fused multiply-adds):

@@ -7789,7 +7789,7 @@ static int casadi_f31(const casadi_real** arg, casadi_real** res, casadi_int* iw
   fb = *arg++;
   r = *res++;
   /* r = B^T W_mat A with W_mat column-major 81 x 27 in columns of stride 96 (padded to whole
-     64-byte lines, see padded()): acc = W_mat A as axpys along contiguous columns, nine at a
+     128-byte blocks, see layout()): acc = W_mat A as axpys along contiguous columns, nine at a
      time (27 is a power of 3, >= 9), so the loop vectorizes and each load and store of acc
      serves nine columns; then r = B . acc (a vectorized reduction: a serial sum of 243 products
      is a chain of 243 dependent additions) */
@@ -7894,7 +7894,7 @@ static int casadi_f32(const casadi_real** arg, casadi_real** res, casadi_int* iw
   fb = *arg++;
   r = *res++;
   /* r = B^T W_mat A with W_mat column-major 243 x 81 in columns of stride 256 (padded to whole
-     64-byte lines, see padded()): acc = W_mat A as axpys along contiguous columns, nine at a
+     128-byte blocks, see layout()): acc = W_mat A as axpys along contiguous columns, nine at a
      time (81 is a power of 3, >= 9), so the loop vectorizes and each load and store of acc
      serves nine columns; then r = B . acc (a vectorized reduction: a serial sum of 243 products
      is a chain of 243 dependent additions) */

@@ -196,7 +196,7 @@ def kron(phis: list[ca.MX]) -> ca.MX:
 
 
 _CONTRACT_BODY = """/* r = B^T W_mat A with W_mat column-major NI x NO in columns of stride ST (padded to whole
-   64-byte lines, see padded()): acc = W_mat A as axpys along contiguous columns, nine at a
+   128-byte blocks, see layout()): acc = W_mat A as axpys along contiguous columns, nine at a
    time (NO is a power of 3, >= 9), so the loop vectorizes and each load and store of acc
    serves nine columns; then r = B . acc (a vectorized reduction: a serial sum of 243 products
    is a chain of 243 dependent additions) */
@@ -558,6 +558,9 @@ class Generator:
         Kronecker factor A of its time inputs there (3 columns), with which the driver contracts
         the weights before the step (precontract, weight_apply)."""
         co = ros_transformed()
+        if co["alpha"][3] != 1.0:
+            # the driver takes the last stage's reference values as the next step's stage 0's
+            raise ValueError("the tableau's last stage time must be t + h exactly (alpha_4 = 1)")
         rds = [list(layout(m)["rdims"]) for m in DIMS]
         zref = self.cl.zref_fn()
         rs = [self.f["ref"](self.t + co["alpha"][i] * self.h, self.pc) for i in range(1, 4)]

@@ -464,7 +464,7 @@ def figures(runs: dict, out: Path, claims: dict) -> None:
     savefig_atomic(f, out / "global.png")
     # the printed weight-law sign against the stable one, over the time the printed one ran
     ps_ = runs["printed-sign"].get("series")
-    if ps_ and len(ps_["t"]):
+    if _has_series(runs, "printed-sign"):
         tp = np.array(ps_["t"])
         sel = t <= tp[-1]
         f, axs = plt.subplots(2, 1, figsize=(7, 5), sharex=True)
@@ -519,6 +519,11 @@ def _better(a, b, equal: float = 0.05):
     r = a / b if b else float("inf")
     word = "equal" if abs(r - 1) <= equal else ("better" if r < 1 else "worse")
     return f"{word} ({r:.2g}x)"
+
+
+def _has_series(runs: dict, name: str) -> bool:
+    """Whether run ``name`` recorded a non-empty time series (its figure is drawn)."""
+    return bool(len((runs.get(name, {}).get("series") or {}).get("t", [])))
 
 
 def report(runs: dict, c: dict, ana: dict) -> str:
@@ -665,9 +670,9 @@ def report(runs: dict, c: dict, ana: dict) -> str:
     L += ["", "![gain study](gain_study.png)", "", verdict_text(c), "",
           "### Global stability", "", "Initial states far outside the networks' domain; the switching functions v1, v2 hand "
           "control to the robust term and back.", "", "![global](global.png)", "",
-          "### The printed weight-law sign", "", "Claim 10: the weight law as printed (eq. 27) against the stable sign "
-          "of SPEC 3, default configuration otherwise, until the printed one stopped.", "",
-          "![weight sign](weight_sign.png)", "",
+          *(["### The printed weight-law sign", "", "Claim 10: the weight law as printed (eq. 27) against the stable "
+             "sign of SPEC 3, default configuration otherwise, until the printed one stopped.", "",
+             "![weight sign](weight_sign.png)", ""] if _has_series(runs, "printed-sign") else []),
           "## Deviations from the paper", "",
           "All corrections and our choices are listed with their reasons in `docs/deviations.md` (weight-law sign, "
           "switching radii, Christoffel D, lattice ranges and q3 phase input, derivative filter for q3'', the "

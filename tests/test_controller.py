@@ -242,7 +242,7 @@ def test_weight_error_max_by_row_bounds_equals_a_full_scan(rng, cbackend):
     """The driver finds max |eps| (the weights' error without W) by row 2-norm bounds; a plain
     scan over all nodes is the reference, on random data, on a row whose 2-norm is the largest
     but whose max is not, and on stages that nearly cancel."""
-    no, ni = codegen.padded(9)[:2]  # network 2's layout (27 x 729)
+    no, ni = codegen.padded(9)[:2]  # network 2's layout (81 x 243)
 
     def scan(c, A, B):
         return np.max(np.abs(B @ (c[6:10][:, None] * A.T)))
@@ -250,7 +250,7 @@ def test_weight_error_max_by_row_bounds_equals_a_full_scan(rng, cbackend):
     c = rng.normal(size=10)
     A, B = rng.uniform(0, 1, (no, 4)), rng.uniform(0, 1, (ni, 4))
     assert _eps_max_c(cbackend, c, A, B) == pytest.approx(scan(c, A, B), rel=1e-12)
-    # row 0: spread (2-norm 2.7, max 0.1); row 1: a spike (2-norm 0.5, max 0.5)
+    # row 0: spread (2-norm 1.56, max 0.1); row 1: a spike (2-norm 0.5, max 0.5)
     A, B = np.zeros((no, 4)), np.zeros((ni, 4))
     B[:, 0], B[0, 1] = 0.1, 1.0
     A[0, 0], A[1, 1] = 1.0, 0.5

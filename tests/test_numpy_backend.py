@@ -166,6 +166,45 @@ def test_run_matches_c(cb, nb):
     np.testing.assert_allclose(rn.xp, rc.xp, rtol=1e-7, atol=1e-10)
 
 
+def test_moving_reference_with_retries_matches_c(cb, nb):
+    """Where the reference moves fast (q2d rising after t = 6 s, the stage times matter to the
+    contractions the C driver forms in advance) and steps are rejected (retries form their
+    own): the same steps and the same state as the NumPy backend."""
+    cfg = config.load("default", SOFT)
+    x0 = initial_full_state(cfg)
+    x0[0], x0[1] = -0.2, 0.02
+    x0[N_XP:] = 1e-4 * np.random.default_rng(1).normal(size=N_STATE - N_XP)
+    out = {}
+    for be in (cb, nb):
+        x, stats, log = x0.copy(), np.zeros(6), Log()
+        st, h = _advance(be, cfg, 7.0, 7.3, x, 5e-3, log, stats)
+        out[be.name] = (st, h, stats.copy(), x)
+    (sc, hc, stc, xc), (sn, hn, stn, xn) = out["c"], out["numpy"]
+    assert sc == sn == 0 and stc[1] > 0, stc  # some attempts were rejected
+    np.testing.assert_array_equal(stn[[0, 1]], stc[[0, 1]])
+    np.testing.assert_allclose(xn[:N_XP], xc[:N_XP], rtol=1e-8, atol=1e-12)
+    np.testing.assert_allclose(xn[N_XP:], xc[N_XP:], rtol=0, atol=1e-8 * np.max(np.abs(xc[N_XP:])))
+
+
+def test_driver_forms_contractions_and_reference_once(cb):
+    """The C driver forms the next step's contractions in the update's pass and takes its
+    stage-0 reference from the accepted step's last stage: a pass of their own only at the start
+    and for each retry, heli_ref only at the start and after landings on a breakpoint."""
+    import ctypes
+
+    cfg = config.load("default")
+    before, after = np.zeros(2, dtype=np.int64), np.zeros(2, dtype=np.int64)
+    ptr = lambda a: a.ctypes.data_as(ctypes.POINTER(ctypes.c_longlong))  # noqa: E731
+    x, stats, log = initial_full_state(cfg), np.zeros(6), Log()
+    cb.lib.heli_driver_counts(ptr(before))
+    st, _ = _advance(cb, cfg, 5.9, 6.4, x, 1e-3, log, stats, breaks=[6.0, 12.0])
+    cb.lib.heli_driver_counts(ptr(after))
+    d_ref, d_pre = after - before
+    assert st == 0 and stats[0] > 100 and stats[1] > 0
+    assert d_pre == 1 + stats[1]
+    assert 1 <= d_ref <= 2  # the start, and the landing on t = 6 unless t + h is 6 bitwise
+
+
 def test_breakpoint_landing_matches_c(cb, nb):
     """Land on t = 6, restart there (also when a chunk starts on it), as the C driver does."""
     cfg = config.load("default")

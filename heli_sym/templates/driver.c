@@ -33,10 +33,11 @@ static double **g_res = NULL;
 static size_t g_nw = 0, g_niw = 0;
 
 /* The weights during an integration, in the layout the generated step reads (codegen.layout):
-   network n's W as a column-major HELI_NI<n> x HELI_NO<n> matrix, a column per node of the
-   network's time inputs, with a column stride of HELI_ST<n> doubles (whole 256-byte blocks),
-   64-byte aligned, the padding zero. heli_advance copies them in from x and back out at its
-   end (x holds them in node order, first input slowest). */
+   network n's W as a column-major HELI_NI<n> x HELI_NO<n> matrix, a column per node of A's
+   inputs (the network's time inputs and, for W2, q2' before them), with a column stride of
+   HELI_ST<n> doubles (whole 128-byte blocks), 64-byte aligned, the padding zero (the kernels
+   run over it). heli_advance copies them in from x and back out at its end (x holds them in
+   node order, first input slowest). */
 #define HELI_NP1 ((size_t)HELI_NO1 * HELI_ST1)
 #define HELI_NP2 ((size_t)HELI_NO2 * HELI_ST2)
 #define HELI_NOMAX (HELI_NO1 > HELI_NO2 ? HELI_NO1 : HELI_NO2)
@@ -49,10 +50,20 @@ static double *g_bp[2] = {NULL, NULL}, *g_P[2] = {NULL, NULL}, *g_bn[2] = {NULL,
 static const int g_no[2] = {HELI_NO1, HELI_NO2}, g_ni[2] = {HELI_NI1, HELI_NI2}, g_st[2] = {HELI_ST1, HELI_ST2};
 static const int g_pre[2] = {HELI_PRE1, HELI_PRE2}, g_post[2] = {HELI_POST1, HELI_POST2};
 static const int g_nx[2] = {HELI_NX1, HELI_NX2}, g_nr[2] = {HELI_NR1, HELI_NR2};
+/* what the kernels rely on (a negative array size stops the compilation otherwise): whole
+   16-row blocks, and A's columns = the time nodes within each node of its other inputs */
+typedef char heli_check_layout[(HELI_ST1 % 16 == 0 && HELI_ST2 % 16 == 0 && HELI_NO1 == HELI_NX1 * HELI_NR1 &&
+                                HELI_NO2 == HELI_NX2 * HELI_NR2) ? 1 : -1];
 /* the stage times 1..3 the contractions P were formed for, their reference values and the
    networks' time factors there (heli_stagefac) */
 static double g_r0[HELI_N_REF], g_rs[HELI_N_REF * 3], g_R[2][(HELI_NR1 > HELI_NR2 ? HELI_NR1 : HELI_NR2) * 3], g_pre_t = 0, g_pre_h = 0;
 static int g_pre_ok = 0;
+/* how often, since the library was loaded, the driver formed stage 0's reference itself and
+   contracted the weights in a pass of their own (heli_driver_counts, for tests) */
+static long long g_count_ref = 0, g_count_pre = 0;
+
+void heli_driver_counts(long long *out) { out[0] = g_count_ref; out[1] = g_count_pre; }
+
 
 /* Canonical node (p no + r) post + q (x's order) <-> layout position r st + p post + q
    (codegen.node_order): the time inputs are consecutive inputs of each network. */
@@ -68,6 +79,7 @@ static void weights_copy(int n, double *lay, double *canon, int in) {
 }
 
 static void weights_in(const double *x) {
+  memset(g_wp[0], 0, (HELI_NP1 + HELI_NP2) * sizeof(double));  /* the padding too */
   weights_copy(0, g_wp[0], (double *)x + HELI_N_XP, 1);
   weights_copy(1, g_wp[1], (double *)x + HELI_N_XP + HELI_N1, 1);
   g_pre_ok = 0;
@@ -118,8 +130,8 @@ static int ensure_work(void) {
 
 long long heli_n_state(void) { return HELI_N_STATE; }
 
-/* The weights of a step (per network, W a column-major ni x no matrix, node = i + o * ni, stored
-   with column stride st): W_new = c0 W + sum_k c_{1+k} A[o,k] B[i,k] and error estimate
+/* The weights of a step (per network, W a column-major ni x no matrix in the layout above,
+   column stride st): W_new = c0 W + sum_k c_{1+k} A[o,k] B[i,k] and error estimate
    e = c5 W + sum_k c_{6+k} A[o,k] B[i,k], from the generated step's coefficients c[10] and the
    Kronecker factors A (no x 4), B (4 columns of stride st) of the four stage regressors. */
 typedef struct {
@@ -361,6 +373,7 @@ static int stage_refs(double t, double h, const double *pc, const double *lat1, 
 static int prepare(double t, double h, const double *pc, const double *lat1, const double *lat2) {
   if (g_pre_ok && g_pre_t == t && g_pre_h == h) return 0;
   if (stage_refs(t, h, pc, lat1, lat2)) return -1;
+  g_count_pre++;
   precontract(0);
   precontract(1);
   g_pre_ok = 1; g_pre_t = t; g_pre_h = h;
@@ -369,6 +382,7 @@ static int prepare(double t, double h, const double *pc, const double *lat1, con
 
 /* The reference values at t into g_r0 (stage 0's: the step and the factors take them). */
 static int set_r0(double t, const double *pc) {
+  g_count_ref++;
   g_arg[0] = &t; g_arg[1] = pc; g_res[0] = g_r0;
   return heli_ref(g_arg, g_res, g_iw, g_w, 0);
 }
@@ -597,7 +611,7 @@ int heli_advance(double t0, double t_end, double *x, double *h_io,
   for (k = 0; k < n_breaks; k++)
     if (fabs(t0 - breaks[k]) <= 1e-12 * (1 + fabs(t0)) && h > h_restart) h = h_restart;
   while (t < t_end) {
-    double target, t_new;
+    double target, t_new, h_step;
     if ((long long)stats[0] >= max_steps) { status = HELI_STEP_FAIL; stats[5] = 2; break; }
     h = plan(t, h, t_end, h_max, breaks, n_breaks, &target, &hit_break, &h_keep);
     if (attempt(t, h, x, ws, pp, pc, lat1, lat2, pm, atol, atmin, wmax, rtol, xp_new, &err, &g_w1, &g_w2)) err = 1e10;
@@ -612,6 +626,7 @@ int heli_advance(double t0, double t_end, double *x, double *h_io,
         *log_last = t;
       }
       t_new = hit_break ? target : t + h;
+      h_step = h;  /* the controller below overwrites h with the next step's size */
       stats[0] += 1;
       if (stats[2] == 0 || h < stats[2]) stats[2] = h;
       if (h > stats[3]) stats[3] = h;
@@ -639,10 +654,11 @@ int heli_advance(double t0, double t_end, double *x, double *h_io,
         double tg_next, hk_next;
         int hb_next;
         const double h_next = plan(t_new, h, t_end, h_max, breaks, n_breaks, &tg_next, &hb_next, &hk_next);
-        accept(t, h, t_new, h_next, x, xp_new, &g_w1, &g_w2, pc, lat1, lat2, pm, ws, wmax);
+        accept(t, h_step, t_new, h_next, x, xp_new, &g_w1, &g_w2, pc, lat1, lat2, pm, ws, wmax);
       }
       t = t_new;
-      if (out_of_bounds(x, bounds)) { status = HELI_DIVERGED; break; }
+      /* diverged: *h_io is the last step's size, as before the controller ran (NumPy backend) */
+      if (out_of_bounds(x, bounds)) { h = h_step; status = HELI_DIVERGED; break; }
     } else {
       double fac = 0.9 * pow(err, -1.0 / 3.0);
       if (fac < 0.1) fac = 0.1;

@@ -41,6 +41,11 @@ double heli_switch_net(int n, const double *z, const double *lat, const double *
 /* for tests: the Kronecker factors A, B (S = A (x) B) of network n from its Gaussians phi */
 int heli_factors_net(int n, const double *phi, double *A, double *B);
 
+/* for tests: [0] how often the driver formed stage 0's reference itself (heli_ref: at the
+   start of an integration and after a landing on a breakpoint), [1] how often it contracted
+   the weights in a pass of their own (at the start and for each retry), since loaded */
+void heli_driver_counts(long long *out);
+
 /* for tests: max over the nodes of |sum_k c[6+k] A[o,k] B[i,k]| as the driver finds it */
 double heli_eps_max(const double *c, const double *A, const double *B, int no, int ni);
 #endif
