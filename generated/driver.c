@@ -46,7 +46,8 @@ static double *g_wp[2] = {NULL, NULL};
    zero), W contracted over the time inputs at the stage times 1..3 (3 nx such columns), and the
    B factor of the next step's stage 0 */
 static double *g_bp[2] = {NULL, NULL}, *g_P[2] = {NULL, NULL}, *g_bn[2] = {NULL, NULL};
-#define HELI_POOL (HELI_NP1 + HELI_NP2 + (5 + 3 * HELI_NX1) * (size_t)HELI_ST1 + (5 + 3 * HELI_NX2) * (size_t)HELI_ST2 + 8)
+#define HELI_POOL \
+  (HELI_NP1 + HELI_NP2 + (5 + 3 * HELI_NX1) * (size_t)HELI_ST1 + (5 + 3 * HELI_NX2) * (size_t)HELI_ST2 + 8)
 static const int g_no[2] = {HELI_NO1, HELI_NO2}, g_ni[2] = {HELI_NI1, HELI_NI2}, g_st[2] = {HELI_ST1, HELI_ST2};
 static const int g_pre[2] = {HELI_PRE1, HELI_PRE2}, g_post[2] = {HELI_POST1, HELI_POST2};
 static const int g_nx[2] = {HELI_NX1, HELI_NX2}, g_nr[2] = {HELI_NR1, HELI_NR2};
@@ -56,7 +57,8 @@ typedef char heli_check_layout[(HELI_ST1 % 16 == 0 && HELI_ST2 % 16 == 0 && HELI
                                 HELI_NO2 == HELI_NX2 * HELI_NR2) ? 1 : -1];
 /* the stage times 1..3 the contractions P were formed for, their reference values and the
    networks' time factors there (heli_stagefac) */
-static double g_r0[HELI_N_REF], g_rs[HELI_N_REF * 3], g_R[2][(HELI_NR1 > HELI_NR2 ? HELI_NR1 : HELI_NR2) * 3], g_pre_t = 0, g_pre_h = 0;
+#define HELI_NRMAX (HELI_NR1 > HELI_NR2 ? HELI_NR1 : HELI_NR2)
+static double g_r0[HELI_N_REF], g_rs[HELI_N_REF * 3], g_R[2][HELI_NRMAX * 3], g_pre_t = 0, g_pre_h = 0;
 static int g_pre_ok = 0;
 /* how often, since the library was loaded, the driver formed stage 0's reference itself and
    contracted the weights in a pass of their own (heli_driver_counts, for tests) */
@@ -64,15 +66,14 @@ static long long g_count_ref = 0, g_count_pre = 0;
 
 void heli_driver_counts(long long *out) { out[0] = g_count_ref; out[1] = g_count_pre; }
 
-
-/* Canonical node (p no + r) post + q (x's order) <-> layout position r st + p post + q
-   (codegen.node_order): the time inputs are consecutive inputs of each network. */
+/* Canonical node (p no + c) post + q (x's order) <-> layout position c st + p post + q
+   (codegen.node_order): A's inputs are consecutive inputs of each network. */
 static void weights_copy(int n, double *lay, double *canon, int in) {
   const int no = g_no[n], st = g_st[n], post = g_post[n];
-  int p, r;
+  int p, c;
   for (p = 0; p < g_pre[n]; p++)
-    for (r = 0; r < no; r++) {
-      double *a = lay + (size_t)r * st + (size_t)p * post, *b = canon + ((size_t)p * no + r) * post;
+    for (c = 0; c < no; c++) {
+      double *a = lay + (size_t)c * st + (size_t)p * post, *b = canon + ((size_t)p * no + c) * post;
       if (in) memcpy(a, b, post * sizeof(double));
       else memcpy(b, a, post * sizeof(double));
     }
@@ -329,7 +330,8 @@ static double weight_apply(int n, const heli_wstep *s, const double *An, const d
   *wmax = fabs(c0) * *wmax + fabs(c[1]) + fabs(c[2]) + fabs(c[3]) + fabs(c[4]);
   for (k = 0; k < no; k++) {
     r = k % nr;
-    ca[k][0] = c[1] * A[k]; ca[k][1] = c[2] * A[k + no]; ca[k][2] = c[3] * A[k + 2 * no]; ca[k][3] = c[4] * A[k + 3 * no];
+    ca[k][0] = c[1] * A[k]; ca[k][1] = c[2] * A[k + no];
+    ca[k][2] = c[3] * A[k + 2 * no]; ca[k][3] = c[4] * A[k + 3 * no];
     ee[k][0] = An[k]; ee[k][1] = R[r]; ee[k][2] = R[r + nr]; ee[k][3] = R[r + 2 * nr];
   }
   for (n0 = 0; n0 < st; n0 += 16) {

@@ -2,7 +2,8 @@
 
 The generated functions (CasADi MX, so the networks become loops, not straight-line code):
 
-- ``heli_step(t, h, xp, p1, p2, ws0, rs, pp, pc, lat1, lat2, pm, atol, rtol) -> (xp_new, err_p, c1, A1, B1, c2, A2, B2)``:
+- ``heli_step(t, h, xp, p1, p2, ws0, rs, r0, pp, pc, lat1, lat2, pm, atol, rtol)
+  -> (xp_new, err_p, c1, A1, B1, c2, A2, B2)``:
   one step of the Rosenbrock-W method ROS34PW2 (Rang & Angermann 2005: 4 stages, order 3,
   L-stable, embedded order 2). Its approximate Jacobian keeps the structure of the problem: the
   7 x 7 plant-controller block with the network outputs frozen, the diagonal weight block
@@ -11,7 +12,8 @@ The generated functions (CasADi MX, so the networks become loops, not straight-l
   onto the 7 plant states, and the step never reads the weights: stage 0's outputs ``ws0``
   come in, and so do ``p1, p2``, the weights contracted over each network's time inputs (the
   inputs that depend on the reference alone) at the stage times 1..3, from which a later
-  stage's ``W^T S`` costs 3^5 x 3 flops (``layout``), and ``rs``, the reference values there.
+  stage's ``W^T S`` costs 3^5 x 3 flops (``layout``), ``rs``, the reference values there, and
+  ``r0``, stage 0's.
   The weights' new values and error estimate come out as coefficients ``c`` and rank-4
   Kronecker factors ``A, B`` for the driver.
 - ``heli_stagefac(t, h, pc, lat1, lat2) -> (rs, R1, R2)``: the reference values and each
