@@ -36,6 +36,7 @@ from __future__ import annotations
 import hashlib
 import os
 import platform
+import re
 import shutil
 import subprocess
 from functools import lru_cache
@@ -642,6 +643,14 @@ def _header_defines() -> str:
     return "\n".join(lines) + "\n"
 
 
+def _static_scalar_helpers(text: str) -> str:
+    """CasADi's scalar helpers (x^2, |x|, sign, max) made static: as global symbols of a shared
+    library they are called through the PLT and never inlined, about 150 calls a step (12.78 ->
+    12.12 us an attempt). Only these: with all of CasADi's helpers static (copies, clears,
+    dense products) the step took 15.4 us, as with -fno-semantic-interposition (docs/integration.md)."""
+    return re.sub(r"^casadi_real (casadi_(?:sq|fabs|sign|fmax))\(", r"static casadi_real \1(", text, flags=re.M)
+
+
 def generate(out_dir: Path | str, scenario: dict | None = None) -> list[Path]:
     """Write the generated C (closed_loop.c/.h), the driver, main.c and a Makefile to out_dir,
     and scenario.h (the numbers main.c runs) for the configuration ``scenario`` if given.
@@ -667,6 +676,8 @@ def generate(out_dir: Path | str, scenario: dict | None = None) -> list[Path]:
     written = []
     for name in ("closed_loop.c", "closed_loop.h"):
         text = (tmp / name).read_text()
+        if name.endswith(".c"):
+            text = _static_scalar_helpers(text)
         if name.endswith(".h"):
             text = text.replace("#ifdef __cplusplus\nextern \"C\" {", _header_defines() + "#ifdef __cplusplus\nextern \"C\" {", 1)
         (out / name).write_text(text)
