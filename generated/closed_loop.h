@@ -66,7 +66,7 @@ int heli_step_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_
 #define heli_step_SZ_ARG 26
 #define heli_step_SZ_RES 13
 #define heli_step_SZ_IW 0
-#define heli_step_SZ_W 2301
+#define heli_step_SZ_W 2271
 int heli_rhs(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int heli_rhs_checkout(void);
 void heli_rhs_release(int mem);
@@ -102,7 +102,7 @@ int heli_aux_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_i
 #define heli_aux_SZ_ARG 17
 #define heli_aux_SZ_RES 2
 #define heli_aux_SZ_IW 0
-#define heli_aux_SZ_W 88
+#define heli_aux_SZ_W 86
 int heli_fac1(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int heli_fac1_checkout(void);
 void heli_fac1_release(int mem);
@@ -138,7 +138,7 @@ int heli_fac2_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_
 #define heli_fac2_SZ_ARG 14
 #define heli_fac2_SZ_RES 4
 #define heli_fac2_SZ_IW 0
-#define heli_fac2_SZ_W 398
+#define heli_fac2_SZ_W 395
 int heli_stagefac(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int heli_stagefac_checkout(void);
 void heli_stagefac_release(int mem);
@@ -156,7 +156,7 @@ int heli_stagefac_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int 
 #define heli_stagefac_SZ_ARG 11
 #define heli_stagefac_SZ_RES 5
 #define heli_stagefac_SZ_IW 0
-#define heli_stagefac_SZ_W 395
+#define heli_stagefac_SZ_W 393
 int heli_ref(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int heli_ref_checkout(void);
 void heli_ref_release(int mem);
@@ -174,7 +174,7 @@ int heli_ref_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_i
 #define heli_ref_SZ_ARG 4
 #define heli_ref_SZ_RES 2
 #define heli_ref_SZ_IW 0
-#define heli_ref_SZ_W 62
+#define heli_ref_SZ_W 60
 int heli_contract7(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int heli_contract7_checkout(void);
 void heli_contract7_release(int mem);

@@ -168,7 +168,9 @@ class ClosedLoop:
         vals = self._full(list(outs.values()), ins)
         if "t" in ins:
             vals = ca.substitute(vals, [S.r], [self.reference])
-        return ca.Function(name, [getattr(S, i) for i in ins], vals, ins, list(outs))
+        # identical subexpressions built apart (e.g. the same tanh window in q1d and q2d, or a
+        # term in two outputs) are formed once: the same values, fewer operations
+        return ca.Function(name, [getattr(S, i) for i in ins], ca.cse(vals), ins, list(outs))
 
     _CORE_IN = ["xp", "y1", "y2", "pp", "pc", "lat1", "lat2", "pm"]
 
@@ -229,7 +231,7 @@ class ClosedLoop:
     @cached_property
     def ref_fn(self) -> ca.Function:
         """(t, pc) -> r, the reference values REF."""
-        return ca.Function("cl_ref", [self.sym.t, self.sym.pc], [self.reference], ["t", "pc"], ["r"])
+        return ca.Function("cl_ref", [self.sym.t, self.sym.pc], [ca.cse(self.reference)], ["t", "pc"], ["r"])
 
     @cached_property
     def z1_fn(self) -> ca.Function:
