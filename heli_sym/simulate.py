@@ -58,11 +58,13 @@ class CBackend:
 
     name = "c"
 
-    def __init__(self):
+    def __init__(self, path: Path | None = None):
+        """Build (or take from the cache) the library of the current sources, or load ``path``,
+        a library built from them otherwise (e.g. by ``make -C generated libheli.so``)."""
         from .codegen import build_library
 
         t0 = time.perf_counter()
-        self.path, self.info = build_library()
+        self.path, self.info = (Path(path), {"path": str(path)}) if path is not None else build_library()
         self.lib = ctypes.CDLL(str(self.path))
         self.lib.heli_advance.restype = ctypes.c_int
         self.lib.heli_advance.argtypes = [ctypes.c_double, ctypes.c_double, _D, _D, _D, _D, _D, _D, _D, _D,

@@ -40,35 +40,52 @@ def test_standalone_driver_builds_and_writes_csv(tmp_path):
         if f.is_file():
             shutil.copy(f, tmp_path / f.name)
     subprocess.run(["make", "-s", "heli_sim"], cwd=tmp_path, check=True, capture_output=True, timeout=300)
-    out = subprocess.run(["./heli_sim", "2.5", "run.csv"], cwd=tmp_path, capture_output=True, text=True, timeout=120)
+    out = subprocess.run(["./heli_sim", "0.05", "run.csv"], cwd=tmp_path, capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr
     rows = (tmp_path / "run.csv").read_text().splitlines()
     assert rows[0].startswith("t,q1,q2,q3") and len(rows) > 2
     vals = np.array([float(v) for v in rows[1].split(",")])
     assert vals[1] == pytest.approx(-0.15) and vals[6] == pytest.approx(-120.0)
-    # the portable build (its kernels 2 doubles wide, without fused multiply-adds) against the
-    # library the Python side builds (as wide as this machine's vectors), sample by sample
-    from heli_sym import config
-    from heli_sym.simulate import run
-
-    csv = np.array([[float(v) for v in r.split(",")] for r in rows[1:]])
-    res = run(config.load(), "c", t_final=2.5, sync_dt=2.5)  # network 2 acts from t = 1.66 s
-    n = min(len(csv), len(res.t))
-    # a sample is the state at the start of the first step past each 10 ms; the step sequences
-    # part by rounding, so a sample's time moves (by up to 1e-6 s): compare the samples within
-    # 1e-10 s, the positions moved to the CSV's time by their velocities
-    dt = csv[:n, 0] - res.t[:n]
-    same = np.abs(dt) <= 1e-10
-    assert n > 200 and same.mean() > 0.8
-    x = res.xp[:n].copy()
-    x[:, 0:3] += dt[:, None] * x[:, 3:6]
-    np.testing.assert_allclose(csv[:n][same, 1:8], x[same], rtol=1e-8, atol=1e-10)
-    y = res.y[:n][same]
-    assert np.all(np.max(np.abs(y), axis=0) > 1e-5)  # both networks act
-    np.testing.assert_allclose(csv[:n][same, 8:10], y, rtol=0, atol=1e-7 * np.max(np.abs(y)))
+    _portable_library_matches_native(tmp_path)
     for bad in ("abc", "-1", "0", "nan", "1e999"):  # a usage line and status 64, no run
         out = subprocess.run(["./heli_sim", bad, "x.csv"], cwd=tmp_path, capture_output=True, text=True, timeout=60)
         assert out.returncode == 64 and "usage" in out.stderr and not (tmp_path / "x.csv").exists(), bad
+
+
+def _portable_library_matches_native(tmp_path):
+    """The library of the portable build (its kernels 2 doubles wide, no fused multiply-adds)
+    against the one the Python side builds (as wide as this machine's vectors): single steps
+    from states with nonzero weights, and a window where the reference moves (the contractions
+    formed in the update's pass and by retries)."""
+    from heli_sym import config
+    from heli_sym.controller import N_XP, pack
+    from heli_sym.simulate import CBackend, Log, initial_full_state, tolerances
+
+    subprocess.run(["make", "-s", "libheli.so"], cwd=tmp_path, check=True, capture_output=True, timeout=300)
+    native, portable = CBackend(), CBackend(tmp_path / "libheli.so")
+    cfg = config.load()
+    sim, inp, atol = cfg["simulation"], pack(cfg), tolerances(cfg)
+    x0 = initial_full_state(cfg)
+    x0[0], x0[1] = -0.2, 0.02
+    x0[N_XP:] = 1e-3 * np.random.default_rng(2).uniform(-1, 1, x0.size - N_XP)
+    for t, h in ((0.0, 1e-3), (7.0, 2e-3), (42.5, 5e-4)):
+        (xa, ea, ya), (xb, eb, yb) = (be.step(t, h, x0, inp, atol, sim["rtol"]) for be in (native, portable))
+        np.testing.assert_allclose(xb, xa, rtol=1e-11, atol=1e-16)
+        np.testing.assert_allclose(yb, ya, rtol=1e-11)
+        assert eb == pytest.approx(ea, rel=1e-6)
+    res = []
+    for be in (native, portable):
+        x, stats = x0.copy(), np.zeros(6)
+        st, _ = be.advance(7.0, 7.1, x, 1e-3, inp, atol, sim["rtol"], sim["h_max"], sim["h0"], [],
+                           [sim["max_abs_q1"], sim["max_abs_q2"], sim["max_abs_dq3"]], sim["max_steps"],
+                           sim["log_dt"], Log(), stats)
+        res.append((st, stats, x))
+    (sa, sta, xa), (sb, stb, xb) = res
+    assert sa == sb == 0 and sta[0] > 20 and sta[1] > 0 and np.array_equal(sta[:2], stb[:2])
+    # the step sizes follow error estimates that differ by rounding: the states part at the
+    # tolerances' level (measured 8e-9 relative), far below what a wrong contraction leaves
+    np.testing.assert_allclose(xb[:N_XP], xa[:N_XP], rtol=1e-7, atol=1e-12)
+    np.testing.assert_allclose(xb[N_XP:], xa[N_XP:], rtol=0, atol=1e-6 * np.max(np.abs(xa[N_XP:])))
 
 
 def test_second_build_is_cached_and_corruption_is_rebuilt(tmp_path, monkeypatch):
