@@ -48,7 +48,7 @@ static double *g_wp[2] = {NULL, NULL};
 static double *g_bp[2] = {NULL, NULL}, *g_P[2] = {NULL, NULL}, *g_bn[2] = {NULL, NULL};
 #define HELI_POOL \
   (HELI_NP1 + HELI_NP2 + (5 + 3 * HELI_NX1) * (size_t)HELI_ST1 + (5 + 3 * HELI_NX2) * (size_t)HELI_ST2 + 8)
-static const int g_no[2] = {HELI_NO1, HELI_NO2}, g_ni[2] = {HELI_NI1, HELI_NI2}, g_st[2] = {HELI_ST1, HELI_ST2};
+static const int g_no[2] = {HELI_NO1, HELI_NO2}, g_st[2] = {HELI_ST1, HELI_ST2};
 static const int g_pre[2] = {HELI_PRE1, HELI_PRE2}, g_post[2] = {HELI_POST1, HELI_POST2};
 static const int g_nx[2] = {HELI_NX1, HELI_NX2}, g_nr[2] = {HELI_NR1, HELI_NR2};
 /* what the kernels rely on (a negative array size stops the compilation otherwise): whole

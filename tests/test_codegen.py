@@ -35,7 +35,7 @@ def test_generated_code_has_no_casadi_runtime_and_uses_loops():
 
 
 @pytest.mark.skipif(shutil.which("make") is None or shutil.which("cc") is None, reason="needs make and cc")
-def test_standalone_driver_builds_and_writes_csv(tmp_path):
+def test_standalone_driver_builds_and_writes_csv(tmp_path, cbackend):
     for f in (ROOT / "generated").iterdir():
         if f.is_file():
             shutil.copy(f, tmp_path / f.name)
@@ -46,23 +46,24 @@ def test_standalone_driver_builds_and_writes_csv(tmp_path):
     assert rows[0].startswith("t,q1,q2,q3") and len(rows) > 2
     vals = np.array([float(v) for v in rows[1].split(",")])
     assert vals[1] == pytest.approx(-0.15) and vals[6] == pytest.approx(-120.0)
-    _portable_library_matches_native(tmp_path)
+    _portable_library_matches_native(tmp_path, cbackend)
     for bad in ("abc", "-1", "0", "nan", "1e999"):  # a usage line and status 64, no run
         out = subprocess.run(["./heli_sim", bad, "x.csv"], cwd=tmp_path, capture_output=True, text=True, timeout=60)
         assert out.returncode == 64 and "usage" in out.stderr and not (tmp_path / "x.csv").exists(), bad
 
 
-def _portable_library_matches_native(tmp_path):
+def _portable_library_matches_native(tmp_path, native):
     """The library of the portable build (its kernels 2 doubles wide, no fused multiply-adds)
     against the one the Python side builds (as wide as this machine's vectors): single steps
     from states with nonzero weights, and a window where the reference moves (the contractions
     formed in the update's pass and by retries)."""
+    from _helpers import advance
     from heli_sym import config
     from heli_sym.controller import N_XP, pack
     from heli_sym.simulate import CBackend, Log, initial_full_state, tolerances
 
     subprocess.run(["make", "-s", "libheli.so"], cwd=tmp_path, check=True, capture_output=True, timeout=300)
-    native, portable = CBackend(), CBackend(tmp_path / "libheli.so")
+    portable = CBackend(tmp_path / "libheli.so")
     cfg = config.load()
     sim, inp, atol = cfg["simulation"], pack(cfg), tolerances(cfg)
     x0 = initial_full_state(cfg)
@@ -76,9 +77,7 @@ def _portable_library_matches_native(tmp_path):
     res = []
     for be in (native, portable):
         x, stats = x0.copy(), np.zeros(6)
-        st, _ = be.advance(7.0, 7.1, x, 1e-3, inp, atol, sim["rtol"], sim["h_max"], sim["h0"], [],
-                           [sim["max_abs_q1"], sim["max_abs_q2"], sim["max_abs_dq3"]], sim["max_steps"],
-                           sim["log_dt"], Log(), stats)
+        st, _ = advance(be, cfg, 7.0, 7.1, x, 1e-3, Log(), stats)
         res.append((st, stats, x))
     (sa, sta, xa), (sb, stb, xb) = res
     assert sa == sb == 0 and sta[0] > 20 and sta[1] > 0 and np.array_equal(sta[:2], stb[:2])

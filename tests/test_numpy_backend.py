@@ -8,6 +8,8 @@ from heli_sym.controller import N_XP, NODES, initial_state, pack
 from heli_sym.numpy_backend import NumpyBackend, f1_model, f2_model, reference
 from heli_sym.simulate import N_STATE, Log, initial_full_state, run, tolerances
 
+from _helpers import advance as _advance
+
 TIGHT = ["simulation.rtol=1e-10", "simulation.atol=1e-12", "simulation.atol_dq=1e-10", "simulation.atol_w=1e-12"]
 # A soft robust term (slope f^2/omega = 0.04) keeps the tight-tolerance runs short: with the
 # default slope of 40 the start, off network 2's domain, is 40x stiffer. The comparison is
@@ -27,11 +29,6 @@ def nb():
     return NumpyBackend()
 
 
-def _advance(be, cfg, t0, t1, x, h, log, stats, breaks=(), log_dt=None):
-    sim = cfg["simulation"]
-    return be.advance(t0, t1, x, h, pack(cfg), tolerances(cfg), sim["rtol"], sim["h_max"], sim["h0"], list(breaks),
-                      [sim["max_abs_q1"], sim["max_abs_q2"], sim["max_abs_dq3"]], sim["max_steps"],
-                      log_dt or sim["log_dt"], log, stats)
 
 
 # --- reference -------------------------------------------------------------------------------
