@@ -7096,21 +7096,20 @@ static int casadi_f31(const casadi_real** arg, casadi_real** res, casadi_int* iw
   fa = *arg++;
   fb = *arg++;
   r = *res++;
-  /* r = B^T W_mat A with W_mat column-major 81 x 27 in columns of stride 96 (padded to whole
-     128-byte blocks, see layout()): acc = W_mat A as axpys along contiguous columns, nine at a
-     time (27 is a power of 3, >= 9), so the loop vectorizes and each load and store of acc
-     serves nine columns; then r = B . acc (a vectorized reduction: a serial sum of 243 products
-     is a chain of 243 dependent additions) */
-  casadi_real acc[81], s = 0;
-  casadi_int i, o;
-  for (i = 0; i < 81; ++i) acc[i] = 0;
-  for (o = 0; o < 27; o += 9) {
-      const casadi_real a0 = fa[o], a1 = fa[o + 1], a2 = fa[o + 2], a3 = fa[o + 3], a4 = fa[o + 4];
-      const casadi_real a5 = fa[o + 5], a6 = fa[o + 6], a7 = fa[o + 7], a8 = fa[o + 8];
-      const casadi_real *w = wm + o * 96;
-      for (i = 0; i < 81; ++i)
-        acc[i] += a0 * w[i] + a1 * w[i + 96] + a2 * w[i + 2 * 96] + a3 * w[i + 3 * 96] + a4 * w[i + 4 * 96]
-                  + a5 * w[i + 5 * 96] + a6 * w[i + 6 * 96] + a7 * w[i + 7 * 96] + a8 * w[i + 8 * 96];
+  /* r = B^T W_mat A with W_mat 81 x 27 in the driver's blocked layout (see layout(): blocks of
+     16 rows, each block's 27 columns of 16 consecutive doubles): acc = W_mat A block by block,
+     axpys over the 16 rows of a block (the loop vectorizes), then r = B . acc (a vectorized
+     reduction: a serial sum of 243 products is a chain of 243 dependent additions) */
+  casadi_real acc[96], s = 0;
+  casadi_int i, o, b;
+  for (b = 0; b < 96; b += 16) {
+      const casadi_real *w = wm + b * 27;
+      casadi_real a[16] = {0};
+      for (o = 0; o < 27; ++o) {
+          const casadi_real f = fa[o];
+          for (i = 0; i < 16; ++i) a[i] += f * w[16 * o + i];
+        }
+      for (i = 0; i < 16; ++i) acc[b + i] = a[i];
   }
   #pragma omp simd reduction(+ : s)
   for (i = 0; i < 81; ++i) s += fb[i] * acc[i];
@@ -7201,21 +7200,20 @@ static int casadi_f32(const casadi_real** arg, casadi_real** res, casadi_int* iw
   fa = *arg++;
   fb = *arg++;
   r = *res++;
-  /* r = B^T W_mat A with W_mat column-major 243 x 81 in columns of stride 256 (padded to whole
-     128-byte blocks, see layout()): acc = W_mat A as axpys along contiguous columns, nine at a
-     time (81 is a power of 3, >= 9), so the loop vectorizes and each load and store of acc
-     serves nine columns; then r = B . acc (a vectorized reduction: a serial sum of 243 products
-     is a chain of 243 dependent additions) */
-  casadi_real acc[243], s = 0;
-  casadi_int i, o;
-  for (i = 0; i < 243; ++i) acc[i] = 0;
-  for (o = 0; o < 81; o += 9) {
-      const casadi_real a0 = fa[o], a1 = fa[o + 1], a2 = fa[o + 2], a3 = fa[o + 3], a4 = fa[o + 4];
-      const casadi_real a5 = fa[o + 5], a6 = fa[o + 6], a7 = fa[o + 7], a8 = fa[o + 8];
-      const casadi_real *w = wm + o * 256;
-      for (i = 0; i < 243; ++i)
-        acc[i] += a0 * w[i] + a1 * w[i + 256] + a2 * w[i + 2 * 256] + a3 * w[i + 3 * 256] + a4 * w[i + 4 * 256]
-                  + a5 * w[i + 5 * 256] + a6 * w[i + 6 * 256] + a7 * w[i + 7 * 256] + a8 * w[i + 8 * 256];
+  /* r = B^T W_mat A with W_mat 243 x 81 in the driver's blocked layout (see layout(): blocks of
+     16 rows, each block's 81 columns of 16 consecutive doubles): acc = W_mat A block by block,
+     axpys over the 16 rows of a block (the loop vectorizes), then r = B . acc (a vectorized
+     reduction: a serial sum of 243 products is a chain of 243 dependent additions) */
+  casadi_real acc[256], s = 0;
+  casadi_int i, o, b;
+  for (b = 0; b < 256; b += 16) {
+      const casadi_real *w = wm + b * 81;
+      casadi_real a[16] = {0};
+      for (o = 0; o < 81; ++o) {
+          const casadi_real f = fa[o];
+          for (i = 0; i < 16; ++i) a[i] += f * w[16 * o + i];
+        }
+      for (i = 0; i < 16; ++i) acc[b + i] = a[i];
   }
   #pragma omp simd reduction(+ : s)
   for (i = 0; i < 243; ++i) s += fb[i] * acc[i];

@@ -198,21 +198,20 @@ def kron(phis: list[ca.MX]) -> ca.MX:
     return S
 
 
-_CONTRACT_BODY = """/* r = B^T W_mat A with W_mat column-major NI x NO in columns of stride ST (padded to whole
-   128-byte blocks, see layout()): acc = W_mat A as axpys along contiguous columns, nine at a
-   time (NO is a power of 3, >= 9), so the loop vectorizes and each load and store of acc
-   serves nine columns; then r = B . acc (a vectorized reduction: a serial sum of 243 products
-   is a chain of 243 dependent additions) */
-casadi_real acc[NI], s = 0;
-casadi_int i, o;
-for (i = 0; i < NI; ++i) acc[i] = 0;
-for (o = 0; o < NO; o += 9) {
-  const casadi_real a0 = fa[o], a1 = fa[o + 1], a2 = fa[o + 2], a3 = fa[o + 3], a4 = fa[o + 4];
-  const casadi_real a5 = fa[o + 5], a6 = fa[o + 6], a7 = fa[o + 7], a8 = fa[o + 8];
-  const casadi_real *w = wm + o * ST;
-  for (i = 0; i < NI; ++i)
-    acc[i] += a0 * w[i] + a1 * w[i + ST] + a2 * w[i + 2 * ST] + a3 * w[i + 3 * ST] + a4 * w[i + 4 * ST]
-              + a5 * w[i + 5 * ST] + a6 * w[i + 6 * ST] + a7 * w[i + 7 * ST] + a8 * w[i + 8 * ST];
+_CONTRACT_BODY = """/* r = B^T W_mat A with W_mat NI x NO in the driver's blocked layout (see layout(): blocks of
+   16 rows, each block's NO columns of 16 consecutive doubles): acc = W_mat A block by block,
+   axpys over the 16 rows of a block (the loop vectorizes), then r = B . acc (a vectorized
+   reduction: a serial sum of 243 products is a chain of 243 dependent additions) */
+casadi_real acc[ST], s = 0;
+casadi_int i, o, b;
+for (b = 0; b < ST; b += 16) {
+  const casadi_real *w = wm + b * NO;
+  casadi_real a[16] = {0};
+  for (o = 0; o < NO; ++o) {
+    const casadi_real f = fa[o];
+    for (i = 0; i < 16; ++i) a[i] += f * w[16 * o + i];
+  }
+  for (i = 0; i < 16; ++i) acc[b + i] = a[i];
 }
 #pragma omp simd reduction(+ : s)
 for (i = 0; i < NI; ++i) s += fb[i] * acc[i];
@@ -256,12 +255,15 @@ def layout(m: int) -> dict:
     (``adims``, m // 2 inputs in all: 3^4 x 3^5 for W2 measured fastest), B over the rest
     (``ndims``).
 
-    W is held as a column-major ni x no matrix (a column per node of A's inputs) with a column
-    stride ``st`` of whole 128-byte blocks (ni rounded up to 16 doubles) in a 64-byte aligned
-    buffer, the padding zero. Since the time inputs of every stage are known before the step,
-    the driver contracts W over them for all stage times in one pass (docs/integration.md).
-    A's inputs must be consecutive (both networks' are): the canonical node (first input
-    slowest) ``(p no + c) post + q`` is then at ``c st + p post + q``.
+    W is held as an ni x no matrix (a column per node of A's inputs, ni rounded up to ``st``,
+    a multiple of 16 rows) in blocks of 16 rows: block b holds rows 16 b .. 16 b + 15 of all
+    no columns, 16 consecutive doubles a column, so element (i, c) is at
+    ``(i // 16) 16 no + 16 c + i % 16`` (the driver's passes over W, 16 rows at a time across
+    the columns, then read it in order), in a 64-byte aligned buffer, the padding zero. Since
+    the time inputs of every stage are known before the step, the driver contracts W over them
+    for all stage times in one pass (docs/integration.md). A's inputs must be consecutive (both
+    networks' are): the canonical node (first input slowest) ``(p no + c) post + q`` is then
+    row ``i = p post + q`` of column c.
     """
     n = DIMS.index(m)
     rd = _closed_loop().time_dims(n)
@@ -282,15 +284,22 @@ def padded(m: int) -> tuple[int, int, int]:
 
 
 def node_order(m: int) -> np.ndarray:
-    """The canonical node index (first input slowest, as ``kron``) of each position r st + i of
-    the driver's layout, -1 in the padding: W_layout = W[node_order] where >= 0."""
+    """The canonical node index (first input slowest, as ``kron``) of each position of the
+    driver's blocked layout (``layout``), -1 in the padding: W_layout = W[node_order] where >= 0."""
     lay = layout(m)
-    no, ni, st, post = lay["no"], lay["ni"], lay["st"], lay["post"]
-    out = np.full(no * st, -1, dtype=np.int64)
-    i = np.arange(ni)
-    for c in range(no):
-        out[c * st + i] = (i // post * no + c) * post + i % post
+    no, ni, post = lay["no"], lay["ni"], lay["post"]
+    out = np.full(no * lay["st"], -1, dtype=np.int64)
+    i, c = np.arange(ni)[:, None], np.arange(no)[None, :]
+    out[positions(m)[:ni]] = (i // post * no + c) * post + i % post
     return out
+
+
+def positions(m: int) -> np.ndarray:
+    """The position in the driver's blocked layout (``layout``) of each element (row i, column
+    c) of the padded st x no weight matrix, as an st x no array."""
+    lay = layout(m)
+    i, c = np.arange(lay["st"])[:, None], np.arange(lay["no"])[None, :]
+    return i // 16 * 16 * lay["no"] + 16 * c + i % 16
 
 
 def _kron_c(dims: list[int], out: str) -> str:

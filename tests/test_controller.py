@@ -50,8 +50,9 @@ def test_kronecker_regressor_and_contraction_match_explicit_centres(m, rng, cbac
     no, ni, st = codegen.padded(m)
     a, b = np.zeros(no), np.zeros(ni)
     assert cbackend.lib.heli_factors_net(n, _ptr(phi), _ptr(a), _ptr(b)) == 0
-    # the driver's layout: position r st + i holds node order[r st + i] (A over the time inputs)
-    S2 = np.outer(a, np.r_[b, np.zeros(st - ni)]).ravel()
+    # the driver's blocked layout: position p holds node order[p] (A over the time inputs)
+    S2 = np.zeros(no * st)
+    S2[codegen.positions(m)] = np.outer(np.r_[b, np.zeros(st - ni)], a)
     order = codegen.node_order(m)
     w = rng.normal(size=3**m)
     expect = _explicit_regressor(z, lat)
@@ -236,6 +237,29 @@ def _eps_max_c(cbackend, c, A, B):
     p = [np.ascontiguousarray(a, dtype=float) for a in (c, A.T.ravel(), B.T.ravel())]  # column-major
     return lib.heli_eps_max(*(a.ctypes.data_as(ctypes.POINTER(ctypes.c_double)) for a in p),
                             A.shape[0], B.shape[0])
+
+
+@pytest.mark.parametrize("m", [7, 9])
+def test_weight_error_scan_with_w_in_blocked_layout(rng, cbackend, m):
+    """The driver's full scan of |c5 W + eps| (where the decay term matters) reads W in its
+    blocked layout: against NumPy on W in node order, with the factors' Kronecker product
+    mapped to nodes by the explicit regressor's order (codegen.node_order)."""
+    import ctypes
+
+    n, (no, ni, st) = (0 if m == 7 else 1), codegen.padded(m)
+    c = rng.normal(size=10)
+    A, B, W = rng.uniform(0, 1, (no, 4)), rng.uniform(0, 1, (ni, 4)), rng.normal(size=3**m)
+    order = codegen.node_order(m)
+    eps = np.zeros(no * st)
+    eps[codegen.positions(m)] = np.r_[B, np.zeros((st - ni, 4))] @ (c[6:10][:, None] * A.T)
+    e_nodes = np.zeros(3**m)
+    e_nodes[order[order >= 0]] = eps[order >= 0]
+    expect = np.max(np.abs(c[5] * W + e_nodes))
+    fn = cbackend.lib.heli_error_scan_net
+    fn.restype = ctypes.c_double
+    p = [np.ascontiguousarray(a, dtype=float) for a in (c, A.T.ravel(), B.T.ravel(), W)]
+    got = fn(n, *(a.ctypes.data_as(ctypes.POINTER(ctypes.c_double)) for a in p))
+    assert got == pytest.approx(expect, rel=1e-13)
 
 
 def test_weight_error_max_by_row_bounds_equals_a_full_scan(rng, cbackend):

@@ -183,6 +183,35 @@ def test_moving_reference_with_retries_matches_c(cb, nb):
     np.testing.assert_allclose(xn[N_XP:], xc[N_XP:], rtol=0, atol=1e-8 * np.max(np.abs(xc[N_XP:])))
 
 
+def test_weight_error_with_decay_term_matches_c(cb, nb):
+    """With a strong leakage (sigma = 1) the bound on the decay term c5 W of the weights' error
+    is not small enough, so the C driver scans W (heli_driver_counts[2]) instead: the same steps
+    and state as the NumPy backend, which always forms the whole error. (The scan's indexing is
+    checked directly in test_controller.py: here the W term stays too small to move a step.)"""
+    import ctypes
+
+    cfg = config.load("default", ["controller.sigma1=1", "controller.sigma2=1"])
+    x0 = initial_full_state(cfg)
+    x0[N_XP:] = 1e-2 * np.random.default_rng(2).normal(size=N_STATE - N_XP)
+    c0, c1 = np.zeros(3, dtype=np.int64), np.zeros(3, dtype=np.int64)
+    ptr = lambda a: a.ctypes.data_as(ctypes.POINTER(ctypes.c_longlong))  # noqa: E731
+    out = {}
+    for be in (cb, nb):
+        x, stats, log = x0.copy(), np.zeros(6), Log()
+        if be is cb:
+            cb.lib.heli_driver_counts(ptr(c0))
+        st, _ = _advance(be, cfg, 1.0, 1.03, x, 1e-4, log, stats)
+        if be is cb:
+            cb.lib.heli_driver_counts(ptr(c1))
+        out[be.name] = (st, stats.copy(), x)
+    (sc, stc, xc), (sn, stn, xn) = out["c"], out["numpy"]
+    assert sc == sn == 0 and stc[0] > 50
+    assert (c1 - c0)[2] > stc[0]  # most attempts of both networks scanned W
+    np.testing.assert_array_equal(stn[[0, 1]], stc[[0, 1]])
+    np.testing.assert_allclose(xn[:N_XP], xc[:N_XP], rtol=1e-8, atol=1e-12)
+    np.testing.assert_allclose(xn[N_XP:], xc[N_XP:], rtol=0, atol=1e-8 * np.max(np.abs(xc[N_XP:])))
+
+
 def test_driver_forms_contractions_and_reference_once(cb):
     """The C driver forms the next step's contractions in the update's pass and takes its
     stage-0 reference from the accepted step's last stage: a pass of their own only at the start
@@ -190,13 +219,13 @@ def test_driver_forms_contractions_and_reference_once(cb):
     import ctypes
 
     cfg = config.load("default")
-    before, after = np.zeros(2, dtype=np.int64), np.zeros(2, dtype=np.int64)
+    before, after = np.zeros(3, dtype=np.int64), np.zeros(3, dtype=np.int64)
     ptr = lambda a: a.ctypes.data_as(ctypes.POINTER(ctypes.c_longlong))  # noqa: E731
     x, stats, log = initial_full_state(cfg), np.zeros(6), Log()
     cb.lib.heli_driver_counts(ptr(before))
     st, _ = _advance(cb, cfg, 5.9, 6.4, x, 1e-3, log, stats, breaks=[6.0, 12.0])
     cb.lib.heli_driver_counts(ptr(after))
-    d_ref, d_pre = after - before
+    d_ref, d_pre, _ = after - before
     assert st == 0 and stats[0] > 100 and stats[1] > 0
     assert d_pre == 1 + stats[1]
     assert 1 <= d_ref <= 2  # the start, and the landing on t = 6 unless t + h is 6 bitwise

@@ -32,12 +32,12 @@ static const double **g_arg = NULL;
 static double **g_res = NULL;
 static size_t g_nw = 0, g_niw = 0;
 
-/* The weights during an integration, in the layout the generated step reads (codegen.layout):
-   network n's W as a column-major HELI_NI<n> x HELI_NO<n> matrix, a column per node of A's
-   inputs (the network's time inputs and, for W2, q2' before them), with a column stride of
-   HELI_ST<n> doubles (whole 128-byte blocks), 64-byte aligned, the padding zero (the kernels
-   run over it). heli_advance copies them in from x and back out at its end (x holds them in
-   node order, first input slowest). */
+/* The weights during an integration, in the layout of codegen.layout: network n's W as a
+   HELI_ST<n> x HELI_NO<n> matrix (HELI_NI<n> rows and zero padding, a column per node of A's
+   inputs: the network's time inputs and, for W2, q2' before them) in blocks of 16 rows, each
+   block's columns 16 consecutive doubles (HELI_W(n, i, c)), 64-byte aligned; the passes over
+   W, 16 rows at a time across the columns, read it in order. heli_advance copies them in from
+   x and back out at its end (x holds them in node order, first input slowest). */
 #define HELI_NP1 ((size_t)HELI_NO1 * HELI_ST1)
 #define HELI_NP2 ((size_t)HELI_NO2 * HELI_ST2)
 #define HELI_NOMAX (HELI_NO1 > HELI_NO2 ? HELI_NO1 : HELI_NO2)
@@ -51,6 +51,8 @@ static double *g_bp[2] = {NULL, NULL}, *g_P[2] = {NULL, NULL}, *g_bn[2] = {NULL,
 static const int g_no[2] = {HELI_NO1, HELI_NO2}, g_st[2] = {HELI_ST1, HELI_ST2};
 static const int g_pre[2] = {HELI_PRE1, HELI_PRE2}, g_post[2] = {HELI_POST1, HELI_POST2};
 static const int g_nx[2] = {HELI_NX1, HELI_NX2}, g_nr[2] = {HELI_NR1, HELI_NR2};
+/* the offset of row i, column c of network n's W (codegen.positions) */
+#define HELI_W(n, i, c) ((size_t)((i) / 16) * 16 * g_no[n] + 16 * (size_t)(c) + (i) % 16)
 /* what the kernels rely on (a negative array size stops the compilation otherwise): whole
    16-row blocks, and A's columns = the time nodes within each node of its other inputs */
 typedef char heli_check_layout[(HELI_ST1 % 16 == 0 && HELI_ST2 % 16 == 0 && HELI_NO1 == HELI_NX1 * HELI_NR1 &&
@@ -60,22 +62,26 @@ typedef char heli_check_layout[(HELI_ST1 % 16 == 0 && HELI_ST2 % 16 == 0 && HELI
 #define HELI_NRMAX (HELI_NR1 > HELI_NR2 ? HELI_NR1 : HELI_NR2)
 static double g_r0[HELI_N_REF], g_rs[HELI_N_REF * 3], g_R[2][HELI_NRMAX * 3], g_pre_t = 0, g_pre_h = 0;
 static int g_pre_ok = 0;
-/* how often, since the library was loaded, the driver formed stage 0's reference itself and
-   contracted the weights in a pass of their own (heli_driver_counts, for tests) */
-static long long g_count_ref = 0, g_count_pre = 0;
+/* how often, since the library was loaded, the driver formed stage 0's reference itself,
+   contracted the weights in a pass of their own, and scanned W for the weights' error
+   (heli_driver_counts, for tests) */
+static long long g_count_ref = 0, g_count_pre = 0, g_count_scan = 0;
 
-void heli_driver_counts(long long *out) { out[0] = g_count_ref; out[1] = g_count_pre; }
+void heli_driver_counts(long long *out) { out[0] = g_count_ref; out[1] = g_count_pre; out[2] = g_count_scan; }
 
-/* Canonical node (p no + c) post + q (x's order) <-> layout position c st + p post + q
+/* Canonical node (p no + c) post + q (x's order) <-> row p post + q of column c of the layout
    (codegen.node_order): A's inputs are consecutive inputs of each network. */
 static void weights_copy(int n, double *lay, double *canon, int in) {
-  const int no = g_no[n], st = g_st[n], post = g_post[n];
-  int p, c;
+  const int no = g_no[n], post = g_post[n];
+  int p, c, q;
   for (p = 0; p < g_pre[n]; p++)
     for (c = 0; c < no; c++) {
-      double *a = lay + (size_t)c * st + (size_t)p * post, *b = canon + ((size_t)p * no + c) * post;
-      if (in) memcpy(a, b, post * sizeof(double));
-      else memcpy(b, a, post * sizeof(double));
+      double *b = canon + ((size_t)p * no + c) * post;
+      for (q = 0; q < post; q++) {
+        double *a = lay + HELI_W(n, p * post + q, c);
+        if (in) *a = b[q];
+        else b[q] = *a;
+      }
     }
 }
 
@@ -131,14 +137,14 @@ static int ensure_work(void) {
 
 long long heli_n_state(void) { return HELI_N_STATE; }
 
-/* The weights of a step (per network, W a column-major ni x no matrix in the layout above,
-   column stride st): W_new = c0 W + sum_k c_{1+k} A[o,k] B[i,k] and error estimate
+/* The weights of a step (per network, W an st x no matrix in the blocked layout above):
+   W_new = c0 W + sum_k c_{1+k} A[o,k] B[i,k] and error estimate
    e = c5 W + sum_k c_{6+k} A[o,k] B[i,k], from the generated step's coefficients c[10] and the
    Kronecker factors A (no x 4), B (4 columns of stride st) of the four stage regressors. */
 typedef struct {
   double c[10];
   double *A, *B;
-  int no, ni, st;  /* st: the stride of W's columns in the padded layout (codegen.padded) */
+  int no, ni, st;  /* st: ni rounded up to 16 rows (codegen.padded), B's column stride */
 } heli_wstep;
 
 /* max |a| (NaN-free input). "omp simd" lets the max reduction vectorize (with -fopenmp-simd;
@@ -152,25 +158,25 @@ static double absmax(const double *a, int n) {
 }
 
 /* max over nodes of |c5 w + eps|, eps the rank-4 part of the error, by a full scan (the case
-   where the W term matters); the max runs down the rows elementwise (vectorized). */
+   where the W term matters), a block of 16 rows at a time (vectorized; the padding rows are
+   zero in W and B). */
 static double error_max_with_w(const heli_wstep *s, const double *W) {
-  static double col_[HELI_NI2 > HELI_NI1 ? HELI_NI2 : HELI_NI1];
-  double *restrict col = col_;
   const double *c = s->c, *A = s->A, *restrict B = s->B;
-  const int no = s->no, ni = s->ni, st = s->st;
+  const int no = s->no, st = s->st;
   const double c5 = c[5];
-  int o, i;
-  for (i = 0; i < ni; i++) col[i] = 0.0;
-  for (o = 0; o < no; o++) {
-    const double b0 = c[6] * A[o], b1 = c[7] * A[o + no], b2 = c[8] * A[o + 2 * no], b3 = c[9] * A[o + 3 * no];
-    const double *restrict w = W + (size_t)o * st;
-#pragma omp simd
-    for (i = 0; i < ni; i++) {
-      double e = fabs(c5 * w[i] + b0 * B[i] + b1 * B[i + st] + b2 * B[i + 2 * st] + b3 * B[i + 3 * st]);
-      col[i] = e > col[i] ? e : col[i];
+  double m = 0.0;
+  int o, i, b;
+  for (b = 0; b < st; b += 16)
+    for (o = 0; o < no; o++) {
+      const double b0 = c[6] * A[o], b1 = c[7] * A[o + no], b2 = c[8] * A[o + 2 * no], b3 = c[9] * A[o + 3 * no];
+      const double *restrict w = W + (size_t)b * no + 16 * (size_t)o, *restrict bb = B + b;
+#pragma omp simd reduction(max : m)
+      for (i = 0; i < 16; i++) {
+        double e = fabs(c5 * w[i] + b0 * bb[i] + b1 * bb[i + st] + b2 * bb[i + 2 * st] + b3 * bb[i + 3 * st]);
+        m = e > m ? e : m;
+      }
     }
-  }
-  return absmax(col, ni);
+  return m;
 }
 
 /* max over nodes i of row o of |eps| = |sum_k b_k B[i,k]| (vectorized). */
@@ -259,6 +265,23 @@ double heli_eps_max(const double *c, const double *A, const double *B, int no, i
   return eps_max(&s, 0.0);
 }
 
+/* error_max_with_w for tests: network n (0, 1), c[10] as from the step, A no x 4 and B ni x 4
+   (column-major), W in node order as in x (copied into the layout first). */
+double heli_error_scan_net(int n, const double *c, const double *A, const double *B, const double *W) {
+  heli_wstep s;
+  int k, i;
+  if (ensure_work()) return -1.0;
+  s.no = g_no[n]; s.ni = n == 0 ? HELI_NI1 : HELI_NI2; s.st = g_st[n];
+  for (k = 0; k < 10; k++) s.c[k] = c[k];
+  s.A = (double *)A; s.B = g_bp[n];
+  memset(g_bp[n], 0, 4 * (size_t)s.st * sizeof(double));
+  for (k = 0; k < 4; k++)
+    for (i = 0; i < s.ni; i++) g_bp[n][k * s.st + i] = B[k * s.ni + i];
+  weights_copy(n, g_wp[n], (double *)W, 1);
+  g_pre_ok = 0;
+  return error_max_with_w(&s, g_wp[n]);
+}
+
 /* max(m, max over nodes of |e| / atmin), NaN if m is NaN: the weights are controlled in absolute
    terms (docs/integration.md: |W| <= max_abs_w, so rtol |W| would stay below atol_w anyway).
    e = c5 W + eps, where eps, the rank-4 part, needs no W, and |c5 W| <= |c5| wmax: c5 comes from
@@ -270,7 +293,10 @@ static double weight_error(const heli_wstep *s, const double *W, double atmin, d
   if (m != m) return m;
   emax = eps_max(s, m * atmin);
   if (emax != emax) return emax;
-  if (!(bw <= 1e-12 * (emax > m * atmin ? emax : m * atmin))) emax = error_max_with_w(s, W);
+  if (!(bw <= 1e-12 * (emax > m * atmin ? emax : m * atmin))) {
+    g_count_scan++;
+    emax = error_max_with_w(s, W);
+  }
   emax /= atmin;
   if (emax != emax) return emax;
   return emax > m ? emax : m;
@@ -304,7 +330,7 @@ static void precontract(int n) {
       heli_vd *o = (heli_vd *)(P + (size_t)x * st + n0);
       for (q = 0; q < HELI_NV; q++) p0[q] = p1[q] = p2[q] = (heli_vd){0};
       for (r = 0; r < nr; r++) {
-        const heli_vd *w = (const heli_vd *)(W + (size_t)(x * nr + r) * st + n0);
+        const heli_vd *w = (const heli_vd *)(W + HELI_W(n, n0, x * nr + r));
         const double e0 = R[r], e1 = R[r + nr], e2 = R[r + 2 * nr];
         for (q = 0; q < HELI_NV; q++) { p0[q] += e0 * w[q]; p1[q] += e1 * w[q]; p2[q] += e2 * w[q]; }
       }
@@ -345,7 +371,7 @@ static double weight_apply(int n, const heli_wstep *s, const double *An, const d
       heli_vd *o = (heli_vd *)(P + (size_t)x * st + n0);
       for (q = 0; q < HELI_NV; q++) p1[q] = p2[q] = p3[q] = (heli_vd){0};
       for (k = x * nr; k < (x + 1) * nr; k++) {
-        heli_vd *w = (heli_vd *)(W + (size_t)k * st + n0);
+        heli_vd *w = (heli_vd *)(W + HELI_W(n, n0, k));
         const double k0 = ca[k][0], k1 = ca[k][1], k2 = ca[k][2], k3 = ca[k][3];
         const double e0 = ee[k][0], e1 = ee[k][1], e2 = ee[k][2], e3 = ee[k][3];
         for (q = 0; q < HELI_NV; q++) {

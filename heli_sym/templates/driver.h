@@ -43,9 +43,14 @@ int heli_factors_net(int n, const double *phi, double *A, double *B);
 
 /* for tests: [0] how often the driver formed stage 0's reference itself (heli_ref: at the
    start of an integration and after a landing on a breakpoint), [1] how often it contracted
-   the weights in a pass of their own (at the start and for each retry), since loaded */
+   the weights in a pass of their own (at the start and for each retry), [2] how often the
+   weights' error needed a scan of W (where the decay term's bound matters), since loaded */
 void heli_driver_counts(long long *out);
 
 /* for tests: max over the nodes of |sum_k c[6+k] A[o,k] B[i,k]| as the driver finds it */
 double heli_eps_max(const double *c, const double *A, const double *B, int no, int ni);
+
+/* for tests: max over nodes of |c5 W + sum_k c_{6+k} A[:,k] (x) B[:,k]| for network n by the
+   driver's full scan of W in its layout (W in node order, A no x 4, B ni x 4 column-major) */
+double heli_error_scan_net(int n, const double *c, const double *A, const double *B, const double *W);
 #endif
