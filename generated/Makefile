@@ -4,7 +4,7 @@
 CC ?= cc
 # portable default; with gcc or clang the Python side uses (2.5x faster here: the 78 s run in
 # 1.15 s against 2.85 s, since the kernels then vectorize with fused multiply-adds):
-#   make CFLAGS='-O3 -std=c99 -march=native -ffp-contract=fast -fopenmp-simd'
+#   make CFLAGS='-O3 -std=c99 -march=native -ffp-contract=fast -fopenmp-simd -fno-math-errno -fno-trapping-math'
 CFLAGS ?= -O3 -std=c99
 SRC = closed_loop.c driver.c
 
