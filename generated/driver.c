@@ -73,14 +73,17 @@ void heli_driver_counts(long long *out) { out[0] = g_count_ref; out[1] = g_count
    (codegen.node_order): A's inputs are consecutive inputs of each network. */
 static void weights_copy(int n, double *lay, double *canon, int in) {
   const int no = g_no[n], post = g_post[n];
-  int p, c, q;
+  int p, c, q, len;
   for (p = 0; p < g_pre[n]; p++)
     for (c = 0; c < no; c++) {
       double *b = canon + ((size_t)p * no + c) * post;
-      for (q = 0; q < post; q++) {
-        double *a = lay + HELI_W(n, p * post + q, c);
-        if (in) *a = b[q];
-        else b[q] = *a;
+      /* the rows p post .. p post + post - 1 of column c, in runs within 16-row blocks */
+      for (q = 0; q < post; q += len) {
+        const int i = p * post + q;
+        double *a = lay + HELI_W(n, i, c);
+        len = 16 - i % 16 < post - q ? 16 - i % 16 : post - q;
+        if (in) memcpy(a, b + q, len * sizeof(double));
+        else memcpy(b + q, a, len * sizeof(double));
       }
     }
 }
@@ -529,6 +532,7 @@ static void accept(double t, double h, double t_new, double h_next, double *xp, 
 static double min_of(const double *a, int n) {
   double m = a[0];
   int i;
+#pragma omp simd reduction(min : m)
   for (i = 1; i < n; i++) m = a[i] < m ? a[i] : m;
   return m;
 }
