@@ -347,9 +347,9 @@ def stage_kron_kernel(k1: int, k2: int) -> ca.Function:
 
 
 def factors(phi: ca.MX) -> tuple[ca.MX, ca.MX]:
-    """S = A (x) B (``layout``; phi as from ``gaussians``); as a column-major matrix S_mat =
-    B A^T (ni x no), the driver's layout of the weights. Built by ``factors_kernel`` (generated
-    C only)."""
+    """S = A (x) B (``layout``; phi as from ``gaussians``); as a matrix S_mat = B A^T (ni x no),
+    row i and column c as the driver's weights (stored in 16-row blocks, ``positions``). Built
+    by ``factors_kernel`` (generated C only)."""
     return factors_kernel(phi.numel() // 3)(phi)
 
 

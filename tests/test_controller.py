@@ -260,6 +260,15 @@ def test_weight_error_scan_with_w_in_blocked_layout(rng, cbackend, m):
     p = [np.ascontiguousarray(a, dtype=float) for a in (c, A.T.ravel(), B.T.ravel(), W)]
     got = fn(n, *(a.ctypes.data_as(ctypes.POINTER(ctypes.c_double)) for a in p))
     assert got == pytest.approx(expect, rel=1e-13)
+    # a spike at each edge of the blocks (the last, partly filled one too) must be found
+    pos = codegen.positions(m)
+    for i in (0, 15, 16, ni - 1):
+        for col in (0, no - 1):
+            Ws = W.copy()
+            Ws[order[pos[i, col]]] = 1e6
+            p[3] = Ws
+            got = fn(n, *(a.ctypes.data_as(ctypes.POINTER(ctypes.c_double)) for a in p))
+            assert got == pytest.approx(np.max(np.abs(c[5] * Ws + e_nodes)), rel=1e-13), (i, col)
 
 
 def test_weight_error_max_by_row_bounds_equals_a_full_scan(rng, cbackend):

@@ -529,11 +529,12 @@ static void accept(double t, double h, double t_new, double h_next, double *xp, 
   g_pre_ok = ok; g_pre_t = t_new; g_pre_h = h_next;
 }
 
+/* min of a (the weights' atol: validated positive and finite, so no NaN to carry) */
 static double min_of(const double *a, int n) {
-  double m = a[0];
+  double m = HUGE_VAL;
   int i;
 #pragma omp simd reduction(min : m)
-  for (i = 1; i < n; i++) m = a[i] < m ? a[i] : m;
+  for (i = 0; i < n; i++) m = a[i] < m ? a[i] : m;
   return m;
 }
 
