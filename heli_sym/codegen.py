@@ -739,7 +739,7 @@ def source_hash(files: list[Path]) -> str:
 # tanh (SSE code) then ran about 4x slower per call (perf): 15.6 against 13.5 us an attempt.
 # -fno-math-errno -fno-trapping-math: nothing here reads errno or traps on floating-point
 # exceptions (NaN is tested for explicitly), and gcc may then if-convert and inline more
-# (11.84 -> 11.55 us an attempt, docs/integration.md).
+# (1.3-1.8 % an attempt, docs/integration.md).
 CFLAGS = ("-O3", "-march=native", "-fPIC", "-shared", "-std=c99", "-ffp-contract=fast", "-fopenmp-simd",
           "-fno-math-errno", "-fno-trapping-math",
           *(("-mprefer-vector-width=512",) if platform.machine().lower() in ("x86_64", "amd64") else ()))
