@@ -63,10 +63,10 @@ const casadi_int* heli_step_sparsity_in(casadi_int i);
 const casadi_int* heli_step_sparsity_out(casadi_int i);
 int heli_step_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int heli_step_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define heli_step_SZ_ARG 26
-#define heli_step_SZ_RES 13
+#define heli_step_SZ_ARG 64
+#define heli_step_SZ_RES 21
 #define heli_step_SZ_IW 0
-#define heli_step_SZ_W 2271
+#define heli_step_SZ_W 2285
 int heli_rhs(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int heli_rhs_checkout(void);
 void heli_rhs_release(int mem);

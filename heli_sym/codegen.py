@@ -404,6 +404,42 @@ def _comb(weights, coefs: list[list], base: bool) -> list:
     return out
 
 
+class _Segments:
+    """Straight-line SX between the C kernels of an MX function.
+
+    MX evaluates its graph operation by operation through a work vector: the step's small
+    algebra (7-vectors, a 7 x 7 matrix, coefficients) cost copies, sparsity projections and a
+    loop per operation. Here that algebra is SX: each MX value it reads is bound to an SX
+    symbol (a leaf), and where a kernel needs MX arguments, one straight-line SX function of
+    the leaves they use evaluates them (``flush``), together with values that later segments
+    read (``keep``: they become leaves, so that no segment recomputes them). Kernel outputs
+    are bound as leaves by the caller.
+    """
+
+    def __init__(self, prefix: str):
+        self.prefix = prefix
+        self.leaves: dict[str, tuple[ca.SX, ca.MX]] = {}
+        self.count = 0
+
+    def leaf(self, mx: ca.MX) -> ca.SX:
+        """An SX symbol standing for the MX value ``mx`` (same sparsity)."""
+        name = f"L{len(self.leaves)}"
+        sym = ca.SX.sym(name, mx.sparsity())
+        self.leaves[name] = (sym, mx)
+        return sym
+
+    def flush(self, exprs: list, keep: list = ()) -> tuple[list[ca.MX], list[ca.SX]]:
+        """The MX values of the SX expressions ``exprs``, and leaves for those in ``keep``: one
+        SX function (a segment) over the leaves they depend on."""
+        outs = [ca.SX(e) for e in [*exprs, *keep]]
+        used = {re.match(r"(L\d+)", v.name()).group(1) for e in outs for v in ca.symvar(e)}
+        names = sorted(used, key=lambda k: int(k[1:]))
+        f = ca.Function(f"{self.prefix}_seg{self.count}", [self.leaves[k][0] for k in names], outs)
+        self.count += 1
+        res = f.call([self.leaves[k][1] for k in names])
+        return res[:len(exprs)], [self.leaf(m) for m in res[len(exprs):]]
+
+
 class Generator:
     """Builds the MX functions from the symbolic closed loop."""
 
@@ -469,64 +505,80 @@ class Generator:
         5 coefficients per network instead of 21,870 numbers. Products W^T S come from the
         driver's contractions (stage 0's as ``ws0``, the later stages' from ``P``: no S built),
         and S_a^T S_b = prod_d phi_a,d^T phi_b,d costs 27 flops.
+
+        The algebra between the C kernels is straight-line SX (``_Segments``): a stage's
+        plant, controller and coefficient algebra in one function, not MX operation by
+        operation.
         """
         co = ros_transformed()
-        t, h, xp = self.t, self.h, self.xp
+        tr = _Segments("heli_step")
+        leaf = tr.leaf
+        h, xp, ws0, rs, r0 = (leaf(v) for v in (self.h, self.xp, self.ws0, self.rs, self.r0))
+        pp, pc, lat1, lat2, pm = (leaf(v) for v in (self.pp, self.pc, self.lat1, self.lat2, self.pm))
+        atol, rtol = leaf(self.atol), leaf(self.rtol)
+        pcx = lambda name: pc[CTRL.index(name)]  # noqa: E731
         lats, dims = (self.lat1, self.lat2), DIMS
-        kap = [self.pc_("adapt") * self.pc_("wsign") * self.pc_(f"Gamma{i + 1}") for i in range(2)]
-        sig = [self.pc_(f"sigma{i + 1}") for i in range(2)]
+        kap = [pcx("adapt") * pcx("wsign") * pcx(f"Gamma{i + 1}") for i in range(2)]
+        sig = [pcx(f"sigma{i + 1}") for i in range(2)]
+        rr, _ = tr.flush([ca.vertcat(pcx("r11"), pcx("r12")), ca.vertcat(pcx("r21"), pcx("r22"))])
         phis = ([], [])        # per network: the Gaussians (phi, 3 per dimension) of each stage
         wdots = ([], [])       # per network: W . S(stage)
-
-        grams = {}
+        fac = ([], [])         # per network: (A, B) Kronecker factors of each stage's S (MX)
 
         def gram(n, k, i):
-            """<basis_k, S(stage i)> for network n; basis 0 is W, basis k>=1 is S(stage k-1).
-            Formed once per pair (MX does not merge repeated subexpressions)."""
+            """<basis_k, S(stage i)> for network n; basis 0 is W, basis k>=1 is S(stage k-1)."""
             if k == 0:
                 return wdots[n][i]
-            key = (n,) + tuple(sorted((k - 1, i)))
-            if key not in grams:
-                grams[key] = gram_fn(dims[n])(phis[n][k - 1], phis[n][i])
-            return grams[key]
+            a, b = sorted((k - 1, i))
+            return gram_fn(dims[n])(phis[n][a], phis[n][b])
 
-        fac = ([], [])         # per network: (A, B) Kronecker factors of each stage's S
-
-        def net_output(n, z, coef, i):
-            phis[n].append(gaussians(z, lats[n], dims[n]))
-            A, B = factors(phis[n][-1])
+        def kernels(n, z, i):
+            """Network n's C kernels at stage i on its input z (MX): Gaussians, Kronecker
+            factors, W^T S (stage 0's comes in: driver, first_stage; the later stages' from W
+            contracted over the time inputs in advance, P) and the switching value (a leaf)."""
+            phi = gaussians(z, lats[n], dims[n])
+            A, B = factors(phi)
             fac[n].append((A, B))
-            # stage 0 is at (t, x) for every attempt: its W^T S comes in (driver: first_stage);
-            # the later stages' from W contracted over the time inputs in advance (P)
-            wdots[n].append(self.ws0[n] if i == 0 else pdot_kernel(dims[n], i - 1)(self.P[n], B, phis[n][-1]))
+            phis[n].append(leaf(phi))
+            wdots[n].append(ws0[n] if i == 0 else leaf(pdot_kernel(dims[n], i - 1)(self.P[n], B, phi)))
+            return leaf(switch_kernel(dims[n])(z, lats[n], rr[n]))
+
+        def output(n, coef, i):
             return sum(coef[k] * gram(n, k, i) for k in range(len(coef)) if not _is_zero(coef[k]))
 
         hg = 1 / (h * co["gamma"])
-        Up, UW = [], ([], [])
+        Up, UW, keep = [], ([], []), []
         for i in range(4):
-            Xp = xp + sum((co["A"][i, j] * Up[j] for j in range(i) if co["A"][i, j] != 0), ca.MX.zeros(N_XP))
-            XW = [_comb([co["A"][i, j] for j in range(i)], UW[n], base=True) for n in range(2)]
+            Xp = xp + sum((co["A"][i, j] * Up[j] for j in range(i) if co["A"][i, j] != 0), ca.SX.zeros(N_XP))
             # the later stages' reference values come in (the driver formed them for P)
-            ri = self.r0 if i == 0 else self.rs[:, i - 1]
-            z1 = self.f["z1"](ri, Xp, self.pc)
-            y1 = net_output(0, z1, XW[0], i)
-            sw1 = self.switching(0, z1)
-            z2 = self.f["z2"](ri, sw1, Xp, y1, self.pc, self.lat1, self.pm)
-            y2 = net_output(1, z2, XW[1], i)
-            args = (ri, Xp, y1, y2, self.pp, self.pc, self.lat1, self.lat2, self.pm)
-            xp_dot, s1, s2, v1, v2 = self.f["core"](ri, sw1, self.switching(1, z2), *args[1:])
-            if i == 0:
-                Jpp, g, c = self._jacobian(args)
-                v0 = (v1, v2)
-                aw = [hg + kap[n] * sig[n] for n in range(2)]
-                nrm = [gram(n, 1, 0) for n in range(2)]
-                K = hg * ca.MX.eye(N_XP) - Jpp
+            ri = r0 if i == 0 else rs[:, i - 1]
+            (z1,), kept = tr.flush([self.f["z1"](ri, Xp, pc)], keep)
+            if i > 0:  # the stage before's values from here on as leaves (not recomputed)
+                it = iter(kept)
+                Up[-1] = next(it)
                 for n in range(2):
-                    K = K - g[n] @ (kap[n] * v0[n] * nrm[n] / aw[n] * c[n].T)
+                    UW[n][-1] = [a if _is_zero(a) else next(it) for a in UW[n][-1]]
+                if i == 1:
+                    Kinv, g, c, v0 = next(it), (next(it), next(it)), (next(it), next(it)), (next(it), next(it))
+            Xp = xp + sum((co["A"][i, j] * Up[j] for j in range(i) if co["A"][i, j] != 0), ca.SX.zeros(N_XP))
+            XW = [_comb([co["A"][i, j] for j in range(i)], UW[n], base=True) for n in range(2)]
+            sw1 = kernels(0, z1, i)
+            y1 = output(0, XW[0], i)
+            (z2,), (y1,) = tr.flush([self.f["z2"](ri, sw1, Xp, y1, pc, lat1, pm)], [y1])
+            sw2 = kernels(1, z2, i)
+            y2 = output(1, XW[1], i)
+            xp_dot, s1, s2, v1, v2 = self.f["core"](ri, sw1, sw2, Xp, y1, y2, pp, pc, lat1, lat2, pm)
+            if i == 0:
+                Jpp, g1, g2, c1, c2 = self.f["jac"](ri, Xp, y1, y2, pp, pc, lat1, lat2, pm)
+                g, c, v0 = (g1, g2), (c1, c2), (v1, v2)
+                K = hg * ca.SX.eye(N_XP) - Jpp
+                for n in range(2):
+                    K = K - g[n] @ (kap[n] * v0[n] * gram(n, 1, 0) / (hg + kap[n] * sig[n]) * c[n].T)
                 # a W-method keeps K for all stages: invert it once (7 x 7)
                 Kinv = inverse_7()(ca.densify(K))
+            aw = [hg + kap[n] * sig[n] for n in range(2)]
             # right-hand side of stage i in coefficients: F + sum C_ij / h U_j
-            rp = xp_dot + sum(((co["C"][i, j] / h) * Up[j] for j in range(i) if co["C"][i, j] != 0), ca.MX.zeros(N_XP))
+            rp = xp_dot + sum(((co["C"][i, j] / h) * Up[j] for j in range(i) if co["C"][i, j] != 0), ca.SX.zeros(N_XP))
             rW = []
             for n, (s_, v_) in enumerate(((s1, v1), (s2, v2))):
                 coef = [0 if _is_zero(a) else -kap[n] * sig[n] * a for a in XW[n]]
@@ -544,23 +596,31 @@ class Generator:
                 u = [0 if _is_zero(a) else a / aw[n] for a in rW[n]]
                 u[1] = u[1] + kap[n] * v0[n] * ca.dot(c[n], up) / aw[n]
                 UW[n].append(u)
+            # kept as leaves at the next stage's first kernel call (the later stages use them)
+            keep = [up, *(a for n in range(2) for a in UW[n][-1] if not _is_zero(a))]
+            if i == 0:
+                keep += [Kinv, *g, *c, *v0]
         xp_new = xp + sum(co["m"][i] * Up[i] for i in range(4))
         err_p = sum((co["m"][i] - co["mhat"][i]) * Up[i] for i in range(4))
-        ap = self.split(self.atol)[0]
-        err = ca.norm_inf(err_p / (ap + self.rtol * vmax(ca.fabs(xp), ca.fabs(xp_new))))
-        outs = [xp_new, err]
+        ap = atol[:N_XP]
+        err = ca.norm_inf(err_p / (ap + rtol * vmax(ca.fabs(xp), ca.fabs(xp_new))))
+        coefs = []
         for n in range(2):
             # The weights' x_new and error are W_mat c0 + B diag(c) A^T (rank 4); the driver
             # forms them from these factors (driver.c: weight_error, weight_apply).
             cn = _comb(list(co["m"]), UW[n], base=True)
             ce = _comb(list(co["m"] - co["mhat"]), UW[n], base=False)
+            coefs.append(ca.vertcat(*(ca.SX(a) for a in cn + ce)))
+        (xp_new, err, cf1, cf2), _ = tr.flush([xp_new, err, *coefs])
+        outs = [xp_new, err]
+        for n, cf in enumerate((cf1, cf2)):
             # B columns padded to the stride of the weights' columns (aligned loads in the driver)
             no, ni, st = padded(dims[n])
             Bp = [ca.vertcat(b, ca.MX.zeros(st - ni)) if st > ni else b for _, b in fac[n]]
-            outs += [ca.vertcat(*cn, *ce), ca.horzcat(*[a for a, _ in fac[n]]), ca.horzcat(*Bp)]
+            outs += [cf, ca.horzcat(*[a for a, _ in fac[n]]), ca.horzcat(*Bp)]
         names = ["xp_new", "err_p", "c1", "A1", "B1", "c2", "A2", "B2"]
-        return ca.Function("heli_step", [t, h, xp, *self.P, self.ws0, self.rs, self.r0, self.pp, self.pc, self.lat1,
-                                          self.lat2, self.pm, self.atol, self.rtol],
+        return ca.Function("heli_step", [self.t, self.h, self.xp, *self.P, self.ws0, self.rs, self.r0, self.pp, self.pc,
+                                          self.lat1, self.lat2, self.pm, self.atol, self.rtol],
                            outs, ["t", "h", "xp", "p1", "p2", "ws0", "rs", "r0", "pp", "pc", "lat1", "lat2", "pm",
                                   "atol", "rtol"], names)
 
