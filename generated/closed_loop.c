@@ -63,8 +63,6 @@ extern "C" {
 #define casadi_f34 CASADI_PREFIX(f34)
 #define casadi_f35 CASADI_PREFIX(f35)
 #define casadi_f36 CASADI_PREFIX(f36)
-#define casadi_f37 CASADI_PREFIX(f37)
-#define casadi_f38 CASADI_PREFIX(f38)
 #define casadi_f4 CASADI_PREFIX(f4)
 #define casadi_f5 CASADI_PREFIX(f5)
 #define casadi_f6 CASADI_PREFIX(f6)
@@ -90,8 +88,6 @@ extern "C" {
 #define casadi_s20 CASADI_PREFIX(s20)
 #define casadi_s21 CASADI_PREFIX(s21)
 #define casadi_s22 CASADI_PREFIX(s22)
-#define casadi_s23 CASADI_PREFIX(s23)
-#define casadi_s24 CASADI_PREFIX(s24)
 #define casadi_s3 CASADI_PREFIX(s3)
 #define casadi_s4 CASADI_PREFIX(s4)
 #define casadi_s5 CASADI_PREFIX(s5)
@@ -120,8 +116,6 @@ extern "C" {
 
 static casadi_real casadi_sq(casadi_real x) { return x*x;}
 
-static casadi_real casadi_sign(casadi_real x) { return x<0 ? -1 : x>0 ? 1 : x;}
-
 static casadi_real casadi_fabs(casadi_real x) {
 /* Pre-c99 compatibility */
 #if __STDC_VERSION__ < 199901L
@@ -130,6 +124,8 @@ static casadi_real casadi_fabs(casadi_real x) {
   return fabs(x);
 #endif
 }
+
+static casadi_real casadi_sign(casadi_real x) { return x<0 ? -1 : x>0 ? 1 : x;}
 
 static casadi_real casadi_fmax(casadi_real x, casadi_real y) {
 /* Pre-c99 compatibility */
@@ -201,339 +197,30 @@ static const casadi_int casadi_s1[3] = {7, 1, 1};
 static const casadi_int casadi_s2[3] = {288, 1, 1};
 static const casadi_int casadi_s3[3] = {2304, 1, 1};
 static const casadi_int casadi_s4[3] = {2, 1, 1};
-static const casadi_int casadi_s5[3] = {6, 3, 1};
-static const casadi_int casadi_s6[3] = {6, 1, 1};
-static const casadi_int casadi_s7[3] = {16, 1, 1};
-static const casadi_int casadi_s8[3] = {27, 1, 1};
-static const casadi_int casadi_s9[3] = {7, 3, 1};
-static const casadi_int casadi_s10[3] = {9, 3, 1};
-static const casadi_int casadi_s11[3] = {21877, 1, 1};
-static const casadi_int casadi_s12[3] = {10, 1, 1};
-static const casadi_int casadi_s13[3] = {27, 4, 1};
-static const casadi_int casadi_s14[3] = {96, 4, 1};
-static const casadi_int casadi_s15[3] = {81, 4, 1};
-static const casadi_int casadi_s16[3] = {256, 4, 1};
-static const casadi_int casadi_s17[3] = {17, 1, 1};
-static const casadi_int casadi_s18[3] = {81, 1, 1};
-static const casadi_int casadi_s19[3] = {243, 1, 1};
-static const casadi_int casadi_s20[3] = {27, 3, 1};
-static const casadi_int casadi_s21[3] = {2592, 1, 1};
-static const casadi_int casadi_s22[3] = {20736, 1, 1};
-static const casadi_int casadi_s23[3] = {21, 1, 1};
-static const casadi_int casadi_s24[3] = {9, 1, 1};
+static const casadi_int casadi_s5[3] = {48, 1, 1};
+static const casadi_int casadi_s6[3] = {6, 3, 1};
+static const casadi_int casadi_s7[3] = {6, 1, 1};
+static const casadi_int casadi_s8[3] = {16, 1, 1};
+static const casadi_int casadi_s9[3] = {27, 1, 1};
+static const casadi_int casadi_s10[3] = {7, 3, 1};
+static const casadi_int casadi_s11[3] = {9, 3, 1};
+static const casadi_int casadi_s12[3] = {21877, 1, 1};
+static const casadi_int casadi_s13[3] = {10, 1, 1};
+static const casadi_int casadi_s14[3] = {21, 3, 1};
+static const casadi_int casadi_s15[3] = {27, 3, 1};
+static const casadi_int casadi_s16[3] = {17, 1, 1};
+static const casadi_int casadi_s17[3] = {21, 1, 1};
+static const casadi_int casadi_s18[3] = {2592, 1, 1};
+static const casadi_int casadi_s19[3] = {81, 1, 1};
+static const casadi_int casadi_s20[3] = {20736, 1, 1};
+static const casadi_int casadi_s21[3] = {243, 1, 1};
+static const casadi_int casadi_s22[3] = {9, 1, 1};
 
 static const casadi_real casadi_zeros[21877] = 
   {0.};
 
-/* heli_step_seg1:(i0[7],i1[6],i2[27])->(o0[7]) */
+/* heli_step_seg1:(i0,i1[7],i2[2],i3[6x3],i4[6],i5[48],i6[2],i7[16],i8[27],i9[7x3],i10[9x3],i11[16])->(o0[7],o1[7],o2,o3,o4,o5,o6[7x7],o7[7x1,3nz],o8[7x1,2nz],o9[7x1,2nz],o10[7x1,2nz],o11,o12) */
 static int casadi_f1(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
-  casadi_real a0, a1;
-  a0=arg[0]? arg[0][0] : 0;
-  if (res[0]!=0) res[0][0]=a0;
-  a0=arg[0]? arg[0][3] : 0;
-  if (res[0]!=0) res[0][1]=a0;
-  a0=arg[0]? arg[0][5] : 0;
-  if (res[0]!=0) res[0][2]=a0;
-  a1=arg[0]? arg[0][6] : 0;
-  a0=(a0-a1);
-  a1=arg[2]? arg[2][19] : 0;
-  a0=(a0/a1);
-  if (res[0]!=0) res[0][3]=a0;
-  a0=arg[1]? arg[1][0] : 0;
-  if (res[0]!=0) res[0][4]=a0;
-  a0=arg[1]? arg[1][1] : 0;
-  if (res[0]!=0) res[0][5]=a0;
-  a0=arg[1]? arg[1][2] : 0;
-  if (res[0]!=0) res[0][6]=a0;
-  return 0;
-}
-
-/* heli_gauss7:(z[7],lat[7x3])->(phi[21]) */
-static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
-  casadi_real *phi;
-  const casadi_real *lat, *z;
-  z = *arg++;
-  lat = *arg++;
-  phi = *res++;
-  /* phi[3 j + k] = exp(-((z_j - c_jk) / w_j)^2), c_jk = lat(j, 0) + k lat(j, 1), w_j = lat(j, 2):
-     the arguments first, then exp in one loop that vectorizes (libm's exp is a call per value);
-     0 where the argument is below -708 (e^x subnormal, flushed to zero during the integration
-     anyway); NaN stays NaN. */
-  casadi_real a[21];
-  casadi_int i, j, k;
-  for (j = 0; j < 7; ++j) {
-      const casadi_real iw = 1 / lat[j + 14];
-      for (k = 0; k < 3; ++k) {
-          const casadi_real u = (z[j] - (lat[j] + k * lat[j + 7])) * iw;
-          a[3 * j + k] = -u * u;
-        }
-  }
-  #pragma omp simd
-  for (i = 0; i < 21; ++i) {
-      const casadi_real x0 = a[i], x = x0 >= -708.0 ? x0 : -708.0;
-      casadi_real e;
-      {
-        const casadi_real sh = 6755399441055744.0;                      /* 1.5 2^52 */
-        const casadi_real kd = (x * 1.4426950408889634 + sh) - sh;      /* round(x / ln2) */
-        const casadi_real r = (x - kd * 6.93147180369123816490e-01) - kd * 1.90821492927058770002e-10;
-        casadi_real p = 1.0 / 6227020800.0;
-        union { casadi_real d; long long i; } sc;
-        p = p * r + 1.0 / 479001600.0; p = p * r + 1.0 / 39916800.0; p = p * r + 1.0 / 3628800.0;
-        p = p * r + 1.0 / 362880.0; p = p * r + 1.0 / 40320.0; p = p * r + 1.0 / 5040.0; p = p * r + 1.0 / 720.0;
-        p = p * r + 1.0 / 120.0; p = p * r + 1.0 / 24.0; p = p * r + 1.0 / 6.0; p = p * r + 0.5;
-        p = p * r + 1.0; p = p * r + 1.0;
-        sc.i = ((long long)kd + 1023) << 52;
-        e = p * sc.d;
-    }
-
-      phi[i] = x0 >= -708.0 ? e : (x0 == x0 ? 0.0 : x0);
-  }
-  return 0;
-}
-
-/* heli_step_seg0:(i0[27])->(o0[2],o1[2]) */
-static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
-  casadi_real a0;
-  a0=arg[0]? arg[0][12] : 0;
-  if (res[0]!=0) res[0][0]=a0;
-  a0=arg[0]? arg[0][13] : 0;
-  if (res[0]!=0) res[0][1]=a0;
-  a0=arg[0]? arg[0][14] : 0;
-  if (res[1]!=0) res[1][0]=a0;
-  a0=arg[0]? arg[0][15] : 0;
-  if (res[1]!=0) res[1][1]=a0;
-  return 0;
-}
-
-/* heli_switch7:(z[7],lat[7x3],rr[2])->(sw) */
-static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
-  casadi_real *sw;
-  const casadi_real *lat, *rr, *z;
-  z = *arg++;
-  lat = *arg++;
-  rr = *arg++;
-  sw = *res++;
-  /* v = prod_j u(x_j), x_j = (z_j - centre_j) / half-width_j, u of eq. 13 (controller.switching_u,
-     with 1/d formed once): 1 for |x| <= r1, (r2^2 - x^2) / d exp(a^2) with d = r2^2 - r1^2,
-     a = (x^2 - r1^2) / d between, 0 from r2 on; the exponentials in one vectorized loop (a^2 is
-     clamped to 1, its range where it is used). */
-  casadi_real x[7], u[7], v = 1;
-  const casadi_real r1 = rr[0], r2 = rr[1], id = 1 / (r2 * r2 - r1 * r1);
-  casadi_int j;
-  for (j = 0; j < 7; ++j) {
-      const casadi_real half = lat[j + 7];
-      x[j] = (z[j] - (lat[j] + half)) / half;
-  }
-  #pragma omp simd
-  for (j = 0; j < 7; ++j) {
-      const casadi_real xj = x[j], ax = xj < 0 ? -xj : xj, a = (xj * xj - r1 * r1) * id;
-      const casadi_real g = a * a < 1.0 ? a * a : 1.0;
-      casadi_real e;
-      {
-        const casadi_real sh = 6755399441055744.0;                      /* 1.5 2^52 */
-        const casadi_real kd = (g * 1.4426950408889634 + sh) - sh;      /* round(x / ln2) */
-        const casadi_real r = (g - kd * 6.93147180369123816490e-01) - kd * 1.90821492927058770002e-10;
-        casadi_real p = 1.0 / 6227020800.0;
-        union { casadi_real d; long long i; } sc;
-        p = p * r + 1.0 / 479001600.0; p = p * r + 1.0 / 39916800.0; p = p * r + 1.0 / 3628800.0;
-        p = p * r + 1.0 / 362880.0; p = p * r + 1.0 / 40320.0; p = p * r + 1.0 / 5040.0; p = p * r + 1.0 / 720.0;
-        p = p * r + 1.0 / 120.0; p = p * r + 1.0 / 24.0; p = p * r + 1.0 / 6.0; p = p * r + 0.5;
-        p = p * r + 1.0; p = p * r + 1.0;
-        sc.i = ((long long)kd + 1023) << 52;
-        e = p * sc.d;
-    }
-
-      u[j] = ax <= r1 ? 1.0 : (ax < r2 ? (r2 * r2 - xj * xj) * id * e : 0.0);
-  }
-  for (j = 0; j < 7; ++j) v *= u[j];
-  sw[0] = v;
-  return 0;
-}
-
-/* heli_step_seg2:(i0[7],i1[2],i2[6],i3[27],i4[16],i5)->(o0[9],o1) */
-static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
-  casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
-  casadi_real a12, a13;
-  a00=arg[3]? arg[3][0] : 0;
-  a01=arg[0]? arg[0][3] : 0;
-  a02=arg[2]? arg[2][1] : 0;
-  a01=(a01-a02);
-  a02=arg[3]? arg[3][2] : 0;
-  a03=arg[0]? arg[0][0] : 0;
-  a04=arg[2]? arg[2][0] : 0;
-  a03=(a03-a04);
-  a03=(a02*a03);
-  a03=(a01+a03);
-  a00=(a00*a03);
-  a04=1.;
-  a05=arg[3]? arg[3][18] : 0;
-  a06=(a04-a05);
-  a07=arg[5]? arg[5][0] : 0;
-  a08=arg[1]? arg[1][0] : 0;
-  a09=(a07*a08);
-  a07=(a04-a07);
-  a10=arg[3]? arg[3][8] : 0;
-  a11=(a03*a10);
-  a12=arg[3]? arg[3][10] : 0;
-  a11=(a11/a12);
-  a11=tanh(a11);
-  a10=(a10*a11);
-  a07=(a07*a10);
-  a09=(a09+a07);
-  a06=(a06*a09);
-  a09=arg[4]? arg[4][10] : 0;
-  a07=arg[0]? arg[0][5] : 0;
-  a10=casadi_sq(a07);
-  a10=(a09*a10);
-  a11=casadi_sign(a10);
-  a12=arg[4]? arg[4][0] : 0;
-  a13=arg[2]? arg[2][2] : 0;
-  a02=(a02*a01);
-  a13=(a13-a02);
-  a13=(a12*a13);
-  a02=arg[4]? arg[4][6] : 0;
-  a01=arg[4]? arg[4][8] : 0;
-  a01=(a01*a07);
-  a02=(a02+a01);
-  a13=(a13+a02);
-  a13=(a13/a10);
-  a03=(a11*a03);
-  a03=(a03*a12);
-  a12=(2.*a07);
-  a02=arg[0]? arg[0][6] : 0;
-  a02=(a07-a02);
-  a01=arg[3]? arg[3][19] : 0;
-  a02=(a02/a01);
-  a12=(a12*a02);
-  a09=(a09*a12);
-  a09=casadi_fabs(a09);
-  a03=(a03*a09);
-  a10=casadi_sq(a10);
-  a10=(2.*a10);
-  a03=(a03/a10);
-  a13=(a13-a03);
-  a11=(a11*a13);
-  a05=(a05*a11);
-  a06=(a06-a05);
-  a00=(a00+a06);
-  a00=(-a00);
-  if (res[0]!=0) res[0][0]=a00;
-  a00=arg[0]? arg[0][1] : 0;
-  if (res[0]!=0) res[0][1]=a00;
-  a00=arg[0]? arg[0][4] : 0;
-  if (res[0]!=0) res[0][2]=a00;
-  a00=arg[2]? arg[2][4] : 0;
-  if (res[0]!=0) res[0][3]=a00;
-  a00=arg[2]? arg[2][5] : 0;
-  if (res[0]!=0) res[0][4]=a00;
-  a00=arg[2]? arg[2][3] : 0;
-  if (res[0]!=0) res[0][5]=a00;
-  a00=arg[3]? arg[3][25] : 0;
-  a06=arg[3]? arg[3][24] : 0;
-  a05=arg[0]? arg[0][2] : 0;
-  a06=(a06*a05);
-  a06=cos(a06);
-  a06=(a00*a06);
-  a04=(a04-a00);
-  a04=(a04*a05);
-  a06=(a06+a04);
-  if (res[0]!=0) res[0][6]=a06;
-  if (res[0]!=0) res[0][7]=a07;
-  if (res[0]!=0) res[0][8]=a02;
-  if (res[1]!=0) res[1][0]=a08;
-  return 0;
-}
-
-/* heli_gauss9:(z[9],lat[9x3])->(phi[27]) */
-static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
-  casadi_real *phi;
-  const casadi_real *lat, *z;
-  z = *arg++;
-  lat = *arg++;
-  phi = *res++;
-  /* phi[3 j + k] = exp(-((z_j - c_jk) / w_j)^2), c_jk = lat(j, 0) + k lat(j, 1), w_j = lat(j, 2):
-     the arguments first, then exp in one loop that vectorizes (libm's exp is a call per value);
-     0 where the argument is below -708 (e^x subnormal, flushed to zero during the integration
-     anyway); NaN stays NaN. */
-  casadi_real a[27];
-  casadi_int i, j, k;
-  for (j = 0; j < 9; ++j) {
-      const casadi_real iw = 1 / lat[j + 18];
-      for (k = 0; k < 3; ++k) {
-          const casadi_real u = (z[j] - (lat[j] + k * lat[j + 9])) * iw;
-          a[3 * j + k] = -u * u;
-        }
-  }
-  #pragma omp simd
-  for (i = 0; i < 27; ++i) {
-      const casadi_real x0 = a[i], x = x0 >= -708.0 ? x0 : -708.0;
-      casadi_real e;
-      {
-        const casadi_real sh = 6755399441055744.0;                      /* 1.5 2^52 */
-        const casadi_real kd = (x * 1.4426950408889634 + sh) - sh;      /* round(x / ln2) */
-        const casadi_real r = (x - kd * 6.93147180369123816490e-01) - kd * 1.90821492927058770002e-10;
-        casadi_real p = 1.0 / 6227020800.0;
-        union { casadi_real d; long long i; } sc;
-        p = p * r + 1.0 / 479001600.0; p = p * r + 1.0 / 39916800.0; p = p * r + 1.0 / 3628800.0;
-        p = p * r + 1.0 / 362880.0; p = p * r + 1.0 / 40320.0; p = p * r + 1.0 / 5040.0; p = p * r + 1.0 / 720.0;
-        p = p * r + 1.0 / 120.0; p = p * r + 1.0 / 24.0; p = p * r + 1.0 / 6.0; p = p * r + 0.5;
-        p = p * r + 1.0; p = p * r + 1.0;
-        sc.i = ((long long)kd + 1023) << 52;
-        e = p * sc.d;
-    }
-
-      phi[i] = x0 >= -708.0 ? e : (x0 == x0 ? 0.0 : x0);
-  }
-  return 0;
-}
-
-/* heli_switch9:(z[9],lat[9x3],rr[2])->(sw) */
-static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
-  casadi_real *sw;
-  const casadi_real *lat, *rr, *z;
-  z = *arg++;
-  lat = *arg++;
-  rr = *arg++;
-  sw = *res++;
-  /* v = prod_j u(x_j), x_j = (z_j - centre_j) / half-width_j, u of eq. 13 (controller.switching_u,
-     with 1/d formed once): 1 for |x| <= r1, (r2^2 - x^2) / d exp(a^2) with d = r2^2 - r1^2,
-     a = (x^2 - r1^2) / d between, 0 from r2 on; the exponentials in one vectorized loop (a^2 is
-     clamped to 1, its range where it is used). */
-  casadi_real x[9], u[9], v = 1;
-  const casadi_real r1 = rr[0], r2 = rr[1], id = 1 / (r2 * r2 - r1 * r1);
-  casadi_int j;
-  for (j = 0; j < 9; ++j) {
-      const casadi_real half = lat[j + 9];
-      x[j] = (z[j] - (lat[j] + half)) / half;
-  }
-  #pragma omp simd
-  for (j = 0; j < 9; ++j) {
-      const casadi_real xj = x[j], ax = xj < 0 ? -xj : xj, a = (xj * xj - r1 * r1) * id;
-      const casadi_real g = a * a < 1.0 ? a * a : 1.0;
-      casadi_real e;
-      {
-        const casadi_real sh = 6755399441055744.0;                      /* 1.5 2^52 */
-        const casadi_real kd = (g * 1.4426950408889634 + sh) - sh;      /* round(x / ln2) */
-        const casadi_real r = (g - kd * 6.93147180369123816490e-01) - kd * 1.90821492927058770002e-10;
-        casadi_real p = 1.0 / 6227020800.0;
-        union { casadi_real d; long long i; } sc;
-        p = p * r + 1.0 / 479001600.0; p = p * r + 1.0 / 39916800.0; p = p * r + 1.0 / 3628800.0;
-        p = p * r + 1.0 / 362880.0; p = p * r + 1.0 / 40320.0; p = p * r + 1.0 / 5040.0; p = p * r + 1.0 / 720.0;
-        p = p * r + 1.0 / 120.0; p = p * r + 1.0 / 24.0; p = p * r + 1.0 / 6.0; p = p * r + 0.5;
-        p = p * r + 1.0; p = p * r + 1.0;
-        sc.i = ((long long)kd + 1023) << 52;
-        e = p * sc.d;
-    }
-
-      u[j] = ax <= r1 ? 1.0 : (ax < r2 ? (r2 * r2 - xj * xj) * id * e : 0.0);
-  }
-  for (j = 0; j < 9; ++j) v *= u[j];
-  sw[0] = v;
-  return 0;
-}
-
-/* heli_step_seg3:(i0,i1[7],i2[2],i3[6x3],i4[6],i5[16],i6[27],i7[7x3],i8[9x3],i9[16],i10[21],i11,i12,i13[27],i14)->(o0[7],o1[7],o2,o3,o4,o5,o6[7x7],o7[7x1,3nz],o8[7x1,2nz],o9[7x1,2nz],o10[7x1,2nz],o11,o12) */
-static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a000, a001, a002, a003, a004, a005, a006, a007, a008, a009, a010, a011;
   casadi_real a012, a013, a014, a015, a016, a017, a018, a019, a020, a021, a022, a023;
   casadi_real a024, a025, a026, a027, a028, a029, a030, a031, a032, a033, a034, a035;
@@ -566,32 +253,32 @@ static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a002=(1./a002);
   a003=casadi_sq(a002);
   a004=1.;
-  a005=arg[6]? arg[6][26] : 0;
+  a005=arg[8]? arg[8][26] : 0;
   a006=(a004-a005);
-  a007=arg[5]? arg[5][10] : 0;
+  a007=arg[7]? arg[7][10] : 0;
   a008=arg[1]? arg[1][5] : 0;
   a009=casadi_sq(a008);
   a010=(a007*a009);
-  a011=arg[6]? arg[6][0] : 0;
-  a012=arg[6]? arg[6][2] : 0;
+  a011=arg[8]? arg[8][0] : 0;
+  a012=arg[8]? arg[8][2] : 0;
   a013=(a011*a012);
-  a014=arg[6]? arg[6][18] : 0;
+  a014=arg[8]? arg[8][18] : 0;
   a015=(a004-a014);
-  a016=arg[7]? arg[7][0] : 0;
-  a017=arg[7]? arg[7][7] : 0;
+  a016=arg[9]? arg[9][0] : 0;
+  a017=arg[9]? arg[9][7] : 0;
   a016=(a016+a017);
   a016=(a000-a016);
   a016=(a016/a017);
   a018=casadi_fabs(a016);
-  a019=arg[6]? arg[6][12] : 0;
+  a019=arg[8]? arg[8][12] : 0;
   a020=(a018<=a019);
   a021=(!a020);
-  a022=arg[6]? arg[6][13] : 0;
+  a022=arg[8]? arg[8][13] : 0;
   a018=(a018<a022);
-  a023=arg[12]? arg[12][0] : 0;
+  a023=arg[2]? arg[2][0] : 0;
   a024=arg[4]? arg[4][2] : 0;
-  a025=arg[7]? arg[7][6] : 0;
-  a026=arg[7]? arg[7][13] : 0;
+  a025=arg[9]? arg[9][6] : 0;
+  a026=arg[9]? arg[9][13] : 0;
   a025=(a025+a026);
   a025=(a024-a025);
   a025=(a025/a026);
@@ -615,8 +302,8 @@ static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a027=(a027?a026:0);
   a028=(a028+a027);
   a027=arg[4]? arg[4][1] : 0;
-  a026=arg[7]? arg[7][5] : 0;
-  a030=arg[7]? arg[7][12] : 0;
+  a026=arg[9]? arg[9][5] : 0;
+  a030=arg[9]? arg[9][12] : 0;
   a026=(a026+a030);
   a026=(a027-a026);
   a026=(a026/a030);
@@ -637,8 +324,8 @@ static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a025=(a025?a030:0);
   a033=(a033+a025);
   a025=arg[4]? arg[4][0] : 0;
-  a030=arg[7]? arg[7][4] : 0;
-  a034=arg[7]? arg[7][11] : 0;
+  a030=arg[9]? arg[9][4] : 0;
+  a034=arg[9]? arg[9][11] : 0;
   a030=(a030+a034);
   a030=(a025-a030);
   a030=(a030/a034);
@@ -660,10 +347,10 @@ static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a035=(a035+a026);
   a026=arg[1]? arg[1][6] : 0;
   a034=(a008-a026);
-  a036=arg[6]? arg[6][19] : 0;
+  a036=arg[8]? arg[8][19] : 0;
   a034=(a034/a036);
-  a030=arg[7]? arg[7][3] : 0;
-  a037=arg[7]? arg[7][10] : 0;
+  a030=arg[9]? arg[9][3] : 0;
+  a037=arg[9]? arg[9][10] : 0;
   a030=(a030+a037);
   a030=(a034-a030);
   a030=(a030/a037);
@@ -683,8 +370,8 @@ static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a044=(a038?a044:0);
   a044=(a039?a044:0);
   a040=(a040+a044);
-  a044=arg[7]? arg[7][2] : 0;
-  a045=arg[7]? arg[7][9] : 0;
+  a044=arg[9]? arg[9][2] : 0;
+  a045=arg[9]? arg[9][9] : 0;
   a044=(a044+a045);
   a044=(a008-a044);
   a044=(a044/a045);
@@ -705,8 +392,8 @@ static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a052=(a047?a052:0);
   a048=(a048+a052);
   a052=arg[1]? arg[1][3] : 0;
-  a053=arg[7]? arg[7][1] : 0;
-  a054=arg[7]? arg[7][8] : 0;
+  a053=arg[9]? arg[9][1] : 0;
+  a054=arg[9]? arg[9][8] : 0;
   a053=(a053+a054);
   a053=(a052-a053);
   a053=(a053/a054);
@@ -751,13 +438,13 @@ static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a016=(a023*a059);
   a016=(a018?a016:0);
   a016=(a021?a016:0);
-  a017=arg[6]? arg[6][8] : 0;
+  a017=arg[8]? arg[8][8] : 0;
   a060=(a052-a027);
   a061=(a000-a025);
   a061=(a012*a061);
   a061=(a060+a061);
   a062=(a061*a017);
-  a063=arg[6]? arg[6][10] : 0;
+  a063=arg[8]? arg[8][10] : 0;
   a062=(a062/a063);
   a062=tanh(a062);
   a064=(a017*a062);
@@ -787,14 +474,14 @@ static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a059=(a059+a031);
   a016=(a016+a059);
   a016=(a015*a016);
-  a059=arg[9]? arg[9][10] : 0;
+  a059=arg[11]? arg[11][10] : 0;
   a031=(a059*a009);
   a065=casadi_sign(a031);
   a066=(2.*a008);
   a067=(a066*a034);
   a068=(a059*a067);
   a069=casadi_fabs(a068);
-  a070=arg[9]? arg[9][0] : 0;
+  a070=arg[11]? arg[11][0] : 0;
   a071=(a065*a012);
   a071=(a070*a071);
   a071=(a069*a071);
@@ -806,7 +493,7 @@ static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a016=(a016+a071);
   a013=(a013+a016);
   a016=(a010*a013);
-  a071=arg[5]? arg[5][0] : 0;
+  a071=arg[7]? arg[7][0] : 0;
   a016=(a016/a071);
   a073=(a006*a016);
   a016=(a005*a016);
@@ -817,77 +504,77 @@ static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a075=(a006*a074);
   a074=(a005*a074);
   a075=(a075+a074);
-  a074=arg[6]? arg[6][17] : 0;
-  a076=arg[6]? arg[6][16] : 0;
+  a074=arg[8]? arg[8][17] : 0;
+  a076=arg[8]? arg[8][16] : 0;
   a077=(a074*a076);
-  a078=arg[6]? arg[6][4] : 0;
+  a078=arg[8]? arg[8][4] : 0;
   a077=(a077*a078);
-  a078=arg[11]? arg[11][0] : 0;
+  a078=arg[6]? arg[6][0] : 0;
   a079=(a077*a078);
-  a080=arg[10]? arg[10][0] : 0;
+  a080=arg[5]? arg[5][0] : 0;
   a081=casadi_sq(a080);
-  a082=arg[10]? arg[10][1] : 0;
+  a082=arg[5]? arg[5][1] : 0;
   a083=casadi_sq(a082);
   a081=(a081+a083);
-  a083=arg[10]? arg[10][2] : 0;
+  a083=arg[5]? arg[5][2] : 0;
   a084=casadi_sq(a083);
   a081=(a081+a084);
-  a084=arg[10]? arg[10][3] : 0;
+  a084=arg[5]? arg[5][3] : 0;
   a085=casadi_sq(a084);
-  a086=arg[10]? arg[10][4] : 0;
+  a086=arg[5]? arg[5][4] : 0;
   a087=casadi_sq(a086);
   a085=(a085+a087);
-  a087=arg[10]? arg[10][5] : 0;
+  a087=arg[5]? arg[5][5] : 0;
   a088=casadi_sq(a087);
   a085=(a085+a088);
   a081=(a081*a085);
-  a085=arg[10]? arg[10][6] : 0;
+  a085=arg[5]? arg[5][6] : 0;
   a088=casadi_sq(a085);
-  a089=arg[10]? arg[10][7] : 0;
+  a089=arg[5]? arg[5][7] : 0;
   a090=casadi_sq(a089);
   a088=(a088+a090);
-  a090=arg[10]? arg[10][8] : 0;
+  a090=arg[5]? arg[5][8] : 0;
   a091=casadi_sq(a090);
   a088=(a088+a091);
   a081=(a081*a088);
-  a088=arg[10]? arg[10][9] : 0;
+  a088=arg[5]? arg[5][9] : 0;
   a091=casadi_sq(a088);
-  a092=arg[10]? arg[10][10] : 0;
+  a092=arg[5]? arg[5][10] : 0;
   a093=casadi_sq(a092);
   a091=(a091+a093);
-  a093=arg[10]? arg[10][11] : 0;
+  a093=arg[5]? arg[5][11] : 0;
   a094=casadi_sq(a093);
   a091=(a091+a094);
   a081=(a081*a091);
-  a091=arg[10]? arg[10][12] : 0;
+  a091=arg[5]? arg[5][12] : 0;
   a094=casadi_sq(a091);
-  a095=arg[10]? arg[10][13] : 0;
+  a095=arg[5]? arg[5][13] : 0;
   a096=casadi_sq(a095);
   a094=(a094+a096);
-  a096=arg[10]? arg[10][14] : 0;
+  a096=arg[5]? arg[5][14] : 0;
   a097=casadi_sq(a096);
   a094=(a094+a097);
   a081=(a081*a094);
-  a094=arg[10]? arg[10][15] : 0;
+  a094=arg[5]? arg[5][15] : 0;
   a097=casadi_sq(a094);
-  a098=arg[10]? arg[10][16] : 0;
+  a098=arg[5]? arg[5][16] : 0;
   a099=casadi_sq(a098);
   a097=(a097+a099);
-  a099=arg[10]? arg[10][17] : 0;
+  a099=arg[5]? arg[5][17] : 0;
   a100=casadi_sq(a099);
   a097=(a097+a100);
   a081=(a081*a097);
-  a097=arg[10]? arg[10][18] : 0;
+  a097=arg[5]? arg[5][18] : 0;
   a100=casadi_sq(a097);
-  a101=arg[10]? arg[10][19] : 0;
+  a101=arg[5]? arg[5][19] : 0;
   a102=casadi_sq(a101);
   a100=(a100+a102);
-  a102=arg[10]? arg[10][20] : 0;
+  a102=arg[5]? arg[5][20] : 0;
   a103=casadi_sq(a102);
   a100=(a100+a103);
   a081=(a081*a100);
   a079=(a079*a081);
-  a081=arg[6]? arg[6][6] : 0;
+  a081=arg[8]? arg[8][6] : 0;
   a100=(a077*a081);
   a100=(a002+a100);
   a079=(a079/a100);
@@ -896,11 +583,11 @@ static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a073=(a073+a103);
   a103=casadi_sq(a073);
   a003=(a003+a103);
-  a103=arg[5]? arg[5][5] : 0;
+  a103=arg[7]? arg[7][5] : 0;
   a104=(a071*a103);
-  a105=arg[5]? arg[5][1] : 0;
-  a106=arg[5]? arg[5][2] : 0;
-  a107=arg[5]? arg[5][3] : 0;
+  a105=arg[7]? arg[7][1] : 0;
+  a106=arg[7]? arg[7][2] : 0;
+  a107=arg[7]? arg[7][3] : 0;
   a108=arg[1]? arg[1][2] : 0;
   a109=(a107*a108);
   a110=cos(a109);
@@ -908,12 +595,12 @@ static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a111=(a106*a111);
   a111=(a105+a111);
   a112=(a111*a103);
-  a113=arg[5]? arg[5][4] : 0;
+  a113=arg[7]? arg[7][4] : 0;
   a114=casadi_sq(a113);
   a112=(a112-a114);
   a112=(a071*a112);
   a104=(a104/a112);
-  a114=arg[5]? arg[5][11] : 0;
+  a114=arg[7]? arg[7][11] : 0;
   a115=(a114*a009);
   a116=(a011*a061);
   a018=(a018*a023);
@@ -923,8 +610,8 @@ static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a060=(a012*a060);
   a060=(a024-a060);
   a060=(a070*a060);
-  a117=arg[9]? arg[9][6] : 0;
-  a118=arg[9]? arg[9][8] : 0;
+  a117=arg[11]? arg[11][6] : 0;
+  a118=arg[11]? arg[11][8] : 0;
   a119=(a118*a008);
   a119=(a117+a119);
   a060=(a060+a119);
@@ -938,20 +625,20 @@ static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a120=(a014*a120);
   a018=(a018-a120);
   a116=(a116+a018);
-  a018=arg[8]? arg[8][0] : 0;
-  a120=arg[8]? arg[8][9] : 0;
+  a018=arg[10]? arg[10][0] : 0;
+  a120=arg[10]? arg[10][9] : 0;
   a018=(a018+a120);
   a018=(a116+a018);
   a018=(a018/a120);
   a121=casadi_fabs(a018);
-  a122=arg[6]? arg[6][14] : 0;
+  a122=arg[8]? arg[8][14] : 0;
   a123=(a121<=a122);
   a124=(!a123);
-  a125=arg[6]? arg[6][15] : 0;
+  a125=arg[8]? arg[8][15] : 0;
   a121=(a121<a125);
   a126=arg[2]? arg[2][1] : 0;
-  a127=arg[8]? arg[8][8] : 0;
-  a128=arg[8]? arg[8][17] : 0;
+  a127=arg[10]? arg[10][8] : 0;
+  a128=arg[10]? arg[10][17] : 0;
   a127=(a127+a128);
   a127=(a034-a127);
   a127=(a127/a128);
@@ -974,8 +661,8 @@ static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a138=(a129?a138:0);
   a138=(a130?a138:0);
   a131=(a131+a138);
-  a138=arg[8]? arg[8][7] : 0;
-  a139=arg[8]? arg[8][16] : 0;
+  a138=arg[10]? arg[10][7] : 0;
+  a139=arg[10]? arg[10][16] : 0;
   a138=(a138+a139);
   a138=(a008-a138);
   a138=(a138/a139);
@@ -995,16 +682,16 @@ static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a146=(a140?a146:0);
   a146=(a141?a146:0);
   a142=(a142+a146);
-  a146=arg[6]? arg[6][25] : 0;
-  a147=arg[6]? arg[6][24] : 0;
+  a146=arg[8]? arg[8][25] : 0;
+  a147=arg[8]? arg[8][24] : 0;
   a148=(a147*a108);
   a149=cos(a148);
   a149=(a146*a149);
   a150=(a004-a146);
   a151=(a150*a108);
   a149=(a149+a151);
-  a151=arg[8]? arg[8][6] : 0;
-  a152=arg[8]? arg[8][15] : 0;
+  a151=arg[10]? arg[10][6] : 0;
+  a152=arg[10]? arg[10][15] : 0;
   a151=(a151+a152);
   a149=(a149-a151);
   a149=(a149/a152);
@@ -1025,8 +712,8 @@ static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a158=(a153?a158:0);
   a154=(a154+a158);
   a158=arg[4]? arg[4][3] : 0;
-  a159=arg[8]? arg[8][5] : 0;
-  a160=arg[8]? arg[8][14] : 0;
+  a159=arg[10]? arg[10][5] : 0;
+  a160=arg[10]? arg[10][14] : 0;
   a159=(a159+a160);
   a159=(a158-a159);
   a159=(a159/a160);
@@ -1047,8 +734,8 @@ static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a161=(a161?a160:0);
   a162=(a162+a161);
   a161=arg[4]? arg[4][5] : 0;
-  a160=arg[8]? arg[8][4] : 0;
-  a163=arg[8]? arg[8][13] : 0;
+  a160=arg[10]? arg[10][4] : 0;
+  a163=arg[10]? arg[10][13] : 0;
   a160=(a160+a163);
   a160=(a161-a160);
   a160=(a160/a163);
@@ -1069,8 +756,8 @@ static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a159=(a159?a163:0);
   a164=(a164+a159);
   a159=arg[4]? arg[4][4] : 0;
-  a163=arg[8]? arg[8][3] : 0;
-  a165=arg[8]? arg[8][12] : 0;
+  a163=arg[10]? arg[10][3] : 0;
+  a165=arg[10]? arg[10][12] : 0;
   a163=(a163+a165);
   a163=(a159-a163);
   a163=(a163/a165);
@@ -1091,8 +778,8 @@ static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a160=(a160?a165:0);
   a166=(a166+a160);
   a160=arg[1]? arg[1][4] : 0;
-  a165=arg[8]? arg[8][2] : 0;
-  a167=arg[8]? arg[8][11] : 0;
+  a165=arg[10]? arg[10][2] : 0;
+  a167=arg[10]? arg[10][11] : 0;
   a165=(a165+a167);
   a165=(a160-a165);
   a165=(a165/a167);
@@ -1113,8 +800,8 @@ static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a173=(a168?a173:0);
   a169=(a169+a173);
   a173=arg[1]? arg[1][1] : 0;
-  a174=arg[8]? arg[8][1] : 0;
-  a175=arg[8]? arg[8][10] : 0;
+  a174=arg[10]? arg[10][1] : 0;
+  a175=arg[10]? arg[10][10] : 0;
   a174=(a174+a175);
   a174=(a173-a174);
   a174=(a174/a175);
@@ -1160,14 +847,14 @@ static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a182=(a142*a182);
   a182=(a131*a182);
   a181=(a126*a182);
-  a183=arg[6]? arg[6][9] : 0;
+  a183=arg[8]? arg[8][9] : 0;
   a184=(a160-a159);
-  a185=arg[6]? arg[6][3] : 0;
+  a185=arg[8]? arg[8][3] : 0;
   a186=(a173-a158);
   a186=(a185*a186);
   a186=(a184+a186);
   a187=(a186*a183);
-  a188=arg[6]? arg[6][11] : 0;
+  a188=arg[8]? arg[8][11] : 0;
   a187=(a187/a188);
   a187=tanh(a187);
   a189=(a183*a187);
@@ -1176,15 +863,15 @@ static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a181=(a015*a181);
   a181=(a121?a181:0);
   a181=(a124?a181:0);
-  a182=arg[9]? arg[9][11] : 0;
+  a182=arg[11]? arg[11][11] : 0;
   a190=(a182*a009);
   a191=casadi_sign(a190);
-  a192=arg[9]? arg[9][4] : 0;
-  a193=arg[9]? arg[9][5] : 0;
+  a192=arg[11]? arg[11][4] : 0;
+  a193=arg[11]? arg[11][5] : 0;
   a194=(a192/a193);
-  a195=arg[9]? arg[9][12] : 0;
+  a195=arg[11]? arg[11][12] : 0;
   a196=(a195*a008);
-  a197=arg[9]? arg[9][13] : 0;
+  a197=arg[11]? arg[11][13] : 0;
   a196=(a196+a197);
   a198=(a196*a013);
   a198=(a194*a198);
@@ -1196,9 +883,9 @@ static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a198=(a104*a181);
   a199=(a071*a113);
   a199=(a199/a112);
-  a200=arg[5]? arg[5][12] : 0;
+  a200=arg[7]? arg[7][12] : 0;
   a201=(a200*a008);
-  a202=arg[5]? arg[5][13] : 0;
+  a202=arg[7]? arg[7][13] : 0;
   a201=(a201+a202);
   a013=(a201*a013);
   a203=(a199*a013);
@@ -1352,9 +1039,9 @@ static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a214=(a214-a209);
   a214=(a015*a214);
   a209=(a191*a186);
-  a213=arg[9]? arg[9][1] : 0;
-  a215=arg[9]? arg[9][2] : 0;
-  a216=arg[9]? arg[9][3] : 0;
+  a213=arg[11]? arg[11][1] : 0;
+  a215=arg[11]? arg[11][2] : 0;
+  a216=arg[11]? arg[11][3] : 0;
   a217=(a216*a108);
   a218=cos(a217);
   a219=casadi_sq(a218);
@@ -1399,7 +1086,7 @@ static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a013=(a214*a181);
   a206=(a206+a013);
   a013=(a206*a100);
-  a222=arg[6]? arg[6][1] : 0;
+  a222=arg[8]? arg[8][1] : 0;
   a225=(a222*a185);
   a125=(2.*a125);
   a174=(2.*a174);
@@ -1469,92 +1156,92 @@ static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a227=(a005*a227);
   a228=(a228+a227);
   a074=(a074*a076);
-  a076=arg[6]? arg[6][5] : 0;
+  a076=arg[8]? arg[8][5] : 0;
   a074=(a074*a076);
-  a076=arg[14]? arg[14][0] : 0;
+  a076=arg[6]? arg[6][1] : 0;
   a227=(a074*a076);
-  a229=arg[13]? arg[13][0] : 0;
+  a229=arg[5]? arg[5][21] : 0;
   a230=casadi_sq(a229);
-  a231=arg[13]? arg[13][1] : 0;
+  a231=arg[5]? arg[5][22] : 0;
   a232=casadi_sq(a231);
   a230=(a230+a232);
-  a232=arg[13]? arg[13][2] : 0;
+  a232=arg[5]? arg[5][23] : 0;
   a233=casadi_sq(a232);
   a230=(a230+a233);
-  a233=arg[13]? arg[13][3] : 0;
+  a233=arg[5]? arg[5][24] : 0;
   a234=casadi_sq(a233);
-  a235=arg[13]? arg[13][4] : 0;
+  a235=arg[5]? arg[5][25] : 0;
   a236=casadi_sq(a235);
   a234=(a234+a236);
-  a236=arg[13]? arg[13][5] : 0;
+  a236=arg[5]? arg[5][26] : 0;
   a237=casadi_sq(a236);
   a234=(a234+a237);
   a230=(a230*a234);
-  a234=arg[13]? arg[13][6] : 0;
+  a234=arg[5]? arg[5][27] : 0;
   a237=casadi_sq(a234);
-  a238=arg[13]? arg[13][7] : 0;
+  a238=arg[5]? arg[5][28] : 0;
   a239=casadi_sq(a238);
   a237=(a237+a239);
-  a239=arg[13]? arg[13][8] : 0;
+  a239=arg[5]? arg[5][29] : 0;
   a240=casadi_sq(a239);
   a237=(a237+a240);
   a230=(a230*a237);
-  a237=arg[13]? arg[13][9] : 0;
+  a237=arg[5]? arg[5][30] : 0;
   a240=casadi_sq(a237);
-  a241=arg[13]? arg[13][10] : 0;
+  a241=arg[5]? arg[5][31] : 0;
   a242=casadi_sq(a241);
   a240=(a240+a242);
-  a242=arg[13]? arg[13][11] : 0;
+  a242=arg[5]? arg[5][32] : 0;
   a243=casadi_sq(a242);
   a240=(a240+a243);
   a230=(a230*a240);
-  a240=arg[13]? arg[13][12] : 0;
+  a240=arg[5]? arg[5][33] : 0;
   a243=casadi_sq(a240);
-  a244=arg[13]? arg[13][13] : 0;
+  a244=arg[5]? arg[5][34] : 0;
   a245=casadi_sq(a244);
   a243=(a243+a245);
-  a245=arg[13]? arg[13][14] : 0;
+  a245=arg[5]? arg[5][35] : 0;
   a246=casadi_sq(a245);
   a243=(a243+a246);
   a230=(a230*a243);
-  a243=arg[13]? arg[13][15] : 0;
+  a243=arg[5]? arg[5][36] : 0;
   a246=casadi_sq(a243);
-  a247=arg[13]? arg[13][16] : 0;
+  a247=arg[5]? arg[5][37] : 0;
   a248=casadi_sq(a247);
   a246=(a246+a248);
-  a248=arg[13]? arg[13][17] : 0;
+  a248=arg[5]? arg[5][38] : 0;
   a249=casadi_sq(a248);
   a246=(a246+a249);
   a230=(a230*a246);
-  a246=arg[13]? arg[13][18] : 0;
+  a246=arg[5]? arg[5][39] : 0;
   a249=casadi_sq(a246);
-  a250=arg[13]? arg[13][19] : 0;
+  a250=arg[5]? arg[5][40] : 0;
   a251=casadi_sq(a250);
   a249=(a249+a251);
-  a251=arg[13]? arg[13][20] : 0;
+  a251=arg[5]? arg[5][41] : 0;
   a252=casadi_sq(a251);
   a249=(a249+a252);
   a230=(a230*a249);
-  a249=arg[13]? arg[13][21] : 0;
+  a249=arg[5]? arg[5][42] : 0;
   a252=casadi_sq(a249);
-  a253=arg[13]? arg[13][22] : 0;
+  a253=arg[5]? arg[5][43] : 0;
   a254=casadi_sq(a253);
   a252=(a252+a254);
-  a254=arg[13]? arg[13][23] : 0;
+  a254=arg[5]? arg[5][44] : 0;
   a255=casadi_sq(a254);
   a252=(a252+a255);
   a230=(a230*a252);
-  a252=arg[13]? arg[13][24] : 0;
+  a252=arg[5]? arg[5][45] : 0;
   a255=casadi_sq(a252);
-  a256=arg[13]? arg[13][25] : 0;
+  a256=arg[5]? arg[5][46] : 0;
   a257=casadi_sq(a256);
   a255=(a255+a257);
-  a257=arg[13]? arg[13][26] : 0;
+  a257=arg[5]? arg[5][47] : 0;
   a258=casadi_sq(a257);
   a255=(a255+a258);
   a230=(a230*a255);
   a227=(a227*a230);
-  a230=arg[6]? arg[6][7] : 0;
+  a230=arg[8]? arg[8][7] : 0;
   a255=(a074*a230);
   a255=(a002+a255);
   a227=(a227/a255);
@@ -1610,9 +1297,9 @@ static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a224=(a226*a255);
   a224=(a224-a013);
   a013=(a010*a116);
-  a263=arg[5]? arg[5][6] : 0;
+  a263=arg[7]? arg[7][6] : 0;
   a013=(a013+a263);
-  a264=arg[5]? arg[5][8] : 0;
+  a264=arg[7]? arg[7][8] : 0;
   a265=(a264*a008);
   a013=(a013+a265);
   a265=(1./a071);
@@ -1650,9 +1337,9 @@ static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a276=(a275*a008);
   a274=(a274+a276);
   a275=(a275*a160);
-  a276=arg[9]? arg[9][7] : 0;
+  a276=arg[11]? arg[11][7] : 0;
   a275=(a275+a276);
-  a277=arg[9]? arg[9][9] : 0;
+  a277=arg[11]? arg[11][9] : 0;
   a278=(a277*a009);
   a275=(a275+a278);
   a278=(a196*a116);
@@ -1762,9 +1449,9 @@ static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a110=(a201*a116);
   a281=(a281*a160);
   a281=(a110+a281);
-  a125=arg[5]? arg[5][7] : 0;
+  a125=arg[7]? arg[7][7] : 0;
   a281=(a281+a125);
-  a209=arg[5]? arg[5][9] : 0;
+  a209=arg[7]? arg[7][9] : 0;
   a009=(a209*a009);
   a281=(a281+a009);
   a184=(a199/a112);
@@ -1775,8 +1462,8 @@ static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a179=(a179+a217);
   a283=(a283+a179);
   a283=(a006*a283);
-  a179=arg[5]? arg[5][14] : 0;
-  a217=arg[5]? arg[5][15] : 0;
+  a179=arg[7]? arg[7][14] : 0;
+  a217=arg[7]? arg[7][15] : 0;
   a218=(a217*a108);
   a151=(-a218);
   a151=sin(a151);
@@ -2819,24 +2506,24 @@ static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a025=(a027+a025);
   a011=(a011*a025);
   a272=(a004-a014);
-  a023=(a078*a023);
-  a223=(a004-a078);
-  a221=(a025*a017);
-  a221=(a221/a063);
-  a221=tanh(a221);
-  a017=(a017*a221);
-  a223=(a223*a017);
-  a023=(a023+a223);
-  a023=(a272*a023);
-  a223=(a059*a190);
-  a017=casadi_sign(a223);
+  a223=(a078*a023);
+  a221=(a004-a078);
+  a034=(a025*a017);
+  a034=(a034/a063);
+  a034=tanh(a034);
+  a017=(a017*a034);
+  a221=(a221*a017);
+  a223=(a223+a221);
+  a223=(a272*a223);
+  a221=(a059*a190);
+  a017=casadi_sign(a221);
   a027=(a012*a027);
   a024=(a024-a027);
   a024=(a070*a024);
   a118=(a118*a008);
   a117=(a117+a118);
   a024=(a024+a117);
-  a024=(a024/a223);
+  a024=(a024/a221);
   a117=(a017*a025);
   a117=(a117*a070);
   a070=(2.*a008);
@@ -2846,14 +2533,14 @@ static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a059=(a059*a070);
   a059=casadi_fabs(a059);
   a117=(a117*a059);
-  a223=casadi_sq(a223);
-  a223=(2.*a223);
-  a117=(a117/a223);
+  a221=casadi_sq(a221);
+  a221=(2.*a221);
+  a117=(a117/a221);
   a024=(a024-a117);
   a017=(a017*a024);
   a017=(a014*a017);
-  a023=(a023-a017);
-  a011=(a011+a023);
+  a223=(a223-a017);
+  a011=(a011+a223);
   a007=(a007*a011);
   a007=(a007+a263);
   a264=(a264*a008);
@@ -2907,77 +2594,76 @@ static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a080=(a080*a097);
   a080=(a025*a080);
   a097=(a077*a081);
-  a102=arg[2]? arg[2][0] : 0;
-  a102=(a097*a102);
-  a080=(a080-a102);
+  a023=(a097*a023);
+  a080=(a080-a023);
   a081=(a077*a081);
   a081=(a002+a081);
   a080=(a080/a081);
-  a102=(a075*a080);
-  a264=(a264+a102);
-  a102=(a073*a264);
-  a015=(a015-a102);
+  a023=(a075*a080);
+  a264=(a264+a023);
+  a023=(a073*a264);
+  a015=(a015-a023);
   a262=(a262/a033);
   a262=(a262/a033);
-  a102=(a206*a262);
-  a203=(a203+a102);
-  a102=(a151*a262);
-  a199=(a199-a102);
+  a023=(a206*a262);
+  a203=(a203+a023);
+  a023=(a151*a262);
+  a199=(a199-a023);
   a199=(a199/a066);
-  a102=(a176*a199);
-  a203=(a203+a102);
-  a102=(a168*a262);
-  a171=(a171-a102);
-  a102=(a278*a199);
-  a171=(a171-a102);
+  a023=(a176*a199);
+  a203=(a203+a023);
+  a023=(a168*a262);
+  a171=(a171-a023);
+  a023=(a278*a199);
+  a171=(a171-a023);
   a171=(a171/a273);
-  a102=(a267*a171);
-  a203=(a203+a102);
-  a102=(a022*a262);
-  a020=(a020-a102);
-  a102=(a116*a199);
-  a020=(a020-a102);
-  a102=(a175*a171);
-  a020=(a020-a102);
+  a023=(a267*a171);
+  a203=(a203+a023);
+  a023=(a022*a262);
+  a020=(a020-a023);
+  a023=(a116*a199);
+  a020=(a020-a023);
+  a023=(a175*a171);
+  a020=(a020-a023);
   a020=(a020/a057);
-  a102=(a019*a020);
-  a203=(a203+a102);
-  a102=(a282*a262);
-  a266=(a266-a102);
-  a102=(a006*a199);
-  a266=(a266-a102);
-  a102=(a227*a171);
-  a266=(a266-a102);
-  a102=(a062*a020);
-  a266=(a266-a102);
+  a023=(a019*a020);
+  a203=(a203+a023);
+  a023=(a282*a262);
+  a266=(a266-a023);
+  a023=(a006*a199);
+  a266=(a266-a023);
+  a023=(a227*a171);
+  a266=(a266-a023);
+  a023=(a062*a020);
+  a266=(a266-a023);
   a266=(a266/a281);
-  a102=(a013*a266);
-  a203=(a203+a102);
-  a102=(a226*a262);
-  a261=(a261-a102);
-  a102=(a111*a199);
-  a261=(a261-a102);
-  a102=(a174*a171);
-  a261=(a261-a102);
-  a102=(a055*a020);
-  a261=(a261-a102);
-  a102=(a280*a266);
-  a261=(a261-a102);
+  a023=(a013*a266);
+  a203=(a203+a023);
+  a023=(a226*a262);
+  a261=(a261-a023);
+  a023=(a111*a199);
+  a261=(a261-a023);
+  a023=(a174*a171);
+  a261=(a261-a023);
+  a023=(a055*a020);
+  a261=(a261-a023);
+  a023=(a280*a266);
+  a261=(a261-a023);
   a261=(a261/a178);
-  a102=(a258*a261);
-  a203=(a203+a102);
+  a023=(a258*a261);
+  a203=(a203+a023);
   a203=(a203/a003);
-  a102=(a071*a103);
-  a101=(a107*a108);
-  a094=cos(a101);
-  a099=casadi_sq(a094);
-  a099=(a106*a099);
-  a105=(a105+a099);
+  a023=(a071*a103);
+  a102=(a107*a108);
+  a101=cos(a102);
+  a094=casadi_sq(a101);
+  a094=(a106*a094);
+  a105=(a105+a094);
   a103=(a105*a103);
-  a099=casadi_sq(a113);
-  a103=(a103-a099);
+  a094=casadi_sq(a113);
+  a103=(a103-a094);
   a103=(a071*a103);
-  a102=(a102/a103);
+  a023=(a023/a103);
   a114=(a114*a190);
   a159=(a160-a159);
   a173=(a173-a158);
@@ -2985,19 +2671,19 @@ static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a173=(a159+a173);
   a222=(a222*a173);
   a158=(a076*a126);
-  a099=(a004-a076);
-  a098=(a173*a183);
-  a098=(a098/a188);
-  a098=tanh(a098);
-  a183=(a183*a098);
-  a099=(a099*a183);
-  a158=(a158+a099);
+  a094=(a004-a076);
+  a099=(a173*a183);
+  a099=(a099/a188);
+  a099=tanh(a099);
+  a183=(a183*a099);
+  a094=(a094*a183);
+  a158=(a158+a094);
   a272=(a272*a158);
   a158=(a182*a190);
-  a099=casadi_sign(a158);
+  a094=casadi_sign(a158);
   a183=(a216*a108);
-  a098=cos(a183);
-  a188=casadi_sq(a098);
+  a099=cos(a183);
+  a188=casadi_sq(a099);
   a188=(a215*a188);
   a213=(a213+a188);
   a193=(a192/a193);
@@ -3006,10 +2692,10 @@ static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a159=(a185*a159);
   a161=(a161-a159);
   a161=(a213*a161);
-  a098=(2.*a098);
+  a099=(2.*a099);
   a183=sin(a183);
   a159=(a183*a216);
-  a159=(a098*a159);
+  a159=(a099*a159);
   a159=(a215*a159);
   a159=(a122*a159);
   a192=(a159*a008);
@@ -3030,13 +2716,13 @@ static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a161=(a161-a192);
   a216=(a216*a008);
   a183=(a183*a216);
-  a098=(a098*a183);
-  a215=(a215*a098);
+  a099=(a099*a183);
+  a215=(a215*a099);
   a215=(a215*a173);
   a215=(a215/a275);
   a161=(a161+a215);
   a161=(a161/a158);
-  a215=(a099*a173);
+  a215=(a094*a173);
   a215=(a215*a213);
   a182=(a182*a070);
   a182=casadi_fabs(a182);
@@ -3045,24 +2731,24 @@ static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a158=(2.*a158);
   a215=(a215/a158);
   a161=(a161-a215);
-  a099=(a099*a161);
-  a014=(a014*a099);
+  a094=(a094*a161);
+  a014=(a014*a094);
   a272=(a272-a014);
   a222=(a222+a272);
   a114=(a114*a222);
-  a094=(2.*a094);
-  a101=sin(a101);
-  a101=(a101*a107);
-  a094=(a094*a101);
-  a106=(a106*a094);
+  a101=(2.*a101);
+  a102=sin(a102);
+  a102=(a102*a107);
+  a101=(a101*a102);
+  a106=(a106*a101);
   a122=(a122*a106);
   a106=(a122*a008);
   a106=(a106*a160);
   a122=(a122*a160);
-  a094=(a122*a008);
-  a106=(a106+a094);
+  a101=(a122*a008);
+  a106=(a106+a101);
   a106=(a114+a106);
-  a094=(a102*a106);
+  a101=(a023*a106);
   a113=(a071*a113);
   a113=(a113/a103);
   a200=(a200*a008);
@@ -3074,8 +2760,8 @@ static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a209=(a209*a190);
   a122=(a122+a209);
   a190=(a113*a122);
-  a094=(a094+a190);
-  a094=(a274*a094);
+  a101=(a101+a190);
+  a101=(a274*a101);
   a217=(a217*a108);
   a217=(-a217);
   a217=sin(a217);
@@ -3086,17 +2772,17 @@ static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a108=(a179*a008);
   a217=(a217+a108);
   a114=(a114-a217);
-  a102=(a102*a114);
+  a023=(a023*a114);
   a179=(a179*a160);
   a179=(a179-a200);
   a179=(a179-a125);
   a179=(a179-a209);
   a209=(a113*a179);
-  a102=(a102-a209);
-  a102=(a005*a102);
-  a094=(a094+a102);
-  a102=(a205*a080);
-  a094=(a094+a102);
+  a023=(a023-a209);
+  a023=(a005*a023);
+  a101=(a101+a023);
+  a023=(a205*a080);
+  a101=(a101+a023);
   a173=(a074*a173);
   a173=(a173*a076);
   a229=casadi_sq(a229);
@@ -3160,8 +2846,8 @@ static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a002=(a002+a230);
   a229=(a229/a002);
   a230=(a228*a229);
-  a094=(a094+a230);
-  a230=(a203*a094);
+  a101=(a101+a230);
+  a230=(a203*a101);
   a015=(a015-a230);
   a214=(a214/a033);
   a214=(a214/a033);
@@ -3287,7 +2973,7 @@ static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a000=(a000-a003);
   a003=(a069*a264);
   a000=(a000-a003);
-  a003=(a020*a094);
+  a003=(a020*a101);
   a000=(a000+a003);
   a003=(a029*a005);
   a000=(a000+a003);
@@ -3303,7 +2989,7 @@ static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a003=(a003+a258);
   a258=(a010*a264);
   a003=(a003-a258);
-  a258=(a199*a094);
+  a258=(a199*a101);
   a003=(a003+a258);
   a258=(a268*a005);
   a003=(a003+a258);
@@ -3319,7 +3005,7 @@ static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a178=(a178+a280);
   a280=(a207*a264);
   a178=(a178-a280);
-  a280=(a262*a094);
+  a280=(a262*a101);
   a178=(a178+a280);
   a280=(a214*a005);
   a178=(a178+a280);
@@ -3344,7 +3030,7 @@ static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a258=(a258+a036);
   a036=(a260*a264);
   a258=(a258+a036);
-  a036=(a261*a094);
+  a036=(a261*a101);
   a258=(a258+a036);
   a036=(a259*a005);
   a258=(a258+a036);
@@ -3358,7 +3044,7 @@ static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a036=(a036+a026);
   a026=(a265*a264);
   a036=(a036-a026);
-  a026=(a266*a094);
+  a026=(a266*a101);
   a036=(a036+a026);
   a026=(a210*a005);
   a036=(a036-a026);
@@ -3373,8 +3059,8 @@ static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a052=(a052+a008);
   a264=(a219*a264);
   a052=(a052-a264);
-  a094=(a171*a094);
-  a052=(a052+a094);
+  a101=(a171*a101);
+  a052=(a052+a101);
   a005=(a218*a005);
   a052=(a052+a005);
   a118=(a278*a118);
@@ -3477,44 +3163,72 @@ static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   return 0;
 }
 
-/* heli_factors7:(phi[21])->(A[27],B[81]) */
-static int casadi_f9(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
-  casadi_real *A, *B;
-  const casadi_real *phi;
-  phi = *arg++;
-  A = *res++;
-  B = *res++;
-  {
-    casadi_int i, k;
-    casadi_real t1[9];
-    for (k = 0; k < 3; ++k) for (i = 0; i < 3; ++i) t1[i + 3 * k] = (phi + 18)[i] * phi[15 + k];
-    for (k = 0; k < 3; ++k) for (i = 0; i < 9; ++i) A[i + 9 * k] = t1[i] * phi[12 + k];
+/* heli_gauss7:(z[7],lat[7x3])->(phi[21]) */
+static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real *phi;
+  const casadi_real *lat, *z;
+  z = *arg++;
+  lat = *arg++;
+  phi = *res++;
+  /* phi[3 j + k] = exp(-((z_j - c_jk) / w_j)^2), c_jk = lat(j, 0) + k lat(j, 1), w_j = lat(j, 2):
+     the arguments first, then exp in one loop that vectorizes (libm's exp is a call per value);
+     0 where the argument is below -708 (e^x subnormal, flushed to zero during the integration
+     anyway); NaN stays NaN. */
+  casadi_real a[21];
+  casadi_int i, j, k;
+  for (j = 0; j < 7; ++j) {
+      const casadi_real iw = 1 / lat[j + 14];
+      for (k = 0; k < 3; ++k) {
+          const casadi_real u = (z[j] - (lat[j] + k * lat[j + 7])) * iw;
+          a[3 * j + k] = -u * u;
+        }
   }
+  #pragma omp simd
+  for (i = 0; i < 21; ++i) {
+      const casadi_real x0 = a[i], x = x0 >= -708.0 ? x0 : -708.0;
+      casadi_real e;
+      {
+        const casadi_real sh = 6755399441055744.0;                      /* 1.5 2^52 */
+        const casadi_real kd = (x * 1.4426950408889634 + sh) - sh;      /* round(x / ln2) */
+        const casadi_real r = (x - kd * 6.93147180369123816490e-01) - kd * 1.90821492927058770002e-10;
+        casadi_real p = 1.0 / 6227020800.0;
+        union { casadi_real d; long long i; } sc;
+        p = p * r + 1.0 / 479001600.0; p = p * r + 1.0 / 39916800.0; p = p * r + 1.0 / 3628800.0;
+        p = p * r + 1.0 / 362880.0; p = p * r + 1.0 / 40320.0; p = p * r + 1.0 / 5040.0; p = p * r + 1.0 / 720.0;
+        p = p * r + 1.0 / 120.0; p = p * r + 1.0 / 24.0; p = p * r + 1.0 / 6.0; p = p * r + 0.5;
+        p = p * r + 1.0; p = p * r + 1.0;
+        sc.i = ((long long)kd + 1023) << 52;
+        e = p * sc.d;
+    }
+
+      phi[i] = x0 >= -708.0 ? e : (x0 == x0 ? 0.0 : x0);
+  }
+  return 0;
+}
+
+/* heli_pdot7_0:(p[288],phi[21])->(r) */
+static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real *r;
+  const casadi_real *p, *phi;
+  p = *arg++;
+  phi = *arg++;
+  r = *res++;
+  /* r = sum_x E[x] (P[(0 1 + x) st : ... + 81] . b): the stage's W^T S from W contracted over
+     the time inputs in advance (driver: precontract, weight_apply), b = the Kronecker factor B
+     of the stage's regressor and E = the Gaussians of A's other inputs (one 1 if there are
+     none), both formed here from phi; vectorized reductions */
+  casadi_real s = 0, b[81];
+  casadi_int i, x;
+  const casadi_real E[1] = {1};
   {
     casadi_int i, k;
     casadi_real t2[9];
     for (k = 0; k < 3; ++k) for (i = 0; i < 3; ++i) t2[i + 3 * k] = (phi + 9)[i] * phi[6 + k];
     casadi_real t1[27];
     for (k = 0; k < 3; ++k) for (i = 0; i < 9; ++i) t1[i + 9 * k] = t2[i] * phi[3 + k];
-    for (k = 0; k < 3; ++k) for (i = 0; i < 27; ++i) B[i + 27 * k] = t1[i] * phi[0 + k];
+    for (k = 0; k < 3; ++k) for (i = 0; i < 27; ++i) b[i + 27 * k] = t1[i] * phi[0 + k];
   }
-  return 0;
-}
 
-/* heli_pdot7_0:(p[288],b[81],phi[21])->(r) */
-static int casadi_f10(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
-  casadi_real *r;
-  const casadi_real *b, *p, *phi;
-  p = *arg++;
-  b = *arg++;
-  phi = *arg++;
-  r = *res++;
-  /* r = sum_x E[x] (P[(0 1 + x) st : ... + 81] . b): the stage's W^T S from W contracted over
-     the time inputs in advance (driver: precontract, weight_apply), E = the Gaussians of A's
-     other inputs (one 1 if there are none); vectorized reductions */
-  casadi_real s = 0;
-  casadi_int i, x;
-  const casadi_real E[1] = {1};
   for (x = 0; x < 1; ++x) {
       const casadi_real *pj = p + (0 * 1 + x) * 96;
       casadi_real u = 0;
@@ -3526,11 +3240,70 @@ static int casadi_f10(const casadi_real** arg, casadi_real** res, casadi_int* iw
   return 0;
 }
 
-/* heli_step_seg4:(i0[7],i1[6x3],i2[27],i3[16],i4[21],i5[7],i6,i7,i8[21],i9,i10)->(o0[9],o1) */
-static int casadi_f11(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+/* heli_step_seg0:(i0[27])->(o0[2],o1[2]) */
+static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real a0;
+  a0=arg[0]? arg[0][12] : 0;
+  if (res[0]!=0) res[0][0]=a0;
+  a0=arg[0]? arg[0][13] : 0;
+  if (res[0]!=0) res[0][1]=a0;
+  a0=arg[0]? arg[0][14] : 0;
+  if (res[1]!=0) res[1][0]=a0;
+  a0=arg[0]? arg[0][15] : 0;
+  if (res[1]!=0) res[1][1]=a0;
+  return 0;
+}
+
+/* heli_switch7:(z[7],lat[7x3],rr[2])->(sw) */
+static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real *sw;
+  const casadi_real *lat, *rr, *z;
+  z = *arg++;
+  lat = *arg++;
+  rr = *arg++;
+  sw = *res++;
+  /* v = prod_j u(x_j), x_j = (z_j - centre_j) / half-width_j, u of eq. 13 (controller.switching_u,
+     with 1/d formed once): 1 for |x| <= r1, (r2^2 - x^2) / d exp(a^2) with d = r2^2 - r1^2,
+     a = (x^2 - r1^2) / d between, 0 from r2 on; the exponentials in one vectorized loop (a^2 is
+     clamped to 1, its range where it is used). */
+  casadi_real x[7], u[7], v = 1;
+  const casadi_real r1 = rr[0], r2 = rr[1], id = 1 / (r2 * r2 - r1 * r1);
+  casadi_int j;
+  for (j = 0; j < 7; ++j) {
+      const casadi_real half = lat[j + 7];
+      x[j] = (z[j] - (lat[j] + half)) / half;
+  }
+  #pragma omp simd
+  for (j = 0; j < 7; ++j) {
+      const casadi_real xj = x[j], ax = xj < 0 ? -xj : xj, a = (xj * xj - r1 * r1) * id;
+      const casadi_real g = a * a < 1.0 ? a * a : 1.0;
+      casadi_real e;
+      {
+        const casadi_real sh = 6755399441055744.0;                      /* 1.5 2^52 */
+        const casadi_real kd = (g * 1.4426950408889634 + sh) - sh;      /* round(x / ln2) */
+        const casadi_real r = (g - kd * 6.93147180369123816490e-01) - kd * 1.90821492927058770002e-10;
+        casadi_real p = 1.0 / 6227020800.0;
+        union { casadi_real d; long long i; } sc;
+        p = p * r + 1.0 / 479001600.0; p = p * r + 1.0 / 39916800.0; p = p * r + 1.0 / 3628800.0;
+        p = p * r + 1.0 / 362880.0; p = p * r + 1.0 / 40320.0; p = p * r + 1.0 / 5040.0; p = p * r + 1.0 / 720.0;
+        p = p * r + 1.0 / 120.0; p = p * r + 1.0 / 24.0; p = p * r + 1.0 / 6.0; p = p * r + 0.5;
+        p = p * r + 1.0; p = p * r + 1.0;
+        sc.i = ((long long)kd + 1023) << 52;
+        e = p * sc.d;
+    }
+
+      u[j] = ax <= r1 ? 1.0 : (ax < r2 ? (r2 * r2 - xj * xj) * id * e : 0.0);
+  }
+  for (j = 0; j < 7; ++j) v *= u[j];
+  sw[0] = v;
+  return 0;
+}
+
+/* heli_step_seg2:(i0[7],i1[6x3],i2[48],i3[27],i4[16],i5[7],i6,i7,i8[21],i9,i10)->(o0[9],o1) */
+static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14;
-  a00=arg[2]? arg[2][0] : 0;
+  a00=arg[3]? arg[3][0] : 0;
   a01=arg[0]? arg[0][3] : 0;
   a02=2.0000000000000004e+00;
   a03=arg[5]? arg[5][3] : 0;
@@ -3538,7 +3311,7 @@ static int casadi_f11(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a01=(a01+a03);
   a03=arg[1]? arg[1][1] : 0;
   a01=(a01-a03);
-  a03=arg[2]? arg[2][2] : 0;
+  a03=arg[3]? arg[3][2] : 0;
   a04=arg[0]? arg[0][0] : 0;
   a05=arg[5]? arg[5][0] : 0;
   a05=(a02*a05);
@@ -3549,7 +3322,7 @@ static int casadi_f11(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a04=(a01+a04);
   a00=(a00*a04);
   a05=1.;
-  a06=arg[2]? arg[2][18] : 0;
+  a06=arg[3]? arg[3][18] : 0;
   a07=(a05-a06);
   a08=arg[10]? arg[10][0] : 0;
   a09=arg[6]? arg[6][0] : 0;
@@ -3559,85 +3332,85 @@ static int casadi_f11(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a09=(a09*a10);
   a10=arg[7]? arg[7][0] : 0;
   a10=(a02*a10);
-  a11=arg[4]? arg[4][0] : 0;
+  a11=arg[2]? arg[2][0] : 0;
   a12=arg[8]? arg[8][0] : 0;
   a11=(a11*a12);
-  a12=arg[4]? arg[4][1] : 0;
+  a12=arg[2]? arg[2][1] : 0;
   a13=arg[8]? arg[8][1] : 0;
   a12=(a12*a13);
   a11=(a11+a12);
-  a12=arg[4]? arg[4][2] : 0;
+  a12=arg[2]? arg[2][2] : 0;
   a13=arg[8]? arg[8][2] : 0;
   a12=(a12*a13);
   a11=(a11+a12);
-  a12=arg[4]? arg[4][3] : 0;
+  a12=arg[2]? arg[2][3] : 0;
   a13=arg[8]? arg[8][3] : 0;
   a12=(a12*a13);
-  a13=arg[4]? arg[4][4] : 0;
+  a13=arg[2]? arg[2][4] : 0;
   a14=arg[8]? arg[8][4] : 0;
   a13=(a13*a14);
   a12=(a12+a13);
-  a13=arg[4]? arg[4][5] : 0;
+  a13=arg[2]? arg[2][5] : 0;
   a14=arg[8]? arg[8][5] : 0;
   a13=(a13*a14);
   a12=(a12+a13);
   a11=(a11*a12);
-  a12=arg[4]? arg[4][6] : 0;
+  a12=arg[2]? arg[2][6] : 0;
   a13=arg[8]? arg[8][6] : 0;
   a12=(a12*a13);
-  a13=arg[4]? arg[4][7] : 0;
+  a13=arg[2]? arg[2][7] : 0;
   a14=arg[8]? arg[8][7] : 0;
   a13=(a13*a14);
   a12=(a12+a13);
-  a13=arg[4]? arg[4][8] : 0;
+  a13=arg[2]? arg[2][8] : 0;
   a14=arg[8]? arg[8][8] : 0;
   a13=(a13*a14);
   a12=(a12+a13);
   a11=(a11*a12);
-  a12=arg[4]? arg[4][9] : 0;
+  a12=arg[2]? arg[2][9] : 0;
   a13=arg[8]? arg[8][9] : 0;
   a12=(a12*a13);
-  a13=arg[4]? arg[4][10] : 0;
+  a13=arg[2]? arg[2][10] : 0;
   a14=arg[8]? arg[8][10] : 0;
   a13=(a13*a14);
   a12=(a12+a13);
-  a13=arg[4]? arg[4][11] : 0;
+  a13=arg[2]? arg[2][11] : 0;
   a14=arg[8]? arg[8][11] : 0;
   a13=(a13*a14);
   a12=(a12+a13);
   a11=(a11*a12);
-  a12=arg[4]? arg[4][12] : 0;
+  a12=arg[2]? arg[2][12] : 0;
   a13=arg[8]? arg[8][12] : 0;
   a12=(a12*a13);
-  a13=arg[4]? arg[4][13] : 0;
+  a13=arg[2]? arg[2][13] : 0;
   a14=arg[8]? arg[8][13] : 0;
   a13=(a13*a14);
   a12=(a12+a13);
-  a13=arg[4]? arg[4][14] : 0;
+  a13=arg[2]? arg[2][14] : 0;
   a14=arg[8]? arg[8][14] : 0;
   a13=(a13*a14);
   a12=(a12+a13);
   a11=(a11*a12);
-  a12=arg[4]? arg[4][15] : 0;
+  a12=arg[2]? arg[2][15] : 0;
   a13=arg[8]? arg[8][15] : 0;
   a12=(a12*a13);
-  a13=arg[4]? arg[4][16] : 0;
+  a13=arg[2]? arg[2][16] : 0;
   a14=arg[8]? arg[8][16] : 0;
   a13=(a13*a14);
   a12=(a12+a13);
-  a13=arg[4]? arg[4][17] : 0;
+  a13=arg[2]? arg[2][17] : 0;
   a14=arg[8]? arg[8][17] : 0;
   a13=(a13*a14);
   a12=(a12+a13);
   a11=(a11*a12);
-  a12=arg[4]? arg[4][18] : 0;
+  a12=arg[2]? arg[2][18] : 0;
   a13=arg[8]? arg[8][18] : 0;
   a12=(a12*a13);
-  a13=arg[4]? arg[4][19] : 0;
+  a13=arg[2]? arg[2][19] : 0;
   a14=arg[8]? arg[8][19] : 0;
   a13=(a13*a14);
   a12=(a12+a13);
-  a13=arg[4]? arg[4][20] : 0;
+  a13=arg[2]? arg[2][20] : 0;
   a14=arg[8]? arg[8][20] : 0;
   a13=(a13*a14);
   a12=(a12+a13);
@@ -3646,16 +3419,16 @@ static int casadi_f11(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a09=(a09+a10);
   a10=(a08*a09);
   a08=(a05-a08);
-  a11=arg[2]? arg[2][8] : 0;
+  a11=arg[3]? arg[3][8] : 0;
   a12=(a04*a11);
-  a13=arg[2]? arg[2][10] : 0;
+  a13=arg[3]? arg[3][10] : 0;
   a12=(a12/a13);
   a12=tanh(a12);
   a11=(a11*a12);
   a08=(a08*a11);
   a10=(a10+a08);
   a07=(a07*a10);
-  a10=arg[3]? arg[3][10] : 0;
+  a10=arg[4]? arg[4][10] : 0;
   a08=arg[0]? arg[0][5] : 0;
   a11=arg[5]? arg[5][5] : 0;
   a11=(a02*a11);
@@ -3663,13 +3436,13 @@ static int casadi_f11(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a11=casadi_sq(a08);
   a11=(a10*a11);
   a12=casadi_sign(a11);
-  a13=arg[3]? arg[3][0] : 0;
+  a13=arg[4]? arg[4][0] : 0;
   a14=arg[1]? arg[1][2] : 0;
   a03=(a03*a01);
   a14=(a14-a03);
   a14=(a13*a14);
-  a03=arg[3]? arg[3][6] : 0;
-  a01=arg[3]? arg[3][8] : 0;
+  a03=arg[4]? arg[4][6] : 0;
+  a01=arg[4]? arg[4][8] : 0;
   a01=(a01*a08);
   a03=(a03+a01);
   a14=(a14+a03);
@@ -3682,7 +3455,7 @@ static int casadi_f11(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a01=(a02*a01);
   a03=(a03+a01);
   a03=(a08-a03);
-  a01=arg[2]? arg[2][19] : 0;
+  a01=arg[3]? arg[3][19] : 0;
   a03=(a03/a01);
   a13=(a13*a03);
   a10=(a10*a13);
@@ -3714,8 +3487,8 @@ static int casadi_f11(const casadi_real** arg, casadi_real** res, casadi_int* iw
   if (res[0]!=0) res[0][4]=a00;
   a00=arg[1]? arg[1][3] : 0;
   if (res[0]!=0) res[0][5]=a00;
-  a00=arg[2]? arg[2][25] : 0;
-  a07=arg[2]? arg[2][24] : 0;
+  a00=arg[3]? arg[3][25] : 0;
+  a07=arg[3]? arg[3][24] : 0;
   a06=arg[0]? arg[0][2] : 0;
   a12=arg[5]? arg[5][2] : 0;
   a02=(a02*a12);
@@ -3733,20 +3506,66 @@ static int casadi_f11(const casadi_real** arg, casadi_real** res, casadi_int* iw
   return 0;
 }
 
-/* heli_factors9:(phi[27])->(A[81],B[243]) */
-static int casadi_f12(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
-  casadi_real *A, *B;
-  const casadi_real *phi;
+/* heli_gauss9:(z[9],lat[9x3])->(phi[27]) */
+static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real *phi;
+  const casadi_real *lat, *z;
+  z = *arg++;
+  lat = *arg++;
+  phi = *res++;
+  /* phi[3 j + k] = exp(-((z_j - c_jk) / w_j)^2), c_jk = lat(j, 0) + k lat(j, 1), w_j = lat(j, 2):
+     the arguments first, then exp in one loop that vectorizes (libm's exp is a call per value);
+     0 where the argument is below -708 (e^x subnormal, flushed to zero during the integration
+     anyway); NaN stays NaN. */
+  casadi_real a[27];
+  casadi_int i, j, k;
+  for (j = 0; j < 9; ++j) {
+      const casadi_real iw = 1 / lat[j + 18];
+      for (k = 0; k < 3; ++k) {
+          const casadi_real u = (z[j] - (lat[j] + k * lat[j + 9])) * iw;
+          a[3 * j + k] = -u * u;
+        }
+  }
+  #pragma omp simd
+  for (i = 0; i < 27; ++i) {
+      const casadi_real x0 = a[i], x = x0 >= -708.0 ? x0 : -708.0;
+      casadi_real e;
+      {
+        const casadi_real sh = 6755399441055744.0;                      /* 1.5 2^52 */
+        const casadi_real kd = (x * 1.4426950408889634 + sh) - sh;      /* round(x / ln2) */
+        const casadi_real r = (x - kd * 6.93147180369123816490e-01) - kd * 1.90821492927058770002e-10;
+        casadi_real p = 1.0 / 6227020800.0;
+        union { casadi_real d; long long i; } sc;
+        p = p * r + 1.0 / 479001600.0; p = p * r + 1.0 / 39916800.0; p = p * r + 1.0 / 3628800.0;
+        p = p * r + 1.0 / 362880.0; p = p * r + 1.0 / 40320.0; p = p * r + 1.0 / 5040.0; p = p * r + 1.0 / 720.0;
+        p = p * r + 1.0 / 120.0; p = p * r + 1.0 / 24.0; p = p * r + 1.0 / 6.0; p = p * r + 0.5;
+        p = p * r + 1.0; p = p * r + 1.0;
+        sc.i = ((long long)kd + 1023) << 52;
+        e = p * sc.d;
+    }
+
+      phi[i] = x0 >= -708.0 ? e : (x0 == x0 ? 0.0 : x0);
+  }
+  return 0;
+}
+
+/* heli_pdot9_0:(p[2304],phi[27])->(r) */
+static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real *r;
+  const casadi_real *p, *phi;
+  p = *arg++;
   phi = *arg++;
-  A = *res++;
-  B = *res++;
+  r = *res++;
+  /* r = sum_x E[x] (P[(0 3 + x) st : ... + 243] . b): the stage's W^T S from W contracted over
+     the time inputs in advance (driver: precontract, weight_apply), b = the Kronecker factor B
+     of the stage's regressor and E = the Gaussians of A's other inputs (one 1 if there are
+     none), both formed here from phi; vectorized reductions */
+  casadi_real s = 0, b[243];
+  casadi_int i, x;
+  casadi_real E[3];
   {
-    casadi_int i, k;
-    casadi_real t2[9];
-    for (k = 0; k < 3; ++k) for (i = 0; i < 3; ++i) t2[i + 3 * k] = (phi + 15)[i] * phi[12 + k];
-    casadi_real t1[27];
-    for (k = 0; k < 3; ++k) for (i = 0; i < 9; ++i) t1[i + 9 * k] = t2[i] * phi[9 + k];
-    for (k = 0; k < 3; ++k) for (i = 0; i < 27; ++i) A[i + 27 * k] = t1[i] * phi[6 + k];
+    casadi_int k;
+    for (k = 0; k < 3; ++k) E[k] = phi[6 + k];
   }
   {
     casadi_int i, k;
@@ -3756,28 +3575,7 @@ static int casadi_f12(const casadi_real** arg, casadi_real** res, casadi_int* iw
     for (k = 0; k < 3; ++k) for (i = 0; i < 9; ++i) t2[i + 9 * k] = t3[i] * phi[18 + k];
     casadi_real t1[81];
     for (k = 0; k < 3; ++k) for (i = 0; i < 27; ++i) t1[i + 27 * k] = t2[i] * phi[3 + k];
-    for (k = 0; k < 3; ++k) for (i = 0; i < 81; ++i) B[i + 81 * k] = t1[i] * phi[0 + k];
-  }
-  return 0;
-}
-
-/* heli_pdot9_0:(p[2304],b[243],phi[27])->(r) */
-static int casadi_f13(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
-  casadi_real *r;
-  const casadi_real *b, *p, *phi;
-  p = *arg++;
-  b = *arg++;
-  phi = *arg++;
-  r = *res++;
-  /* r = sum_x E[x] (P[(0 3 + x) st : ... + 243] . b): the stage's W^T S from W contracted over
-     the time inputs in advance (driver: precontract, weight_apply), E = the Gaussians of A's
-     other inputs (one 1 if there are none); vectorized reductions */
-  casadi_real s = 0;
-  casadi_int i, x;
-  casadi_real E[3];
-  {
-    casadi_int i, k;
-    for (k = 0; k < 3; ++k) E[k] = phi[6 + k];
+    for (k = 0; k < 3; ++k) for (i = 0; i < 81; ++i) b[i + 81 * k] = t1[i] * phi[0 + k];
   }
 
   for (x = 0; x < 3; ++x) {
@@ -3791,8 +3589,53 @@ static int casadi_f13(const casadi_real** arg, casadi_real** res, casadi_int* iw
   return 0;
 }
 
-/* heli_step_seg5:(i0,i1[7],i2[2],i3[6x3],i4[16],i5[27],i6[16],i7[21],i8[27],i9[7],i10,i11,i12,i13,i14[7x7],i15[7x1,3nz],i16[7x1,2nz],i17[7x1,2nz],i18[7x1,2nz],i19,i20,i21[21],i22,i23,i24[27],i25,i26)->(o0[7],o1[7],o2,o3,o4,o5,o6,o7) */
-static int casadi_f14(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+/* heli_switch9:(z[9],lat[9x3],rr[2])->(sw) */
+static int casadi_f9(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real *sw;
+  const casadi_real *lat, *rr, *z;
+  z = *arg++;
+  lat = *arg++;
+  rr = *arg++;
+  sw = *res++;
+  /* v = prod_j u(x_j), x_j = (z_j - centre_j) / half-width_j, u of eq. 13 (controller.switching_u,
+     with 1/d formed once): 1 for |x| <= r1, (r2^2 - x^2) / d exp(a^2) with d = r2^2 - r1^2,
+     a = (x^2 - r1^2) / d between, 0 from r2 on; the exponentials in one vectorized loop (a^2 is
+     clamped to 1, its range where it is used). */
+  casadi_real x[9], u[9], v = 1;
+  const casadi_real r1 = rr[0], r2 = rr[1], id = 1 / (r2 * r2 - r1 * r1);
+  casadi_int j;
+  for (j = 0; j < 9; ++j) {
+      const casadi_real half = lat[j + 9];
+      x[j] = (z[j] - (lat[j] + half)) / half;
+  }
+  #pragma omp simd
+  for (j = 0; j < 9; ++j) {
+      const casadi_real xj = x[j], ax = xj < 0 ? -xj : xj, a = (xj * xj - r1 * r1) * id;
+      const casadi_real g = a * a < 1.0 ? a * a : 1.0;
+      casadi_real e;
+      {
+        const casadi_real sh = 6755399441055744.0;                      /* 1.5 2^52 */
+        const casadi_real kd = (g * 1.4426950408889634 + sh) - sh;      /* round(x / ln2) */
+        const casadi_real r = (g - kd * 6.93147180369123816490e-01) - kd * 1.90821492927058770002e-10;
+        casadi_real p = 1.0 / 6227020800.0;
+        union { casadi_real d; long long i; } sc;
+        p = p * r + 1.0 / 479001600.0; p = p * r + 1.0 / 39916800.0; p = p * r + 1.0 / 3628800.0;
+        p = p * r + 1.0 / 362880.0; p = p * r + 1.0 / 40320.0; p = p * r + 1.0 / 5040.0; p = p * r + 1.0 / 720.0;
+        p = p * r + 1.0 / 120.0; p = p * r + 1.0 / 24.0; p = p * r + 1.0 / 6.0; p = p * r + 0.5;
+        p = p * r + 1.0; p = p * r + 1.0;
+        sc.i = ((long long)kd + 1023) << 52;
+        e = p * sc.d;
+    }
+
+      u[j] = ax <= r1 ? 1.0 : (ax < r2 ? (r2 * r2 - xj * xj) * id * e : 0.0);
+  }
+  for (j = 0; j < 9; ++j) v *= u[j];
+  sw[0] = v;
+  return 0;
+}
+
+/* heli_step_seg3:(i0,i1[7],i2[2],i3[6x3],i4[48],i5[16],i6[27],i7[16],i8[7],i9,i10,i11,i12,i13[7x7],i14[7x1,3nz],i15[7x1,2nz],i16[7x1,2nz],i17[7x1,2nz],i18,i19,i20[21],i21,i22,i23[27],i24,i25)->(o0[7],o1[7],o2,o3,o4,o5,o6,o7) */
+static int casadi_f10(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a000, a001, a002, a003, a004, a005, a006, a007, a008, a009, a010, a011;
   casadi_real a012, a013, a014, a015, a016, a017, a018, a019, a020, a021, a022, a023;
   casadi_real a024, a025, a026, a027, a028, a029, a030, a031, a032, a033, a034, a035;
@@ -3806,13 +3649,13 @@ static int casadi_f14(const casadi_real** arg, casadi_real** res, casadi_int* iw
   casadi_real a120, a121, a122, a123, a124, a125, a126;
   a000=arg[1]? arg[1][0] : 0;
   a001=1.4192173174557652e+00;
-  a002=arg[9]? arg[9][0] : 0;
+  a002=arg[8]? arg[8][0] : 0;
   a003=(a001*a002);
   a004=-2.5923221167296978e-01;
-  a005=arg[14]? arg[14][0] : 0;
+  a005=arg[13]? arg[13][0] : 0;
   a006=arg[1]? arg[1][3] : 0;
   a007=2.0000000000000004e+00;
-  a008=arg[9]? arg[9][3] : 0;
+  a008=arg[8]? arg[8][3] : 0;
   a009=(a007*a008);
   a009=(a006+a009);
   a010=-4.5885607205580836e+00;
@@ -3821,38 +3664,38 @@ static int casadi_f14(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a013=(a012*a002);
   a013=(a009+a013);
   a005=(a005*a013);
-  a014=arg[14]? arg[14][7] : 0;
+  a014=arg[13]? arg[13][7] : 0;
   a015=arg[1]? arg[1][4] : 0;
-  a016=arg[9]? arg[9][4] : 0;
+  a016=arg[8]? arg[8][4] : 0;
   a017=(a007*a016);
   a015=(a015+a017);
-  a017=arg[9]? arg[9][1] : 0;
+  a017=arg[8]? arg[8][1] : 0;
   a018=(a012*a017);
   a018=(a015+a018);
   a014=(a014*a018);
   a005=(a005+a014);
-  a014=arg[14]? arg[14][14] : 0;
+  a014=arg[13]? arg[13][14] : 0;
   a019=arg[1]? arg[1][5] : 0;
-  a020=arg[9]? arg[9][5] : 0;
+  a020=arg[8]? arg[8][5] : 0;
   a021=(a007*a020);
   a021=(a019+a021);
-  a022=arg[9]? arg[9][2] : 0;
+  a022=arg[8]? arg[8][2] : 0;
   a023=(a012*a022);
   a023=(a021+a023);
   a014=(a014*a023);
   a005=(a005+a014);
-  a014=arg[14]? arg[14][21] : 0;
+  a014=arg[13]? arg[13][21] : 0;
   a024=(a012*a008);
   a025=1.;
-  a026=arg[5]? arg[5][26] : 0;
+  a026=arg[6]? arg[6][26] : 0;
   a027=(a025-a026);
-  a028=arg[4]? arg[4][10] : 0;
+  a028=arg[5]? arg[5][10] : 0;
   a029=casadi_sq(a021);
   a028=(a028*a029);
-  a030=arg[5]? arg[5][0] : 0;
+  a030=arg[6]? arg[6][0] : 0;
   a031=arg[3]? arg[3][1] : 0;
   a009=(a009-a031);
-  a031=arg[5]? arg[5][2] : 0;
+  a031=arg[6]? arg[6][2] : 0;
   a002=(a007*a002);
   a002=(a000+a002);
   a032=arg[3]? arg[3][0] : 0;
@@ -3860,31 +3703,31 @@ static int casadi_f14(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a002=(a031*a002);
   a002=(a009+a002);
   a030=(a030*a002);
-  a032=arg[5]? arg[5][18] : 0;
+  a032=arg[6]? arg[6][18] : 0;
   a033=(a025-a032);
-  a034=arg[22]? arg[22][0] : 0;
-  a035=arg[23]? arg[23][0] : 0;
+  a034=arg[21]? arg[21][0] : 0;
+  a035=arg[22]? arg[22][0] : 0;
   a035=(a034*a035);
   a036=(a025-a034);
-  a037=arg[5]? arg[5][8] : 0;
+  a037=arg[6]? arg[6][8] : 0;
   a038=(a002*a037);
-  a039=arg[5]? arg[5][10] : 0;
+  a039=arg[6]? arg[6][10] : 0;
   a038=(a038/a039);
   a038=tanh(a038);
   a037=(a037*a038);
   a036=(a036*a037);
   a035=(a035+a036);
   a035=(a033*a035);
-  a036=arg[6]? arg[6][10] : 0;
+  a036=arg[7]? arg[7][10] : 0;
   a037=(a036*a029);
   a038=casadi_sign(a037);
-  a039=arg[6]? arg[6][0] : 0;
+  a039=arg[7]? arg[7][0] : 0;
   a040=arg[3]? arg[3][2] : 0;
   a031=(a031*a009);
   a040=(a040-a031);
   a040=(a039*a040);
-  a031=arg[6]? arg[6][6] : 0;
-  a009=arg[6]? arg[6][8] : 0;
+  a031=arg[7]? arg[7][6] : 0;
+  a009=arg[7]? arg[7][8] : 0;
   a009=(a009*a021);
   a031=(a031+a009);
   a040=(a040+a031);
@@ -3893,11 +3736,11 @@ static int casadi_f14(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a031=(a031*a039);
   a039=(2.*a021);
   a009=arg[1]? arg[1][6] : 0;
-  a041=arg[9]? arg[9][6] : 0;
+  a041=arg[8]? arg[8][6] : 0;
   a042=(a007*a041);
   a042=(a009+a042);
   a042=(a021-a042);
-  a043=arg[5]? arg[5][19] : 0;
+  a043=arg[6]? arg[6][19] : 0;
   a042=(a042/a043);
   a039=(a039*a042);
   a036=(a036*a039);
@@ -3912,27 +3755,27 @@ static int casadi_f14(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a035=(a035-a038);
   a030=(a030+a035);
   a028=(a028*a030);
-  a035=arg[4]? arg[4][6] : 0;
+  a035=arg[5]? arg[5][6] : 0;
   a028=(a028+a035);
-  a035=arg[4]? arg[4][8] : 0;
+  a035=arg[5]? arg[5][8] : 0;
   a035=(a035*a021);
   a028=(a028+a035);
-  a035=arg[4]? arg[4][0] : 0;
+  a035=arg[5]? arg[5][0] : 0;
   a028=(a028/a035);
   a038=(a027*a028);
   a028=(a026*a028);
   a038=(a038+a028);
   a024=(a024-a038);
-  a038=arg[15]? arg[15][0] : 0;
+  a038=arg[14]? arg[14][0] : 0;
   a028=(a010/a011);
-  a040=arg[10]? arg[10][0] : 0;
+  a040=arg[9]? arg[9][0] : 0;
   a028=(a028*a040);
-  a031=arg[5]? arg[5][17] : 0;
-  a037=arg[5]? arg[5][16] : 0;
+  a031=arg[6]? arg[6][17] : 0;
+  a037=arg[6]? arg[6][16] : 0;
   a036=(a031*a037);
-  a044=arg[5]? arg[5][4] : 0;
+  a044=arg[6]? arg[6][4] : 0;
   a036=(a036*a044);
-  a044=arg[5]? arg[5][6] : 0;
+  a044=arg[6]? arg[6][6] : 0;
   a045=(a036*a044);
   a040=(a007*a040);
   a040=(a025+a040);
@@ -3941,71 +3784,71 @@ static int casadi_f14(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a045=arg[2]? arg[2][0] : 0;
   a045=(a028*a045);
   a040=(a010/a011);
-  a046=arg[11]? arg[11][0] : 0;
+  a046=arg[10]? arg[10][0] : 0;
   a040=(a040*a046);
   a047=(a036*a044);
   a046=(a007*a046);
   a047=(a047*a046);
   a040=(a040-a047);
-  a047=arg[7]? arg[7][0] : 0;
+  a047=arg[4]? arg[4][0] : 0;
   a046=casadi_sq(a047);
-  a048=arg[7]? arg[7][1] : 0;
+  a048=arg[4]? arg[4][1] : 0;
   a049=casadi_sq(a048);
   a046=(a046+a049);
-  a049=arg[7]? arg[7][2] : 0;
+  a049=arg[4]? arg[4][2] : 0;
   a050=casadi_sq(a049);
   a046=(a046+a050);
-  a050=arg[7]? arg[7][3] : 0;
+  a050=arg[4]? arg[4][3] : 0;
   a051=casadi_sq(a050);
-  a052=arg[7]? arg[7][4] : 0;
+  a052=arg[4]? arg[4][4] : 0;
   a053=casadi_sq(a052);
   a051=(a051+a053);
-  a053=arg[7]? arg[7][5] : 0;
+  a053=arg[4]? arg[4][5] : 0;
   a054=casadi_sq(a053);
   a051=(a051+a054);
   a046=(a046*a051);
-  a051=arg[7]? arg[7][6] : 0;
+  a051=arg[4]? arg[4][6] : 0;
   a054=casadi_sq(a051);
-  a055=arg[7]? arg[7][7] : 0;
+  a055=arg[4]? arg[4][7] : 0;
   a056=casadi_sq(a055);
   a054=(a054+a056);
-  a056=arg[7]? arg[7][8] : 0;
+  a056=arg[4]? arg[4][8] : 0;
   a057=casadi_sq(a056);
   a054=(a054+a057);
   a046=(a046*a054);
-  a054=arg[7]? arg[7][9] : 0;
+  a054=arg[4]? arg[4][9] : 0;
   a057=casadi_sq(a054);
-  a058=arg[7]? arg[7][10] : 0;
+  a058=arg[4]? arg[4][10] : 0;
   a059=casadi_sq(a058);
   a057=(a057+a059);
-  a059=arg[7]? arg[7][11] : 0;
+  a059=arg[4]? arg[4][11] : 0;
   a060=casadi_sq(a059);
   a057=(a057+a060);
   a046=(a046*a057);
-  a057=arg[7]? arg[7][12] : 0;
+  a057=arg[4]? arg[4][12] : 0;
   a060=casadi_sq(a057);
-  a061=arg[7]? arg[7][13] : 0;
+  a061=arg[4]? arg[4][13] : 0;
   a062=casadi_sq(a061);
   a060=(a060+a062);
-  a062=arg[7]? arg[7][14] : 0;
+  a062=arg[4]? arg[4][14] : 0;
   a063=casadi_sq(a062);
   a060=(a060+a063);
   a046=(a046*a060);
-  a060=arg[7]? arg[7][15] : 0;
+  a060=arg[4]? arg[4][15] : 0;
   a063=casadi_sq(a060);
-  a064=arg[7]? arg[7][16] : 0;
+  a064=arg[4]? arg[4][16] : 0;
   a065=casadi_sq(a064);
   a063=(a063+a065);
-  a065=arg[7]? arg[7][17] : 0;
+  a065=arg[4]? arg[4][17] : 0;
   a066=casadi_sq(a065);
   a063=(a063+a066);
   a046=(a046*a063);
-  a063=arg[7]? arg[7][18] : 0;
+  a063=arg[4]? arg[4][18] : 0;
   a066=casadi_sq(a063);
-  a067=arg[7]? arg[7][19] : 0;
+  a067=arg[4]? arg[4][19] : 0;
   a068=casadi_sq(a067);
   a066=(a066+a068);
-  a068=arg[7]? arg[7][20] : 0;
+  a068=arg[4]? arg[4][20] : 0;
   a069=casadi_sq(a068);
   a066=(a066+a069);
   a046=(a046*a066);
@@ -4013,65 +3856,65 @@ static int casadi_f14(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a045=(a045+a046);
   a002=(a036*a002);
   a002=(a002*a034);
-  a034=arg[21]? arg[21][0] : 0;
+  a034=arg[20]? arg[20][0] : 0;
   a047=(a047*a034);
-  a034=arg[21]? arg[21][1] : 0;
+  a034=arg[20]? arg[20][1] : 0;
   a048=(a048*a034);
   a047=(a047+a048);
-  a048=arg[21]? arg[21][2] : 0;
+  a048=arg[20]? arg[20][2] : 0;
   a049=(a049*a048);
   a047=(a047+a049);
-  a049=arg[21]? arg[21][3] : 0;
+  a049=arg[20]? arg[20][3] : 0;
   a050=(a050*a049);
-  a049=arg[21]? arg[21][4] : 0;
+  a049=arg[20]? arg[20][4] : 0;
   a052=(a052*a049);
   a050=(a050+a052);
-  a052=arg[21]? arg[21][5] : 0;
+  a052=arg[20]? arg[20][5] : 0;
   a053=(a053*a052);
   a050=(a050+a053);
   a047=(a047*a050);
-  a050=arg[21]? arg[21][6] : 0;
+  a050=arg[20]? arg[20][6] : 0;
   a051=(a051*a050);
-  a050=arg[21]? arg[21][7] : 0;
+  a050=arg[20]? arg[20][7] : 0;
   a055=(a055*a050);
   a051=(a051+a055);
-  a055=arg[21]? arg[21][8] : 0;
+  a055=arg[20]? arg[20][8] : 0;
   a056=(a056*a055);
   a051=(a051+a056);
   a047=(a047*a051);
-  a051=arg[21]? arg[21][9] : 0;
+  a051=arg[20]? arg[20][9] : 0;
   a054=(a054*a051);
-  a051=arg[21]? arg[21][10] : 0;
+  a051=arg[20]? arg[20][10] : 0;
   a058=(a058*a051);
   a054=(a054+a058);
-  a058=arg[21]? arg[21][11] : 0;
+  a058=arg[20]? arg[20][11] : 0;
   a059=(a059*a058);
   a054=(a054+a059);
   a047=(a047*a054);
-  a054=arg[21]? arg[21][12] : 0;
+  a054=arg[20]? arg[20][12] : 0;
   a057=(a057*a054);
-  a054=arg[21]? arg[21][13] : 0;
+  a054=arg[20]? arg[20][13] : 0;
   a061=(a061*a054);
   a057=(a057+a061);
-  a061=arg[21]? arg[21][14] : 0;
+  a061=arg[20]? arg[20][14] : 0;
   a062=(a062*a061);
   a057=(a057+a062);
   a047=(a047*a057);
-  a057=arg[21]? arg[21][15] : 0;
+  a057=arg[20]? arg[20][15] : 0;
   a060=(a060*a057);
-  a057=arg[21]? arg[21][16] : 0;
+  a057=arg[20]? arg[20][16] : 0;
   a064=(a064*a057);
   a060=(a060+a064);
-  a064=arg[21]? arg[21][17] : 0;
+  a064=arg[20]? arg[20][17] : 0;
   a065=(a065*a064);
   a060=(a060+a065);
   a047=(a047*a060);
-  a060=arg[21]? arg[21][18] : 0;
+  a060=arg[20]? arg[20][18] : 0;
   a063=(a063*a060);
-  a060=arg[21]? arg[21][19] : 0;
+  a060=arg[20]? arg[20][19] : 0;
   a067=(a067*a060);
   a063=(a063+a067);
-  a067=arg[21]? arg[21][20] : 0;
+  a067=arg[20]? arg[20][20] : 0;
   a068=(a068*a067);
   a063=(a063+a068);
   a047=(a047*a063);
@@ -4087,12 +3930,12 @@ static int casadi_f14(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a024=(a024+a038);
   a014=(a014*a024);
   a005=(a005+a014);
-  a014=arg[14]? arg[14][28] : 0;
-  a038=arg[4]? arg[4][5] : 0;
+  a014=arg[13]? arg[13][28] : 0;
+  a038=arg[5]? arg[5][5] : 0;
   a063=(a035*a038);
-  a068=arg[4]? arg[4][1] : 0;
-  a067=arg[4]? arg[4][2] : 0;
-  a060=arg[4]? arg[4][3] : 0;
+  a068=arg[5]? arg[5][1] : 0;
+  a067=arg[5]? arg[5][2] : 0;
+  a060=arg[5]? arg[5][3] : 0;
   a065=arg[1]? arg[1][2] : 0;
   a022=(a007*a022);
   a065=(a065+a022);
@@ -4102,17 +3945,17 @@ static int casadi_f14(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a057=(a067*a057);
   a068=(a068+a057);
   a038=(a068*a038);
-  a057=arg[4]? arg[4][4] : 0;
+  a057=arg[5]? arg[5][4] : 0;
   a062=casadi_sq(a057);
   a038=(a038-a062);
   a038=(a035*a038);
   a063=(a063/a038);
-  a062=arg[4]? arg[4][11] : 0;
+  a062=arg[5]? arg[5][11] : 0;
   a062=(a062*a029);
-  a061=arg[5]? arg[5][1] : 0;
+  a061=arg[6]? arg[6][1] : 0;
   a054=arg[3]? arg[3][4] : 0;
   a054=(a015-a054);
-  a059=arg[5]? arg[5][3] : 0;
+  a059=arg[6]? arg[6][3] : 0;
   a058=arg[1]? arg[1][1] : 0;
   a017=(a007*a017);
   a058=(a058+a017);
@@ -4121,118 +3964,118 @@ static int casadi_f14(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a058=(a059*a058);
   a058=(a054+a058);
   a061=(a061*a058);
-  a017=arg[26]? arg[26][0] : 0;
-  a051=arg[12]? arg[12][0] : 0;
+  a017=arg[25]? arg[25][0] : 0;
+  a051=arg[11]? arg[11][0] : 0;
   a056=(a007*a051);
   a056=(a025+a056);
-  a055=arg[25]? arg[25][0] : 0;
+  a055=arg[24]? arg[24][0] : 0;
   a055=(a056*a055);
-  a050=arg[13]? arg[13][0] : 0;
+  a050=arg[12]? arg[12][0] : 0;
   a007=(a007*a050);
-  a053=arg[8]? arg[8][0] : 0;
-  a052=arg[24]? arg[24][0] : 0;
+  a053=arg[4]? arg[4][21] : 0;
+  a052=arg[23]? arg[23][0] : 0;
   a049=(a053*a052);
-  a048=arg[8]? arg[8][1] : 0;
-  a034=arg[24]? arg[24][1] : 0;
+  a048=arg[4]? arg[4][22] : 0;
+  a034=arg[23]? arg[23][1] : 0;
   a046=(a048*a034);
   a049=(a049+a046);
-  a046=arg[8]? arg[8][2] : 0;
-  a066=arg[24]? arg[24][2] : 0;
+  a046=arg[4]? arg[4][23] : 0;
+  a066=arg[23]? arg[23][2] : 0;
   a069=(a046*a066);
   a049=(a049+a069);
-  a069=arg[8]? arg[8][3] : 0;
-  a070=arg[24]? arg[24][3] : 0;
+  a069=arg[4]? arg[4][24] : 0;
+  a070=arg[23]? arg[23][3] : 0;
   a071=(a069*a070);
-  a072=arg[8]? arg[8][4] : 0;
-  a073=arg[24]? arg[24][4] : 0;
+  a072=arg[4]? arg[4][25] : 0;
+  a073=arg[23]? arg[23][4] : 0;
   a074=(a072*a073);
   a071=(a071+a074);
-  a074=arg[8]? arg[8][5] : 0;
-  a075=arg[24]? arg[24][5] : 0;
+  a074=arg[4]? arg[4][26] : 0;
+  a075=arg[23]? arg[23][5] : 0;
   a076=(a074*a075);
   a071=(a071+a076);
   a049=(a049*a071);
-  a071=arg[8]? arg[8][6] : 0;
-  a076=arg[24]? arg[24][6] : 0;
+  a071=arg[4]? arg[4][27] : 0;
+  a076=arg[23]? arg[23][6] : 0;
   a077=(a071*a076);
-  a078=arg[8]? arg[8][7] : 0;
-  a079=arg[24]? arg[24][7] : 0;
+  a078=arg[4]? arg[4][28] : 0;
+  a079=arg[23]? arg[23][7] : 0;
   a080=(a078*a079);
   a077=(a077+a080);
-  a080=arg[8]? arg[8][8] : 0;
-  a081=arg[24]? arg[24][8] : 0;
+  a080=arg[4]? arg[4][29] : 0;
+  a081=arg[23]? arg[23][8] : 0;
   a082=(a080*a081);
   a077=(a077+a082);
   a049=(a049*a077);
-  a077=arg[8]? arg[8][9] : 0;
-  a082=arg[24]? arg[24][9] : 0;
+  a077=arg[4]? arg[4][30] : 0;
+  a082=arg[23]? arg[23][9] : 0;
   a083=(a077*a082);
-  a084=arg[8]? arg[8][10] : 0;
-  a085=arg[24]? arg[24][10] : 0;
+  a084=arg[4]? arg[4][31] : 0;
+  a085=arg[23]? arg[23][10] : 0;
   a086=(a084*a085);
   a083=(a083+a086);
-  a086=arg[8]? arg[8][11] : 0;
-  a087=arg[24]? arg[24][11] : 0;
+  a086=arg[4]? arg[4][32] : 0;
+  a087=arg[23]? arg[23][11] : 0;
   a088=(a086*a087);
   a083=(a083+a088);
   a049=(a049*a083);
-  a083=arg[8]? arg[8][12] : 0;
-  a088=arg[24]? arg[24][12] : 0;
+  a083=arg[4]? arg[4][33] : 0;
+  a088=arg[23]? arg[23][12] : 0;
   a089=(a083*a088);
-  a090=arg[8]? arg[8][13] : 0;
-  a091=arg[24]? arg[24][13] : 0;
+  a090=arg[4]? arg[4][34] : 0;
+  a091=arg[23]? arg[23][13] : 0;
   a092=(a090*a091);
   a089=(a089+a092);
-  a092=arg[8]? arg[8][14] : 0;
-  a093=arg[24]? arg[24][14] : 0;
+  a092=arg[4]? arg[4][35] : 0;
+  a093=arg[23]? arg[23][14] : 0;
   a094=(a092*a093);
   a089=(a089+a094);
   a049=(a049*a089);
-  a089=arg[8]? arg[8][15] : 0;
-  a094=arg[24]? arg[24][15] : 0;
+  a089=arg[4]? arg[4][36] : 0;
+  a094=arg[23]? arg[23][15] : 0;
   a095=(a089*a094);
-  a096=arg[8]? arg[8][16] : 0;
-  a097=arg[24]? arg[24][16] : 0;
+  a096=arg[4]? arg[4][37] : 0;
+  a097=arg[23]? arg[23][16] : 0;
   a098=(a096*a097);
   a095=(a095+a098);
-  a098=arg[8]? arg[8][17] : 0;
-  a099=arg[24]? arg[24][17] : 0;
+  a098=arg[4]? arg[4][38] : 0;
+  a099=arg[23]? arg[23][17] : 0;
   a100=(a098*a099);
   a095=(a095+a100);
   a049=(a049*a095);
-  a095=arg[8]? arg[8][18] : 0;
-  a100=arg[24]? arg[24][18] : 0;
+  a095=arg[4]? arg[4][39] : 0;
+  a100=arg[23]? arg[23][18] : 0;
   a101=(a095*a100);
-  a102=arg[8]? arg[8][19] : 0;
-  a103=arg[24]? arg[24][19] : 0;
+  a102=arg[4]? arg[4][40] : 0;
+  a103=arg[23]? arg[23][19] : 0;
   a104=(a102*a103);
   a101=(a101+a104);
-  a104=arg[8]? arg[8][20] : 0;
-  a105=arg[24]? arg[24][20] : 0;
+  a104=arg[4]? arg[4][41] : 0;
+  a105=arg[23]? arg[23][20] : 0;
   a106=(a104*a105);
   a101=(a101+a106);
   a049=(a049*a101);
-  a101=arg[8]? arg[8][21] : 0;
-  a106=arg[24]? arg[24][21] : 0;
+  a101=arg[4]? arg[4][42] : 0;
+  a106=arg[23]? arg[23][21] : 0;
   a107=(a101*a106);
-  a108=arg[8]? arg[8][22] : 0;
-  a109=arg[24]? arg[24][22] : 0;
+  a108=arg[4]? arg[4][43] : 0;
+  a109=arg[23]? arg[23][22] : 0;
   a110=(a108*a109);
   a107=(a107+a110);
-  a110=arg[8]? arg[8][23] : 0;
-  a111=arg[24]? arg[24][23] : 0;
+  a110=arg[4]? arg[4][44] : 0;
+  a111=arg[23]? arg[23][23] : 0;
   a112=(a110*a111);
   a107=(a107+a112);
   a049=(a049*a107);
-  a107=arg[8]? arg[8][24] : 0;
-  a112=arg[24]? arg[24][24] : 0;
+  a107=arg[4]? arg[4][45] : 0;
+  a112=arg[23]? arg[23][24] : 0;
   a113=(a107*a112);
-  a114=arg[8]? arg[8][25] : 0;
-  a115=arg[24]? arg[24][25] : 0;
+  a114=arg[4]? arg[4][46] : 0;
+  a115=arg[23]? arg[23][25] : 0;
   a116=(a114*a115);
   a113=(a113+a116);
-  a116=arg[8]? arg[8][26] : 0;
-  a117=arg[24]? arg[24][26] : 0;
+  a116=arg[4]? arg[4][47] : 0;
+  a117=arg[23]? arg[23][26] : 0;
   a118=(a116*a117);
   a113=(a113+a118);
   a049=(a049*a113);
@@ -4240,28 +4083,28 @@ static int casadi_f14(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a055=(a055+a049);
   a055=(a017*a055);
   a025=(a025-a017);
-  a049=arg[5]? arg[5][9] : 0;
+  a049=arg[6]? arg[6][9] : 0;
   a113=(a058*a049);
-  a118=arg[5]? arg[5][11] : 0;
+  a118=arg[6]? arg[6][11] : 0;
   a113=(a113/a118);
   a113=tanh(a113);
   a049=(a049*a113);
   a025=(a025*a049);
   a055=(a055+a025);
   a033=(a033*a055);
-  a055=arg[6]? arg[6][11] : 0;
+  a055=arg[7]? arg[7][11] : 0;
   a025=(a055*a029);
   a049=casadi_sign(a025);
-  a113=arg[6]? arg[6][1] : 0;
-  a118=arg[6]? arg[6][2] : 0;
-  a119=arg[6]? arg[6][3] : 0;
+  a113=arg[7]? arg[7][1] : 0;
+  a118=arg[7]? arg[7][2] : 0;
+  a119=arg[7]? arg[7][3] : 0;
   a120=(a119*a065);
   a121=cos(a120);
   a122=casadi_sq(a121);
   a122=(a118*a122);
   a113=(a113+a122);
-  a122=arg[6]? arg[6][4] : 0;
-  a123=arg[6]? arg[6][5] : 0;
+  a122=arg[7]? arg[7][4] : 0;
+  a123=arg[7]? arg[7][5] : 0;
   a123=(a122/a123);
   a122=(a123*a122);
   a113=(a113-a122);
@@ -4282,14 +4125,14 @@ static int casadi_f14(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a125=(a054*a021);
   a124=(a124+a125);
   a054=(a054*a015);
-  a125=arg[6]? arg[6][7] : 0;
+  a125=arg[7]? arg[7][7] : 0;
   a054=(a054+a125);
-  a125=arg[6]? arg[6][9] : 0;
+  a125=arg[7]? arg[7][9] : 0;
   a125=(a125*a029);
   a054=(a054+a125);
-  a125=arg[6]? arg[6][12] : 0;
+  a125=arg[7]? arg[7][12] : 0;
   a125=(a125*a021);
-  a126=arg[6]? arg[6][13] : 0;
+  a126=arg[7]? arg[7][13] : 0;
   a125=(a125+a126);
   a125=(a125*a030);
   a054=(a054+a125);
@@ -4334,23 +4177,23 @@ static int casadi_f14(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a064=(a063*a067);
   a057=(a035*a057);
   a057=(a057/a038);
-  a022=arg[4]? arg[4][12] : 0;
+  a022=arg[5]? arg[5][12] : 0;
   a022=(a022*a021);
-  a060=arg[4]? arg[4][13] : 0;
+  a060=arg[5]? arg[5][13] : 0;
   a022=(a022+a060);
   a022=(a022*a030);
   a059=(a059*a015);
   a059=(a022+a059);
-  a030=arg[4]? arg[4][7] : 0;
+  a030=arg[5]? arg[5][7] : 0;
   a059=(a059+a030);
-  a060=arg[4]? arg[4][9] : 0;
+  a060=arg[5]? arg[5][9] : 0;
   a060=(a060*a029);
   a059=(a059+a060);
   a029=(a057*a059);
   a064=(a064+a029);
   a064=(a027*a064);
-  a029=arg[4]? arg[4][14] : 0;
-  a061=arg[4]? arg[4][15] : 0;
+  a029=arg[5]? arg[5][14] : 0;
+  a061=arg[5]? arg[5][15] : 0;
   a061=(a061*a065);
   a061=(-a061);
   a061=sin(a061);
@@ -4372,16 +4215,16 @@ static int casadi_f14(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a064=(a064+a063);
   a016=(a012*a016);
   a064=(a064+a016);
-  a016=arg[15]? arg[15][1] : 0;
+  a016=arg[14]? arg[14][1] : 0;
   a016=(a016*a045);
   a064=(a064+a016);
-  a016=arg[16]? arg[16][0] : 0;
+  a016=arg[15]? arg[15][0] : 0;
   a063=(a010/a011);
   a063=(a063*a051);
   a031=(a031*a037);
-  a037=arg[5]? arg[5][5] : 0;
+  a037=arg[6]? arg[6][5] : 0;
   a031=(a031*a037);
-  a037=arg[5]? arg[5][7] : 0;
+  a037=arg[6]? arg[6][7] : 0;
   a051=(a031*a037);
   a051=(a051*a056);
   a063=(a063-a051);
@@ -4511,7 +4354,7 @@ static int casadi_f14(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a064=(a064+a016);
   a014=(a014*a064);
   a005=(a005+a014);
-  a014=arg[14]? arg[14][35] : 0;
+  a014=arg[13]? arg[13][35] : 0;
   a035=(a035*a068);
   a035=(a035/a038);
   a029=(a035*a029);
@@ -4525,15 +4368,15 @@ static int casadi_f14(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a026=(a026-a027);
   a027=(a012*a020);
   a026=(a026+a027);
-  a027=arg[15]? arg[15][2] : 0;
+  a027=arg[14]? arg[14][2] : 0;
   a027=(a027*a045);
   a026=(a026+a027);
-  a027=arg[16]? arg[16][1] : 0;
+  a027=arg[15]? arg[15][1] : 0;
   a027=(a027*a051);
   a026=(a026+a027);
   a014=(a014*a026);
   a005=(a005+a014);
-  a014=arg[14]? arg[14][42] : 0;
+  a014=arg[13]? arg[13][42] : 0;
   a012=(a012*a041);
   a042=(a042+a012);
   a014=(a014*a042);
@@ -4543,24 +4386,24 @@ static int casadi_f14(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a000=(a000+a003);
   if (res[0]!=0) res[0][0]=a000;
   a008=(a001*a008);
-  a000=arg[14]? arg[14][3] : 0;
+  a000=arg[13]? arg[13][3] : 0;
   a000=(a000*a013);
-  a003=arg[14]? arg[14][10] : 0;
+  a003=arg[13]? arg[13][10] : 0;
   a003=(a003*a018);
   a000=(a000+a003);
-  a003=arg[14]? arg[14][17] : 0;
+  a003=arg[13]? arg[13][17] : 0;
   a003=(a003*a023);
   a000=(a000+a003);
-  a003=arg[14]? arg[14][24] : 0;
+  a003=arg[13]? arg[13][24] : 0;
   a003=(a003*a024);
   a000=(a000+a003);
-  a003=arg[14]? arg[14][31] : 0;
+  a003=arg[13]? arg[13][31] : 0;
   a003=(a003*a064);
   a000=(a000+a003);
-  a003=arg[14]? arg[14][38] : 0;
+  a003=arg[13]? arg[13][38] : 0;
   a003=(a003*a026);
   a000=(a000+a003);
-  a003=arg[14]? arg[14][45] : 0;
+  a003=arg[13]? arg[13][45] : 0;
   a003=(a003*a042);
   a000=(a000+a003);
   a003=(a004*a000);
@@ -4568,24 +4411,24 @@ static int casadi_f14(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a006=(a006+a008);
   if (res[0]!=0) res[0][1]=a006;
   a020=(a001*a020);
-  a006=arg[14]? arg[14][5] : 0;
+  a006=arg[13]? arg[13][5] : 0;
   a006=(a006*a013);
-  a008=arg[14]? arg[14][12] : 0;
+  a008=arg[13]? arg[13][12] : 0;
   a008=(a008*a018);
   a006=(a006+a008);
-  a008=arg[14]? arg[14][19] : 0;
+  a008=arg[13]? arg[13][19] : 0;
   a008=(a008*a023);
   a006=(a006+a008);
-  a008=arg[14]? arg[14][26] : 0;
+  a008=arg[13]? arg[13][26] : 0;
   a008=(a008*a024);
   a006=(a006+a008);
-  a008=arg[14]? arg[14][33] : 0;
+  a008=arg[13]? arg[13][33] : 0;
   a008=(a008*a064);
   a006=(a006+a008);
-  a008=arg[14]? arg[14][40] : 0;
+  a008=arg[13]? arg[13][40] : 0;
   a008=(a008*a026);
   a006=(a006+a008);
-  a008=arg[14]? arg[14][47] : 0;
+  a008=arg[13]? arg[13][47] : 0;
   a008=(a008*a042);
   a006=(a006+a008);
   a008=(a004*a006);
@@ -4593,24 +4436,24 @@ static int casadi_f14(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a019=(a019+a020);
   if (res[0]!=0) res[0][2]=a019;
   a001=(a001*a041);
-  a041=arg[14]? arg[14][6] : 0;
+  a041=arg[13]? arg[13][6] : 0;
   a041=(a041*a013);
-  a020=arg[14]? arg[14][13] : 0;
+  a020=arg[13]? arg[13][13] : 0;
   a020=(a020*a018);
   a041=(a041+a020);
-  a020=arg[14]? arg[14][20] : 0;
+  a020=arg[13]? arg[13][20] : 0;
   a020=(a020*a023);
   a041=(a041+a020);
-  a020=arg[14]? arg[14][27] : 0;
+  a020=arg[13]? arg[13][27] : 0;
   a020=(a020*a024);
   a041=(a041+a020);
-  a020=arg[14]? arg[14][34] : 0;
+  a020=arg[13]? arg[13][34] : 0;
   a020=(a020*a064);
   a041=(a041+a020);
-  a020=arg[14]? arg[14][41] : 0;
+  a020=arg[13]? arg[13][41] : 0;
   a020=(a020*a026);
   a041=(a041+a020);
-  a020=arg[14]? arg[14][48] : 0;
+  a020=arg[13]? arg[13][48] : 0;
   a020=(a020*a042);
   a041=(a041+a020);
   a004=(a004*a041);
@@ -4626,67 +4469,67 @@ static int casadi_f14(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a019=arg[3]? arg[3][8] : 0;
   if (res[0]!=0) res[0][6]=a019;
   if (res[1]!=0) res[1][0]=a005;
-  a019=arg[14]? arg[14][1] : 0;
+  a019=arg[13]? arg[13][1] : 0;
   a019=(a019*a013);
-  a043=arg[14]? arg[14][8] : 0;
+  a043=arg[13]? arg[13][8] : 0;
   a043=(a043*a018);
   a019=(a019+a043);
-  a043=arg[14]? arg[14][15] : 0;
+  a043=arg[13]? arg[13][15] : 0;
   a043=(a043*a023);
   a019=(a019+a043);
-  a043=arg[14]? arg[14][22] : 0;
+  a043=arg[13]? arg[13][22] : 0;
   a043=(a043*a024);
   a019=(a019+a043);
-  a043=arg[14]? arg[14][29] : 0;
+  a043=arg[13]? arg[13][29] : 0;
   a043=(a043*a064);
   a019=(a019+a043);
-  a043=arg[14]? arg[14][36] : 0;
+  a043=arg[13]? arg[13][36] : 0;
   a043=(a043*a026);
   a019=(a019+a043);
-  a043=arg[14]? arg[14][43] : 0;
+  a043=arg[13]? arg[13][43] : 0;
   a043=(a043*a042);
   a019=(a019+a043);
   if (res[1]!=0) res[1][1]=a019;
-  a043=arg[14]? arg[14][2] : 0;
+  a043=arg[13]? arg[13][2] : 0;
   a043=(a043*a013);
-  a009=arg[14]? arg[14][9] : 0;
+  a009=arg[13]? arg[13][9] : 0;
   a009=(a009*a018);
   a043=(a043+a009);
-  a009=arg[14]? arg[14][16] : 0;
+  a009=arg[13]? arg[13][16] : 0;
   a009=(a009*a023);
   a043=(a043+a009);
-  a009=arg[14]? arg[14][23] : 0;
+  a009=arg[13]? arg[13][23] : 0;
   a009=(a009*a024);
   a043=(a043+a009);
-  a009=arg[14]? arg[14][30] : 0;
+  a009=arg[13]? arg[13][30] : 0;
   a009=(a009*a064);
   a043=(a043+a009);
-  a009=arg[14]? arg[14][37] : 0;
+  a009=arg[13]? arg[13][37] : 0;
   a009=(a009*a026);
   a043=(a043+a009);
-  a009=arg[14]? arg[14][44] : 0;
+  a009=arg[13]? arg[13][44] : 0;
   a009=(a009*a042);
   a043=(a043+a009);
   if (res[1]!=0) res[1][2]=a043;
   if (res[1]!=0) res[1][3]=a000;
-  a043=arg[14]? arg[14][4] : 0;
+  a043=arg[13]? arg[13][4] : 0;
   a043=(a043*a013);
-  a013=arg[14]? arg[14][11] : 0;
+  a013=arg[13]? arg[13][11] : 0;
   a013=(a013*a018);
   a043=(a043+a013);
-  a013=arg[14]? arg[14][18] : 0;
+  a013=arg[13]? arg[13][18] : 0;
   a013=(a013*a023);
   a043=(a043+a013);
-  a013=arg[14]? arg[14][25] : 0;
+  a013=arg[13]? arg[13][25] : 0;
   a013=(a013*a024);
   a043=(a043+a013);
-  a013=arg[14]? arg[14][32] : 0;
+  a013=arg[13]? arg[13][32] : 0;
   a013=(a013*a064);
   a043=(a043+a013);
-  a013=arg[14]? arg[14][39] : 0;
+  a013=arg[13]? arg[13][39] : 0;
   a013=(a013*a026);
   a043=(a043+a013);
-  a013=arg[14]? arg[14][46] : 0;
+  a013=arg[13]? arg[13][46] : 0;
   a013=(a013*a042);
   a043=(a043+a013);
   if (res[1]!=0) res[1][4]=a043;
@@ -4695,11 +4538,11 @@ static int casadi_f14(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a028=(a028/a044);
   if (res[2]!=0) res[2][0]=a028;
   a040=(a040/a044);
-  a028=arg[19]? arg[19][0] : 0;
+  a028=arg[18]? arg[18][0] : 0;
   a036=(a036*a028);
-  a028=arg[17]? arg[17][0] : 0;
+  a028=arg[16]? arg[16][0] : 0;
   a028=(a028*a005);
-  a005=arg[17]? arg[17][1] : 0;
+  a005=arg[16]? arg[16][1] : 0;
   a005=(a005*a000);
   a028=(a028+a005);
   a036=(a036*a028);
@@ -4711,11 +4554,11 @@ static int casadi_f14(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a063=(a063/a047);
   if (res[5]!=0) res[5][0]=a063;
   a010=(a010/a047);
-  a063=arg[20]? arg[20][0] : 0;
+  a063=arg[19]? arg[19][0] : 0;
   a031=(a031*a063);
-  a063=arg[18]? arg[18][0] : 0;
+  a063=arg[17]? arg[17][0] : 0;
   a063=(a063*a019);
-  a019=arg[18]? arg[18][1] : 0;
+  a019=arg[17]? arg[17][1] : 0;
   a019=(a019*a043);
   a063=(a063+a019);
   a031=(a031*a063);
@@ -4727,20 +4570,29 @@ static int casadi_f14(const casadi_real** arg, casadi_real** res, casadi_int* iw
   return 0;
 }
 
-/* heli_pdot7_1:(p[288],b[81],phi[21])->(r) */
-static int casadi_f15(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+/* heli_pdot7_1:(p[288],phi[21])->(r) */
+static int casadi_f11(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real *r;
-  const casadi_real *b, *p, *phi;
+  const casadi_real *p, *phi;
   p = *arg++;
-  b = *arg++;
   phi = *arg++;
   r = *res++;
   /* r = sum_x E[x] (P[(1 1 + x) st : ... + 81] . b): the stage's W^T S from W contracted over
-     the time inputs in advance (driver: precontract, weight_apply), E = the Gaussians of A's
-     other inputs (one 1 if there are none); vectorized reductions */
-  casadi_real s = 0;
+     the time inputs in advance (driver: precontract, weight_apply), b = the Kronecker factor B
+     of the stage's regressor and E = the Gaussians of A's other inputs (one 1 if there are
+     none), both formed here from phi; vectorized reductions */
+  casadi_real s = 0, b[81];
   casadi_int i, x;
   const casadi_real E[1] = {1};
+  {
+    casadi_int i, k;
+    casadi_real t2[9];
+    for (k = 0; k < 3; ++k) for (i = 0; i < 3; ++i) t2[i + 3 * k] = (phi + 9)[i] * phi[6 + k];
+    casadi_real t1[27];
+    for (k = 0; k < 3; ++k) for (i = 0; i < 9; ++i) t1[i + 9 * k] = t2[i] * phi[3 + k];
+    for (k = 0; k < 3; ++k) for (i = 0; i < 27; ++i) b[i + 27 * k] = t1[i] * phi[0 + k];
+  }
+
   for (x = 0; x < 1; ++x) {
       const casadi_real *pj = p + (1 * 1 + x) * 96;
       casadi_real u = 0;
@@ -4752,12 +4604,12 @@ static int casadi_f15(const casadi_real** arg, casadi_real** res, casadi_int* iw
   return 0;
 }
 
-/* heli_step_seg6:(i0[7],i1[6x3],i2[27],i3[16],i4[21],i5[7],i6,i7,i8[21],i9[7],i10,i11,i12,i13[21],i14,i15)->(o0[9],o1) */
-static int casadi_f16(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+/* heli_step_seg4:(i0[7],i1[6x3],i2[48],i3[27],i4[16],i5[7],i6,i7,i8[21],i9[7],i10,i11,i12,i13[21],i14,i15)->(o0[9],o1) */
+static int casadi_f12(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
   casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
-  a00=arg[2]? arg[2][0] : 0;
+  a00=arg[3]? arg[3][0] : 0;
   a01=arg[0]? arg[0][3] : 0;
   a02=1.4192173174557652e+00;
   a03=arg[5]? arg[5][3] : 0;
@@ -4769,7 +4621,7 @@ static int casadi_f16(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a01=(a01+a03);
   a03=arg[1]? arg[1][7] : 0;
   a01=(a01-a03);
-  a03=arg[2]? arg[2][2] : 0;
+  a03=arg[3]? arg[3][2] : 0;
   a05=arg[0]? arg[0][0] : 0;
   a06=arg[5]? arg[5][0] : 0;
   a06=(a02*a06);
@@ -4783,7 +4635,7 @@ static int casadi_f16(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a05=(a01+a05);
   a00=(a00*a05);
   a06=1.;
-  a07=arg[2]? arg[2][18] : 0;
+  a07=arg[3]? arg[3][18] : 0;
   a08=(a06-a07);
   a09=arg[15]? arg[15][0] : 0;
   a10=arg[6]? arg[6][0] : 0;
@@ -4799,85 +4651,85 @@ static int casadi_f16(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a12=arg[11]? arg[11][0] : 0;
   a12=(a04*a12);
   a11=(a11+a12);
-  a12=arg[4]? arg[4][0] : 0;
+  a12=arg[2]? arg[2][0] : 0;
   a13=arg[13]? arg[13][0] : 0;
   a12=(a12*a13);
-  a14=arg[4]? arg[4][1] : 0;
+  a14=arg[2]? arg[2][1] : 0;
   a15=arg[13]? arg[13][1] : 0;
   a14=(a14*a15);
   a12=(a12+a14);
-  a14=arg[4]? arg[4][2] : 0;
+  a14=arg[2]? arg[2][2] : 0;
   a16=arg[13]? arg[13][2] : 0;
   a14=(a14*a16);
   a12=(a12+a14);
-  a14=arg[4]? arg[4][3] : 0;
+  a14=arg[2]? arg[2][3] : 0;
   a17=arg[13]? arg[13][3] : 0;
   a14=(a14*a17);
-  a18=arg[4]? arg[4][4] : 0;
+  a18=arg[2]? arg[2][4] : 0;
   a19=arg[13]? arg[13][4] : 0;
   a18=(a18*a19);
   a14=(a14+a18);
-  a18=arg[4]? arg[4][5] : 0;
+  a18=arg[2]? arg[2][5] : 0;
   a20=arg[13]? arg[13][5] : 0;
   a18=(a18*a20);
   a14=(a14+a18);
   a12=(a12*a14);
-  a14=arg[4]? arg[4][6] : 0;
+  a14=arg[2]? arg[2][6] : 0;
   a18=arg[13]? arg[13][6] : 0;
   a14=(a14*a18);
-  a21=arg[4]? arg[4][7] : 0;
+  a21=arg[2]? arg[2][7] : 0;
   a22=arg[13]? arg[13][7] : 0;
   a21=(a21*a22);
   a14=(a14+a21);
-  a21=arg[4]? arg[4][8] : 0;
+  a21=arg[2]? arg[2][8] : 0;
   a23=arg[13]? arg[13][8] : 0;
   a21=(a21*a23);
   a14=(a14+a21);
   a12=(a12*a14);
-  a14=arg[4]? arg[4][9] : 0;
+  a14=arg[2]? arg[2][9] : 0;
   a21=arg[13]? arg[13][9] : 0;
   a14=(a14*a21);
-  a24=arg[4]? arg[4][10] : 0;
+  a24=arg[2]? arg[2][10] : 0;
   a25=arg[13]? arg[13][10] : 0;
   a24=(a24*a25);
   a14=(a14+a24);
-  a24=arg[4]? arg[4][11] : 0;
+  a24=arg[2]? arg[2][11] : 0;
   a26=arg[13]? arg[13][11] : 0;
   a24=(a24*a26);
   a14=(a14+a24);
   a12=(a12*a14);
-  a14=arg[4]? arg[4][12] : 0;
+  a14=arg[2]? arg[2][12] : 0;
   a24=arg[13]? arg[13][12] : 0;
   a14=(a14*a24);
-  a27=arg[4]? arg[4][13] : 0;
+  a27=arg[2]? arg[2][13] : 0;
   a28=arg[13]? arg[13][13] : 0;
   a27=(a27*a28);
   a14=(a14+a27);
-  a27=arg[4]? arg[4][14] : 0;
+  a27=arg[2]? arg[2][14] : 0;
   a29=arg[13]? arg[13][14] : 0;
   a27=(a27*a29);
   a14=(a14+a27);
   a12=(a12*a14);
-  a14=arg[4]? arg[4][15] : 0;
+  a14=arg[2]? arg[2][15] : 0;
   a27=arg[13]? arg[13][15] : 0;
   a14=(a14*a27);
-  a30=arg[4]? arg[4][16] : 0;
+  a30=arg[2]? arg[2][16] : 0;
   a31=arg[13]? arg[13][16] : 0;
   a30=(a30*a31);
   a14=(a14+a30);
-  a30=arg[4]? arg[4][17] : 0;
+  a30=arg[2]? arg[2][17] : 0;
   a32=arg[13]? arg[13][17] : 0;
   a30=(a30*a32);
   a14=(a14+a30);
   a12=(a12*a14);
-  a14=arg[4]? arg[4][18] : 0;
+  a14=arg[2]? arg[2][18] : 0;
   a30=arg[13]? arg[13][18] : 0;
   a14=(a14*a30);
-  a33=arg[4]? arg[4][19] : 0;
+  a33=arg[2]? arg[2][19] : 0;
   a34=arg[13]? arg[13][19] : 0;
   a33=(a33*a34);
   a14=(a14+a33);
-  a33=arg[4]? arg[4][20] : 0;
+  a33=arg[2]? arg[2][20] : 0;
   a35=arg[13]? arg[13][20] : 0;
   a33=(a33*a35);
   a14=(a14+a33);
@@ -4952,16 +4804,16 @@ static int casadi_f16(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a10=(a10+a11);
   a11=(a09*a10);
   a09=(a06-a09);
-  a12=arg[2]? arg[2][8] : 0;
+  a12=arg[3]? arg[3][8] : 0;
   a13=(a05*a12);
-  a30=arg[2]? arg[2][10] : 0;
+  a30=arg[3]? arg[3][10] : 0;
   a13=(a13/a30);
   a13=tanh(a13);
   a12=(a12*a13);
   a09=(a09*a12);
   a11=(a11+a09);
   a08=(a08*a11);
-  a11=arg[3]? arg[3][10] : 0;
+  a11=arg[4]? arg[4][10] : 0;
   a09=arg[0]? arg[0][5] : 0;
   a12=arg[5]? arg[5][5] : 0;
   a12=(a02*a12);
@@ -4972,13 +4824,13 @@ static int casadi_f16(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a12=casadi_sq(a09);
   a12=(a11*a12);
   a13=casadi_sign(a12);
-  a30=arg[3]? arg[3][0] : 0;
+  a30=arg[4]? arg[4][0] : 0;
   a35=arg[1]? arg[1][8] : 0;
   a03=(a03*a01);
   a35=(a35-a03);
   a35=(a30*a35);
-  a03=arg[3]? arg[3][6] : 0;
-  a01=arg[3]? arg[3][8] : 0;
+  a03=arg[4]? arg[4][6] : 0;
+  a01=arg[4]? arg[4][8] : 0;
   a01=(a01*a09);
   a03=(a03+a01);
   a35=(a35+a03);
@@ -4994,7 +4846,7 @@ static int casadi_f16(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a01=(a01+a34);
   a03=(a03+a01);
   a03=(a09-a03);
-  a01=arg[2]? arg[2][19] : 0;
+  a01=arg[3]? arg[3][19] : 0;
   a03=(a03/a01);
   a30=(a30*a03);
   a11=(a11*a30);
@@ -5032,8 +4884,8 @@ static int casadi_f16(const casadi_real** arg, casadi_real** res, casadi_int* iw
   if (res[0]!=0) res[0][4]=a00;
   a00=arg[1]? arg[1][9] : 0;
   if (res[0]!=0) res[0][5]=a00;
-  a00=arg[2]? arg[2][25] : 0;
-  a08=arg[2]? arg[2][24] : 0;
+  a00=arg[3]? arg[3][25] : 0;
+  a08=arg[3]? arg[3][24] : 0;
   a07=arg[0]? arg[0][2] : 0;
   a13=arg[5]? arg[5][2] : 0;
   a02=(a02*a13);
@@ -5054,23 +4906,33 @@ static int casadi_f16(const casadi_real** arg, casadi_real** res, casadi_int* iw
   return 0;
 }
 
-/* heli_pdot9_1:(p[2304],b[243],phi[27])->(r) */
-static int casadi_f17(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+/* heli_pdot9_1:(p[2304],phi[27])->(r) */
+static int casadi_f13(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real *r;
-  const casadi_real *b, *p, *phi;
+  const casadi_real *p, *phi;
   p = *arg++;
-  b = *arg++;
   phi = *arg++;
   r = *res++;
   /* r = sum_x E[x] (P[(1 3 + x) st : ... + 243] . b): the stage's W^T S from W contracted over
-     the time inputs in advance (driver: precontract, weight_apply), E = the Gaussians of A's
-     other inputs (one 1 if there are none); vectorized reductions */
-  casadi_real s = 0;
+     the time inputs in advance (driver: precontract, weight_apply), b = the Kronecker factor B
+     of the stage's regressor and E = the Gaussians of A's other inputs (one 1 if there are
+     none), both formed here from phi; vectorized reductions */
+  casadi_real s = 0, b[243];
   casadi_int i, x;
   casadi_real E[3];
   {
-    casadi_int i, k;
+    casadi_int k;
     for (k = 0; k < 3; ++k) E[k] = phi[6 + k];
+  }
+  {
+    casadi_int i, k;
+    casadi_real t3[9];
+    for (k = 0; k < 3; ++k) for (i = 0; i < 3; ++i) t3[i + 3 * k] = (phi + 24)[i] * phi[21 + k];
+    casadi_real t2[27];
+    for (k = 0; k < 3; ++k) for (i = 0; i < 9; ++i) t2[i + 9 * k] = t3[i] * phi[18 + k];
+    casadi_real t1[81];
+    for (k = 0; k < 3; ++k) for (i = 0; i < 27; ++i) t1[i + 27 * k] = t2[i] * phi[3 + k];
+    for (k = 0; k < 3; ++k) for (i = 0; i < 81; ++i) b[i + 81 * k] = t1[i] * phi[0 + k];
   }
 
   for (x = 0; x < 3; ++x) {
@@ -5084,8 +4946,8 @@ static int casadi_f17(const casadi_real** arg, casadi_real** res, casadi_int* iw
   return 0;
 }
 
-/* heli_step_seg7:(i0,i1[7],i2[2],i3[6x3],i4[16],i5[27],i6[16],i7[21],i8[27],i9[7],i10,i11,i12,i13,i14[7x7],i15[7x1,3nz],i16[7x1,2nz],i17[7x1,2nz],i18[7x1,2nz],i19,i20,i21[21],i22[27],i23[7],i24,i25,i26,i27,i28,i29,i30[21],i31,i32,i33[27],i34,i35)->(o0[7],o1[7],o2,o3,o4,o5,o6,o7,o8,o9) */
-static int casadi_f18(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+/* heli_step_seg5:(i0,i1[7],i2[2],i3[6x3],i4[48],i5[16],i6[27],i7[16],i8[7],i9,i10,i11,i12,i13[7x7],i14[7x1,3nz],i15[7x1,2nz],i16[7x1,2nz],i17[7x1,2nz],i18,i19,i20[21],i21[27],i22[7],i23,i24,i25,i26,i27,i28,i29[21],i30,i31,i32[27],i33,i34)->(o0[7],o1[7],o2,o3,o4,o5,o6,o7,o8,o9) */
+static int casadi_f14(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a000, a001, a002, a003, a004, a005, a006, a007, a008, a009, a010, a011;
   casadi_real a012, a013, a014, a015, a016, a017, a018, a019, a020, a021, a022, a023;
   casadi_real a024, a025, a026, a027, a028, a029, a030, a031, a032, a033, a034, a035;
@@ -5102,20 +4964,20 @@ static int casadi_f18(const casadi_real** arg, casadi_real** res, casadi_int* iw
   casadi_real a156, a157, a158, a159, a160, a161, a162, a163, a164, a165;
   a000=arg[1]? arg[1][0] : 0;
   a001=4.1847604823191613e+00;
-  a002=arg[9]? arg[9][0] : 0;
+  a002=arg[8]? arg[8][0] : 0;
   a003=(a001*a002);
   a004=-2.8519201735549599e-01;
-  a005=arg[23]? arg[23][0] : 0;
+  a005=arg[22]? arg[22][0] : 0;
   a006=(a004*a005);
   a003=(a003+a006);
   a006=2.2942803602790423e+00;
-  a007=arg[14]? arg[14][0] : 0;
+  a007=arg[13]? arg[13][0] : 0;
   a008=arg[1]? arg[1][3] : 0;
   a009=1.4192173174557652e+00;
-  a010=arg[9]? arg[9][3] : 0;
+  a010=arg[8]? arg[8][3] : 0;
   a011=(a009*a010);
   a012=-2.5923221167296978e-01;
-  a013=arg[23]? arg[23][3] : 0;
+  a013=arg[22]? arg[22][3] : 0;
   a014=(a012*a013);
   a011=(a011+a014);
   a011=(a008+a011);
@@ -5129,52 +4991,52 @@ static int casadi_f18(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a017=(a017+a020);
   a017=(a011+a017);
   a007=(a007*a017);
-  a020=arg[14]? arg[14][7] : 0;
+  a020=arg[13]? arg[13][7] : 0;
   a021=arg[1]? arg[1][4] : 0;
-  a022=arg[9]? arg[9][4] : 0;
+  a022=arg[8]? arg[8][4] : 0;
   a023=(a009*a022);
-  a024=arg[23]? arg[23][4] : 0;
+  a024=arg[22]? arg[22][4] : 0;
   a025=(a012*a024);
   a023=(a023+a025);
   a021=(a021+a023);
-  a023=arg[9]? arg[9][1] : 0;
+  a023=arg[8]? arg[8][1] : 0;
   a025=(a016*a023);
-  a026=arg[23]? arg[23][1] : 0;
+  a026=arg[22]? arg[22][1] : 0;
   a027=(a019*a026);
   a025=(a025+a027);
   a025=(a021+a025);
   a020=(a020*a025);
   a007=(a007+a020);
-  a020=arg[14]? arg[14][14] : 0;
+  a020=arg[13]? arg[13][14] : 0;
   a027=arg[1]? arg[1][5] : 0;
-  a028=arg[9]? arg[9][5] : 0;
+  a028=arg[8]? arg[8][5] : 0;
   a029=(a009*a028);
-  a030=arg[23]? arg[23][5] : 0;
+  a030=arg[22]? arg[22][5] : 0;
   a031=(a012*a030);
   a029=(a029+a031);
   a029=(a027+a029);
-  a031=arg[9]? arg[9][2] : 0;
+  a031=arg[8]? arg[8][2] : 0;
   a032=(a016*a031);
-  a033=arg[23]? arg[23][2] : 0;
+  a033=arg[22]? arg[22][2] : 0;
   a034=(a019*a033);
   a032=(a032+a034);
   a032=(a029+a032);
   a020=(a020*a032);
   a007=(a007+a020);
-  a020=arg[14]? arg[14][21] : 0;
+  a020=arg[13]? arg[13][21] : 0;
   a034=(a016*a010);
   a035=(a019*a013);
   a034=(a034+a035);
   a035=1.;
-  a036=arg[5]? arg[5][26] : 0;
+  a036=arg[6]? arg[6][26] : 0;
   a037=(a035-a036);
-  a038=arg[4]? arg[4][10] : 0;
+  a038=arg[5]? arg[5][10] : 0;
   a039=casadi_sq(a029);
   a038=(a038*a039);
-  a040=arg[5]? arg[5][0] : 0;
+  a040=arg[6]? arg[6][0] : 0;
   a041=arg[3]? arg[3][7] : 0;
   a011=(a011-a041);
-  a041=arg[5]? arg[5][2] : 0;
+  a041=arg[6]? arg[6][2] : 0;
   a002=(a009*a002);
   a005=(a012*a005);
   a002=(a002+a005);
@@ -5184,31 +5046,31 @@ static int casadi_f18(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a002=(a041*a002);
   a002=(a011+a002);
   a040=(a040*a002);
-  a005=arg[5]? arg[5][18] : 0;
+  a005=arg[6]? arg[6][18] : 0;
   a042=(a035-a005);
-  a043=arg[31]? arg[31][0] : 0;
-  a044=arg[32]? arg[32][0] : 0;
+  a043=arg[30]? arg[30][0] : 0;
+  a044=arg[31]? arg[31][0] : 0;
   a044=(a043*a044);
   a045=(a035-a043);
-  a046=arg[5]? arg[5][8] : 0;
+  a046=arg[6]? arg[6][8] : 0;
   a047=(a002*a046);
-  a048=arg[5]? arg[5][10] : 0;
+  a048=arg[6]? arg[6][10] : 0;
   a047=(a047/a048);
   a047=tanh(a047);
   a046=(a046*a047);
   a045=(a045*a046);
   a044=(a044+a045);
   a044=(a042*a044);
-  a045=arg[6]? arg[6][10] : 0;
+  a045=arg[7]? arg[7][10] : 0;
   a046=(a045*a039);
   a047=casadi_sign(a046);
-  a048=arg[6]? arg[6][0] : 0;
+  a048=arg[7]? arg[7][0] : 0;
   a049=arg[3]? arg[3][8] : 0;
   a041=(a041*a011);
   a049=(a049-a041);
   a049=(a048*a049);
-  a041=arg[6]? arg[6][6] : 0;
-  a011=arg[6]? arg[6][8] : 0;
+  a041=arg[7]? arg[7][6] : 0;
+  a011=arg[7]? arg[7][8] : 0;
   a011=(a011*a029);
   a041=(a041+a011);
   a049=(a049+a041);
@@ -5217,14 +5079,14 @@ static int casadi_f18(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a041=(a041*a048);
   a048=(2.*a029);
   a011=arg[1]? arg[1][6] : 0;
-  a050=arg[9]? arg[9][6] : 0;
+  a050=arg[8]? arg[8][6] : 0;
   a051=(a009*a050);
-  a052=arg[23]? arg[23][6] : 0;
+  a052=arg[22]? arg[22][6] : 0;
   a053=(a012*a052);
   a051=(a051+a053);
   a051=(a011+a051);
   a051=(a029-a051);
-  a053=arg[5]? arg[5][19] : 0;
+  a053=arg[6]? arg[6][19] : 0;
   a051=(a051/a053);
   a048=(a048*a051);
   a045=(a045*a048);
@@ -5239,31 +5101,31 @@ static int casadi_f18(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a044=(a044-a047);
   a040=(a040+a044);
   a038=(a038*a040);
-  a044=arg[4]? arg[4][6] : 0;
+  a044=arg[5]? arg[5][6] : 0;
   a038=(a038+a044);
-  a044=arg[4]? arg[4][8] : 0;
+  a044=arg[5]? arg[5][8] : 0;
   a044=(a044*a029);
   a038=(a038+a044);
-  a044=arg[4]? arg[4][0] : 0;
+  a044=arg[5]? arg[5][0] : 0;
   a038=(a038/a044);
   a047=(a037*a038);
   a038=(a036*a038);
   a047=(a047+a038);
   a034=(a034-a047);
-  a047=arg[15]? arg[15][0] : 0;
+  a047=arg[14]? arg[14][0] : 0;
   a038=(a014/a015);
-  a049=arg[10]? arg[10][0] : 0;
+  a049=arg[9]? arg[9][0] : 0;
   a038=(a038*a049);
-  a041=arg[5]? arg[5][17] : 0;
-  a046=arg[5]? arg[5][16] : 0;
+  a041=arg[6]? arg[6][17] : 0;
+  a046=arg[6]? arg[6][16] : 0;
   a045=(a041*a046);
-  a054=arg[5]? arg[5][4] : 0;
+  a054=arg[6]? arg[6][4] : 0;
   a045=(a045*a054);
-  a054=arg[5]? arg[5][6] : 0;
+  a054=arg[6]? arg[6][6] : 0;
   a055=(a045*a054);
   a049=(a009*a049);
   a049=(a035+a049);
-  a056=arg[24]? arg[24][0] : 0;
+  a056=arg[23]? arg[23][0] : 0;
   a057=(a012*a056);
   a049=(a049+a057);
   a055=(a055*a049);
@@ -5274,11 +5136,11 @@ static int casadi_f18(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a055=arg[2]? arg[2][0] : 0;
   a055=(a038*a055);
   a056=(a014/a015);
-  a049=arg[11]? arg[11][0] : 0;
+  a049=arg[10]? arg[10][0] : 0;
   a056=(a056*a049);
   a057=(a045*a054);
   a049=(a009*a049);
-  a058=arg[25]? arg[25][0] : 0;
+  a058=arg[24]? arg[24][0] : 0;
   a059=(a012*a058);
   a049=(a049+a059);
   a057=(a057*a049);
@@ -5286,136 +5148,136 @@ static int casadi_f18(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a057=(a018/a015);
   a057=(a057*a058);
   a056=(a056+a057);
-  a057=arg[7]? arg[7][0] : 0;
+  a057=arg[4]? arg[4][0] : 0;
   a058=casadi_sq(a057);
-  a049=arg[7]? arg[7][1] : 0;
+  a049=arg[4]? arg[4][1] : 0;
   a059=casadi_sq(a049);
   a058=(a058+a059);
-  a059=arg[7]? arg[7][2] : 0;
+  a059=arg[4]? arg[4][2] : 0;
   a060=casadi_sq(a059);
   a058=(a058+a060);
-  a060=arg[7]? arg[7][3] : 0;
+  a060=arg[4]? arg[4][3] : 0;
   a061=casadi_sq(a060);
-  a062=arg[7]? arg[7][4] : 0;
+  a062=arg[4]? arg[4][4] : 0;
   a063=casadi_sq(a062);
   a061=(a061+a063);
-  a063=arg[7]? arg[7][5] : 0;
+  a063=arg[4]? arg[4][5] : 0;
   a064=casadi_sq(a063);
   a061=(a061+a064);
   a058=(a058*a061);
-  a061=arg[7]? arg[7][6] : 0;
+  a061=arg[4]? arg[4][6] : 0;
   a064=casadi_sq(a061);
-  a065=arg[7]? arg[7][7] : 0;
+  a065=arg[4]? arg[4][7] : 0;
   a066=casadi_sq(a065);
   a064=(a064+a066);
-  a066=arg[7]? arg[7][8] : 0;
+  a066=arg[4]? arg[4][8] : 0;
   a067=casadi_sq(a066);
   a064=(a064+a067);
   a058=(a058*a064);
-  a064=arg[7]? arg[7][9] : 0;
+  a064=arg[4]? arg[4][9] : 0;
   a067=casadi_sq(a064);
-  a068=arg[7]? arg[7][10] : 0;
+  a068=arg[4]? arg[4][10] : 0;
   a069=casadi_sq(a068);
   a067=(a067+a069);
-  a069=arg[7]? arg[7][11] : 0;
+  a069=arg[4]? arg[4][11] : 0;
   a070=casadi_sq(a069);
   a067=(a067+a070);
   a058=(a058*a067);
-  a067=arg[7]? arg[7][12] : 0;
+  a067=arg[4]? arg[4][12] : 0;
   a070=casadi_sq(a067);
-  a071=arg[7]? arg[7][13] : 0;
+  a071=arg[4]? arg[4][13] : 0;
   a072=casadi_sq(a071);
   a070=(a070+a072);
-  a072=arg[7]? arg[7][14] : 0;
+  a072=arg[4]? arg[4][14] : 0;
   a073=casadi_sq(a072);
   a070=(a070+a073);
   a058=(a058*a070);
-  a070=arg[7]? arg[7][15] : 0;
+  a070=arg[4]? arg[4][15] : 0;
   a073=casadi_sq(a070);
-  a074=arg[7]? arg[7][16] : 0;
+  a074=arg[4]? arg[4][16] : 0;
   a075=casadi_sq(a074);
   a073=(a073+a075);
-  a075=arg[7]? arg[7][17] : 0;
+  a075=arg[4]? arg[4][17] : 0;
   a076=casadi_sq(a075);
   a073=(a073+a076);
   a058=(a058*a073);
-  a073=arg[7]? arg[7][18] : 0;
+  a073=arg[4]? arg[4][18] : 0;
   a076=casadi_sq(a073);
-  a077=arg[7]? arg[7][19] : 0;
+  a077=arg[4]? arg[4][19] : 0;
   a078=casadi_sq(a077);
   a076=(a076+a078);
-  a078=arg[7]? arg[7][20] : 0;
+  a078=arg[4]? arg[4][20] : 0;
   a079=casadi_sq(a078);
   a076=(a076+a079);
   a058=(a058*a076);
   a058=(a056*a058);
   a055=(a055+a058);
   a058=(a018/a015);
-  a076=arg[26]? arg[26][0] : 0;
+  a076=arg[25]? arg[25][0] : 0;
   a058=(a058*a076);
   a079=(a045*a054);
   a076=(a012*a076);
   a079=(a079*a076);
   a058=(a058-a079);
-  a079=arg[21]? arg[21][0] : 0;
+  a079=arg[20]? arg[20][0] : 0;
   a079=(a057*a079);
-  a076=arg[21]? arg[21][1] : 0;
+  a076=arg[20]? arg[20][1] : 0;
   a076=(a049*a076);
   a079=(a079+a076);
-  a076=arg[21]? arg[21][2] : 0;
+  a076=arg[20]? arg[20][2] : 0;
   a076=(a059*a076);
   a079=(a079+a076);
-  a076=arg[21]? arg[21][3] : 0;
+  a076=arg[20]? arg[20][3] : 0;
   a076=(a060*a076);
-  a080=arg[21]? arg[21][4] : 0;
+  a080=arg[20]? arg[20][4] : 0;
   a080=(a062*a080);
   a076=(a076+a080);
-  a080=arg[21]? arg[21][5] : 0;
+  a080=arg[20]? arg[20][5] : 0;
   a080=(a063*a080);
   a076=(a076+a080);
   a079=(a079*a076);
-  a076=arg[21]? arg[21][6] : 0;
+  a076=arg[20]? arg[20][6] : 0;
   a076=(a061*a076);
-  a080=arg[21]? arg[21][7] : 0;
+  a080=arg[20]? arg[20][7] : 0;
   a080=(a065*a080);
   a076=(a076+a080);
-  a080=arg[21]? arg[21][8] : 0;
+  a080=arg[20]? arg[20][8] : 0;
   a080=(a066*a080);
   a076=(a076+a080);
   a079=(a079*a076);
-  a076=arg[21]? arg[21][9] : 0;
+  a076=arg[20]? arg[20][9] : 0;
   a076=(a064*a076);
-  a080=arg[21]? arg[21][10] : 0;
+  a080=arg[20]? arg[20][10] : 0;
   a080=(a068*a080);
   a076=(a076+a080);
-  a080=arg[21]? arg[21][11] : 0;
+  a080=arg[20]? arg[20][11] : 0;
   a080=(a069*a080);
   a076=(a076+a080);
   a079=(a079*a076);
-  a076=arg[21]? arg[21][12] : 0;
+  a076=arg[20]? arg[20][12] : 0;
   a076=(a067*a076);
-  a080=arg[21]? arg[21][13] : 0;
+  a080=arg[20]? arg[20][13] : 0;
   a080=(a071*a080);
   a076=(a076+a080);
-  a080=arg[21]? arg[21][14] : 0;
+  a080=arg[20]? arg[20][14] : 0;
   a080=(a072*a080);
   a076=(a076+a080);
   a079=(a079*a076);
-  a076=arg[21]? arg[21][15] : 0;
+  a076=arg[20]? arg[20][15] : 0;
   a076=(a070*a076);
-  a080=arg[21]? arg[21][16] : 0;
+  a080=arg[20]? arg[20][16] : 0;
   a080=(a074*a080);
   a076=(a076+a080);
-  a080=arg[21]? arg[21][17] : 0;
+  a080=arg[20]? arg[20][17] : 0;
   a080=(a075*a080);
   a076=(a076+a080);
   a079=(a079*a076);
-  a076=arg[21]? arg[21][18] : 0;
+  a076=arg[20]? arg[20][18] : 0;
   a076=(a073*a076);
-  a080=arg[21]? arg[21][19] : 0;
+  a080=arg[20]? arg[20][19] : 0;
   a080=(a077*a080);
   a076=(a076+a080);
-  a080=arg[21]? arg[21][20] : 0;
+  a080=arg[20]? arg[20][20] : 0;
   a080=(a078*a080);
   a076=(a076+a080);
   a079=(a079*a076);
@@ -5423,65 +5285,65 @@ static int casadi_f18(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a055=(a055+a079);
   a002=(a045*a002);
   a002=(a002*a043);
-  a043=arg[30]? arg[30][0] : 0;
+  a043=arg[29]? arg[29][0] : 0;
   a057=(a057*a043);
-  a043=arg[30]? arg[30][1] : 0;
+  a043=arg[29]? arg[29][1] : 0;
   a049=(a049*a043);
   a057=(a057+a049);
-  a049=arg[30]? arg[30][2] : 0;
+  a049=arg[29]? arg[29][2] : 0;
   a059=(a059*a049);
   a057=(a057+a059);
-  a059=arg[30]? arg[30][3] : 0;
+  a059=arg[29]? arg[29][3] : 0;
   a060=(a060*a059);
-  a059=arg[30]? arg[30][4] : 0;
+  a059=arg[29]? arg[29][4] : 0;
   a062=(a062*a059);
   a060=(a060+a062);
-  a062=arg[30]? arg[30][5] : 0;
+  a062=arg[29]? arg[29][5] : 0;
   a063=(a063*a062);
   a060=(a060+a063);
   a057=(a057*a060);
-  a060=arg[30]? arg[30][6] : 0;
+  a060=arg[29]? arg[29][6] : 0;
   a061=(a061*a060);
-  a060=arg[30]? arg[30][7] : 0;
+  a060=arg[29]? arg[29][7] : 0;
   a065=(a065*a060);
   a061=(a061+a065);
-  a065=arg[30]? arg[30][8] : 0;
+  a065=arg[29]? arg[29][8] : 0;
   a066=(a066*a065);
   a061=(a061+a066);
   a057=(a057*a061);
-  a061=arg[30]? arg[30][9] : 0;
+  a061=arg[29]? arg[29][9] : 0;
   a064=(a064*a061);
-  a061=arg[30]? arg[30][10] : 0;
+  a061=arg[29]? arg[29][10] : 0;
   a068=(a068*a061);
   a064=(a064+a068);
-  a068=arg[30]? arg[30][11] : 0;
+  a068=arg[29]? arg[29][11] : 0;
   a069=(a069*a068);
   a064=(a064+a069);
   a057=(a057*a064);
-  a064=arg[30]? arg[30][12] : 0;
+  a064=arg[29]? arg[29][12] : 0;
   a067=(a067*a064);
-  a064=arg[30]? arg[30][13] : 0;
+  a064=arg[29]? arg[29][13] : 0;
   a071=(a071*a064);
   a067=(a067+a071);
-  a071=arg[30]? arg[30][14] : 0;
+  a071=arg[29]? arg[29][14] : 0;
   a072=(a072*a071);
   a067=(a067+a072);
   a057=(a057*a067);
-  a067=arg[30]? arg[30][15] : 0;
+  a067=arg[29]? arg[29][15] : 0;
   a070=(a070*a067);
-  a067=arg[30]? arg[30][16] : 0;
+  a067=arg[29]? arg[29][16] : 0;
   a074=(a074*a067);
   a070=(a070+a074);
-  a074=arg[30]? arg[30][17] : 0;
+  a074=arg[29]? arg[29][17] : 0;
   a075=(a075*a074);
   a070=(a070+a075);
   a057=(a057*a070);
-  a070=arg[30]? arg[30][18] : 0;
+  a070=arg[29]? arg[29][18] : 0;
   a073=(a073*a070);
-  a070=arg[30]? arg[30][19] : 0;
+  a070=arg[29]? arg[29][19] : 0;
   a077=(a077*a070);
   a073=(a073+a077);
-  a077=arg[30]? arg[30][20] : 0;
+  a077=arg[29]? arg[29][20] : 0;
   a078=(a078*a077);
   a073=(a073+a078);
   a057=(a057*a073);
@@ -5497,12 +5359,12 @@ static int casadi_f18(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a034=(a034+a047);
   a020=(a020*a034);
   a007=(a007+a020);
-  a020=arg[14]? arg[14][28] : 0;
-  a047=arg[4]? arg[4][5] : 0;
+  a020=arg[13]? arg[13][28] : 0;
+  a047=arg[5]? arg[5][5] : 0;
   a073=(a044*a047);
-  a078=arg[4]? arg[4][1] : 0;
-  a077=arg[4]? arg[4][2] : 0;
-  a070=arg[4]? arg[4][3] : 0;
+  a078=arg[5]? arg[5][1] : 0;
+  a077=arg[5]? arg[5][2] : 0;
+  a070=arg[5]? arg[5][3] : 0;
   a075=arg[1]? arg[1][2] : 0;
   a031=(a009*a031);
   a033=(a012*a033);
@@ -5514,17 +5376,17 @@ static int casadi_f18(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a074=(a077*a074);
   a078=(a078+a074);
   a047=(a078*a047);
-  a074=arg[4]? arg[4][4] : 0;
+  a074=arg[5]? arg[5][4] : 0;
   a067=casadi_sq(a074);
   a047=(a047-a067);
   a047=(a044*a047);
   a073=(a073/a047);
-  a067=arg[4]? arg[4][11] : 0;
+  a067=arg[5]? arg[5][11] : 0;
   a067=(a067*a039);
-  a072=arg[5]? arg[5][1] : 0;
+  a072=arg[6]? arg[6][1] : 0;
   a071=arg[3]? arg[3][10] : 0;
   a071=(a021-a071);
-  a064=arg[5]? arg[5][3] : 0;
+  a064=arg[6]? arg[6][3] : 0;
   a069=arg[1]? arg[1][1] : 0;
   a023=(a009*a023);
   a026=(a012*a026);
@@ -5535,208 +5397,208 @@ static int casadi_f18(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a069=(a064*a069);
   a069=(a071+a069);
   a072=(a072*a069);
-  a023=arg[35]? arg[35][0] : 0;
-  a026=arg[12]? arg[12][0] : 0;
+  a023=arg[34]? arg[34][0] : 0;
+  a026=arg[11]? arg[11][0] : 0;
   a068=(a009*a026);
   a068=(a035+a068);
-  a061=arg[27]? arg[27][0] : 0;
+  a061=arg[26]? arg[26][0] : 0;
   a066=(a012*a061);
   a068=(a068+a066);
-  a066=arg[34]? arg[34][0] : 0;
+  a066=arg[33]? arg[33][0] : 0;
   a066=(a068*a066);
-  a065=arg[13]? arg[13][0] : 0;
+  a065=arg[12]? arg[12][0] : 0;
   a009=(a009*a065);
-  a060=arg[28]? arg[28][0] : 0;
+  a060=arg[27]? arg[27][0] : 0;
   a063=(a012*a060);
   a009=(a009+a063);
-  a063=arg[8]? arg[8][0] : 0;
-  a062=arg[33]? arg[33][0] : 0;
+  a063=arg[4]? arg[4][21] : 0;
+  a062=arg[32]? arg[32][0] : 0;
   a059=(a063*a062);
-  a049=arg[8]? arg[8][1] : 0;
-  a043=arg[33]? arg[33][1] : 0;
+  a049=arg[4]? arg[4][22] : 0;
+  a043=arg[32]? arg[32][1] : 0;
   a079=(a049*a043);
   a059=(a059+a079);
-  a079=arg[8]? arg[8][2] : 0;
-  a076=arg[33]? arg[33][2] : 0;
+  a079=arg[4]? arg[4][23] : 0;
+  a076=arg[32]? arg[32][2] : 0;
   a080=(a079*a076);
   a059=(a059+a080);
-  a080=arg[8]? arg[8][3] : 0;
-  a081=arg[33]? arg[33][3] : 0;
+  a080=arg[4]? arg[4][24] : 0;
+  a081=arg[32]? arg[32][3] : 0;
   a082=(a080*a081);
-  a083=arg[8]? arg[8][4] : 0;
-  a084=arg[33]? arg[33][4] : 0;
+  a083=arg[4]? arg[4][25] : 0;
+  a084=arg[32]? arg[32][4] : 0;
   a085=(a083*a084);
   a082=(a082+a085);
-  a085=arg[8]? arg[8][5] : 0;
-  a086=arg[33]? arg[33][5] : 0;
+  a085=arg[4]? arg[4][26] : 0;
+  a086=arg[32]? arg[32][5] : 0;
   a087=(a085*a086);
   a082=(a082+a087);
   a059=(a059*a082);
-  a082=arg[8]? arg[8][6] : 0;
-  a087=arg[33]? arg[33][6] : 0;
+  a082=arg[4]? arg[4][27] : 0;
+  a087=arg[32]? arg[32][6] : 0;
   a088=(a082*a087);
-  a089=arg[8]? arg[8][7] : 0;
-  a090=arg[33]? arg[33][7] : 0;
+  a089=arg[4]? arg[4][28] : 0;
+  a090=arg[32]? arg[32][7] : 0;
   a091=(a089*a090);
   a088=(a088+a091);
-  a091=arg[8]? arg[8][8] : 0;
-  a092=arg[33]? arg[33][8] : 0;
+  a091=arg[4]? arg[4][29] : 0;
+  a092=arg[32]? arg[32][8] : 0;
   a093=(a091*a092);
   a088=(a088+a093);
   a059=(a059*a088);
-  a088=arg[8]? arg[8][9] : 0;
-  a093=arg[33]? arg[33][9] : 0;
+  a088=arg[4]? arg[4][30] : 0;
+  a093=arg[32]? arg[32][9] : 0;
   a094=(a088*a093);
-  a095=arg[8]? arg[8][10] : 0;
-  a096=arg[33]? arg[33][10] : 0;
+  a095=arg[4]? arg[4][31] : 0;
+  a096=arg[32]? arg[32][10] : 0;
   a097=(a095*a096);
   a094=(a094+a097);
-  a097=arg[8]? arg[8][11] : 0;
-  a098=arg[33]? arg[33][11] : 0;
+  a097=arg[4]? arg[4][32] : 0;
+  a098=arg[32]? arg[32][11] : 0;
   a099=(a097*a098);
   a094=(a094+a099);
   a059=(a059*a094);
-  a094=arg[8]? arg[8][12] : 0;
-  a099=arg[33]? arg[33][12] : 0;
+  a094=arg[4]? arg[4][33] : 0;
+  a099=arg[32]? arg[32][12] : 0;
   a100=(a094*a099);
-  a101=arg[8]? arg[8][13] : 0;
-  a102=arg[33]? arg[33][13] : 0;
+  a101=arg[4]? arg[4][34] : 0;
+  a102=arg[32]? arg[32][13] : 0;
   a103=(a101*a102);
   a100=(a100+a103);
-  a103=arg[8]? arg[8][14] : 0;
-  a104=arg[33]? arg[33][14] : 0;
+  a103=arg[4]? arg[4][35] : 0;
+  a104=arg[32]? arg[32][14] : 0;
   a105=(a103*a104);
   a100=(a100+a105);
   a059=(a059*a100);
-  a100=arg[8]? arg[8][15] : 0;
-  a105=arg[33]? arg[33][15] : 0;
+  a100=arg[4]? arg[4][36] : 0;
+  a105=arg[32]? arg[32][15] : 0;
   a106=(a100*a105);
-  a107=arg[8]? arg[8][16] : 0;
-  a108=arg[33]? arg[33][16] : 0;
+  a107=arg[4]? arg[4][37] : 0;
+  a108=arg[32]? arg[32][16] : 0;
   a109=(a107*a108);
   a106=(a106+a109);
-  a109=arg[8]? arg[8][17] : 0;
-  a110=arg[33]? arg[33][17] : 0;
+  a109=arg[4]? arg[4][38] : 0;
+  a110=arg[32]? arg[32][17] : 0;
   a111=(a109*a110);
   a106=(a106+a111);
   a059=(a059*a106);
-  a106=arg[8]? arg[8][18] : 0;
-  a111=arg[33]? arg[33][18] : 0;
+  a106=arg[4]? arg[4][39] : 0;
+  a111=arg[32]? arg[32][18] : 0;
   a112=(a106*a111);
-  a113=arg[8]? arg[8][19] : 0;
-  a114=arg[33]? arg[33][19] : 0;
+  a113=arg[4]? arg[4][40] : 0;
+  a114=arg[32]? arg[32][19] : 0;
   a115=(a113*a114);
   a112=(a112+a115);
-  a115=arg[8]? arg[8][20] : 0;
-  a116=arg[33]? arg[33][20] : 0;
+  a115=arg[4]? arg[4][41] : 0;
+  a116=arg[32]? arg[32][20] : 0;
   a117=(a115*a116);
   a112=(a112+a117);
   a059=(a059*a112);
-  a112=arg[8]? arg[8][21] : 0;
-  a117=arg[33]? arg[33][21] : 0;
+  a112=arg[4]? arg[4][42] : 0;
+  a117=arg[32]? arg[32][21] : 0;
   a118=(a112*a117);
-  a119=arg[8]? arg[8][22] : 0;
-  a120=arg[33]? arg[33][22] : 0;
+  a119=arg[4]? arg[4][43] : 0;
+  a120=arg[32]? arg[32][22] : 0;
   a121=(a119*a120);
   a118=(a118+a121);
-  a121=arg[8]? arg[8][23] : 0;
-  a122=arg[33]? arg[33][23] : 0;
+  a121=arg[4]? arg[4][44] : 0;
+  a122=arg[32]? arg[32][23] : 0;
   a123=(a121*a122);
   a118=(a118+a123);
   a059=(a059*a118);
-  a118=arg[8]? arg[8][24] : 0;
-  a123=arg[33]? arg[33][24] : 0;
+  a118=arg[4]? arg[4][45] : 0;
+  a123=arg[32]? arg[32][24] : 0;
   a124=(a118*a123);
-  a125=arg[8]? arg[8][25] : 0;
-  a126=arg[33]? arg[33][25] : 0;
+  a125=arg[4]? arg[4][46] : 0;
+  a126=arg[32]? arg[32][25] : 0;
   a127=(a125*a126);
   a124=(a124+a127);
-  a127=arg[8]? arg[8][26] : 0;
-  a128=arg[33]? arg[33][26] : 0;
+  a127=arg[4]? arg[4][47] : 0;
+  a128=arg[32]? arg[32][26] : 0;
   a129=(a127*a128);
   a124=(a124+a129);
   a059=(a059*a124);
   a059=(a009*a059);
   a066=(a066+a059);
-  a059=arg[29]? arg[29][0] : 0;
+  a059=arg[28]? arg[28][0] : 0;
   a012=(a012*a059);
-  a124=arg[22]? arg[22][0] : 0;
+  a124=arg[21]? arg[21][0] : 0;
   a129=(a124*a062);
-  a130=arg[22]? arg[22][1] : 0;
+  a130=arg[21]? arg[21][1] : 0;
   a131=(a130*a043);
   a129=(a129+a131);
-  a131=arg[22]? arg[22][2] : 0;
+  a131=arg[21]? arg[21][2] : 0;
   a132=(a131*a076);
   a129=(a129+a132);
-  a132=arg[22]? arg[22][3] : 0;
+  a132=arg[21]? arg[21][3] : 0;
   a133=(a132*a081);
-  a134=arg[22]? arg[22][4] : 0;
+  a134=arg[21]? arg[21][4] : 0;
   a135=(a134*a084);
   a133=(a133+a135);
-  a135=arg[22]? arg[22][5] : 0;
+  a135=arg[21]? arg[21][5] : 0;
   a136=(a135*a086);
   a133=(a133+a136);
   a129=(a129*a133);
-  a133=arg[22]? arg[22][6] : 0;
+  a133=arg[21]? arg[21][6] : 0;
   a136=(a133*a087);
-  a137=arg[22]? arg[22][7] : 0;
+  a137=arg[21]? arg[21][7] : 0;
   a138=(a137*a090);
   a136=(a136+a138);
-  a138=arg[22]? arg[22][8] : 0;
+  a138=arg[21]? arg[21][8] : 0;
   a139=(a138*a092);
   a136=(a136+a139);
   a129=(a129*a136);
-  a136=arg[22]? arg[22][9] : 0;
+  a136=arg[21]? arg[21][9] : 0;
   a139=(a136*a093);
-  a140=arg[22]? arg[22][10] : 0;
+  a140=arg[21]? arg[21][10] : 0;
   a141=(a140*a096);
   a139=(a139+a141);
-  a141=arg[22]? arg[22][11] : 0;
+  a141=arg[21]? arg[21][11] : 0;
   a142=(a141*a098);
   a139=(a139+a142);
   a129=(a129*a139);
-  a139=arg[22]? arg[22][12] : 0;
+  a139=arg[21]? arg[21][12] : 0;
   a142=(a139*a099);
-  a143=arg[22]? arg[22][13] : 0;
+  a143=arg[21]? arg[21][13] : 0;
   a144=(a143*a102);
   a142=(a142+a144);
-  a144=arg[22]? arg[22][14] : 0;
+  a144=arg[21]? arg[21][14] : 0;
   a145=(a144*a104);
   a142=(a142+a145);
   a129=(a129*a142);
-  a142=arg[22]? arg[22][15] : 0;
+  a142=arg[21]? arg[21][15] : 0;
   a145=(a142*a105);
-  a146=arg[22]? arg[22][16] : 0;
+  a146=arg[21]? arg[21][16] : 0;
   a147=(a146*a108);
   a145=(a145+a147);
-  a147=arg[22]? arg[22][17] : 0;
+  a147=arg[21]? arg[21][17] : 0;
   a148=(a147*a110);
   a145=(a145+a148);
   a129=(a129*a145);
-  a145=arg[22]? arg[22][18] : 0;
+  a145=arg[21]? arg[21][18] : 0;
   a148=(a145*a111);
-  a149=arg[22]? arg[22][19] : 0;
+  a149=arg[21]? arg[21][19] : 0;
   a150=(a149*a114);
   a148=(a148+a150);
-  a150=arg[22]? arg[22][20] : 0;
+  a150=arg[21]? arg[21][20] : 0;
   a151=(a150*a116);
   a148=(a148+a151);
   a129=(a129*a148);
-  a148=arg[22]? arg[22][21] : 0;
+  a148=arg[21]? arg[21][21] : 0;
   a151=(a148*a117);
-  a152=arg[22]? arg[22][22] : 0;
+  a152=arg[21]? arg[21][22] : 0;
   a153=(a152*a120);
   a151=(a151+a153);
-  a153=arg[22]? arg[22][23] : 0;
+  a153=arg[21]? arg[21][23] : 0;
   a154=(a153*a122);
   a151=(a151+a154);
   a129=(a129*a151);
-  a151=arg[22]? arg[22][24] : 0;
+  a151=arg[21]? arg[21][24] : 0;
   a154=(a151*a123);
-  a155=arg[22]? arg[22][25] : 0;
+  a155=arg[21]? arg[21][25] : 0;
   a156=(a155*a126);
   a154=(a154+a156);
-  a156=arg[22]? arg[22][26] : 0;
+  a156=arg[21]? arg[21][26] : 0;
   a157=(a156*a128);
   a154=(a154+a157);
   a129=(a129*a154);
@@ -5744,28 +5606,28 @@ static int casadi_f18(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a066=(a066+a129);
   a066=(a023*a066);
   a035=(a035-a023);
-  a129=arg[5]? arg[5][9] : 0;
+  a129=arg[6]? arg[6][9] : 0;
   a154=(a069*a129);
-  a157=arg[5]? arg[5][11] : 0;
+  a157=arg[6]? arg[6][11] : 0;
   a154=(a154/a157);
   a154=tanh(a154);
   a129=(a129*a154);
   a035=(a035*a129);
   a066=(a066+a035);
   a042=(a042*a066);
-  a066=arg[6]? arg[6][11] : 0;
+  a066=arg[7]? arg[7][11] : 0;
   a035=(a066*a039);
   a129=casadi_sign(a035);
-  a154=arg[6]? arg[6][1] : 0;
-  a157=arg[6]? arg[6][2] : 0;
-  a158=arg[6]? arg[6][3] : 0;
+  a154=arg[7]? arg[7][1] : 0;
+  a157=arg[7]? arg[7][2] : 0;
+  a158=arg[7]? arg[7][3] : 0;
   a159=(a158*a075);
   a160=cos(a159);
   a161=casadi_sq(a160);
   a161=(a157*a161);
   a154=(a154+a161);
-  a161=arg[6]? arg[6][4] : 0;
-  a162=arg[6]? arg[6][5] : 0;
+  a161=arg[7]? arg[7][4] : 0;
+  a162=arg[7]? arg[7][5] : 0;
   a162=(a161/a162);
   a161=(a162*a161);
   a154=(a154-a161);
@@ -5786,14 +5648,14 @@ static int casadi_f18(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a164=(a071*a029);
   a163=(a163+a164);
   a071=(a071*a021);
-  a164=arg[6]? arg[6][7] : 0;
+  a164=arg[7]? arg[7][7] : 0;
   a071=(a071+a164);
-  a164=arg[6]? arg[6][9] : 0;
+  a164=arg[7]? arg[7][9] : 0;
   a164=(a164*a039);
   a071=(a071+a164);
-  a164=arg[6]? arg[6][12] : 0;
+  a164=arg[7]? arg[7][12] : 0;
   a164=(a164*a029);
-  a165=arg[6]? arg[6][13] : 0;
+  a165=arg[7]? arg[7][13] : 0;
   a164=(a164+a165);
   a164=(a164*a040);
   a071=(a071+a164);
@@ -5838,23 +5700,23 @@ static int casadi_f18(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a033=(a073*a077);
   a074=(a044*a074);
   a074=(a074/a047);
-  a031=arg[4]? arg[4][12] : 0;
+  a031=arg[5]? arg[5][12] : 0;
   a031=(a031*a029);
-  a070=arg[4]? arg[4][13] : 0;
+  a070=arg[5]? arg[5][13] : 0;
   a031=(a031+a070);
   a031=(a031*a040);
   a064=(a064*a021);
   a064=(a031+a064);
-  a040=arg[4]? arg[4][7] : 0;
+  a040=arg[5]? arg[5][7] : 0;
   a064=(a064+a040);
-  a070=arg[4]? arg[4][9] : 0;
+  a070=arg[5]? arg[5][9] : 0;
   a070=(a070*a039);
   a064=(a064+a070);
   a039=(a074*a064);
   a033=(a033+a039);
   a033=(a037*a033);
-  a039=arg[4]? arg[4][14] : 0;
-  a072=arg[4]? arg[4][15] : 0;
+  a039=arg[5]? arg[5][14] : 0;
+  a072=arg[5]? arg[5][15] : 0;
   a072=(a072*a075);
   a072=(-a072);
   a072=sin(a072);
@@ -5878,16 +5740,16 @@ static int casadi_f18(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a024=(a019*a024);
   a022=(a022+a024);
   a033=(a033+a022);
-  a022=arg[15]? arg[15][1] : 0;
+  a022=arg[14]? arg[14][1] : 0;
   a022=(a022*a055);
   a033=(a033+a022);
-  a022=arg[16]? arg[16][0] : 0;
+  a022=arg[15]? arg[15][0] : 0;
   a024=(a014/a015);
   a024=(a024*a026);
   a041=(a041*a046);
-  a046=arg[5]? arg[5][5] : 0;
+  a046=arg[6]? arg[6][5] : 0;
   a041=(a041*a046);
-  a046=arg[5]? arg[5][7] : 0;
+  a046=arg[6]? arg[6][7] : 0;
   a026=(a041*a046);
   a026=(a026*a068);
   a024=(a024-a026);
@@ -6083,7 +5945,7 @@ static int casadi_f18(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a033=(a033+a022);
   a020=(a020*a033);
   a007=(a007+a020);
-  a020=arg[14]? arg[14][35] : 0;
+  a020=arg[13]? arg[13][35] : 0;
   a044=(a044*a078);
   a044=(a044/a047);
   a039=(a044*a039);
@@ -6099,15 +5961,15 @@ static int casadi_f18(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a044=(a019*a030);
   a037=(a037+a044);
   a036=(a036+a037);
-  a037=arg[15]? arg[15][2] : 0;
+  a037=arg[14]? arg[14][2] : 0;
   a037=(a037*a055);
   a036=(a036+a037);
-  a037=arg[16]? arg[16][1] : 0;
+  a037=arg[15]? arg[15][1] : 0;
   a037=(a037*a026);
   a036=(a036+a037);
   a020=(a020*a036);
   a007=(a007+a020);
-  a020=arg[14]? arg[14][42] : 0;
+  a020=arg[13]? arg[13][42] : 0;
   a016=(a016*a050);
   a019=(a019*a052);
   a016=(a016+a019);
@@ -6121,24 +5983,24 @@ static int casadi_f18(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a010=(a001*a010);
   a013=(a004*a013);
   a010=(a010+a013);
-  a013=arg[14]? arg[14][3] : 0;
+  a013=arg[13]? arg[13][3] : 0;
   a013=(a013*a017);
-  a000=arg[14]? arg[14][10] : 0;
+  a000=arg[13]? arg[13][10] : 0;
   a000=(a000*a025);
   a013=(a013+a000);
-  a000=arg[14]? arg[14][17] : 0;
+  a000=arg[13]? arg[13][17] : 0;
   a000=(a000*a032);
   a013=(a013+a000);
-  a000=arg[14]? arg[14][24] : 0;
+  a000=arg[13]? arg[13][24] : 0;
   a000=(a000*a034);
   a013=(a013+a000);
-  a000=arg[14]? arg[14][31] : 0;
+  a000=arg[13]? arg[13][31] : 0;
   a000=(a000*a033);
   a013=(a013+a000);
-  a000=arg[14]? arg[14][38] : 0;
+  a000=arg[13]? arg[13][38] : 0;
   a000=(a000*a036);
   a013=(a013+a000);
-  a000=arg[14]? arg[14][45] : 0;
+  a000=arg[13]? arg[13][45] : 0;
   a000=(a000*a051);
   a013=(a013+a000);
   a000=(a006*a013);
@@ -6148,24 +6010,24 @@ static int casadi_f18(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a028=(a001*a028);
   a030=(a004*a030);
   a028=(a028+a030);
-  a030=arg[14]? arg[14][5] : 0;
+  a030=arg[13]? arg[13][5] : 0;
   a030=(a030*a017);
-  a008=arg[14]? arg[14][12] : 0;
+  a008=arg[13]? arg[13][12] : 0;
   a008=(a008*a025);
   a030=(a030+a008);
-  a008=arg[14]? arg[14][19] : 0;
+  a008=arg[13]? arg[13][19] : 0;
   a008=(a008*a032);
   a030=(a030+a008);
-  a008=arg[14]? arg[14][26] : 0;
+  a008=arg[13]? arg[13][26] : 0;
   a008=(a008*a034);
   a030=(a030+a008);
-  a008=arg[14]? arg[14][33] : 0;
+  a008=arg[13]? arg[13][33] : 0;
   a008=(a008*a033);
   a030=(a030+a008);
-  a008=arg[14]? arg[14][40] : 0;
+  a008=arg[13]? arg[13][40] : 0;
   a008=(a008*a036);
   a030=(a030+a008);
-  a008=arg[14]? arg[14][47] : 0;
+  a008=arg[13]? arg[13][47] : 0;
   a008=(a008*a051);
   a030=(a030+a008);
   a008=(a006*a030);
@@ -6175,24 +6037,24 @@ static int casadi_f18(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a001=(a001*a050);
   a004=(a004*a052);
   a001=(a001+a004);
-  a004=arg[14]? arg[14][6] : 0;
+  a004=arg[13]? arg[13][6] : 0;
   a004=(a004*a017);
-  a052=arg[14]? arg[14][13] : 0;
+  a052=arg[13]? arg[13][13] : 0;
   a052=(a052*a025);
   a004=(a004+a052);
-  a052=arg[14]? arg[14][20] : 0;
+  a052=arg[13]? arg[13][20] : 0;
   a052=(a052*a032);
   a004=(a004+a052);
-  a052=arg[14]? arg[14][27] : 0;
+  a052=arg[13]? arg[13][27] : 0;
   a052=(a052*a034);
   a004=(a004+a052);
-  a052=arg[14]? arg[14][34] : 0;
+  a052=arg[13]? arg[13][34] : 0;
   a052=(a052*a033);
   a004=(a004+a052);
-  a052=arg[14]? arg[14][41] : 0;
+  a052=arg[13]? arg[13][41] : 0;
   a052=(a052*a036);
   a004=(a004+a052);
-  a052=arg[14]? arg[14][48] : 0;
+  a052=arg[13]? arg[13][48] : 0;
   a052=(a052*a051);
   a004=(a004+a052);
   a006=(a006*a004);
@@ -6208,67 +6070,67 @@ static int casadi_f18(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a027=arg[3]? arg[3][14] : 0;
   if (res[0]!=0) res[0][6]=a027;
   if (res[1]!=0) res[1][0]=a007;
-  a027=arg[14]? arg[14][1] : 0;
+  a027=arg[13]? arg[13][1] : 0;
   a027=(a027*a017);
-  a053=arg[14]? arg[14][8] : 0;
+  a053=arg[13]? arg[13][8] : 0;
   a053=(a053*a025);
   a027=(a027+a053);
-  a053=arg[14]? arg[14][15] : 0;
+  a053=arg[13]? arg[13][15] : 0;
   a053=(a053*a032);
   a027=(a027+a053);
-  a053=arg[14]? arg[14][22] : 0;
+  a053=arg[13]? arg[13][22] : 0;
   a053=(a053*a034);
   a027=(a027+a053);
-  a053=arg[14]? arg[14][29] : 0;
+  a053=arg[13]? arg[13][29] : 0;
   a053=(a053*a033);
   a027=(a027+a053);
-  a053=arg[14]? arg[14][36] : 0;
+  a053=arg[13]? arg[13][36] : 0;
   a053=(a053*a036);
   a027=(a027+a053);
-  a053=arg[14]? arg[14][43] : 0;
+  a053=arg[13]? arg[13][43] : 0;
   a053=(a053*a051);
   a027=(a027+a053);
   if (res[1]!=0) res[1][1]=a027;
-  a053=arg[14]? arg[14][2] : 0;
+  a053=arg[13]? arg[13][2] : 0;
   a053=(a053*a017);
-  a011=arg[14]? arg[14][9] : 0;
+  a011=arg[13]? arg[13][9] : 0;
   a011=(a011*a025);
   a053=(a053+a011);
-  a011=arg[14]? arg[14][16] : 0;
+  a011=arg[13]? arg[13][16] : 0;
   a011=(a011*a032);
   a053=(a053+a011);
-  a011=arg[14]? arg[14][23] : 0;
+  a011=arg[13]? arg[13][23] : 0;
   a011=(a011*a034);
   a053=(a053+a011);
-  a011=arg[14]? arg[14][30] : 0;
+  a011=arg[13]? arg[13][30] : 0;
   a011=(a011*a033);
   a053=(a053+a011);
-  a011=arg[14]? arg[14][37] : 0;
+  a011=arg[13]? arg[13][37] : 0;
   a011=(a011*a036);
   a053=(a053+a011);
-  a011=arg[14]? arg[14][44] : 0;
+  a011=arg[13]? arg[13][44] : 0;
   a011=(a011*a051);
   a053=(a053+a011);
   if (res[1]!=0) res[1][2]=a053;
   if (res[1]!=0) res[1][3]=a013;
-  a053=arg[14]? arg[14][4] : 0;
+  a053=arg[13]? arg[13][4] : 0;
   a053=(a053*a017);
-  a017=arg[14]? arg[14][11] : 0;
+  a017=arg[13]? arg[13][11] : 0;
   a017=(a017*a025);
   a053=(a053+a017);
-  a017=arg[14]? arg[14][18] : 0;
+  a017=arg[13]? arg[13][18] : 0;
   a017=(a017*a032);
   a053=(a053+a017);
-  a017=arg[14]? arg[14][25] : 0;
+  a017=arg[13]? arg[13][25] : 0;
   a017=(a017*a034);
   a053=(a053+a017);
-  a017=arg[14]? arg[14][32] : 0;
+  a017=arg[13]? arg[13][32] : 0;
   a017=(a017*a033);
   a053=(a053+a017);
-  a017=arg[14]? arg[14][39] : 0;
+  a017=arg[13]? arg[13][39] : 0;
   a017=(a017*a036);
   a053=(a053+a017);
-  a017=arg[14]? arg[14][46] : 0;
+  a017=arg[13]? arg[13][46] : 0;
   a017=(a017*a051);
   a053=(a053+a017);
   if (res[1]!=0) res[1][4]=a053;
@@ -6277,11 +6139,11 @@ static int casadi_f18(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a038=(a038/a054);
   if (res[2]!=0) res[2][0]=a038;
   a056=(a056/a054);
-  a038=arg[19]? arg[19][0] : 0;
+  a038=arg[18]? arg[18][0] : 0;
   a045=(a045*a038);
-  a038=arg[17]? arg[17][0] : 0;
+  a038=arg[16]? arg[16][0] : 0;
   a038=(a038*a007);
-  a007=arg[17]? arg[17][1] : 0;
+  a007=arg[16]? arg[16][1] : 0;
   a007=(a007*a013);
   a038=(a038+a007);
   a045=(a045*a038);
@@ -6295,11 +6157,11 @@ static int casadi_f18(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a024=(a024/a057);
   if (res[6]!=0) res[6][0]=a024;
   a014=(a014/a057);
-  a024=arg[20]? arg[20][0] : 0;
+  a024=arg[19]? arg[19][0] : 0;
   a041=(a041*a024);
-  a024=arg[18]? arg[18][0] : 0;
+  a024=arg[17]? arg[17][0] : 0;
   a024=(a024*a027);
-  a027=arg[18]? arg[18][1] : 0;
+  a027=arg[17]? arg[17][1] : 0;
   a027=(a027*a053);
   a024=(a024+a027);
   a041=(a041*a024);
@@ -6313,20 +6175,29 @@ static int casadi_f18(const casadi_real** arg, casadi_real** res, casadi_int* iw
   return 0;
 }
 
-/* heli_pdot7_2:(p[288],b[81],phi[21])->(r) */
-static int casadi_f19(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+/* heli_pdot7_2:(p[288],phi[21])->(r) */
+static int casadi_f15(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real *r;
-  const casadi_real *b, *p, *phi;
+  const casadi_real *p, *phi;
   p = *arg++;
-  b = *arg++;
   phi = *arg++;
   r = *res++;
   /* r = sum_x E[x] (P[(2 1 + x) st : ... + 81] . b): the stage's W^T S from W contracted over
-     the time inputs in advance (driver: precontract, weight_apply), E = the Gaussians of A's
-     other inputs (one 1 if there are none); vectorized reductions */
-  casadi_real s = 0;
+     the time inputs in advance (driver: precontract, weight_apply), b = the Kronecker factor B
+     of the stage's regressor and E = the Gaussians of A's other inputs (one 1 if there are
+     none), both formed here from phi; vectorized reductions */
+  casadi_real s = 0, b[81];
   casadi_int i, x;
   const casadi_real E[1] = {1};
+  {
+    casadi_int i, k;
+    casadi_real t2[9];
+    for (k = 0; k < 3; ++k) for (i = 0; i < 3; ++i) t2[i + 3 * k] = (phi + 9)[i] * phi[6 + k];
+    casadi_real t1[27];
+    for (k = 0; k < 3; ++k) for (i = 0; i < 9; ++i) t1[i + 9 * k] = t2[i] * phi[3 + k];
+    for (k = 0; k < 3; ++k) for (i = 0; i < 27; ++i) b[i + 27 * k] = t1[i] * phi[0 + k];
+  }
+
   for (x = 0; x < 1; ++x) {
       const casadi_real *pj = p + (2 * 1 + x) * 96;
       casadi_real u = 0;
@@ -6338,13 +6209,13 @@ static int casadi_f19(const casadi_real** arg, casadi_real** res, casadi_int* iw
   return 0;
 }
 
-/* heli_step_seg8:(i0[7],i1[6x3],i2[27],i3[16],i4[21],i5[7],i6,i7,i8[21],i9[7],i10,i11,i12,i13[21],i14[7],i15,i16,i17,i18,i19[21],i20,i21)->(o0[9],o1) */
-static int casadi_f20(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+/* heli_step_seg6:(i0[7],i1[6x3],i2[48],i3[27],i4[16],i5[7],i6,i7,i8[21],i9[7],i10,i11,i12,i13[21],i14[7],i15,i16,i17,i18,i19[21],i20,i21)->(o0[9],o1) */
+static int casadi_f16(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
   casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
   casadi_real a36;
-  a00=arg[2]? arg[2][0] : 0;
+  a00=arg[3]? arg[3][0] : 0;
   a01=arg[0]? arg[0][3] : 0;
   a02=4.1847604823191613e+00;
   a03=arg[5]? arg[5][3] : 0;
@@ -6360,7 +6231,7 @@ static int casadi_f20(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a01=(a01+a03);
   a03=arg[1]? arg[1][13] : 0;
   a01=(a01-a03);
-  a03=arg[2]? arg[2][2] : 0;
+  a03=arg[3]? arg[3][2] : 0;
   a06=arg[0]? arg[0][0] : 0;
   a07=arg[5]? arg[5][0] : 0;
   a07=(a02*a07);
@@ -6377,7 +6248,7 @@ static int casadi_f20(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a06=(a01+a06);
   a00=(a00*a06);
   a07=1.;
-  a08=arg[2]? arg[2][18] : 0;
+  a08=arg[3]? arg[3][18] : 0;
   a09=(a07-a08);
   a10=arg[21]? arg[21][0] : 0;
   a11=arg[6]? arg[6][0] : 0;
@@ -6399,85 +6270,85 @@ static int casadi_f20(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a13=arg[16]? arg[16][0] : 0;
   a13=(a05*a13);
   a12=(a12+a13);
-  a13=arg[4]? arg[4][0] : 0;
+  a13=arg[2]? arg[2][0] : 0;
   a14=arg[19]? arg[19][0] : 0;
   a13=(a13*a14);
-  a15=arg[4]? arg[4][1] : 0;
+  a15=arg[2]? arg[2][1] : 0;
   a16=arg[19]? arg[19][1] : 0;
   a15=(a15*a16);
   a13=(a13+a15);
-  a15=arg[4]? arg[4][2] : 0;
+  a15=arg[2]? arg[2][2] : 0;
   a17=arg[19]? arg[19][2] : 0;
   a15=(a15*a17);
   a13=(a13+a15);
-  a15=arg[4]? arg[4][3] : 0;
+  a15=arg[2]? arg[2][3] : 0;
   a18=arg[19]? arg[19][3] : 0;
   a15=(a15*a18);
-  a19=arg[4]? arg[4][4] : 0;
+  a19=arg[2]? arg[2][4] : 0;
   a20=arg[19]? arg[19][4] : 0;
   a19=(a19*a20);
   a15=(a15+a19);
-  a19=arg[4]? arg[4][5] : 0;
+  a19=arg[2]? arg[2][5] : 0;
   a21=arg[19]? arg[19][5] : 0;
   a19=(a19*a21);
   a15=(a15+a19);
   a13=(a13*a15);
-  a15=arg[4]? arg[4][6] : 0;
+  a15=arg[2]? arg[2][6] : 0;
   a19=arg[19]? arg[19][6] : 0;
   a15=(a15*a19);
-  a22=arg[4]? arg[4][7] : 0;
+  a22=arg[2]? arg[2][7] : 0;
   a23=arg[19]? arg[19][7] : 0;
   a22=(a22*a23);
   a15=(a15+a22);
-  a22=arg[4]? arg[4][8] : 0;
+  a22=arg[2]? arg[2][8] : 0;
   a24=arg[19]? arg[19][8] : 0;
   a22=(a22*a24);
   a15=(a15+a22);
   a13=(a13*a15);
-  a15=arg[4]? arg[4][9] : 0;
+  a15=arg[2]? arg[2][9] : 0;
   a22=arg[19]? arg[19][9] : 0;
   a15=(a15*a22);
-  a25=arg[4]? arg[4][10] : 0;
+  a25=arg[2]? arg[2][10] : 0;
   a26=arg[19]? arg[19][10] : 0;
   a25=(a25*a26);
   a15=(a15+a25);
-  a25=arg[4]? arg[4][11] : 0;
+  a25=arg[2]? arg[2][11] : 0;
   a27=arg[19]? arg[19][11] : 0;
   a25=(a25*a27);
   a15=(a15+a25);
   a13=(a13*a15);
-  a15=arg[4]? arg[4][12] : 0;
+  a15=arg[2]? arg[2][12] : 0;
   a25=arg[19]? arg[19][12] : 0;
   a15=(a15*a25);
-  a28=arg[4]? arg[4][13] : 0;
+  a28=arg[2]? arg[2][13] : 0;
   a29=arg[19]? arg[19][13] : 0;
   a28=(a28*a29);
   a15=(a15+a28);
-  a28=arg[4]? arg[4][14] : 0;
+  a28=arg[2]? arg[2][14] : 0;
   a30=arg[19]? arg[19][14] : 0;
   a28=(a28*a30);
   a15=(a15+a28);
   a13=(a13*a15);
-  a15=arg[4]? arg[4][15] : 0;
+  a15=arg[2]? arg[2][15] : 0;
   a28=arg[19]? arg[19][15] : 0;
   a15=(a15*a28);
-  a31=arg[4]? arg[4][16] : 0;
+  a31=arg[2]? arg[2][16] : 0;
   a32=arg[19]? arg[19][16] : 0;
   a31=(a31*a32);
   a15=(a15+a31);
-  a31=arg[4]? arg[4][17] : 0;
+  a31=arg[2]? arg[2][17] : 0;
   a33=arg[19]? arg[19][17] : 0;
   a31=(a31*a33);
   a15=(a15+a31);
   a13=(a13*a15);
-  a15=arg[4]? arg[4][18] : 0;
+  a15=arg[2]? arg[2][18] : 0;
   a31=arg[19]? arg[19][18] : 0;
   a15=(a15*a31);
-  a34=arg[4]? arg[4][19] : 0;
+  a34=arg[2]? arg[2][19] : 0;
   a35=arg[19]? arg[19][19] : 0;
   a34=(a34*a35);
   a15=(a15+a34);
-  a34=arg[4]? arg[4][20] : 0;
+  a34=arg[2]? arg[2][20] : 0;
   a36=arg[19]? arg[19][20] : 0;
   a34=(a34*a36);
   a15=(a15+a34);
@@ -6621,16 +6492,16 @@ static int casadi_f20(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a11=(a11+a12);
   a12=(a10*a11);
   a10=(a07-a10);
-  a13=arg[2]? arg[2][8] : 0;
+  a13=arg[3]? arg[3][8] : 0;
   a14=(a06*a13);
-  a31=arg[2]? arg[2][10] : 0;
+  a31=arg[3]? arg[3][10] : 0;
   a14=(a14/a31);
   a14=tanh(a14);
   a13=(a13*a14);
   a10=(a10*a13);
   a12=(a12+a10);
   a09=(a09*a12);
-  a12=arg[3]? arg[3][10] : 0;
+  a12=arg[4]? arg[4][10] : 0;
   a10=arg[0]? arg[0][5] : 0;
   a13=arg[5]? arg[5][5] : 0;
   a13=(a02*a13);
@@ -6644,13 +6515,13 @@ static int casadi_f20(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a13=casadi_sq(a10);
   a13=(a12*a13);
   a14=casadi_sign(a13);
-  a31=arg[3]? arg[3][0] : 0;
+  a31=arg[4]? arg[4][0] : 0;
   a36=arg[1]? arg[1][14] : 0;
   a03=(a03*a01);
   a36=(a36-a03);
   a36=(a31*a36);
-  a03=arg[3]? arg[3][6] : 0;
-  a01=arg[3]? arg[3][8] : 0;
+  a03=arg[4]? arg[4][6] : 0;
+  a01=arg[4]? arg[4][8] : 0;
   a01=(a01*a10);
   a03=(a03+a01);
   a36=(a36+a03);
@@ -6669,7 +6540,7 @@ static int casadi_f20(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a01=(a01+a35);
   a03=(a03+a01);
   a03=(a10-a03);
-  a01=arg[2]? arg[2][19] : 0;
+  a01=arg[3]? arg[3][19] : 0;
   a03=(a03/a01);
   a31=(a31*a03);
   a12=(a12*a31);
@@ -6713,8 +6584,8 @@ static int casadi_f20(const casadi_real** arg, casadi_real** res, casadi_int* iw
   if (res[0]!=0) res[0][4]=a00;
   a00=arg[1]? arg[1][15] : 0;
   if (res[0]!=0) res[0][5]=a00;
-  a00=arg[2]? arg[2][25] : 0;
-  a09=arg[2]? arg[2][24] : 0;
+  a00=arg[3]? arg[3][25] : 0;
+  a09=arg[3]? arg[3][24] : 0;
   a08=arg[0]? arg[0][2] : 0;
   a14=arg[5]? arg[5][2] : 0;
   a02=(a02*a14);
@@ -6738,23 +6609,33 @@ static int casadi_f20(const casadi_real** arg, casadi_real** res, casadi_int* iw
   return 0;
 }
 
-/* heli_pdot9_2:(p[2304],b[243],phi[27])->(r) */
-static int casadi_f21(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+/* heli_pdot9_2:(p[2304],phi[27])->(r) */
+static int casadi_f17(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real *r;
-  const casadi_real *b, *p, *phi;
+  const casadi_real *p, *phi;
   p = *arg++;
-  b = *arg++;
   phi = *arg++;
   r = *res++;
   /* r = sum_x E[x] (P[(2 3 + x) st : ... + 243] . b): the stage's W^T S from W contracted over
-     the time inputs in advance (driver: precontract, weight_apply), E = the Gaussians of A's
-     other inputs (one 1 if there are none); vectorized reductions */
-  casadi_real s = 0;
+     the time inputs in advance (driver: precontract, weight_apply), b = the Kronecker factor B
+     of the stage's regressor and E = the Gaussians of A's other inputs (one 1 if there are
+     none), both formed here from phi; vectorized reductions */
+  casadi_real s = 0, b[243];
   casadi_int i, x;
   casadi_real E[3];
   {
-    casadi_int i, k;
+    casadi_int k;
     for (k = 0; k < 3; ++k) E[k] = phi[6 + k];
+  }
+  {
+    casadi_int i, k;
+    casadi_real t3[9];
+    for (k = 0; k < 3; ++k) for (i = 0; i < 3; ++i) t3[i + 3 * k] = (phi + 24)[i] * phi[21 + k];
+    casadi_real t2[27];
+    for (k = 0; k < 3; ++k) for (i = 0; i < 9; ++i) t2[i + 9 * k] = t3[i] * phi[18 + k];
+    casadi_real t1[81];
+    for (k = 0; k < 3; ++k) for (i = 0; i < 27; ++i) t1[i + 27 * k] = t2[i] * phi[3 + k];
+    for (k = 0; k < 3; ++k) for (i = 0; i < 81; ++i) b[i + 81 * k] = t1[i] * phi[0 + k];
   }
 
   for (x = 0; x < 3; ++x) {
@@ -6768,8 +6649,8 @@ static int casadi_f21(const casadi_real** arg, casadi_real** res, casadi_int* iw
   return 0;
 }
 
-/* heli_step_seg9:(i0,i1[7],i2[2],i3[6x3],i4[16],i5[27],i6[16],i7[21877],i8,i9[21],i10[27],i11[7],i12,i13,i14,i15,i16[7x7],i17[7x1,3nz],i18[7x1,2nz],i19[7x1,2nz],i20[7x1,2nz],i21,i22,i23[21],i24[27],i25[7],i26,i27,i28,i29,i30,i31,i32[21],i33[27],i34[7],i35,i36,i37,i38,i39,i40,i41,i42,i43[21],i44,i45,i46[27],i47,i48)->(o0[7],o1,o2[10],o3[10]) */
-static int casadi_f22(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+/* heli_step_seg7:(i0,i1[7],i2[2],i3[6x3],i4[48],i5[16],i6[27],i7[16],i8[21877],i9,i10[7],i11,i12,i13,i14,i15[7x7],i16[7x1,3nz],i17[7x1,2nz],i18[7x1,2nz],i19[7x1,2nz],i20,i21,i22[21],i23[27],i24[7],i25,i26,i27,i28,i29,i30,i31[21],i32[27],i33[7],i34,i35,i36,i37,i38,i39,i40,i41,i42[21],i43,i44,i45[27],i46,i47)->(o0[7],o1,o2[10],o3[10]) */
+static int casadi_f18(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a000, a001, a002, a003, a004, a005, a006, a007, a008, a009, a010, a011;
   casadi_real a012, a013, a014, a015, a016, a017, a018, a019, a020, a021, a022, a023;
   casadi_real a024, a025, a026, a027, a028, a029, a030, a031, a032, a033, a034, a035;
@@ -6791,26 +6672,26 @@ static int casadi_f22(const casadi_real** arg, casadi_real** res, casadi_int* iw
   casadi_real a216, a217, a218, a219, a220, a221, a222, a223, a224, a225;
   a000=arg[1]? arg[1][0] : 0;
   a001=4.1847604823191631e+00;
-  a002=arg[11]? arg[11][0] : 0;
+  a002=arg[10]? arg[10][0] : 0;
   a003=(a001*a002);
   a004=-2.8519201735549543e-01;
-  a005=arg[25]? arg[25][0] : 0;
+  a005=arg[24]? arg[24][0] : 0;
   a006=(a004*a005);
   a003=(a003+a006);
   a006=2.2942803602790423e+00;
-  a007=arg[34]? arg[34][0] : 0;
+  a007=arg[33]? arg[33][0] : 0;
   a008=(a006*a007);
   a003=(a003+a008);
-  a008=arg[16]? arg[16][0] : 0;
+  a008=arg[15]? arg[15][0] : 0;
   a009=arg[1]? arg[1][3] : 0;
   a010=4.1847604823191613e+00;
-  a011=arg[11]? arg[11][3] : 0;
+  a011=arg[10]? arg[10][3] : 0;
   a012=(a010*a011);
   a013=-2.8519201735549599e-01;
-  a014=arg[25]? arg[25][3] : 0;
+  a014=arg[24]? arg[24][3] : 0;
   a015=(a013*a014);
   a012=(a012+a015);
-  a015=arg[34]? arg[34][3] : 0;
+  a015=arg[33]? arg[33][3] : 0;
   a016=(a006*a015);
   a012=(a012+a016);
   a012=(a009+a012);
@@ -6828,66 +6709,66 @@ static int casadi_f22(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a019=(a019+a024);
   a019=(a012+a019);
   a008=(a008*a019);
-  a024=arg[16]? arg[16][7] : 0;
+  a024=arg[15]? arg[15][7] : 0;
   a025=arg[1]? arg[1][4] : 0;
-  a026=arg[11]? arg[11][4] : 0;
+  a026=arg[10]? arg[10][4] : 0;
   a027=(a010*a026);
-  a028=arg[25]? arg[25][4] : 0;
+  a028=arg[24]? arg[24][4] : 0;
   a029=(a013*a028);
   a027=(a027+a029);
-  a029=arg[34]? arg[34][4] : 0;
+  a029=arg[33]? arg[33][4] : 0;
   a030=(a006*a029);
   a027=(a027+a030);
   a027=(a025+a027);
-  a030=arg[11]? arg[11][1] : 0;
+  a030=arg[10]? arg[10][1] : 0;
   a031=(a018*a030);
-  a032=arg[25]? arg[25][1] : 0;
+  a032=arg[24]? arg[24][1] : 0;
   a033=(a021*a032);
   a031=(a031+a033);
-  a033=arg[34]? arg[34][1] : 0;
+  a033=arg[33]? arg[33][1] : 0;
   a034=(a023*a033);
   a031=(a031+a034);
   a031=(a027+a031);
   a024=(a024*a031);
   a008=(a008+a024);
-  a024=arg[16]? arg[16][14] : 0;
+  a024=arg[15]? arg[15][14] : 0;
   a034=arg[1]? arg[1][5] : 0;
-  a035=arg[11]? arg[11][5] : 0;
+  a035=arg[10]? arg[10][5] : 0;
   a036=(a010*a035);
-  a037=arg[25]? arg[25][5] : 0;
+  a037=arg[24]? arg[24][5] : 0;
   a038=(a013*a037);
   a036=(a036+a038);
-  a038=arg[34]? arg[34][5] : 0;
+  a038=arg[33]? arg[33][5] : 0;
   a039=(a006*a038);
   a036=(a036+a039);
   a036=(a034+a036);
-  a039=arg[11]? arg[11][2] : 0;
+  a039=arg[10]? arg[10][2] : 0;
   a040=(a018*a039);
-  a041=arg[25]? arg[25][2] : 0;
+  a041=arg[24]? arg[24][2] : 0;
   a042=(a021*a041);
   a040=(a040+a042);
-  a042=arg[34]? arg[34][2] : 0;
+  a042=arg[33]? arg[33][2] : 0;
   a043=(a023*a042);
   a040=(a040+a043);
   a040=(a036+a040);
   a024=(a024*a040);
   a008=(a008+a024);
-  a024=arg[16]? arg[16][21] : 0;
+  a024=arg[15]? arg[15][21] : 0;
   a043=(a018*a011);
   a044=(a021*a014);
   a043=(a043+a044);
   a044=(a023*a015);
   a043=(a043+a044);
   a044=1.;
-  a045=arg[5]? arg[5][26] : 0;
+  a045=arg[6]? arg[6][26] : 0;
   a046=(a044-a045);
-  a047=arg[4]? arg[4][10] : 0;
+  a047=arg[5]? arg[5][10] : 0;
   a048=casadi_sq(a036);
   a047=(a047*a048);
-  a049=arg[5]? arg[5][0] : 0;
+  a049=arg[6]? arg[6][0] : 0;
   a050=arg[3]? arg[3][13] : 0;
   a012=(a012-a050);
-  a050=arg[5]? arg[5][2] : 0;
+  a050=arg[6]? arg[6][2] : 0;
   a051=(a010*a002);
   a052=(a013*a005);
   a051=(a051+a052);
@@ -6899,31 +6780,31 @@ static int casadi_f22(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a051=(a050*a051);
   a051=(a012+a051);
   a049=(a049*a051);
-  a052=arg[5]? arg[5][18] : 0;
+  a052=arg[6]? arg[6][18] : 0;
   a053=(a044-a052);
-  a054=arg[44]? arg[44][0] : 0;
-  a055=arg[45]? arg[45][0] : 0;
+  a054=arg[43]? arg[43][0] : 0;
+  a055=arg[44]? arg[44][0] : 0;
   a055=(a054*a055);
   a056=(a044-a054);
-  a057=arg[5]? arg[5][8] : 0;
+  a057=arg[6]? arg[6][8] : 0;
   a058=(a051*a057);
-  a059=arg[5]? arg[5][10] : 0;
+  a059=arg[6]? arg[6][10] : 0;
   a058=(a058/a059);
   a058=tanh(a058);
   a057=(a057*a058);
   a056=(a056*a057);
   a055=(a055+a056);
   a055=(a053*a055);
-  a056=arg[6]? arg[6][10] : 0;
+  a056=arg[7]? arg[7][10] : 0;
   a057=(a056*a048);
   a058=casadi_sign(a057);
-  a059=arg[6]? arg[6][0] : 0;
+  a059=arg[7]? arg[7][0] : 0;
   a060=arg[3]? arg[3][14] : 0;
   a050=(a050*a012);
   a060=(a060-a050);
   a060=(a059*a060);
-  a050=arg[6]? arg[6][6] : 0;
-  a012=arg[6]? arg[6][8] : 0;
+  a050=arg[7]? arg[7][6] : 0;
+  a012=arg[7]? arg[7][8] : 0;
   a012=(a012*a036);
   a050=(a050+a012);
   a060=(a060+a050);
@@ -6932,17 +6813,17 @@ static int casadi_f22(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a050=(a050*a059);
   a059=(2.*a036);
   a012=arg[1]? arg[1][6] : 0;
-  a061=arg[11]? arg[11][6] : 0;
+  a061=arg[10]? arg[10][6] : 0;
   a062=(a010*a061);
-  a063=arg[25]? arg[25][6] : 0;
+  a063=arg[24]? arg[24][6] : 0;
   a064=(a013*a063);
   a062=(a062+a064);
-  a064=arg[34]? arg[34][6] : 0;
+  a064=arg[33]? arg[33][6] : 0;
   a065=(a006*a064);
   a062=(a062+a065);
   a062=(a012+a062);
   a062=(a036-a062);
-  a065=arg[5]? arg[5][19] : 0;
+  a065=arg[6]? arg[6][19] : 0;
   a062=(a062/a065);
   a059=(a059*a062);
   a056=(a056*a059);
@@ -6957,34 +6838,34 @@ static int casadi_f22(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a055=(a055-a058);
   a049=(a049+a055);
   a047=(a047*a049);
-  a055=arg[4]? arg[4][6] : 0;
+  a055=arg[5]? arg[5][6] : 0;
   a047=(a047+a055);
-  a055=arg[4]? arg[4][8] : 0;
+  a055=arg[5]? arg[5][8] : 0;
   a055=(a055*a036);
   a047=(a047+a055);
-  a055=arg[4]? arg[4][0] : 0;
+  a055=arg[5]? arg[5][0] : 0;
   a047=(a047/a055);
   a058=(a046*a047);
   a047=(a045*a047);
   a058=(a058+a047);
   a043=(a043-a058);
-  a058=arg[17]? arg[17][0] : 0;
+  a058=arg[16]? arg[16][0] : 0;
   a047=(a016/a017);
-  a060=arg[12]? arg[12][0] : 0;
+  a060=arg[11]? arg[11][0] : 0;
   a047=(a047*a060);
-  a050=arg[5]? arg[5][17] : 0;
-  a057=arg[5]? arg[5][16] : 0;
+  a050=arg[6]? arg[6][17] : 0;
+  a057=arg[6]? arg[6][16] : 0;
   a056=(a050*a057);
-  a065=arg[5]? arg[5][4] : 0;
+  a065=arg[6]? arg[6][4] : 0;
   a056=(a056*a065);
-  a065=arg[5]? arg[5][6] : 0;
+  a065=arg[6]? arg[6][6] : 0;
   a066=(a056*a065);
   a067=(a010*a060);
   a067=(a044+a067);
-  a068=arg[26]? arg[26][0] : 0;
+  a068=arg[25]? arg[25][0] : 0;
   a069=(a013*a068);
   a067=(a067+a069);
-  a069=arg[35]? arg[35][0] : 0;
+  a069=arg[34]? arg[34][0] : 0;
   a070=(a006*a069);
   a067=(a067+a070);
   a066=(a066*a067);
@@ -6998,14 +6879,14 @@ static int casadi_f22(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a066=arg[2]? arg[2][0] : 0;
   a066=(a047*a066);
   a067=(a016/a017);
-  a070=arg[13]? arg[13][0] : 0;
+  a070=arg[12]? arg[12][0] : 0;
   a067=(a067*a070);
   a071=(a056*a065);
   a072=(a010*a070);
-  a073=arg[27]? arg[27][0] : 0;
+  a073=arg[26]? arg[26][0] : 0;
   a074=(a013*a073);
   a072=(a072+a074);
-  a074=arg[36]? arg[36][0] : 0;
+  a074=arg[35]? arg[35][0] : 0;
   a075=(a006*a074);
   a072=(a072+a075);
   a071=(a071*a072);
@@ -7016,76 +6897,76 @@ static int casadi_f22(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a071=(a022/a017);
   a071=(a071*a074);
   a067=(a067+a071);
-  a071=arg[9]? arg[9][0] : 0;
+  a071=arg[4]? arg[4][0] : 0;
   a072=casadi_sq(a071);
-  a075=arg[9]? arg[9][1] : 0;
+  a075=arg[4]? arg[4][1] : 0;
   a076=casadi_sq(a075);
   a072=(a072+a076);
-  a076=arg[9]? arg[9][2] : 0;
+  a076=arg[4]? arg[4][2] : 0;
   a077=casadi_sq(a076);
   a072=(a072+a077);
-  a077=arg[9]? arg[9][3] : 0;
+  a077=arg[4]? arg[4][3] : 0;
   a078=casadi_sq(a077);
-  a079=arg[9]? arg[9][4] : 0;
+  a079=arg[4]? arg[4][4] : 0;
   a080=casadi_sq(a079);
   a078=(a078+a080);
-  a080=arg[9]? arg[9][5] : 0;
+  a080=arg[4]? arg[4][5] : 0;
   a081=casadi_sq(a080);
   a078=(a078+a081);
   a072=(a072*a078);
-  a078=arg[9]? arg[9][6] : 0;
+  a078=arg[4]? arg[4][6] : 0;
   a081=casadi_sq(a078);
-  a082=arg[9]? arg[9][7] : 0;
+  a082=arg[4]? arg[4][7] : 0;
   a083=casadi_sq(a082);
   a081=(a081+a083);
-  a083=arg[9]? arg[9][8] : 0;
+  a083=arg[4]? arg[4][8] : 0;
   a084=casadi_sq(a083);
   a081=(a081+a084);
   a072=(a072*a081);
-  a081=arg[9]? arg[9][9] : 0;
+  a081=arg[4]? arg[4][9] : 0;
   a084=casadi_sq(a081);
-  a085=arg[9]? arg[9][10] : 0;
+  a085=arg[4]? arg[4][10] : 0;
   a086=casadi_sq(a085);
   a084=(a084+a086);
-  a086=arg[9]? arg[9][11] : 0;
+  a086=arg[4]? arg[4][11] : 0;
   a087=casadi_sq(a086);
   a084=(a084+a087);
   a072=(a072*a084);
-  a084=arg[9]? arg[9][12] : 0;
+  a084=arg[4]? arg[4][12] : 0;
   a087=casadi_sq(a084);
-  a088=arg[9]? arg[9][13] : 0;
+  a088=arg[4]? arg[4][13] : 0;
   a089=casadi_sq(a088);
   a087=(a087+a089);
-  a089=arg[9]? arg[9][14] : 0;
+  a089=arg[4]? arg[4][14] : 0;
   a090=casadi_sq(a089);
   a087=(a087+a090);
   a072=(a072*a087);
-  a087=arg[9]? arg[9][15] : 0;
+  a087=arg[4]? arg[4][15] : 0;
   a090=casadi_sq(a087);
-  a091=arg[9]? arg[9][16] : 0;
+  a091=arg[4]? arg[4][16] : 0;
   a092=casadi_sq(a091);
   a090=(a090+a092);
-  a092=arg[9]? arg[9][17] : 0;
+  a092=arg[4]? arg[4][17] : 0;
   a093=casadi_sq(a092);
   a090=(a090+a093);
   a072=(a072*a090);
-  a090=arg[9]? arg[9][18] : 0;
+  a090=arg[4]? arg[4][18] : 0;
   a093=casadi_sq(a090);
-  a094=arg[9]? arg[9][19] : 0;
+  a094=arg[4]? arg[4][19] : 0;
   a095=casadi_sq(a094);
   a093=(a093+a095);
-  a095=arg[9]? arg[9][20] : 0;
+  a095=arg[4]? arg[4][20] : 0;
   a096=casadi_sq(a095);
   a093=(a093+a096);
   a072=(a072*a093);
   a072=(a067*a072);
   a066=(a066+a072);
   a072=(a020/a017);
-  a093=arg[28]? arg[28][0] : 0;
+  a093=arg[27]? arg[27][0] : 0;
   a072=(a072*a093);
   a096=(a056*a065);
   a097=(a013*a093);
-  a098=arg[37]? arg[37][0] : 0;
+  a098=arg[36]? arg[36][0] : 0;
   a099=(a006*a098);
   a097=(a097+a099);
   a096=(a096*a097);
@@ -7093,136 +6974,136 @@ static int casadi_f22(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a096=(a022/a017);
   a096=(a096*a098);
   a072=(a072+a096);
-  a096=arg[23]? arg[23][0] : 0;
+  a096=arg[22]? arg[22][0] : 0;
   a096=(a071*a096);
-  a097=arg[23]? arg[23][1] : 0;
+  a097=arg[22]? arg[22][1] : 0;
   a097=(a075*a097);
   a096=(a096+a097);
-  a097=arg[23]? arg[23][2] : 0;
+  a097=arg[22]? arg[22][2] : 0;
   a097=(a076*a097);
   a096=(a096+a097);
-  a097=arg[23]? arg[23][3] : 0;
+  a097=arg[22]? arg[22][3] : 0;
   a097=(a077*a097);
-  a099=arg[23]? arg[23][4] : 0;
+  a099=arg[22]? arg[22][4] : 0;
   a099=(a079*a099);
   a097=(a097+a099);
-  a099=arg[23]? arg[23][5] : 0;
+  a099=arg[22]? arg[22][5] : 0;
   a099=(a080*a099);
   a097=(a097+a099);
   a096=(a096*a097);
-  a097=arg[23]? arg[23][6] : 0;
+  a097=arg[22]? arg[22][6] : 0;
   a097=(a078*a097);
-  a099=arg[23]? arg[23][7] : 0;
+  a099=arg[22]? arg[22][7] : 0;
   a099=(a082*a099);
   a097=(a097+a099);
-  a099=arg[23]? arg[23][8] : 0;
+  a099=arg[22]? arg[22][8] : 0;
   a099=(a083*a099);
   a097=(a097+a099);
   a096=(a096*a097);
-  a097=arg[23]? arg[23][9] : 0;
+  a097=arg[22]? arg[22][9] : 0;
   a097=(a081*a097);
-  a099=arg[23]? arg[23][10] : 0;
+  a099=arg[22]? arg[22][10] : 0;
   a099=(a085*a099);
   a097=(a097+a099);
-  a099=arg[23]? arg[23][11] : 0;
+  a099=arg[22]? arg[22][11] : 0;
   a099=(a086*a099);
   a097=(a097+a099);
   a096=(a096*a097);
-  a097=arg[23]? arg[23][12] : 0;
+  a097=arg[22]? arg[22][12] : 0;
   a097=(a084*a097);
-  a099=arg[23]? arg[23][13] : 0;
+  a099=arg[22]? arg[22][13] : 0;
   a099=(a088*a099);
   a097=(a097+a099);
-  a099=arg[23]? arg[23][14] : 0;
+  a099=arg[22]? arg[22][14] : 0;
   a099=(a089*a099);
   a097=(a097+a099);
   a096=(a096*a097);
-  a097=arg[23]? arg[23][15] : 0;
+  a097=arg[22]? arg[22][15] : 0;
   a097=(a087*a097);
-  a099=arg[23]? arg[23][16] : 0;
+  a099=arg[22]? arg[22][16] : 0;
   a099=(a091*a099);
   a097=(a097+a099);
-  a099=arg[23]? arg[23][17] : 0;
+  a099=arg[22]? arg[22][17] : 0;
   a099=(a092*a099);
   a097=(a097+a099);
   a096=(a096*a097);
-  a097=arg[23]? arg[23][18] : 0;
+  a097=arg[22]? arg[22][18] : 0;
   a097=(a090*a097);
-  a099=arg[23]? arg[23][19] : 0;
+  a099=arg[22]? arg[22][19] : 0;
   a099=(a094*a099);
   a097=(a097+a099);
-  a099=arg[23]? arg[23][20] : 0;
+  a099=arg[22]? arg[22][20] : 0;
   a099=(a095*a099);
   a097=(a097+a099);
   a096=(a096*a097);
   a096=(a072*a096);
   a066=(a066+a096);
   a096=(a022/a017);
-  a097=arg[38]? arg[38][0] : 0;
+  a097=arg[37]? arg[37][0] : 0;
   a096=(a096*a097);
   a099=(a056*a065);
   a100=(a006*a097);
   a099=(a099*a100);
   a096=(a096-a099);
-  a099=arg[32]? arg[32][0] : 0;
+  a099=arg[31]? arg[31][0] : 0;
   a099=(a071*a099);
-  a100=arg[32]? arg[32][1] : 0;
+  a100=arg[31]? arg[31][1] : 0;
   a100=(a075*a100);
   a099=(a099+a100);
-  a100=arg[32]? arg[32][2] : 0;
+  a100=arg[31]? arg[31][2] : 0;
   a100=(a076*a100);
   a099=(a099+a100);
-  a100=arg[32]? arg[32][3] : 0;
+  a100=arg[31]? arg[31][3] : 0;
   a100=(a077*a100);
-  a101=arg[32]? arg[32][4] : 0;
+  a101=arg[31]? arg[31][4] : 0;
   a101=(a079*a101);
   a100=(a100+a101);
-  a101=arg[32]? arg[32][5] : 0;
+  a101=arg[31]? arg[31][5] : 0;
   a101=(a080*a101);
   a100=(a100+a101);
   a099=(a099*a100);
-  a100=arg[32]? arg[32][6] : 0;
+  a100=arg[31]? arg[31][6] : 0;
   a100=(a078*a100);
-  a101=arg[32]? arg[32][7] : 0;
+  a101=arg[31]? arg[31][7] : 0;
   a101=(a082*a101);
   a100=(a100+a101);
-  a101=arg[32]? arg[32][8] : 0;
+  a101=arg[31]? arg[31][8] : 0;
   a101=(a083*a101);
   a100=(a100+a101);
   a099=(a099*a100);
-  a100=arg[32]? arg[32][9] : 0;
+  a100=arg[31]? arg[31][9] : 0;
   a100=(a081*a100);
-  a101=arg[32]? arg[32][10] : 0;
+  a101=arg[31]? arg[31][10] : 0;
   a101=(a085*a101);
   a100=(a100+a101);
-  a101=arg[32]? arg[32][11] : 0;
+  a101=arg[31]? arg[31][11] : 0;
   a101=(a086*a101);
   a100=(a100+a101);
   a099=(a099*a100);
-  a100=arg[32]? arg[32][12] : 0;
+  a100=arg[31]? arg[31][12] : 0;
   a100=(a084*a100);
-  a101=arg[32]? arg[32][13] : 0;
+  a101=arg[31]? arg[31][13] : 0;
   a101=(a088*a101);
   a100=(a100+a101);
-  a101=arg[32]? arg[32][14] : 0;
+  a101=arg[31]? arg[31][14] : 0;
   a101=(a089*a101);
   a100=(a100+a101);
   a099=(a099*a100);
-  a100=arg[32]? arg[32][15] : 0;
+  a100=arg[31]? arg[31][15] : 0;
   a100=(a087*a100);
-  a101=arg[32]? arg[32][16] : 0;
+  a101=arg[31]? arg[31][16] : 0;
   a101=(a091*a101);
   a100=(a100+a101);
-  a101=arg[32]? arg[32][17] : 0;
+  a101=arg[31]? arg[31][17] : 0;
   a101=(a092*a101);
   a100=(a100+a101);
   a099=(a099*a100);
-  a100=arg[32]? arg[32][18] : 0;
+  a100=arg[31]? arg[31][18] : 0;
   a100=(a090*a100);
-  a101=arg[32]? arg[32][19] : 0;
+  a101=arg[31]? arg[31][19] : 0;
   a101=(a094*a101);
   a100=(a100+a101);
-  a101=arg[32]? arg[32][20] : 0;
+  a101=arg[31]? arg[31][20] : 0;
   a101=(a095*a101);
   a100=(a100+a101);
   a099=(a099*a100);
@@ -7230,65 +7111,65 @@ static int casadi_f22(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a066=(a066+a099);
   a051=(a056*a051);
   a051=(a051*a054);
-  a054=arg[43]? arg[43][0] : 0;
+  a054=arg[42]? arg[42][0] : 0;
   a071=(a071*a054);
-  a054=arg[43]? arg[43][1] : 0;
+  a054=arg[42]? arg[42][1] : 0;
   a075=(a075*a054);
   a071=(a071+a075);
-  a075=arg[43]? arg[43][2] : 0;
+  a075=arg[42]? arg[42][2] : 0;
   a076=(a076*a075);
   a071=(a071+a076);
-  a076=arg[43]? arg[43][3] : 0;
+  a076=arg[42]? arg[42][3] : 0;
   a077=(a077*a076);
-  a076=arg[43]? arg[43][4] : 0;
+  a076=arg[42]? arg[42][4] : 0;
   a079=(a079*a076);
   a077=(a077+a079);
-  a079=arg[43]? arg[43][5] : 0;
+  a079=arg[42]? arg[42][5] : 0;
   a080=(a080*a079);
   a077=(a077+a080);
   a071=(a071*a077);
-  a077=arg[43]? arg[43][6] : 0;
+  a077=arg[42]? arg[42][6] : 0;
   a078=(a078*a077);
-  a077=arg[43]? arg[43][7] : 0;
+  a077=arg[42]? arg[42][7] : 0;
   a082=(a082*a077);
   a078=(a078+a082);
-  a082=arg[43]? arg[43][8] : 0;
+  a082=arg[42]? arg[42][8] : 0;
   a083=(a083*a082);
   a078=(a078+a083);
   a071=(a071*a078);
-  a078=arg[43]? arg[43][9] : 0;
+  a078=arg[42]? arg[42][9] : 0;
   a081=(a081*a078);
-  a078=arg[43]? arg[43][10] : 0;
+  a078=arg[42]? arg[42][10] : 0;
   a085=(a085*a078);
   a081=(a081+a085);
-  a085=arg[43]? arg[43][11] : 0;
+  a085=arg[42]? arg[42][11] : 0;
   a086=(a086*a085);
   a081=(a081+a086);
   a071=(a071*a081);
-  a081=arg[43]? arg[43][12] : 0;
+  a081=arg[42]? arg[42][12] : 0;
   a084=(a084*a081);
-  a081=arg[43]? arg[43][13] : 0;
+  a081=arg[42]? arg[42][13] : 0;
   a088=(a088*a081);
   a084=(a084+a088);
-  a088=arg[43]? arg[43][14] : 0;
+  a088=arg[42]? arg[42][14] : 0;
   a089=(a089*a088);
   a084=(a084+a089);
   a071=(a071*a084);
-  a084=arg[43]? arg[43][15] : 0;
+  a084=arg[42]? arg[42][15] : 0;
   a087=(a087*a084);
-  a084=arg[43]? arg[43][16] : 0;
+  a084=arg[42]? arg[42][16] : 0;
   a091=(a091*a084);
   a087=(a087+a091);
-  a091=arg[43]? arg[43][17] : 0;
+  a091=arg[42]? arg[42][17] : 0;
   a092=(a092*a091);
   a087=(a087+a092);
   a071=(a071*a087);
-  a087=arg[43]? arg[43][18] : 0;
+  a087=arg[42]? arg[42][18] : 0;
   a090=(a090*a087);
-  a087=arg[43]? arg[43][19] : 0;
+  a087=arg[42]? arg[42][19] : 0;
   a094=(a094*a087);
   a090=(a090+a094);
-  a094=arg[43]? arg[43][20] : 0;
+  a094=arg[42]? arg[42][20] : 0;
   a095=(a095*a094);
   a090=(a090+a095);
   a071=(a071*a090);
@@ -7304,12 +7185,12 @@ static int casadi_f22(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a043=(a043+a058);
   a024=(a024*a043);
   a008=(a008+a024);
-  a024=arg[16]? arg[16][28] : 0;
-  a058=arg[4]? arg[4][5] : 0;
+  a024=arg[15]? arg[15][28] : 0;
+  a058=arg[5]? arg[5][5] : 0;
   a090=(a055*a058);
-  a095=arg[4]? arg[4][1] : 0;
-  a094=arg[4]? arg[4][2] : 0;
-  a087=arg[4]? arg[4][3] : 0;
+  a095=arg[5]? arg[5][1] : 0;
+  a094=arg[5]? arg[5][2] : 0;
+  a087=arg[5]? arg[5][3] : 0;
   a092=arg[1]? arg[1][2] : 0;
   a091=(a010*a039);
   a084=(a013*a041);
@@ -7323,17 +7204,17 @@ static int casadi_f22(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a088=(a094*a088);
   a095=(a095+a088);
   a058=(a095*a058);
-  a088=arg[4]? arg[4][4] : 0;
+  a088=arg[5]? arg[5][4] : 0;
   a081=casadi_sq(a088);
   a058=(a058-a081);
   a058=(a055*a058);
   a090=(a090/a058);
-  a081=arg[4]? arg[4][11] : 0;
+  a081=arg[5]? arg[5][11] : 0;
   a081=(a081*a048);
-  a086=arg[5]? arg[5][1] : 0;
+  a086=arg[6]? arg[6][1] : 0;
   a085=arg[3]? arg[3][16] : 0;
   a085=(a027-a085);
-  a078=arg[5]? arg[5][3] : 0;
+  a078=arg[6]? arg[6][3] : 0;
   a083=arg[1]? arg[1][1] : 0;
   a082=(a010*a030);
   a077=(a013*a032);
@@ -7346,301 +7227,301 @@ static int casadi_f22(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a082=(a078*a082);
   a082=(a085+a082);
   a086=(a086*a082);
-  a077=arg[48]? arg[48][0] : 0;
-  a080=arg[14]? arg[14][0] : 0;
+  a077=arg[47]? arg[47][0] : 0;
+  a080=arg[13]? arg[13][0] : 0;
   a079=(a010*a080);
   a079=(a044+a079);
-  a076=arg[29]? arg[29][0] : 0;
+  a076=arg[28]? arg[28][0] : 0;
   a075=(a013*a076);
   a079=(a079+a075);
-  a075=arg[39]? arg[39][0] : 0;
+  a075=arg[38]? arg[38][0] : 0;
   a054=(a006*a075);
   a079=(a079+a054);
-  a054=arg[47]? arg[47][0] : 0;
+  a054=arg[46]? arg[46][0] : 0;
   a054=(a079*a054);
-  a099=arg[15]? arg[15][0] : 0;
+  a099=arg[14]? arg[14][0] : 0;
   a010=(a010*a099);
-  a100=arg[30]? arg[30][0] : 0;
+  a100=arg[29]? arg[29][0] : 0;
   a101=(a013*a100);
   a010=(a010+a101);
-  a101=arg[40]? arg[40][0] : 0;
+  a101=arg[39]? arg[39][0] : 0;
   a102=(a006*a101);
   a010=(a010+a102);
-  a102=arg[10]? arg[10][0] : 0;
-  a103=arg[46]? arg[46][0] : 0;
+  a102=arg[4]? arg[4][21] : 0;
+  a103=arg[45]? arg[45][0] : 0;
   a104=(a102*a103);
-  a105=arg[10]? arg[10][1] : 0;
-  a106=arg[46]? arg[46][1] : 0;
+  a105=arg[4]? arg[4][22] : 0;
+  a106=arg[45]? arg[45][1] : 0;
   a107=(a105*a106);
   a104=(a104+a107);
-  a107=arg[10]? arg[10][2] : 0;
-  a108=arg[46]? arg[46][2] : 0;
+  a107=arg[4]? arg[4][23] : 0;
+  a108=arg[45]? arg[45][2] : 0;
   a109=(a107*a108);
   a104=(a104+a109);
-  a109=arg[10]? arg[10][3] : 0;
-  a110=arg[46]? arg[46][3] : 0;
+  a109=arg[4]? arg[4][24] : 0;
+  a110=arg[45]? arg[45][3] : 0;
   a111=(a109*a110);
-  a112=arg[10]? arg[10][4] : 0;
-  a113=arg[46]? arg[46][4] : 0;
+  a112=arg[4]? arg[4][25] : 0;
+  a113=arg[45]? arg[45][4] : 0;
   a114=(a112*a113);
   a111=(a111+a114);
-  a114=arg[10]? arg[10][5] : 0;
-  a115=arg[46]? arg[46][5] : 0;
+  a114=arg[4]? arg[4][26] : 0;
+  a115=arg[45]? arg[45][5] : 0;
   a116=(a114*a115);
   a111=(a111+a116);
   a104=(a104*a111);
-  a111=arg[10]? arg[10][6] : 0;
-  a116=arg[46]? arg[46][6] : 0;
+  a111=arg[4]? arg[4][27] : 0;
+  a116=arg[45]? arg[45][6] : 0;
   a117=(a111*a116);
-  a118=arg[10]? arg[10][7] : 0;
-  a119=arg[46]? arg[46][7] : 0;
+  a118=arg[4]? arg[4][28] : 0;
+  a119=arg[45]? arg[45][7] : 0;
   a120=(a118*a119);
   a117=(a117+a120);
-  a120=arg[10]? arg[10][8] : 0;
-  a121=arg[46]? arg[46][8] : 0;
+  a120=arg[4]? arg[4][29] : 0;
+  a121=arg[45]? arg[45][8] : 0;
   a122=(a120*a121);
   a117=(a117+a122);
   a104=(a104*a117);
-  a117=arg[10]? arg[10][9] : 0;
-  a122=arg[46]? arg[46][9] : 0;
+  a117=arg[4]? arg[4][30] : 0;
+  a122=arg[45]? arg[45][9] : 0;
   a123=(a117*a122);
-  a124=arg[10]? arg[10][10] : 0;
-  a125=arg[46]? arg[46][10] : 0;
+  a124=arg[4]? arg[4][31] : 0;
+  a125=arg[45]? arg[45][10] : 0;
   a126=(a124*a125);
   a123=(a123+a126);
-  a126=arg[10]? arg[10][11] : 0;
-  a127=arg[46]? arg[46][11] : 0;
+  a126=arg[4]? arg[4][32] : 0;
+  a127=arg[45]? arg[45][11] : 0;
   a128=(a126*a127);
   a123=(a123+a128);
   a104=(a104*a123);
-  a123=arg[10]? arg[10][12] : 0;
-  a128=arg[46]? arg[46][12] : 0;
+  a123=arg[4]? arg[4][33] : 0;
+  a128=arg[45]? arg[45][12] : 0;
   a129=(a123*a128);
-  a130=arg[10]? arg[10][13] : 0;
-  a131=arg[46]? arg[46][13] : 0;
+  a130=arg[4]? arg[4][34] : 0;
+  a131=arg[45]? arg[45][13] : 0;
   a132=(a130*a131);
   a129=(a129+a132);
-  a132=arg[10]? arg[10][14] : 0;
-  a133=arg[46]? arg[46][14] : 0;
+  a132=arg[4]? arg[4][35] : 0;
+  a133=arg[45]? arg[45][14] : 0;
   a134=(a132*a133);
   a129=(a129+a134);
   a104=(a104*a129);
-  a129=arg[10]? arg[10][15] : 0;
-  a134=arg[46]? arg[46][15] : 0;
+  a129=arg[4]? arg[4][36] : 0;
+  a134=arg[45]? arg[45][15] : 0;
   a135=(a129*a134);
-  a136=arg[10]? arg[10][16] : 0;
-  a137=arg[46]? arg[46][16] : 0;
+  a136=arg[4]? arg[4][37] : 0;
+  a137=arg[45]? arg[45][16] : 0;
   a138=(a136*a137);
   a135=(a135+a138);
-  a138=arg[10]? arg[10][17] : 0;
-  a139=arg[46]? arg[46][17] : 0;
+  a138=arg[4]? arg[4][38] : 0;
+  a139=arg[45]? arg[45][17] : 0;
   a140=(a138*a139);
   a135=(a135+a140);
   a104=(a104*a135);
-  a135=arg[10]? arg[10][18] : 0;
-  a140=arg[46]? arg[46][18] : 0;
+  a135=arg[4]? arg[4][39] : 0;
+  a140=arg[45]? arg[45][18] : 0;
   a141=(a135*a140);
-  a142=arg[10]? arg[10][19] : 0;
-  a143=arg[46]? arg[46][19] : 0;
+  a142=arg[4]? arg[4][40] : 0;
+  a143=arg[45]? arg[45][19] : 0;
   a144=(a142*a143);
   a141=(a141+a144);
-  a144=arg[10]? arg[10][20] : 0;
-  a145=arg[46]? arg[46][20] : 0;
+  a144=arg[4]? arg[4][41] : 0;
+  a145=arg[45]? arg[45][20] : 0;
   a146=(a144*a145);
   a141=(a141+a146);
   a104=(a104*a141);
-  a141=arg[10]? arg[10][21] : 0;
-  a146=arg[46]? arg[46][21] : 0;
+  a141=arg[4]? arg[4][42] : 0;
+  a146=arg[45]? arg[45][21] : 0;
   a147=(a141*a146);
-  a148=arg[10]? arg[10][22] : 0;
-  a149=arg[46]? arg[46][22] : 0;
+  a148=arg[4]? arg[4][43] : 0;
+  a149=arg[45]? arg[45][22] : 0;
   a150=(a148*a149);
   a147=(a147+a150);
-  a150=arg[10]? arg[10][23] : 0;
-  a151=arg[46]? arg[46][23] : 0;
+  a150=arg[4]? arg[4][44] : 0;
+  a151=arg[45]? arg[45][23] : 0;
   a152=(a150*a151);
   a147=(a147+a152);
   a104=(a104*a147);
-  a147=arg[10]? arg[10][24] : 0;
-  a152=arg[46]? arg[46][24] : 0;
+  a147=arg[4]? arg[4][45] : 0;
+  a152=arg[45]? arg[45][24] : 0;
   a153=(a147*a152);
-  a154=arg[10]? arg[10][25] : 0;
-  a155=arg[46]? arg[46][25] : 0;
+  a154=arg[4]? arg[4][46] : 0;
+  a155=arg[45]? arg[45][25] : 0;
   a156=(a154*a155);
   a153=(a153+a156);
-  a156=arg[10]? arg[10][26] : 0;
-  a157=arg[46]? arg[46][26] : 0;
+  a156=arg[4]? arg[4][47] : 0;
+  a157=arg[45]? arg[45][26] : 0;
   a158=(a156*a157);
   a153=(a153+a158);
   a104=(a104*a153);
   a104=(a010*a104);
   a054=(a054+a104);
-  a104=arg[31]? arg[31][0] : 0;
+  a104=arg[30]? arg[30][0] : 0;
   a013=(a013*a104);
-  a153=arg[41]? arg[41][0] : 0;
+  a153=arg[40]? arg[40][0] : 0;
   a158=(a006*a153);
   a013=(a013+a158);
-  a158=arg[24]? arg[24][0] : 0;
+  a158=arg[23]? arg[23][0] : 0;
   a159=(a158*a103);
-  a160=arg[24]? arg[24][1] : 0;
+  a160=arg[23]? arg[23][1] : 0;
   a161=(a160*a106);
   a159=(a159+a161);
-  a161=arg[24]? arg[24][2] : 0;
+  a161=arg[23]? arg[23][2] : 0;
   a162=(a161*a108);
   a159=(a159+a162);
-  a162=arg[24]? arg[24][3] : 0;
+  a162=arg[23]? arg[23][3] : 0;
   a163=(a162*a110);
-  a164=arg[24]? arg[24][4] : 0;
+  a164=arg[23]? arg[23][4] : 0;
   a165=(a164*a113);
   a163=(a163+a165);
-  a165=arg[24]? arg[24][5] : 0;
+  a165=arg[23]? arg[23][5] : 0;
   a166=(a165*a115);
   a163=(a163+a166);
   a159=(a159*a163);
-  a163=arg[24]? arg[24][6] : 0;
+  a163=arg[23]? arg[23][6] : 0;
   a166=(a163*a116);
-  a167=arg[24]? arg[24][7] : 0;
+  a167=arg[23]? arg[23][7] : 0;
   a168=(a167*a119);
   a166=(a166+a168);
-  a168=arg[24]? arg[24][8] : 0;
+  a168=arg[23]? arg[23][8] : 0;
   a169=(a168*a121);
   a166=(a166+a169);
   a159=(a159*a166);
-  a166=arg[24]? arg[24][9] : 0;
+  a166=arg[23]? arg[23][9] : 0;
   a169=(a166*a122);
-  a170=arg[24]? arg[24][10] : 0;
+  a170=arg[23]? arg[23][10] : 0;
   a171=(a170*a125);
   a169=(a169+a171);
-  a171=arg[24]? arg[24][11] : 0;
+  a171=arg[23]? arg[23][11] : 0;
   a172=(a171*a127);
   a169=(a169+a172);
   a159=(a159*a169);
-  a169=arg[24]? arg[24][12] : 0;
+  a169=arg[23]? arg[23][12] : 0;
   a172=(a169*a128);
-  a173=arg[24]? arg[24][13] : 0;
+  a173=arg[23]? arg[23][13] : 0;
   a174=(a173*a131);
   a172=(a172+a174);
-  a174=arg[24]? arg[24][14] : 0;
+  a174=arg[23]? arg[23][14] : 0;
   a175=(a174*a133);
   a172=(a172+a175);
   a159=(a159*a172);
-  a172=arg[24]? arg[24][15] : 0;
+  a172=arg[23]? arg[23][15] : 0;
   a175=(a172*a134);
-  a176=arg[24]? arg[24][16] : 0;
+  a176=arg[23]? arg[23][16] : 0;
   a177=(a176*a137);
   a175=(a175+a177);
-  a177=arg[24]? arg[24][17] : 0;
+  a177=arg[23]? arg[23][17] : 0;
   a178=(a177*a139);
   a175=(a175+a178);
   a159=(a159*a175);
-  a175=arg[24]? arg[24][18] : 0;
+  a175=arg[23]? arg[23][18] : 0;
   a178=(a175*a140);
-  a179=arg[24]? arg[24][19] : 0;
+  a179=arg[23]? arg[23][19] : 0;
   a180=(a179*a143);
   a178=(a178+a180);
-  a180=arg[24]? arg[24][20] : 0;
+  a180=arg[23]? arg[23][20] : 0;
   a181=(a180*a145);
   a178=(a178+a181);
   a159=(a159*a178);
-  a178=arg[24]? arg[24][21] : 0;
+  a178=arg[23]? arg[23][21] : 0;
   a181=(a178*a146);
-  a182=arg[24]? arg[24][22] : 0;
+  a182=arg[23]? arg[23][22] : 0;
   a183=(a182*a149);
   a181=(a181+a183);
-  a183=arg[24]? arg[24][23] : 0;
+  a183=arg[23]? arg[23][23] : 0;
   a184=(a183*a151);
   a181=(a181+a184);
   a159=(a159*a181);
-  a181=arg[24]? arg[24][24] : 0;
+  a181=arg[23]? arg[23][24] : 0;
   a184=(a181*a152);
-  a185=arg[24]? arg[24][25] : 0;
+  a185=arg[23]? arg[23][25] : 0;
   a186=(a185*a155);
   a184=(a184+a186);
-  a186=arg[24]? arg[24][26] : 0;
+  a186=arg[23]? arg[23][26] : 0;
   a187=(a186*a157);
   a184=(a184+a187);
   a159=(a159*a184);
   a159=(a013*a159);
   a054=(a054+a159);
-  a159=arg[42]? arg[42][0] : 0;
+  a159=arg[41]? arg[41][0] : 0;
   a184=(a006*a159);
-  a187=arg[33]? arg[33][0] : 0;
+  a187=arg[32]? arg[32][0] : 0;
   a188=(a187*a103);
-  a189=arg[33]? arg[33][1] : 0;
+  a189=arg[32]? arg[32][1] : 0;
   a190=(a189*a106);
   a188=(a188+a190);
-  a190=arg[33]? arg[33][2] : 0;
+  a190=arg[32]? arg[32][2] : 0;
   a191=(a190*a108);
   a188=(a188+a191);
-  a191=arg[33]? arg[33][3] : 0;
+  a191=arg[32]? arg[32][3] : 0;
   a192=(a191*a110);
-  a193=arg[33]? arg[33][4] : 0;
+  a193=arg[32]? arg[32][4] : 0;
   a194=(a193*a113);
   a192=(a192+a194);
-  a194=arg[33]? arg[33][5] : 0;
+  a194=arg[32]? arg[32][5] : 0;
   a195=(a194*a115);
   a192=(a192+a195);
   a188=(a188*a192);
-  a192=arg[33]? arg[33][6] : 0;
+  a192=arg[32]? arg[32][6] : 0;
   a195=(a192*a116);
-  a196=arg[33]? arg[33][7] : 0;
+  a196=arg[32]? arg[32][7] : 0;
   a197=(a196*a119);
   a195=(a195+a197);
-  a197=arg[33]? arg[33][8] : 0;
+  a197=arg[32]? arg[32][8] : 0;
   a198=(a197*a121);
   a195=(a195+a198);
   a188=(a188*a195);
-  a195=arg[33]? arg[33][9] : 0;
+  a195=arg[32]? arg[32][9] : 0;
   a198=(a195*a122);
-  a199=arg[33]? arg[33][10] : 0;
+  a199=arg[32]? arg[32][10] : 0;
   a200=(a199*a125);
   a198=(a198+a200);
-  a200=arg[33]? arg[33][11] : 0;
+  a200=arg[32]? arg[32][11] : 0;
   a201=(a200*a127);
   a198=(a198+a201);
   a188=(a188*a198);
-  a198=arg[33]? arg[33][12] : 0;
+  a198=arg[32]? arg[32][12] : 0;
   a201=(a198*a128);
-  a202=arg[33]? arg[33][13] : 0;
+  a202=arg[32]? arg[32][13] : 0;
   a203=(a202*a131);
   a201=(a201+a203);
-  a203=arg[33]? arg[33][14] : 0;
+  a203=arg[32]? arg[32][14] : 0;
   a204=(a203*a133);
   a201=(a201+a204);
   a188=(a188*a201);
-  a201=arg[33]? arg[33][15] : 0;
+  a201=arg[32]? arg[32][15] : 0;
   a204=(a201*a134);
-  a205=arg[33]? arg[33][16] : 0;
+  a205=arg[32]? arg[32][16] : 0;
   a206=(a205*a137);
   a204=(a204+a206);
-  a206=arg[33]? arg[33][17] : 0;
+  a206=arg[32]? arg[32][17] : 0;
   a207=(a206*a139);
   a204=(a204+a207);
   a188=(a188*a204);
-  a204=arg[33]? arg[33][18] : 0;
+  a204=arg[32]? arg[32][18] : 0;
   a207=(a204*a140);
-  a208=arg[33]? arg[33][19] : 0;
+  a208=arg[32]? arg[32][19] : 0;
   a209=(a208*a143);
   a207=(a207+a209);
-  a209=arg[33]? arg[33][20] : 0;
+  a209=arg[32]? arg[32][20] : 0;
   a210=(a209*a145);
   a207=(a207+a210);
   a188=(a188*a207);
-  a207=arg[33]? arg[33][21] : 0;
+  a207=arg[32]? arg[32][21] : 0;
   a210=(a207*a146);
-  a211=arg[33]? arg[33][22] : 0;
+  a211=arg[32]? arg[32][22] : 0;
   a212=(a211*a149);
   a210=(a210+a212);
-  a212=arg[33]? arg[33][23] : 0;
+  a212=arg[32]? arg[32][23] : 0;
   a213=(a212*a151);
   a210=(a210+a213);
   a188=(a188*a210);
-  a210=arg[33]? arg[33][24] : 0;
+  a210=arg[32]? arg[32][24] : 0;
   a213=(a210*a152);
-  a214=arg[33]? arg[33][25] : 0;
+  a214=arg[32]? arg[32][25] : 0;
   a215=(a214*a155);
   a213=(a213+a215);
-  a215=arg[33]? arg[33][26] : 0;
+  a215=arg[32]? arg[32][26] : 0;
   a216=(a215*a157);
   a213=(a213+a216);
   a188=(a188*a213);
@@ -7648,28 +7529,28 @@ static int casadi_f22(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a054=(a054+a188);
   a054=(a077*a054);
   a188=(a044-a077);
-  a213=arg[5]? arg[5][9] : 0;
+  a213=arg[6]? arg[6][9] : 0;
   a216=(a082*a213);
-  a217=arg[5]? arg[5][11] : 0;
+  a217=arg[6]? arg[6][11] : 0;
   a216=(a216/a217);
   a216=tanh(a216);
   a213=(a213*a216);
   a188=(a188*a213);
   a054=(a054+a188);
   a053=(a053*a054);
-  a054=arg[6]? arg[6][11] : 0;
+  a054=arg[7]? arg[7][11] : 0;
   a188=(a054*a048);
   a213=casadi_sign(a188);
-  a216=arg[6]? arg[6][1] : 0;
-  a217=arg[6]? arg[6][2] : 0;
-  a218=arg[6]? arg[6][3] : 0;
+  a216=arg[7]? arg[7][1] : 0;
+  a217=arg[7]? arg[7][2] : 0;
+  a218=arg[7]? arg[7][3] : 0;
   a219=(a218*a091);
   a220=cos(a219);
   a221=casadi_sq(a220);
   a221=(a217*a221);
   a216=(a216+a221);
-  a221=arg[6]? arg[6][4] : 0;
-  a222=arg[6]? arg[6][5] : 0;
+  a221=arg[7]? arg[7][4] : 0;
+  a222=arg[7]? arg[7][5] : 0;
   a222=(a221/a222);
   a221=(a222*a221);
   a216=(a216-a221);
@@ -7690,14 +7571,14 @@ static int casadi_f22(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a224=(a085*a036);
   a223=(a223+a224);
   a085=(a085*a027);
-  a224=arg[6]? arg[6][7] : 0;
+  a224=arg[7]? arg[7][7] : 0;
   a085=(a085+a224);
-  a224=arg[6]? arg[6][9] : 0;
+  a224=arg[7]? arg[7][9] : 0;
   a224=(a224*a048);
   a085=(a085+a224);
-  a224=arg[6]? arg[6][12] : 0;
+  a224=arg[7]? arg[7][12] : 0;
   a224=(a224*a036);
-  a225=arg[6]? arg[6][13] : 0;
+  a225=arg[7]? arg[7][13] : 0;
   a224=(a224+a225);
   a224=(a224*a049);
   a085=(a085+a224);
@@ -7742,23 +7623,23 @@ static int casadi_f22(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a084=(a090*a089);
   a088=(a055*a088);
   a088=(a088/a058);
-  a087=arg[4]? arg[4][12] : 0;
+  a087=arg[5]? arg[5][12] : 0;
   a087=(a087*a036);
-  a086=arg[4]? arg[4][13] : 0;
+  a086=arg[5]? arg[5][13] : 0;
   a087=(a087+a086);
   a087=(a087*a049);
   a094=(a094*a027);
   a094=(a087+a094);
-  a049=arg[4]? arg[4][7] : 0;
+  a049=arg[5]? arg[5][7] : 0;
   a094=(a094+a049);
-  a086=arg[4]? arg[4][9] : 0;
+  a086=arg[5]? arg[5][9] : 0;
   a086=(a086*a048);
   a094=(a094+a086);
   a048=(a088*a094);
   a084=(a084+a048);
   a084=(a046*a084);
-  a048=arg[4]? arg[4][14] : 0;
-  a053=arg[4]? arg[4][15] : 0;
+  a048=arg[5]? arg[5][14] : 0;
+  a053=arg[5]? arg[5][15] : 0;
   a053=(a053*a091);
   a053=(-a053);
   a053=sin(a053);
@@ -7784,16 +7665,16 @@ static int casadi_f22(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a086=(a023*a029);
   a090=(a090+a086);
   a084=(a084+a090);
-  a090=arg[17]? arg[17][1] : 0;
+  a090=arg[16]? arg[16][1] : 0;
   a090=(a090*a066);
   a084=(a084+a090);
-  a090=arg[18]? arg[18][0] : 0;
+  a090=arg[17]? arg[17][0] : 0;
   a086=(a016/a017);
   a086=(a086*a080);
   a050=(a050*a057);
-  a057=arg[5]? arg[5][5] : 0;
+  a057=arg[6]? arg[6][5] : 0;
   a050=(a050*a057);
-  a057=arg[5]? arg[5][7] : 0;
+  a057=arg[6]? arg[6][7] : 0;
   a049=(a050*a057);
   a049=(a049*a079);
   a086=(a086-a049);
@@ -8058,7 +7939,7 @@ static int casadi_f22(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a084=(a084+a090);
   a024=(a024*a084);
   a008=(a008+a024);
-  a024=arg[16]? arg[16][35] : 0;
+  a024=arg[15]? arg[15][35] : 0;
   a055=(a055*a095);
   a055=(a055/a058);
   a048=(a055*a048);
@@ -8076,15 +7957,15 @@ static int casadi_f22(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a055=(a023*a038);
   a046=(a046+a055);
   a045=(a045+a046);
-  a046=arg[17]? arg[17][2] : 0;
+  a046=arg[16]? arg[16][2] : 0;
   a046=(a046*a066);
   a045=(a045+a046);
-  a046=arg[18]? arg[18][1] : 0;
+  a046=arg[17]? arg[17][1] : 0;
   a046=(a046*a049);
   a045=(a045+a046);
   a024=(a024*a045);
   a008=(a008+a024);
-  a024=arg[16]? arg[16][42] : 0;
+  a024=arg[15]? arg[15][42] : 0;
   a018=(a018*a061);
   a021=(a021*a063);
   a018=(a018+a021);
@@ -8101,24 +7982,24 @@ static int casadi_f22(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a024=(a024+a018);
   a018=(a006*a033);
   a024=(a024+a018);
-  a018=arg[16]? arg[16][1] : 0;
+  a018=arg[15]? arg[15][1] : 0;
   a018=(a018*a019);
-  a023=arg[16]? arg[16][8] : 0;
+  a023=arg[15]? arg[15][8] : 0;
   a023=(a023*a031);
   a018=(a018+a023);
-  a023=arg[16]? arg[16][15] : 0;
+  a023=arg[15]? arg[15][15] : 0;
   a023=(a023*a040);
   a018=(a018+a023);
-  a023=arg[16]? arg[16][22] : 0;
+  a023=arg[15]? arg[15][22] : 0;
   a023=(a023*a043);
   a018=(a018+a023);
-  a023=arg[16]? arg[16][29] : 0;
+  a023=arg[15]? arg[15][29] : 0;
   a023=(a023*a084);
   a018=(a018+a023);
-  a023=arg[16]? arg[16][36] : 0;
+  a023=arg[15]? arg[15][36] : 0;
   a023=(a023*a045);
   a018=(a018+a023);
-  a023=arg[16]? arg[16][43] : 0;
+  a023=arg[15]? arg[15][43] : 0;
   a023=(a023*a062);
   a018=(a018+a023);
   a024=(a024+a018);
@@ -8129,24 +8010,24 @@ static int casadi_f22(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a023=(a023+a021);
   a021=(a006*a042);
   a023=(a023+a021);
-  a021=arg[16]? arg[16][2] : 0;
+  a021=arg[15]? arg[15][2] : 0;
   a021=(a021*a019);
-  a046=arg[16]? arg[16][9] : 0;
+  a046=arg[15]? arg[15][9] : 0;
   a046=(a046*a031);
   a021=(a021+a046);
-  a046=arg[16]? arg[16][16] : 0;
+  a046=arg[15]? arg[15][16] : 0;
   a046=(a046*a040);
   a021=(a021+a046);
-  a046=arg[16]? arg[16][23] : 0;
+  a046=arg[15]? arg[15][23] : 0;
   a046=(a046*a043);
   a021=(a021+a046);
-  a046=arg[16]? arg[16][30] : 0;
+  a046=arg[15]? arg[15][30] : 0;
   a046=(a046*a084);
   a021=(a021+a046);
-  a046=arg[16]? arg[16][37] : 0;
+  a046=arg[15]? arg[15][37] : 0;
   a046=(a046*a045);
   a021=(a021+a046);
-  a046=arg[16]? arg[16][44] : 0;
+  a046=arg[15]? arg[15][44] : 0;
   a046=(a046*a062);
   a021=(a021+a046);
   a023=(a023+a021);
@@ -8157,24 +8038,24 @@ static int casadi_f22(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a046=(a046+a049);
   a049=(a006*a015);
   a046=(a046+a049);
-  a049=arg[16]? arg[16][3] : 0;
+  a049=arg[15]? arg[15][3] : 0;
   a049=(a049*a019);
-  a066=arg[16]? arg[16][10] : 0;
+  a066=arg[15]? arg[15][10] : 0;
   a066=(a066*a031);
   a049=(a049+a066);
-  a066=arg[16]? arg[16][17] : 0;
+  a066=arg[15]? arg[15][17] : 0;
   a066=(a066*a040);
   a049=(a049+a066);
-  a066=arg[16]? arg[16][24] : 0;
+  a066=arg[15]? arg[15][24] : 0;
   a066=(a066*a043);
   a049=(a049+a066);
-  a066=arg[16]? arg[16][31] : 0;
+  a066=arg[15]? arg[15][31] : 0;
   a066=(a066*a084);
   a049=(a049+a066);
-  a066=arg[16]? arg[16][38] : 0;
+  a066=arg[15]? arg[15][38] : 0;
   a066=(a066*a045);
   a049=(a049+a066);
-  a066=arg[16]? arg[16][45] : 0;
+  a066=arg[15]? arg[15][45] : 0;
   a066=(a066*a062);
   a049=(a049+a066);
   a046=(a046+a049);
@@ -8185,24 +8066,24 @@ static int casadi_f22(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a066=(a066+a055);
   a055=(a006*a029);
   a066=(a066+a055);
-  a055=arg[16]? arg[16][4] : 0;
+  a055=arg[15]? arg[15][4] : 0;
   a055=(a055*a019);
-  a088=arg[16]? arg[16][11] : 0;
+  a088=arg[15]? arg[15][11] : 0;
   a088=(a088*a031);
   a055=(a055+a088);
-  a088=arg[16]? arg[16][18] : 0;
+  a088=arg[15]? arg[15][18] : 0;
   a088=(a088*a040);
   a055=(a055+a088);
-  a088=arg[16]? arg[16][25] : 0;
+  a088=arg[15]? arg[15][25] : 0;
   a088=(a088*a043);
   a055=(a055+a088);
-  a088=arg[16]? arg[16][32] : 0;
+  a088=arg[15]? arg[15][32] : 0;
   a088=(a088*a084);
   a055=(a055+a088);
-  a088=arg[16]? arg[16][39] : 0;
+  a088=arg[15]? arg[15][39] : 0;
   a088=(a088*a045);
   a055=(a055+a088);
-  a088=arg[16]? arg[16][46] : 0;
+  a088=arg[15]? arg[15][46] : 0;
   a088=(a088*a062);
   a055=(a055+a088);
   a066=(a066+a055);
@@ -8213,24 +8094,24 @@ static int casadi_f22(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a088=(a088+a089);
   a089=(a006*a038);
   a088=(a088+a089);
-  a089=arg[16]? arg[16][5] : 0;
+  a089=arg[15]? arg[15][5] : 0;
   a089=(a089*a019);
-  a094=arg[16]? arg[16][12] : 0;
+  a094=arg[15]? arg[15][12] : 0;
   a094=(a094*a031);
   a089=(a089+a094);
-  a094=arg[16]? arg[16][19] : 0;
+  a094=arg[15]? arg[15][19] : 0;
   a094=(a094*a040);
   a089=(a089+a094);
-  a094=arg[16]? arg[16][26] : 0;
+  a094=arg[15]? arg[15][26] : 0;
   a094=(a094*a043);
   a089=(a089+a094);
-  a094=arg[16]? arg[16][33] : 0;
+  a094=arg[15]? arg[15][33] : 0;
   a094=(a094*a084);
   a089=(a089+a094);
-  a094=arg[16]? arg[16][40] : 0;
+  a094=arg[15]? arg[15][40] : 0;
   a094=(a094*a045);
   a089=(a089+a094);
-  a094=arg[16]? arg[16][47] : 0;
+  a094=arg[15]? arg[15][47] : 0;
   a094=(a094*a062);
   a089=(a089+a094);
   a088=(a088+a089);
@@ -8241,24 +8122,24 @@ static int casadi_f22(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a094=(a094+a048);
   a048=(a006*a064);
   a094=(a094+a048);
-  a048=arg[16]? arg[16][6] : 0;
+  a048=arg[15]? arg[15][6] : 0;
   a048=(a048*a019);
-  a019=arg[16]? arg[16][13] : 0;
+  a019=arg[15]? arg[15][13] : 0;
   a019=(a019*a031);
   a048=(a048+a019);
-  a019=arg[16]? arg[16][20] : 0;
+  a019=arg[15]? arg[15][20] : 0;
   a019=(a019*a040);
   a048=(a048+a019);
-  a019=arg[16]? arg[16][27] : 0;
+  a019=arg[15]? arg[15][27] : 0;
   a019=(a019*a043);
   a048=(a048+a019);
-  a019=arg[16]? arg[16][34] : 0;
+  a019=arg[15]? arg[15][34] : 0;
   a019=(a019*a084);
   a048=(a048+a019);
-  a019=arg[16]? arg[16][41] : 0;
+  a019=arg[15]? arg[15][41] : 0;
   a019=(a019*a045);
   a048=(a048+a019);
-  a019=arg[16]? arg[16][48] : 0;
+  a019=arg[15]? arg[15][48] : 0;
   a019=(a019*a062);
   a048=(a048+a019);
   a094=(a094+a048);
@@ -8275,8 +8156,8 @@ static int casadi_f22(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a002=(a002+a007);
   a007=(a078*a008);
   a002=(a002+a007);
-  a007=arg[7]? arg[7][0] : 0;
-  a084=arg[8]? arg[8][0] : 0;
+  a007=arg[8]? arg[8][0] : 0;
+  a084=arg[9]? arg[9][0] : 0;
   a000=casadi_fabs(a000);
   a003=casadi_fabs(a003);
   a043=(a000+a003);
@@ -8296,7 +8177,7 @@ static int casadi_f22(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a030=(a030+a033);
   a033=(a078*a018);
   a030=(a030+a033);
-  a033=arg[7]? arg[7][1] : 0;
+  a033=arg[8]? arg[8][1] : 0;
   a083=casadi_fabs(a083);
   a024=casadi_fabs(a024);
   a032=(a083+a024);
@@ -8316,7 +8197,7 @@ static int casadi_f22(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a039=(a039+a042);
   a021=(a078*a021);
   a039=(a039+a021);
-  a021=arg[7]? arg[7][2] : 0;
+  a021=arg[8]? arg[8][2] : 0;
   a092=casadi_fabs(a092);
   a023=casadi_fabs(a023);
   a042=(a092+a023);
@@ -8336,7 +8217,7 @@ static int casadi_f22(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a011=(a011+a015);
   a015=(a078*a049);
   a011=(a011+a015);
-  a015=arg[7]? arg[7][3] : 0;
+  a015=arg[8]? arg[8][3] : 0;
   a009=casadi_fabs(a009);
   a046=casadi_fabs(a046);
   a014=(a009+a046);
@@ -8356,7 +8237,7 @@ static int casadi_f22(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a026=(a026+a029);
   a029=(a078*a055);
   a026=(a026+a029);
-  a029=arg[7]? arg[7][4] : 0;
+  a029=arg[8]? arg[8][4] : 0;
   a025=casadi_fabs(a025);
   a066=casadi_fabs(a066);
   a028=(a025+a066);
@@ -8376,7 +8257,7 @@ static int casadi_f22(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a035=(a035+a038);
   a089=(a078*a089);
   a035=(a035+a089);
-  a089=arg[7]? arg[7][5] : 0;
+  a089=arg[8]? arg[8][5] : 0;
   a034=casadi_fabs(a034);
   a088=casadi_fabs(a088);
   a038=(a034+a088);
@@ -8396,7 +8277,7 @@ static int casadi_f22(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a061=(a061+a064);
   a048=(a078*a048);
   a061=(a061+a048);
-  a048=arg[7]? arg[7][6] : 0;
+  a048=arg[8]? arg[8][6] : 0;
   a012=casadi_fabs(a012);
   a094=casadi_fabs(a094);
   a064=(a012+a094);
@@ -8425,11 +8306,11 @@ static int casadi_f22(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a061=(a006*a074);
   a019=(a019+a061);
   a067=(a067/a065);
-  a061=arg[21]? arg[21][0] : 0;
+  a061=arg[20]? arg[20][0] : 0;
   a056=(a056*a061);
-  a061=arg[19]? arg[19][0] : 0;
+  a061=arg[18]? arg[18][0] : 0;
   a061=(a061*a008);
-  a008=arg[19]? arg[19][1] : 0;
+  a008=arg[18]? arg[18][1] : 0;
   a008=(a008*a049);
   a061=(a061+a008);
   a056=(a056*a061);
@@ -8492,11 +8373,11 @@ static int casadi_f22(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a044=(a006*a101);
   a001=(a001+a044);
   a016=(a016/a071);
-  a044=arg[22]? arg[22][0] : 0;
+  a044=arg[21]? arg[21][0] : 0;
   a050=(a050*a044);
-  a044=arg[20]? arg[20][0] : 0;
+  a044=arg[19]? arg[19][0] : 0;
   a044=(a044*a018);
-  a018=arg[20]? arg[20][1] : 0;
+  a018=arg[19]? arg[19][1] : 0;
   a018=(a018*a055);
   a044=(a044+a018);
   a050=(a050*a044);
@@ -8547,343 +8428,100 @@ static int casadi_f22(const casadi_real** arg, casadi_real** res, casadi_int* iw
   return 0;
 }
 
-/* heli_step:(t,h,xp[7],p1[288],p2[2304],ws0[2],rs[6x3],r0[6],pp[16],pc[27],lat1[7x3],lat2[9x3],pm[16],atol[21877],rtol)->(xp_new[7],err_p,c1[10],A1[27x4],B1[96x4],c2[10],A2[81x4],B2[256x4]) */
+/* heli_step:(t,h,xp[7],p1[288],p2[2304],ws0[2],phi0[48],sw0[2],rs[6x3],r0[6],pp[16],pc[27],lat1[7x3],lat2[9x3],pm[16],atol[21877],rtol)->(xp_new[7],err_p,c1[10],phi1[21x3],c2[10],phi2[27x3]) */
 static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
-  casadi_real **res1=res+8, w00, *w01=w+284, *w02=w+291, *w05=w+293, w08, *w09=w+320, *w10=w+326, *w12=w+333, *w13=w+354, *w14=w+356, w15;
-  casadi_real *w16=w+358, w17, *w19=w+367, w20, *w21=w+394, w22, w23, w24, w25, *w26=w+401, *w27=w+450, *w28=w+453;
-  casadi_real *w29=w+455, *w30=w+457, w31, w32, *w33=w+459, *w35=w+480, *w36=w+507, *w37=w+588, *w39=w+615, *w40=w+696, w41, *w42=w+939;
-  casadi_real w43, w44, w45, w46, w47, w48, *w49=w+946, *w50=w+967, *w51=w+994, *w52=w+1075, *w53=w+1102, *w54=w+1183;
-  casadi_real *w55=w+1426, w56, w57, w58, w59, w60, w61, w62, w63, *w64=w+1433, *w65=w+1454, *w66=w+1481;
-  casadi_real *w67=w+1562, *w68=w+1589, *w69=w+1670, w70, *w71=w+1913, *w72=w+1923, *w73=w+1933, *w74=w+2014, *w75=w+2029, *w76=w+2272;
-  const casadi_real **arg1=arg+15, *wr03, *wr04, *wr05, *wr06, *wr07, *wr11, *wr18, *wr34, *wr38;
+  casadi_real **res1=res+6, w00, *w01=w+284, *w02=w+291, w09, *w10=w+293, *w11=w+299, *w14=w+301, *w15=w+308, w16, w17, w18;
+  casadi_real w19, *w20=w+315, *w21=w+364, *w22=w+367, *w23=w+369, *w24=w+371, w25, w26, *w27=w+373, w29, *w30=w+394, w31;
+  casadi_real *w32=w+396, w33, *w34=w+405, w36, *w37=w+432, w38, w39, w40, w41, w42, w43, *w44=w+439;
+  casadi_real *w45=w+460, *w46=w+487, w47, w48, w49, w50, w51, w52, w53, w54, *w55=w+494, *w56=w+515;
+  casadi_real w57, *w58=w+542, *w59=w+552;
+  const casadi_real **arg1=arg+17, *wr03, *wr04, *wr05, *wr06, *wr07, *wr08, *wr12, *wr13, *wr28, *wr35;
   w00 = arg[1] ? arg[1][0] : 0;
   casadi_copy(arg[2], 7, w01);
   casadi_copy(arg[5], 2, w02);
-  wr03 = arg[6] ? arg[6] : casadi_zeros;
-  wr04 = arg[8] ? arg[8] : casadi_zeros;
-  wr05 = arg[9] ? arg[9] : casadi_zeros;
-  wr06 = arg[12] ? arg[12] : casadi_zeros;
-  wr07 = arg[13] ? arg[13] : casadi_zeros;
-  w08 = arg[14] ? arg[14][0] : 0;
-  casadi_copy(arg[7], 6, w09);
-  arg1[0]=w01;
-  arg1[1]=w09;
-  arg1[2]=wr05;
-  res1[0]=w10;
-  if (casadi_f1(arg1, res1, iw, w, 0)) return 1;
-  wr11 = arg[10] ? arg[10] : casadi_zeros;
-  arg1[0]=w10;
-  arg1[1]=wr11;
-  res1[0]=w12;
-  if (casadi_f2(arg1, res1, iw, w, 0)) return 1;
-  arg1[0]=wr05;
-  res1[0]=w13;
-  res1[1]=w14;
-  if (casadi_f3(arg1, res1, iw, w, 0)) return 1;
-  arg1[0]=w10;
-  arg1[1]=wr11;
-  arg1[2]=w13;
-  res1[0]=(&w15);
-  if (casadi_f4(arg1, res1, iw, w, 0)) return 1;
-  arg1[0]=w01;
-  arg1[1]=w02;
-  arg1[2]=w09;
-  arg1[3]=wr05;
-  arg1[4]=wr06;
-  arg1[5]=(&w15);
-  res1[0]=w16;
-  res1[1]=(&w17);
-  if (casadi_f5(arg1, res1, iw, w, 0)) return 1;
-  wr18 = arg[11] ? arg[11] : casadi_zeros;
-  arg1[0]=w16;
-  arg1[1]=wr18;
-  res1[0]=w19;
-  if (casadi_f6(arg1, res1, iw, w, 0)) return 1;
-  arg1[0]=w16;
-  arg1[1]=wr18;
-  arg1[2]=w14;
-  res1[0]=(&w20);
-  if (casadi_f7(arg1, res1, iw, w, 0)) return 1;
+  wr03 = arg[8] ? arg[8] : casadi_zeros;
+  wr04 = arg[6] ? arg[6] : casadi_zeros;
+  wr05 = arg[10] ? arg[10] : casadi_zeros;
+  wr06 = arg[11] ? arg[11] : casadi_zeros;
+  wr07 = arg[14] ? arg[14] : casadi_zeros;
+  wr08 = arg[15] ? arg[15] : casadi_zeros;
+  w09 = arg[16] ? arg[16][0] : 0;
+  casadi_copy(arg[9], 6, w10);
+  casadi_copy(arg[7], 2, w11);
+  wr12 = arg[12] ? arg[12] : casadi_zeros;
+  wr13 = arg[13] ? arg[13] : casadi_zeros;
   arg1[0]=(&w00);
   arg1[1]=w01;
   arg1[2]=w02;
   arg1[3]=wr03;
-  arg1[4]=w09;
+  arg1[4]=w10;
   arg1[5]=wr04;
-  arg1[6]=wr05;
-  arg1[7]=wr11;
-  arg1[8]=wr18;
-  arg1[9]=wr06;
-  arg1[10]=w12;
-  arg1[11]=(&w15);
-  arg1[12]=(&w17);
-  arg1[13]=w19;
-  arg1[14]=(&w20);
-  res1[0]=w10;
-  res1[1]=w21;
-  res1[2]=(&w22);
-  res1[3]=(&w23);
-  res1[4]=(&w24);
-  res1[5]=(&w25);
-  res1[6]=w26;
-  res1[7]=w27;
-  res1[8]=w28;
-  res1[9]=w29;
-  res1[10]=w30;
-  res1[11]=(&w31);
-  res1[12]=(&w32);
+  arg1[6]=w11;
+  arg1[7]=wr05;
+  arg1[8]=wr06;
+  arg1[9]=wr12;
+  arg1[10]=wr13;
+  arg1[11]=wr07;
+  res1[0]=w14;
+  res1[1]=w15;
+  res1[2]=(&w16);
+  res1[3]=(&w17);
+  res1[4]=(&w18);
+  res1[5]=(&w19);
+  res1[6]=w20;
+  res1[7]=w21;
+  res1[8]=w22;
+  res1[9]=w23;
+  res1[10]=w24;
+  res1[11]=(&w25);
+  res1[12]=(&w26);
+  if (casadi_f1(arg1, res1, iw, w, 0)) return 1;
+  arg1[0]=w14;
+  arg1[1]=wr12;
+  res1[0]=w27;
+  if (casadi_f2(arg1, res1, iw, w, 0)) return 1;
+  wr28 = arg[3] ? arg[3] : casadi_zeros;
+  arg1[0]=wr28;
+  arg1[1]=w27;
+  res1[0]=(&w29);
+  if (casadi_f3(arg1, res1, iw, w, 0)) return 1;
+  arg1[0]=wr06;
+  res1[0]=w11;
+  res1[1]=w30;
+  if (casadi_f4(arg1, res1, iw, w, 0)) return 1;
+  arg1[0]=w14;
+  arg1[1]=wr12;
+  arg1[2]=w11;
+  res1[0]=(&w31);
+  if (casadi_f5(arg1, res1, iw, w, 0)) return 1;
+  arg1[0]=w01;
+  arg1[1]=wr03;
+  arg1[2]=wr04;
+  arg1[3]=wr06;
+  arg1[4]=wr07;
+  arg1[5]=w15;
+  arg1[6]=(&w16);
+  arg1[7]=(&w17);
+  arg1[8]=w27;
+  arg1[9]=(&w29);
+  arg1[10]=(&w31);
+  res1[0]=w32;
+  res1[1]=(&w33);
+  if (casadi_f6(arg1, res1, iw, w, 0)) return 1;
+  arg1[0]=w32;
+  arg1[1]=wr13;
+  res1[0]=w34;
+  if (casadi_f7(arg1, res1, iw, w, 0)) return 1;
+  wr35 = arg[4] ? arg[4] : casadi_zeros;
+  arg1[0]=wr35;
+  arg1[1]=w34;
+  res1[0]=(&w29);
   if (casadi_f8(arg1, res1, iw, w, 0)) return 1;
-  arg1[0]=w10;
-  arg1[1]=wr11;
-  res1[0]=w33;
-  if (casadi_f2(arg1, res1, iw, w, 0)) return 1;
-  wr34 = arg[3] ? arg[3] : casadi_zeros;
-  arg1[0]=w33;
-  res1[0]=w35;
-  res1[1]=w36;
+  arg1[0]=w32;
+  arg1[1]=wr13;
+  arg1[2]=w30;
+  res1[0]=(&w36);
   if (casadi_f9(arg1, res1, iw, w, 0)) return 1;
-  arg1[0]=wr34;
-  arg1[1]=w36;
-  arg1[2]=w33;
-  res1[0]=(&w15);
-  if (casadi_f10(arg1, res1, iw, w, 0)) return 1;
-  arg1[0]=w10;
-  arg1[1]=wr11;
-  arg1[2]=w13;
-  res1[0]=(&w17);
-  if (casadi_f4(arg1, res1, iw, w, 0)) return 1;
-  arg1[0]=w01;
-  arg1[1]=wr03;
-  arg1[2]=wr05;
-  arg1[3]=wr06;
-  arg1[4]=w12;
-  arg1[5]=w21;
-  arg1[6]=(&w22);
-  arg1[7]=(&w23);
-  arg1[8]=w33;
-  arg1[9]=(&w15);
-  arg1[10]=(&w17);
-  res1[0]=w16;
-  res1[1]=(&w20);
-  if (casadi_f11(arg1, res1, iw, w, 0)) return 1;
-  arg1[0]=w16;
-  arg1[1]=wr18;
-  res1[0]=w37;
-  if (casadi_f6(arg1, res1, iw, w, 0)) return 1;
-  wr38 = arg[4] ? arg[4] : casadi_zeros;
-  arg1[0]=w37;
-  res1[0]=w39;
-  res1[1]=w40;
-  if (casadi_f12(arg1, res1, iw, w, 0)) return 1;
-  arg1[0]=wr38;
-  arg1[1]=w40;
-  arg1[2]=w37;
-  res1[0]=(&w15);
-  if (casadi_f13(arg1, res1, iw, w, 0)) return 1;
-  arg1[0]=w16;
-  arg1[1]=wr18;
-  arg1[2]=w14;
-  res1[0]=(&w41);
-  if (casadi_f7(arg1, res1, iw, w, 0)) return 1;
-  arg1[0]=(&w00);
-  arg1[1]=w01;
-  arg1[2]=w02;
-  arg1[3]=wr03;
-  arg1[4]=wr04;
-  arg1[5]=wr05;
-  arg1[6]=wr06;
-  arg1[7]=w12;
-  arg1[8]=w19;
-  arg1[9]=w21;
-  arg1[10]=(&w22);
-  arg1[11]=(&w23);
-  arg1[12]=(&w24);
-  arg1[13]=(&w25);
-  arg1[14]=w26;
-  arg1[15]=w27;
-  arg1[16]=w28;
-  arg1[17]=w29;
-  arg1[18]=w30;
-  arg1[19]=(&w31);
-  arg1[20]=(&w32);
-  arg1[21]=w33;
-  arg1[22]=(&w17);
-  arg1[23]=(&w20);
-  arg1[24]=w37;
-  arg1[25]=(&w15);
-  arg1[26]=(&w41);
-  res1[0]=w10;
-  res1[1]=w42;
-  res1[2]=(&w43);
-  res1[3]=(&w44);
-  res1[4]=(&w45);
-  res1[5]=(&w46);
-  res1[6]=(&w47);
-  res1[7]=(&w48);
-  if (casadi_f14(arg1, res1, iw, w, 0)) return 1;
-  arg1[0]=w10;
-  arg1[1]=wr11;
-  res1[0]=w49;
-  if (casadi_f2(arg1, res1, iw, w, 0)) return 1;
-  arg1[0]=w49;
-  res1[0]=w50;
-  res1[1]=w51;
-  if (casadi_f9(arg1, res1, iw, w, 0)) return 1;
-  arg1[0]=wr34;
-  arg1[1]=w51;
-  arg1[2]=w49;
-  res1[0]=(&w17);
-  if (casadi_f15(arg1, res1, iw, w, 0)) return 1;
-  arg1[0]=w10;
-  arg1[1]=wr11;
-  arg1[2]=w13;
-  res1[0]=(&w20);
-  if (casadi_f4(arg1, res1, iw, w, 0)) return 1;
-  arg1[0]=w01;
-  arg1[1]=wr03;
-  arg1[2]=wr05;
-  arg1[3]=wr06;
-  arg1[4]=w12;
-  arg1[5]=w21;
-  arg1[6]=(&w22);
-  arg1[7]=(&w23);
-  arg1[8]=w33;
-  arg1[9]=w42;
-  arg1[10]=(&w43);
-  arg1[11]=(&w44);
-  arg1[12]=(&w45);
-  arg1[13]=w49;
-  arg1[14]=(&w17);
-  arg1[15]=(&w20);
-  res1[0]=w16;
-  res1[1]=(&w15);
-  if (casadi_f16(arg1, res1, iw, w, 0)) return 1;
-  arg1[0]=w16;
-  arg1[1]=wr18;
-  res1[0]=w52;
-  if (casadi_f6(arg1, res1, iw, w, 0)) return 1;
-  arg1[0]=w52;
-  res1[0]=w53;
-  res1[1]=w54;
-  if (casadi_f12(arg1, res1, iw, w, 0)) return 1;
-  arg1[0]=wr38;
-  arg1[1]=w54;
-  arg1[2]=w52;
-  res1[0]=(&w17);
-  if (casadi_f17(arg1, res1, iw, w, 0)) return 1;
-  arg1[0]=w16;
-  arg1[1]=wr18;
-  arg1[2]=w14;
-  res1[0]=(&w41);
-  if (casadi_f7(arg1, res1, iw, w, 0)) return 1;
-  arg1[0]=(&w00);
-  arg1[1]=w01;
-  arg1[2]=w02;
-  arg1[3]=wr03;
-  arg1[4]=wr04;
-  arg1[5]=wr05;
-  arg1[6]=wr06;
-  arg1[7]=w12;
-  arg1[8]=w19;
-  arg1[9]=w21;
-  arg1[10]=(&w22);
-  arg1[11]=(&w23);
-  arg1[12]=(&w24);
-  arg1[13]=(&w25);
-  arg1[14]=w26;
-  arg1[15]=w27;
-  arg1[16]=w28;
-  arg1[17]=w29;
-  arg1[18]=w30;
-  arg1[19]=(&w31);
-  arg1[20]=(&w32);
-  arg1[21]=w33;
-  arg1[22]=w37;
-  arg1[23]=w42;
-  arg1[24]=(&w43);
-  arg1[25]=(&w44);
-  arg1[26]=(&w45);
-  arg1[27]=(&w46);
-  arg1[28]=(&w47);
-  arg1[29]=(&w48);
-  arg1[30]=w49;
-  arg1[31]=(&w20);
-  arg1[32]=(&w15);
-  arg1[33]=w52;
-  arg1[34]=(&w17);
-  arg1[35]=(&w41);
-  res1[0]=w10;
-  res1[1]=w55;
-  res1[2]=(&w56);
-  res1[3]=(&w57);
-  res1[4]=(&w58);
-  res1[5]=(&w59);
-  res1[6]=(&w60);
-  res1[7]=(&w61);
-  res1[8]=(&w62);
-  res1[9]=(&w63);
-  if (casadi_f18(arg1, res1, iw, w, 0)) return 1;
-  arg1[0]=w10;
-  arg1[1]=wr11;
-  res1[0]=w64;
-  if (casadi_f2(arg1, res1, iw, w, 0)) return 1;
-  arg1[0]=w10;
-  arg1[1]=wr11;
-  arg1[2]=w13;
-  res1[0]=(&w20);
-  if (casadi_f4(arg1, res1, iw, w, 0)) return 1;
-  arg1[0]=w64;
-  res1[0]=w65;
-  res1[1]=w66;
-  if (casadi_f9(arg1, res1, iw, w, 0)) return 1;
-  arg1[0]=wr34;
-  arg1[1]=w66;
-  arg1[2]=w64;
-  res1[0]=(&w15);
-  if (casadi_f19(arg1, res1, iw, w, 0)) return 1;
-  arg1[0]=w01;
-  arg1[1]=wr03;
-  arg1[2]=wr05;
-  arg1[3]=wr06;
-  arg1[4]=w12;
-  arg1[5]=w21;
-  arg1[6]=(&w22);
-  arg1[7]=(&w23);
-  arg1[8]=w33;
-  arg1[9]=w42;
-  arg1[10]=(&w43);
-  arg1[11]=(&w44);
-  arg1[12]=(&w45);
-  arg1[13]=w49;
-  arg1[14]=w55;
-  arg1[15]=(&w56);
-  arg1[16]=(&w57);
-  arg1[17]=(&w58);
-  arg1[18]=(&w59);
-  arg1[19]=w64;
-  arg1[20]=(&w15);
-  arg1[21]=(&w20);
-  res1[0]=w16;
-  res1[1]=(&w17);
-  if (casadi_f20(arg1, res1, iw, w, 0)) return 1;
-  arg1[0]=w16;
-  arg1[1]=wr18;
-  res1[0]=w67;
-  if (casadi_f6(arg1, res1, iw, w, 0)) return 1;
-  arg1[0]=w67;
-  res1[0]=w68;
-  res1[1]=w69;
-  if (casadi_f12(arg1, res1, iw, w, 0)) return 1;
-  arg1[0]=wr38;
-  arg1[1]=w69;
-  arg1[2]=w67;
-  res1[0]=(&w15);
-  if (casadi_f21(arg1, res1, iw, w, 0)) return 1;
-  arg1[0]=w16;
-  arg1[1]=wr18;
-  arg1[2]=w14;
-  res1[0]=(&w41);
-  if (casadi_f7(arg1, res1, iw, w, 0)) return 1;
   arg1[0]=(&w00);
   arg1[1]=w01;
   arg1[2]=w02;
@@ -8892,96 +8530,238 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   arg1[5]=wr05;
   arg1[6]=wr06;
   arg1[7]=wr07;
-  arg1[8]=(&w08);
-  arg1[9]=w12;
-  arg1[10]=w19;
-  arg1[11]=w21;
-  arg1[12]=(&w22);
-  arg1[13]=(&w23);
-  arg1[14]=(&w24);
-  arg1[15]=(&w25);
-  arg1[16]=w26;
-  arg1[17]=w27;
-  arg1[18]=w28;
-  arg1[19]=w29;
-  arg1[20]=w30;
+  arg1[8]=w15;
+  arg1[9]=(&w16);
+  arg1[10]=(&w17);
+  arg1[11]=(&w18);
+  arg1[12]=(&w19);
+  arg1[13]=w20;
+  arg1[14]=w21;
+  arg1[15]=w22;
+  arg1[16]=w23;
+  arg1[17]=w24;
+  arg1[18]=(&w25);
+  arg1[19]=(&w26);
+  arg1[20]=w27;
   arg1[21]=(&w31);
-  arg1[22]=(&w32);
-  arg1[23]=w33;
-  arg1[24]=w37;
-  arg1[25]=w42;
-  arg1[26]=(&w43);
-  arg1[27]=(&w44);
-  arg1[28]=(&w45);
-  arg1[29]=(&w46);
-  arg1[30]=(&w47);
-  arg1[31]=(&w48);
-  arg1[32]=w49;
-  arg1[33]=w52;
-  arg1[34]=w55;
-  arg1[35]=(&w56);
-  arg1[36]=(&w57);
-  arg1[37]=(&w58);
-  arg1[38]=(&w59);
-  arg1[39]=(&w60);
-  arg1[40]=(&w61);
-  arg1[41]=(&w62);
-  arg1[42]=(&w63);
-  arg1[43]=w64;
-  arg1[44]=(&w20);
-  arg1[45]=(&w17);
-  arg1[46]=w67;
-  arg1[47]=(&w15);
-  arg1[48]=(&w41);
-  res1[0]=w10;
-  res1[1]=(&w70);
-  res1[2]=w71;
-  res1[3]=w72;
-  if (casadi_f22(arg1, res1, iw, w, 0)) return 1;
-  casadi_copy(w10, 7, res[0]);
-  if (res[1]) res[1][0] = w70;
-  casadi_copy(w71, 10, res[2]);
-  arg1[0]=w12;
-  res1[0]=w05;
-  res1[1]=w73;
-  if (casadi_f9(arg1, res1, iw, w, 0)) return 1;
-  casadi_copy(w05, 27, res[3]);
-  if (res[3]) casadi_copy(w35, 27, res[3]+27);
-  if (res[3]) casadi_copy(w50, 27, res[3]+54);
-  if (res[3]) casadi_copy(w65, 27, res[3]+81);
-  casadi_copy(w73, 81, res[4]);
-  casadi_clear(w74, 15);
-  if (res[4]) casadi_copy(w74, 15, res[4]+81);
-  if (res[4]) casadi_copy(w36, 81, res[4]+96);
-  casadi_clear(w74, 15);
-  if (res[4]) casadi_copy(w74, 15, res[4]+177);
-  if (res[4]) casadi_copy(w51, 81, res[4]+192);
-  casadi_clear(w74, 15);
-  if (res[4]) casadi_copy(w74, 15, res[4]+273);
-  if (res[4]) casadi_copy(w66, 81, res[4]+288);
-  casadi_clear(w74, 15);
-  if (res[4]) casadi_copy(w74, 15, res[4]+369);
-  casadi_copy(w72, 10, res[5]);
-  arg1[0]=w19;
-  res1[0]=w66;
-  res1[1]=w75;
+  arg1[22]=(&w33);
+  arg1[23]=w34;
+  arg1[24]=(&w29);
+  arg1[25]=(&w36);
+  res1[0]=w14;
+  res1[1]=w37;
+  res1[2]=(&w38);
+  res1[3]=(&w39);
+  res1[4]=(&w40);
+  res1[5]=(&w41);
+  res1[6]=(&w42);
+  res1[7]=(&w43);
+  if (casadi_f10(arg1, res1, iw, w, 0)) return 1;
+  arg1[0]=w14;
+  arg1[1]=wr12;
+  res1[0]=w44;
+  if (casadi_f2(arg1, res1, iw, w, 0)) return 1;
+  arg1[0]=wr28;
+  arg1[1]=w44;
+  res1[0]=(&w31);
+  if (casadi_f11(arg1, res1, iw, w, 0)) return 1;
+  arg1[0]=w14;
+  arg1[1]=wr12;
+  arg1[2]=w11;
+  res1[0]=(&w33);
+  if (casadi_f5(arg1, res1, iw, w, 0)) return 1;
+  arg1[0]=w01;
+  arg1[1]=wr03;
+  arg1[2]=wr04;
+  arg1[3]=wr06;
+  arg1[4]=wr07;
+  arg1[5]=w15;
+  arg1[6]=(&w16);
+  arg1[7]=(&w17);
+  arg1[8]=w27;
+  arg1[9]=w37;
+  arg1[10]=(&w38);
+  arg1[11]=(&w39);
+  arg1[12]=(&w40);
+  arg1[13]=w44;
+  arg1[14]=(&w31);
+  arg1[15]=(&w33);
+  res1[0]=w32;
+  res1[1]=(&w29);
   if (casadi_f12(arg1, res1, iw, w, 0)) return 1;
-  casadi_copy(w66, 81, res[6]);
-  if (res[6]) casadi_copy(w39, 81, res[6]+81);
-  if (res[6]) casadi_copy(w53, 81, res[6]+162);
-  if (res[6]) casadi_copy(w68, 81, res[6]+243);
-  casadi_copy(w75, 243, res[7]);
-  casadi_clear(w76, 13);
-  if (res[7]) casadi_copy(w76, 13, res[7]+243);
-  if (res[7]) casadi_copy(w40, 243, res[7]+256);
-  casadi_clear(w76, 13);
-  if (res[7]) casadi_copy(w76, 13, res[7]+499);
-  if (res[7]) casadi_copy(w54, 243, res[7]+512);
-  casadi_clear(w76, 13);
-  if (res[7]) casadi_copy(w76, 13, res[7]+755);
-  if (res[7]) casadi_copy(w69, 243, res[7]+768);
-  casadi_clear(w76, 13);
-  if (res[7]) casadi_copy(w76, 13, res[7]+1011);
+  arg1[0]=w32;
+  arg1[1]=wr13;
+  res1[0]=w45;
+  if (casadi_f7(arg1, res1, iw, w, 0)) return 1;
+  arg1[0]=wr35;
+  arg1[1]=w45;
+  res1[0]=(&w31);
+  if (casadi_f13(arg1, res1, iw, w, 0)) return 1;
+  arg1[0]=w32;
+  arg1[1]=wr13;
+  arg1[2]=w30;
+  res1[0]=(&w36);
+  if (casadi_f9(arg1, res1, iw, w, 0)) return 1;
+  arg1[0]=(&w00);
+  arg1[1]=w01;
+  arg1[2]=w02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=w15;
+  arg1[9]=(&w16);
+  arg1[10]=(&w17);
+  arg1[11]=(&w18);
+  arg1[12]=(&w19);
+  arg1[13]=w20;
+  arg1[14]=w21;
+  arg1[15]=w22;
+  arg1[16]=w23;
+  arg1[17]=w24;
+  arg1[18]=(&w25);
+  arg1[19]=(&w26);
+  arg1[20]=w27;
+  arg1[21]=w34;
+  arg1[22]=w37;
+  arg1[23]=(&w38);
+  arg1[24]=(&w39);
+  arg1[25]=(&w40);
+  arg1[26]=(&w41);
+  arg1[27]=(&w42);
+  arg1[28]=(&w43);
+  arg1[29]=w44;
+  arg1[30]=(&w33);
+  arg1[31]=(&w29);
+  arg1[32]=w45;
+  arg1[33]=(&w31);
+  arg1[34]=(&w36);
+  res1[0]=w14;
+  res1[1]=w46;
+  res1[2]=(&w47);
+  res1[3]=(&w48);
+  res1[4]=(&w49);
+  res1[5]=(&w50);
+  res1[6]=(&w51);
+  res1[7]=(&w52);
+  res1[8]=(&w53);
+  res1[9]=(&w54);
+  if (casadi_f14(arg1, res1, iw, w, 0)) return 1;
+  arg1[0]=w14;
+  arg1[1]=wr12;
+  res1[0]=w55;
+  if (casadi_f2(arg1, res1, iw, w, 0)) return 1;
+  arg1[0]=w14;
+  arg1[1]=wr12;
+  arg1[2]=w11;
+  res1[0]=(&w33);
+  if (casadi_f5(arg1, res1, iw, w, 0)) return 1;
+  arg1[0]=wr28;
+  arg1[1]=w55;
+  res1[0]=(&w29);
+  if (casadi_f15(arg1, res1, iw, w, 0)) return 1;
+  arg1[0]=w01;
+  arg1[1]=wr03;
+  arg1[2]=wr04;
+  arg1[3]=wr06;
+  arg1[4]=wr07;
+  arg1[5]=w15;
+  arg1[6]=(&w16);
+  arg1[7]=(&w17);
+  arg1[8]=w27;
+  arg1[9]=w37;
+  arg1[10]=(&w38);
+  arg1[11]=(&w39);
+  arg1[12]=(&w40);
+  arg1[13]=w44;
+  arg1[14]=w46;
+  arg1[15]=(&w47);
+  arg1[16]=(&w48);
+  arg1[17]=(&w49);
+  arg1[18]=(&w50);
+  arg1[19]=w55;
+  arg1[20]=(&w29);
+  arg1[21]=(&w33);
+  res1[0]=w32;
+  res1[1]=(&w31);
+  if (casadi_f16(arg1, res1, iw, w, 0)) return 1;
+  arg1[0]=w32;
+  arg1[1]=wr13;
+  res1[0]=w56;
+  if (casadi_f7(arg1, res1, iw, w, 0)) return 1;
+  arg1[0]=wr35;
+  arg1[1]=w56;
+  res1[0]=(&w29);
+  if (casadi_f17(arg1, res1, iw, w, 0)) return 1;
+  arg1[0]=w32;
+  arg1[1]=wr13;
+  arg1[2]=w30;
+  res1[0]=(&w36);
+  if (casadi_f9(arg1, res1, iw, w, 0)) return 1;
+  arg1[0]=(&w00);
+  arg1[1]=w01;
+  arg1[2]=w02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=(&w09);
+  arg1[10]=w15;
+  arg1[11]=(&w16);
+  arg1[12]=(&w17);
+  arg1[13]=(&w18);
+  arg1[14]=(&w19);
+  arg1[15]=w20;
+  arg1[16]=w21;
+  arg1[17]=w22;
+  arg1[18]=w23;
+  arg1[19]=w24;
+  arg1[20]=(&w25);
+  arg1[21]=(&w26);
+  arg1[22]=w27;
+  arg1[23]=w34;
+  arg1[24]=w37;
+  arg1[25]=(&w38);
+  arg1[26]=(&w39);
+  arg1[27]=(&w40);
+  arg1[28]=(&w41);
+  arg1[29]=(&w42);
+  arg1[30]=(&w43);
+  arg1[31]=w44;
+  arg1[32]=w45;
+  arg1[33]=w46;
+  arg1[34]=(&w47);
+  arg1[35]=(&w48);
+  arg1[36]=(&w49);
+  arg1[37]=(&w50);
+  arg1[38]=(&w51);
+  arg1[39]=(&w52);
+  arg1[40]=(&w53);
+  arg1[41]=(&w54);
+  arg1[42]=w55;
+  arg1[43]=(&w33);
+  arg1[44]=(&w31);
+  arg1[45]=w56;
+  arg1[46]=(&w29);
+  arg1[47]=(&w36);
+  res1[0]=w14;
+  res1[1]=(&w57);
+  res1[2]=w58;
+  res1[3]=w59;
+  if (casadi_f18(arg1, res1, iw, w, 0)) return 1;
+  casadi_copy(w14, 7, res[0]);
+  if (res[1]) res[1][0] = w57;
+  casadi_copy(w58, 10, res[2]);
+  casadi_copy(w27, 21, res[3]);
+  if (res[3]) casadi_copy(w44, 21, res[3]+21);
+  if (res[3]) casadi_copy(w55, 21, res[3]+42);
+  casadi_copy(w59, 10, res[4]);
+  casadi_copy(w34, 27, res[5]);
+  if (res[5]) casadi_copy(w45, 27, res[5]+27);
+  if (res[5]) casadi_copy(w56, 27, res[5]+54);
   return 0;
 }
 
@@ -9002,9 +8782,9 @@ CASADI_SYMBOL_EXPORT void heli_step_incref(void) {
 CASADI_SYMBOL_EXPORT void heli_step_decref(void) {
 }
 
-CASADI_SYMBOL_EXPORT casadi_int heli_step_n_in(void) { return 15;}
+CASADI_SYMBOL_EXPORT casadi_int heli_step_n_in(void) { return 17;}
 
-CASADI_SYMBOL_EXPORT casadi_int heli_step_n_out(void) { return 8;}
+CASADI_SYMBOL_EXPORT casadi_int heli_step_n_out(void) { return 6;}
 
 CASADI_SYMBOL_EXPORT casadi_real heli_step_default_in(casadi_int i) {
   switch (i) {
@@ -9020,15 +8800,17 @@ CASADI_SYMBOL_EXPORT const char* heli_step_name_in(casadi_int i) {
     case 3: return "p1";
     case 4: return "p2";
     case 5: return "ws0";
-    case 6: return "rs";
-    case 7: return "r0";
-    case 8: return "pp";
-    case 9: return "pc";
-    case 10: return "lat1";
-    case 11: return "lat2";
-    case 12: return "pm";
-    case 13: return "atol";
-    case 14: return "rtol";
+    case 6: return "phi0";
+    case 7: return "sw0";
+    case 8: return "rs";
+    case 9: return "r0";
+    case 10: return "pp";
+    case 11: return "pc";
+    case 12: return "lat1";
+    case 13: return "lat2";
+    case 14: return "pm";
+    case 15: return "atol";
+    case 16: return "rtol";
     default: return 0;
   }
 }
@@ -9038,11 +8820,9 @@ CASADI_SYMBOL_EXPORT const char* heli_step_name_out(casadi_int i) {
     case 0: return "xp_new";
     case 1: return "err_p";
     case 2: return "c1";
-    case 3: return "A1";
-    case 4: return "B1";
-    case 5: return "c2";
-    case 6: return "A2";
-    case 7: return "B2";
+    case 3: return "phi1";
+    case 4: return "c2";
+    case 5: return "phi2";
     default: return 0;
   }
 }
@@ -9056,14 +8836,16 @@ CASADI_SYMBOL_EXPORT const casadi_int* heli_step_sparsity_in(casadi_int i) {
     case 4: return casadi_s3;
     case 5: return casadi_s4;
     case 6: return casadi_s5;
-    case 7: return casadi_s6;
-    case 8: return casadi_s7;
-    case 9: return casadi_s8;
-    case 10: return casadi_s9;
-    case 11: return casadi_s10;
-    case 12: return casadi_s7;
+    case 7: return casadi_s4;
+    case 8: return casadi_s6;
+    case 9: return casadi_s7;
+    case 10: return casadi_s8;
+    case 11: return casadi_s9;
+    case 12: return casadi_s10;
     case 13: return casadi_s11;
-    case 14: return casadi_s0;
+    case 14: return casadi_s8;
+    case 15: return casadi_s12;
+    case 16: return casadi_s0;
     default: return 0;
   }
 }
@@ -9072,34 +8854,32 @@ CASADI_SYMBOL_EXPORT const casadi_int* heli_step_sparsity_out(casadi_int i) {
   switch (i) {
     case 0: return casadi_s1;
     case 1: return casadi_s0;
-    case 2: return casadi_s12;
-    case 3: return casadi_s13;
-    case 4: return casadi_s14;
-    case 5: return casadi_s12;
-    case 6: return casadi_s15;
-    case 7: return casadi_s16;
+    case 2: return casadi_s13;
+    case 3: return casadi_s14;
+    case 4: return casadi_s13;
+    case 5: return casadi_s15;
     default: return 0;
   }
 }
 
 CASADI_SYMBOL_EXPORT int heli_step_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
-  if (sz_arg) *sz_arg = 64;
-  if (sz_res) *sz_res = 21;
+  if (sz_arg) *sz_arg = 65;
+  if (sz_res) *sz_res = 19;
   if (sz_iw) *sz_iw = 0;
-  if (sz_w) *sz_w = 2285;
+  if (sz_w) *sz_w = 562;
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int heli_step_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
-  if (sz_arg) *sz_arg = 64*sizeof(const casadi_real*);
-  if (sz_res) *sz_res = 21*sizeof(casadi_real*);
+  if (sz_arg) *sz_arg = 65*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 19*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
-  if (sz_w) *sz_w = 2285*sizeof(casadi_real);
+  if (sz_w) *sz_w = 562*sizeof(casadi_real);
   return 0;
 }
 
 /* cl_ref:(t,pc[27])->(r[6]) */
-static int casadi_f24(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f20(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
   casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
@@ -9483,7 +9263,7 @@ static int casadi_f24(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 /* cl_z1_r:(r[6],xp[7],pc[27])->(z1[7]) */
-static int casadi_f25(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f21(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a0, a1;
   a0=arg[1]? arg[1][0] : 0;
   if (res[0]!=0) res[0][0]=a0;
@@ -9506,7 +9286,7 @@ static int casadi_f25(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 /* cl_z2_r:(r[6],sw1,xp[7],y1,pc[27],lat1[7x3],pm[16])->(z2[9]) */
-static int casadi_f26(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f22(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12;
   a00=arg[4]? arg[4][0] : 0;
@@ -9599,7 +9379,7 @@ static int casadi_f26(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 /* cl_core_r:(r[6],sw1,sw2,xp[7],y1,y2,pp[16],pc[27],lat1[7x3],lat2[9x3],pm[16])->(xp_dot[7],s1,s2,v1,v2) */
-static int casadi_f27(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f23(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
   casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
@@ -9872,7 +9652,7 @@ static int casadi_f27(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 /* heli_rhs:(t,x[21877],pp[16],pc[27],lat1[7x3],lat2[9x3],pm[16])->(xdot[21877],y[2]) */
-static int casadi_f23(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f19(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real **res1=res+2, *rr, w00, *w02=w+6561, *w05=w+6567, w07, *w08=w+6574, *w09=w+6576, *w10=w+8763, *w11=w+10950, *w12=w+11679, *w13=w+11922;
   casadi_real *w14=w+12003, *w15=w+12030, *w16=w+12039, *w17=w+12060, *w18=w+12063, w20, w21, *w22=w+12066, *w23=w+31749, *w24=w+51432, *w25=w+57993, *w26=w+60180;
@@ -9883,14 +9663,14 @@ static int casadi_f23(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[0]=(&w00);
   arg1[1]=wr01;
   res1[0]=w02;
-  if (casadi_f24(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f20(arg1, res1, iw, w, 0)) return 1;
   wr03 = arg[1] ? arg[1] : casadi_zeros;
   wr04 = wr03+0;
   arg1[0]=w02;
   arg1[1]=wr04;
   arg1[2]=wr01;
   res1[0]=w05;
-  if (casadi_f25(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f21(arg1, res1, iw, w, 0)) return 1;
   wr06 = arg[4] ? arg[4] : casadi_zeros;
   w00 = wr01[12];
   w07 = wr01[13];
@@ -9901,7 +9681,7 @@ static int casadi_f23(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[1]=wr06;
   arg1[2]=w08;
   res1[0]=(&w00);
-  if (casadi_f4(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f5(arg1, res1, iw, w, 0)) return 1;
   wr09 = wr03+7;
   casadi_clear(w10, 2187);
   casadi_clear(w11, 729);
@@ -9936,7 +9716,7 @@ static int casadi_f23(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[5]=wr06;
   arg1[6]=wr19;
   res1[0]=w15;
-  if (casadi_f26(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f22(arg1, res1, iw, w, 0)) return 1;
   wr14 = arg[5] ? arg[5] : casadi_zeros;
   w20 = wr01[14];
   w21 = wr01[15];
@@ -9947,7 +9727,7 @@ static int casadi_f23(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[1]=wr14;
   arg1[2]=w08;
   res1[0]=(&w20);
-  if (casadi_f7(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f9(arg1, res1, iw, w, 0)) return 1;
   wr22 = wr03+2194;
   casadi_clear(w23, 19683);
   casadi_clear(w24, 6561);
@@ -9960,7 +9740,7 @@ static int casadi_f23(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[0]=w15;
   arg1[1]=wr14;
   res1[0]=w28;
-  if (casadi_f6(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f7(arg1, res1, iw, w, 0)) return 1;
   for (rr=w17, cs=w28+24; cs!=w28+27; cs+=1) *rr++ = *cs;
   for (rr=w18, cs=w28+21; cs!=w28+24; cs+=1) *rr++ = *cs;
   casadi_mtimes_dense(w17, 3, 1, w18, 3, w27, 0);
@@ -9996,7 +9776,7 @@ static int casadi_f23(const casadi_real** arg, casadi_real** res, casadi_int* iw
   res1[2]=(&w31);
   res1[3]=(&w32);
   res1[4]=(&w33);
-  if (casadi_f27(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f23(arg1, res1, iw, w, 0)) return 1;
   casadi_copy(w05, 7, res[0]);
   w00 = wr01[17];
   w20 = wr01[16];
@@ -10028,7 +9808,7 @@ static int casadi_f23(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int heli_rhs(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f23(arg, res, iw, w, mem);
+  return casadi_f19(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int heli_rhs_checkout(void) {
@@ -10078,19 +9858,19 @@ CASADI_SYMBOL_EXPORT const char* heli_rhs_name_out(casadi_int i) {
 CASADI_SYMBOL_EXPORT const casadi_int* heli_rhs_sparsity_in(casadi_int i) {
   switch (i) {
     case 0: return casadi_s0;
-    case 1: return casadi_s11;
-    case 2: return casadi_s7;
-    case 3: return casadi_s8;
-    case 4: return casadi_s9;
-    case 5: return casadi_s10;
-    case 6: return casadi_s7;
+    case 1: return casadi_s12;
+    case 2: return casadi_s8;
+    case 3: return casadi_s9;
+    case 4: return casadi_s10;
+    case 5: return casadi_s11;
+    case 6: return casadi_s8;
     default: return 0;
   }
 }
 
 CASADI_SYMBOL_EXPORT const casadi_int* heli_rhs_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s11;
+    case 0: return casadi_s12;
     case 1: return casadi_s4;
     default: return 0;
   }
@@ -10113,7 +9893,7 @@ CASADI_SYMBOL_EXPORT int heli_rhs_work_bytes(casadi_int *sz_arg, casadi_int* sz_
 }
 
 /* cl_aux_r:(r[6],xp[7],y1,y2,pp[16],pc[27],lat1[7x3],lat2[9x3],pm[16])->(aux[17]) */
-static int casadi_f29(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f25(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
   casadi_real a24, a25, a26, a27, a28, a29, a30;
@@ -10661,7 +10441,7 @@ static int casadi_f29(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 /* heli_aux:(t,xp[7],y[2],pp[16],pc[27],lat1[7x3],lat2[9x3],pm[16])->(aux[17]) */
-static int casadi_f28(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f24(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *rr, w00, *w02=w+54, *w03=w+60, *w04=w+67, w05, *w10=w+69;
   const casadi_real **arg1=arg+8, *cs, *wr01, *wr06, *wr07, *wr08, *wr09;
   w00 = arg[0] ? arg[0][0] : 0;
@@ -10669,7 +10449,7 @@ static int casadi_f28(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[0]=(&w00);
   arg1[1]=wr01;
   res1[0]=w02;
-  if (casadi_f24(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f20(arg1, res1, iw, w, 0)) return 1;
   casadi_copy(arg[1], 7, w03);
   casadi_copy(arg[2], 2, w04);
   for (rr=(&w00), cs=w04+0; cs!=w04+1; cs+=1) *rr++ = *cs;
@@ -10688,13 +10468,13 @@ static int casadi_f28(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[7]=wr08;
   arg1[8]=wr09;
   res1[0]=w10;
-  if (casadi_f29(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f25(arg1, res1, iw, w, 0)) return 1;
   casadi_copy(w10, 17, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int heli_aux(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f28(arg, res, iw, w, mem);
+  return casadi_f24(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int heli_aux_checkout(void) {
@@ -10746,18 +10526,18 @@ CASADI_SYMBOL_EXPORT const casadi_int* heli_aux_sparsity_in(casadi_int i) {
     case 0: return casadi_s0;
     case 1: return casadi_s1;
     case 2: return casadi_s4;
-    case 3: return casadi_s7;
-    case 4: return casadi_s8;
-    case 5: return casadi_s9;
-    case 6: return casadi_s10;
-    case 7: return casadi_s7;
+    case 3: return casadi_s8;
+    case 4: return casadi_s9;
+    case 5: return casadi_s10;
+    case 6: return casadi_s11;
+    case 7: return casadi_s8;
     default: return 0;
   }
 }
 
 CASADI_SYMBOL_EXPORT const casadi_int* heli_aux_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s17;
+    case 0: return casadi_s16;
     default: return 0;
   }
 }
@@ -10778,9 +10558,9 @@ CASADI_SYMBOL_EXPORT int heli_aux_work_bytes(casadi_int *sz_arg, casadi_int* sz_
   return 0;
 }
 
-/* heli_fac1:(r[6],xp[7],pc[27],lat1[7x3])->(A[27],B[81]) */
-static int casadi_f30(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
-  casadi_real **res1=res+2, *w0=w+2, *w1=w+8, *w2=w+15, *w3=w+42, *w5=w+49, *w6=w+70;
+/* heli_fac1:(r[6],xp[7],pc[27],lat1[7x3])->(phi[21],sw) */
+static int casadi_f26(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real **res1=res+2, *rr, *w0=w+2, *w1=w+8, *w3=w+15, *w5=w+22, w6, w7, *w8=w+43;
   const casadi_real **arg1=arg+4, *wr2, *wr4;
   casadi_copy(arg[0], 6, w0);
   casadi_copy(arg[1], 7, w1);
@@ -10789,23 +10569,29 @@ static int casadi_f30(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[1]=w1;
   arg1[2]=wr2;
   res1[0]=w3;
-  if (casadi_f25(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f21(arg1, res1, iw, w, 0)) return 1;
   wr4 = arg[3] ? arg[3] : casadi_zeros;
   arg1[0]=w3;
   arg1[1]=wr4;
   res1[0]=w5;
   if (casadi_f2(arg1, res1, iw, w, 0)) return 1;
-  arg1[0]=w5;
-  res1[0]=w2;
-  res1[1]=w6;
-  if (casadi_f9(arg1, res1, iw, w, 0)) return 1;
-  casadi_copy(w2, 27, res[0]);
-  casadi_copy(w6, 81, res[1]);
+  casadi_copy(w5, 21, res[0]);
+  w6 = wr2[12];
+  w7 = wr2[13];
+  rr=w8;
+  *rr++ = w6;
+  *rr++ = w7;
+  arg1[0]=w3;
+  arg1[1]=wr4;
+  arg1[2]=w8;
+  res1[0]=(&w6);
+  if (casadi_f5(arg1, res1, iw, w, 0)) return 1;
+  if (res[1]) res[1][0] = w6;
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int heli_fac1(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f30(arg, res, iw, w, mem);
+  return casadi_f26(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int heli_fac1_checkout(void) {
@@ -10843,96 +10629,88 @@ CASADI_SYMBOL_EXPORT const char* heli_fac1_name_in(casadi_int i) {
 
 CASADI_SYMBOL_EXPORT const char* heli_fac1_name_out(casadi_int i) {
   switch (i) {
-    case 0: return "A";
-    case 1: return "B";
+    case 0: return "phi";
+    case 1: return "sw";
     default: return 0;
   }
 }
 
 CASADI_SYMBOL_EXPORT const casadi_int* heli_fac1_sparsity_in(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s6;
+    case 0: return casadi_s7;
     case 1: return casadi_s1;
-    case 2: return casadi_s8;
-    case 3: return casadi_s9;
+    case 2: return casadi_s9;
+    case 3: return casadi_s10;
     default: return 0;
   }
 }
 
 CASADI_SYMBOL_EXPORT const casadi_int* heli_fac1_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s8;
-    case 1: return casadi_s18;
+    case 0: return casadi_s17;
+    case 1: return casadi_s0;
     default: return 0;
   }
 }
 
 CASADI_SYMBOL_EXPORT int heli_fac1_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 7;
-  if (sz_res) *sz_res = 4;
+  if (sz_res) *sz_res = 3;
   if (sz_iw) *sz_iw = 0;
-  if (sz_w) *sz_w = 151;
+  if (sz_w) *sz_w = 45;
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int heli_fac1_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 7*sizeof(const casadi_real*);
-  if (sz_res) *sz_res = 4*sizeof(casadi_real*);
+  if (sz_res) *sz_res = 3*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
-  if (sz_w) *sz_w = 151*sizeof(casadi_real);
+  if (sz_w) *sz_w = 45*sizeof(casadi_real);
   return 0;
 }
 
-/* heli_fac2:(r[6],xp[7],y1,pc[27],lat1[7x3],lat2[9x3],pm[16])->(A[81],B[243]) */
-static int casadi_f31(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
-  casadi_real **res1=res+2, *rr, *w00=w+13, *w01=w+19, *w03=w+26, w05, w06, *w07=w+33, *w09=w+35, *w10=w+44, *w11=w+71, *w12=w+152;
-  const casadi_real **arg1=arg+7, *wr02, *wr04, *wr08;
+/* heli_fac2:(r[6],xp[7],y1,sw1,pc[27],lat1[7x3],lat2[9x3],pm[16])->(phi[27],sw) */
+static int casadi_f27(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real **res1=res+2, *rr, *w00=w+13, w01, *w02=w+19, w03, *w07=w+26, *w09=w+35, *w10=w+62;
+  const casadi_real **arg1=arg+8, *wr04, *wr05, *wr06, *wr08;
   casadi_copy(arg[0], 6, w00);
-  casadi_copy(arg[1], 7, w01);
-  wr02 = arg[3] ? arg[3] : casadi_zeros;
-  arg1[0]=w00;
-  arg1[1]=w01;
-  arg1[2]=wr02;
-  res1[0]=w03;
-  if (casadi_f25(arg1, res1, iw, w, 0)) return 1;
+  w01 = arg[3] ? arg[3][0] : 0;
+  casadi_copy(arg[1], 7, w02);
+  w03 = arg[2] ? arg[2][0] : 0;
   wr04 = arg[4] ? arg[4] : casadi_zeros;
-  w05 = wr02[12];
-  w06 = wr02[13];
-  rr=w07;
-  *rr++ = w05;
-  *rr++ = w06;
-  arg1[0]=w03;
-  arg1[1]=wr04;
-  arg1[2]=w07;
-  res1[0]=(&w05);
-  if (casadi_f4(arg1, res1, iw, w, 0)) return 1;
-  w06 = arg[2] ? arg[2][0] : 0;
-  wr08 = arg[6] ? arg[6] : casadi_zeros;
+  wr05 = arg[5] ? arg[5] : casadi_zeros;
+  wr06 = arg[7] ? arg[7] : casadi_zeros;
   arg1[0]=w00;
-  arg1[1]=(&w05);
-  arg1[2]=w01;
-  arg1[3]=(&w06);
-  arg1[4]=wr02;
-  arg1[5]=wr04;
-  arg1[6]=wr08;
+  arg1[1]=(&w01);
+  arg1[2]=w02;
+  arg1[3]=(&w03);
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  res1[0]=w07;
+  if (casadi_f22(arg1, res1, iw, w, 0)) return 1;
+  wr08 = arg[6] ? arg[6] : casadi_zeros;
+  arg1[0]=w07;
+  arg1[1]=wr08;
   res1[0]=w09;
-  if (casadi_f26(arg1, res1, iw, w, 0)) return 1;
-  wr02 = arg[5] ? arg[5] : casadi_zeros;
-  arg1[0]=w09;
-  arg1[1]=wr02;
-  res1[0]=w10;
-  if (casadi_f6(arg1, res1, iw, w, 0)) return 1;
-  arg1[0]=w10;
-  res1[0]=w11;
-  res1[1]=w12;
-  if (casadi_f12(arg1, res1, iw, w, 0)) return 1;
-  casadi_copy(w11, 81, res[0]);
-  casadi_copy(w12, 243, res[1]);
+  if (casadi_f7(arg1, res1, iw, w, 0)) return 1;
+  casadi_copy(w09, 27, res[0]);
+  w01 = wr04[14];
+  w03 = wr04[15];
+  rr=w10;
+  *rr++ = w01;
+  *rr++ = w03;
+  arg1[0]=w07;
+  arg1[1]=wr08;
+  arg1[2]=w10;
+  res1[0]=(&w01);
+  if (casadi_f9(arg1, res1, iw, w, 0)) return 1;
+  if (res[1]) res[1][0] = w01;
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int heli_fac2(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f31(arg, res, iw, w, mem);
+  return casadi_f27(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int heli_fac2_checkout(void) {
@@ -10948,7 +10726,7 @@ CASADI_SYMBOL_EXPORT void heli_fac2_incref(void) {
 CASADI_SYMBOL_EXPORT void heli_fac2_decref(void) {
 }
 
-CASADI_SYMBOL_EXPORT casadi_int heli_fac2_n_in(void) { return 7;}
+CASADI_SYMBOL_EXPORT casadi_int heli_fac2_n_in(void) { return 8;}
 
 CASADI_SYMBOL_EXPORT casadi_int heli_fac2_n_out(void) { return 2;}
 
@@ -10963,61 +10741,63 @@ CASADI_SYMBOL_EXPORT const char* heli_fac2_name_in(casadi_int i) {
     case 0: return "r";
     case 1: return "xp";
     case 2: return "y1";
-    case 3: return "pc";
-    case 4: return "lat1";
-    case 5: return "lat2";
-    case 6: return "pm";
+    case 3: return "sw1";
+    case 4: return "pc";
+    case 5: return "lat1";
+    case 6: return "lat2";
+    case 7: return "pm";
     default: return 0;
   }
 }
 
 CASADI_SYMBOL_EXPORT const char* heli_fac2_name_out(casadi_int i) {
   switch (i) {
-    case 0: return "A";
-    case 1: return "B";
+    case 0: return "phi";
+    case 1: return "sw";
     default: return 0;
   }
 }
 
 CASADI_SYMBOL_EXPORT const casadi_int* heli_fac2_sparsity_in(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s6;
+    case 0: return casadi_s7;
     case 1: return casadi_s1;
     case 2: return casadi_s0;
-    case 3: return casadi_s8;
+    case 3: return casadi_s0;
     case 4: return casadi_s9;
     case 5: return casadi_s10;
-    case 6: return casadi_s7;
+    case 6: return casadi_s11;
+    case 7: return casadi_s8;
     default: return 0;
   }
 }
 
 CASADI_SYMBOL_EXPORT const casadi_int* heli_fac2_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s18;
-    case 1: return casadi_s19;
+    case 0: return casadi_s9;
+    case 1: return casadi_s0;
     default: return 0;
   }
 }
 
 CASADI_SYMBOL_EXPORT int heli_fac2_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
-  if (sz_arg) *sz_arg = 14;
-  if (sz_res) *sz_res = 4;
+  if (sz_arg) *sz_arg = 15;
+  if (sz_res) *sz_res = 3;
   if (sz_iw) *sz_iw = 0;
-  if (sz_w) *sz_w = 395;
+  if (sz_w) *sz_w = 64;
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int heli_fac2_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
-  if (sz_arg) *sz_arg = 14*sizeof(const casadi_real*);
-  if (sz_res) *sz_res = 4*sizeof(casadi_real*);
+  if (sz_arg) *sz_arg = 15*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 3*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
-  if (sz_w) *sz_w = 395*sizeof(casadi_real);
+  if (sz_w) *sz_w = 64*sizeof(casadi_real);
   return 0;
 }
 
 /* cl_zref:(r[6],pc[27])->(zr[6]) */
-static int casadi_f33(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f29(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a0;
   a0=arg[0]? arg[0][0] : 0;
   if (res[0]!=0) res[0][0]=a0;
@@ -11035,7 +10815,7 @@ static int casadi_f33(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 /* heli_gauss18:(z[18],lat[18x3])->(phi[54]) */
-static int casadi_f34(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f30(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real *phi;
   const casadi_real *lat, *z;
   z = *arg++;
@@ -11078,7 +10858,7 @@ static int casadi_f34(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 /* heli_stagekron:(phi[54])->(R1[27x3],R2[27x3]) */
-static int casadi_f35(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f31(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real *R1, *R2;
   const casadi_real *phi;
   phi = *arg++;
@@ -11124,7 +10904,7 @@ static int casadi_f35(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 /* heli_stagefac:(t,h,pc[27],lat1[7x3],lat2[9x3])->(rs[6x3],R1[27x3],R2[27x3]) */
-static int casadi_f32(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f28(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i, j;
   casadi_real **res1=res+3, *rr, w00, w01, w02, *w04=w+54, *w05=w+60, *w06=w+66, *w07=w+72, *w08=w+78, *w10=w+96, *w11=w+105;
   casadi_real *w12=w+114, *w13=w+123, *w14=w+177, *w15=w+231, *w16=w+312;
@@ -11138,7 +10918,7 @@ static int casadi_f32(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[0]=(&w01);
   arg1[1]=wr03;
   res1[0]=w04;
-  if (casadi_f24(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f20(arg1, res1, iw, w, 0)) return 1;
   casadi_copy(w04, 6, res[0]);
   w01 = 7.3157995778885243e-01;
   w01 *= w02;
@@ -11146,26 +10926,26 @@ static int casadi_f32(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[0]=(&w01);
   arg1[1]=wr03;
   res1[0]=w05;
-  if (casadi_f24(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f20(arg1, res1, iw, w, 0)) return 1;
   if (res[0]) casadi_copy(w05, 6, res[0]+6);
   w00 += w02;
   arg1[0]=(&w00);
   arg1[1]=wr03;
   res1[0]=w06;
-  if (casadi_f24(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f20(arg1, res1, iw, w, 0)) return 1;
   if (res[0]) casadi_copy(w06, 6, res[0]+12);
   arg1[0]=w04;
   arg1[1]=wr03;
   res1[0]=w07;
-  if (casadi_f33(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f29(arg1, res1, iw, w, 0)) return 1;
   arg1[0]=w05;
   arg1[1]=wr03;
   res1[0]=w04;
-  if (casadi_f33(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f29(arg1, res1, iw, w, 0)) return 1;
   arg1[0]=w06;
   arg1[1]=wr03;
   res1[0]=w05;
-  if (casadi_f33(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f29(arg1, res1, iw, w, 0)) return 1;
   rr=w08;
   for (i=0, cs=w07; i<6; ++i) *rr++ = *cs++;
   for (i=0, cs=w04; i<6; ++i) *rr++ = *cs++;
@@ -11187,18 +10967,18 @@ static int casadi_f32(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[0]=w08;
   arg1[1]=w14;
   res1[0]=w13;
-  if (casadi_f34(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f30(arg1, res1, iw, w, 0)) return 1;
   arg1[0]=w13;
   res1[0]=w15;
   res1[1]=w16;
-  if (casadi_f35(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f31(arg1, res1, iw, w, 0)) return 1;
   casadi_copy(w15, 81, res[1]);
   casadi_copy(w16, 81, res[2]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int heli_stagefac(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f32(arg, res, iw, w, mem);
+  return casadi_f28(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int heli_stagefac_checkout(void) {
@@ -11248,18 +11028,18 @@ CASADI_SYMBOL_EXPORT const casadi_int* heli_stagefac_sparsity_in(casadi_int i) {
   switch (i) {
     case 0: return casadi_s0;
     case 1: return casadi_s0;
-    case 2: return casadi_s8;
-    case 3: return casadi_s9;
-    case 4: return casadi_s10;
+    case 2: return casadi_s9;
+    case 3: return casadi_s10;
+    case 4: return casadi_s11;
     default: return 0;
   }
 }
 
 CASADI_SYMBOL_EXPORT const casadi_int* heli_stagefac_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s5;
-    case 1: return casadi_s20;
-    case 2: return casadi_s20;
+    case 0: return casadi_s6;
+    case 1: return casadi_s15;
+    case 2: return casadi_s15;
     default: return 0;
   }
 }
@@ -11281,7 +11061,7 @@ CASADI_SYMBOL_EXPORT int heli_stagefac_work_bytes(casadi_int *sz_arg, casadi_int
 }
 
 /* heli_ref:(t,pc[27])->(r[6]) */
-static int casadi_f36(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f32(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, w0, *w2=w+54;
   const casadi_real **arg1=arg+2, *wr1;
   w0 = arg[0] ? arg[0][0] : 0;
@@ -11289,13 +11069,13 @@ static int casadi_f36(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[0]=(&w0);
   arg1[1]=wr1;
   res1[0]=w2;
-  if (casadi_f24(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f20(arg1, res1, iw, w, 0)) return 1;
   casadi_copy(w2, 6, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int heli_ref(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f36(arg, res, iw, w, mem);
+  return casadi_f32(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int heli_ref_checkout(void) {
@@ -11339,14 +11119,14 @@ CASADI_SYMBOL_EXPORT const char* heli_ref_name_out(casadi_int i) {
 CASADI_SYMBOL_EXPORT const casadi_int* heli_ref_sparsity_in(casadi_int i) {
   switch (i) {
     case 0: return casadi_s0;
-    case 1: return casadi_s8;
+    case 1: return casadi_s9;
     default: return 0;
   }
 }
 
 CASADI_SYMBOL_EXPORT const casadi_int* heli_ref_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s6;
+    case 0: return casadi_s7;
     default: return 0;
   }
 }
@@ -11368,7 +11148,7 @@ CASADI_SYMBOL_EXPORT int heli_ref_work_bytes(casadi_int *sz_arg, casadi_int* sz_
 }
 
 /* heli_contract7:(wm[2592],fa[27],fb[81])->(r) */
-static int casadi_f37(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f33(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real *r;
   const casadi_real *fa, *fb, *wm;
   wm = *arg++;
@@ -11397,7 +11177,7 @@ static int casadi_f37(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int heli_contract7(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f37(arg, res, iw, w, mem);
+  return casadi_f33(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int heli_contract7_checkout(void) {
@@ -11441,9 +11221,9 @@ CASADI_SYMBOL_EXPORT const char* heli_contract7_name_out(casadi_int i) {
 
 CASADI_SYMBOL_EXPORT const casadi_int* heli_contract7_sparsity_in(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s21;
-    case 1: return casadi_s8;
-    case 2: return casadi_s18;
+    case 0: return casadi_s18;
+    case 1: return casadi_s9;
+    case 2: return casadi_s19;
     default: return 0;
   }
 }
@@ -11472,7 +11252,7 @@ CASADI_SYMBOL_EXPORT int heli_contract7_work_bytes(casadi_int *sz_arg, casadi_in
 }
 
 /* heli_contract9:(wm[20736],fa[81],fb[243])->(r) */
-static int casadi_f38(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f34(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real *r;
   const casadi_real *fa, *fb, *wm;
   wm = *arg++;
@@ -11501,7 +11281,7 @@ static int casadi_f38(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int heli_contract9(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f38(arg, res, iw, w, mem);
+  return casadi_f34(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int heli_contract9_checkout(void) {
@@ -11545,9 +11325,9 @@ CASADI_SYMBOL_EXPORT const char* heli_contract9_name_out(casadi_int i) {
 
 CASADI_SYMBOL_EXPORT const casadi_int* heli_contract9_sparsity_in(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s22;
-    case 1: return casadi_s18;
-    case 2: return casadi_s19;
+    case 0: return casadi_s20;
+    case 1: return casadi_s19;
+    case 2: return casadi_s21;
     default: return 0;
   }
 }
@@ -11620,14 +11400,14 @@ CASADI_SYMBOL_EXPORT const char* heli_gauss7_name_out(casadi_int i) {
 CASADI_SYMBOL_EXPORT const casadi_int* heli_gauss7_sparsity_in(casadi_int i) {
   switch (i) {
     case 0: return casadi_s1;
-    case 1: return casadi_s9;
+    case 1: return casadi_s10;
     default: return 0;
   }
 }
 
 CASADI_SYMBOL_EXPORT const casadi_int* heli_gauss7_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s23;
+    case 0: return casadi_s17;
     default: return 0;
   }
 }
@@ -11649,7 +11429,7 @@ CASADI_SYMBOL_EXPORT int heli_gauss7_work_bytes(casadi_int *sz_arg, casadi_int* 
 }
 
 CASADI_SYMBOL_EXPORT int heli_gauss9(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f6(arg, res, iw, w, mem);
+  return casadi_f7(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int heli_gauss9_checkout(void) {
@@ -11692,15 +11472,15 @@ CASADI_SYMBOL_EXPORT const char* heli_gauss9_name_out(casadi_int i) {
 
 CASADI_SYMBOL_EXPORT const casadi_int* heli_gauss9_sparsity_in(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s24;
-    case 1: return casadi_s10;
+    case 0: return casadi_s22;
+    case 1: return casadi_s11;
     default: return 0;
   }
 }
 
 CASADI_SYMBOL_EXPORT const casadi_int* heli_gauss9_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s8;
+    case 0: return casadi_s9;
     default: return 0;
   }
 }
@@ -11722,7 +11502,7 @@ CASADI_SYMBOL_EXPORT int heli_gauss9_work_bytes(casadi_int *sz_arg, casadi_int* 
 }
 
 CASADI_SYMBOL_EXPORT int heli_switch7(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f4(arg, res, iw, w, mem);
+  return casadi_f5(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int heli_switch7_checkout(void) {
@@ -11767,7 +11547,7 @@ CASADI_SYMBOL_EXPORT const char* heli_switch7_name_out(casadi_int i) {
 CASADI_SYMBOL_EXPORT const casadi_int* heli_switch7_sparsity_in(casadi_int i) {
   switch (i) {
     case 0: return casadi_s1;
-    case 1: return casadi_s9;
+    case 1: return casadi_s10;
     case 2: return casadi_s4;
     default: return 0;
   }
@@ -11797,7 +11577,7 @@ CASADI_SYMBOL_EXPORT int heli_switch7_work_bytes(casadi_int *sz_arg, casadi_int*
 }
 
 CASADI_SYMBOL_EXPORT int heli_switch9(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f7(arg, res, iw, w, mem);
+  return casadi_f9(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int heli_switch9_checkout(void) {
@@ -11841,8 +11621,8 @@ CASADI_SYMBOL_EXPORT const char* heli_switch9_name_out(casadi_int i) {
 
 CASADI_SYMBOL_EXPORT const casadi_int* heli_switch9_sparsity_in(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s24;
-    case 1: return casadi_s10;
+    case 0: return casadi_s22;
+    case 1: return casadi_s11;
     case 2: return casadi_s4;
     default: return 0;
   }
@@ -11871,8 +11651,32 @@ CASADI_SYMBOL_EXPORT int heli_switch9_work_bytes(casadi_int *sz_arg, casadi_int*
   return 0;
 }
 
+/* heli_factors7:(phi[21])->(A[27],B[81]) */
+static int casadi_f35(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real *A, *B;
+  const casadi_real *phi;
+  phi = *arg++;
+  A = *res++;
+  B = *res++;
+  {
+    casadi_int i, k;
+    casadi_real t1[9];
+    for (k = 0; k < 3; ++k) for (i = 0; i < 3; ++i) t1[i + 3 * k] = (phi + 18)[i] * phi[15 + k];
+    for (k = 0; k < 3; ++k) for (i = 0; i < 9; ++i) A[i + 9 * k] = t1[i] * phi[12 + k];
+  }
+  {
+    casadi_int i, k;
+    casadi_real t2[9];
+    for (k = 0; k < 3; ++k) for (i = 0; i < 3; ++i) t2[i + 3 * k] = (phi + 9)[i] * phi[6 + k];
+    casadi_real t1[27];
+    for (k = 0; k < 3; ++k) for (i = 0; i < 9; ++i) t1[i + 9 * k] = t2[i] * phi[3 + k];
+    for (k = 0; k < 3; ++k) for (i = 0; i < 27; ++i) B[i + 27 * k] = t1[i] * phi[0 + k];
+  }
+  return 0;
+}
+
 CASADI_SYMBOL_EXPORT int heli_factors7(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f9(arg, res, iw, w, mem);
+  return casadi_f35(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int heli_factors7_checkout(void) {
@@ -11915,15 +11719,15 @@ CASADI_SYMBOL_EXPORT const char* heli_factors7_name_out(casadi_int i) {
 
 CASADI_SYMBOL_EXPORT const casadi_int* heli_factors7_sparsity_in(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s23;
+    case 0: return casadi_s17;
     default: return 0;
   }
 }
 
 CASADI_SYMBOL_EXPORT const casadi_int* heli_factors7_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s8;
-    case 1: return casadi_s18;
+    case 0: return casadi_s9;
+    case 1: return casadi_s19;
     default: return 0;
   }
 }
@@ -11944,8 +11748,36 @@ CASADI_SYMBOL_EXPORT int heli_factors7_work_bytes(casadi_int *sz_arg, casadi_int
   return 0;
 }
 
+/* heli_factors9:(phi[27])->(A[81],B[243]) */
+static int casadi_f36(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real *A, *B;
+  const casadi_real *phi;
+  phi = *arg++;
+  A = *res++;
+  B = *res++;
+  {
+    casadi_int i, k;
+    casadi_real t2[9];
+    for (k = 0; k < 3; ++k) for (i = 0; i < 3; ++i) t2[i + 3 * k] = (phi + 15)[i] * phi[12 + k];
+    casadi_real t1[27];
+    for (k = 0; k < 3; ++k) for (i = 0; i < 9; ++i) t1[i + 9 * k] = t2[i] * phi[9 + k];
+    for (k = 0; k < 3; ++k) for (i = 0; i < 27; ++i) A[i + 27 * k] = t1[i] * phi[6 + k];
+  }
+  {
+    casadi_int i, k;
+    casadi_real t3[9];
+    for (k = 0; k < 3; ++k) for (i = 0; i < 3; ++i) t3[i + 3 * k] = (phi + 24)[i] * phi[21 + k];
+    casadi_real t2[27];
+    for (k = 0; k < 3; ++k) for (i = 0; i < 9; ++i) t2[i + 9 * k] = t3[i] * phi[18 + k];
+    casadi_real t1[81];
+    for (k = 0; k < 3; ++k) for (i = 0; i < 27; ++i) t1[i + 27 * k] = t2[i] * phi[3 + k];
+    for (k = 0; k < 3; ++k) for (i = 0; i < 81; ++i) B[i + 81 * k] = t1[i] * phi[0 + k];
+  }
+  return 0;
+}
+
 CASADI_SYMBOL_EXPORT int heli_factors9(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f12(arg, res, iw, w, mem);
+  return casadi_f36(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int heli_factors9_checkout(void) {
@@ -11988,15 +11820,15 @@ CASADI_SYMBOL_EXPORT const char* heli_factors9_name_out(casadi_int i) {
 
 CASADI_SYMBOL_EXPORT const casadi_int* heli_factors9_sparsity_in(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s8;
+    case 0: return casadi_s9;
     default: return 0;
   }
 }
 
 CASADI_SYMBOL_EXPORT const casadi_int* heli_factors9_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s18;
-    case 1: return casadi_s19;
+    case 0: return casadi_s19;
+    case 1: return casadi_s21;
     default: return 0;
   }
 }

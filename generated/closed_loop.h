@@ -63,10 +63,10 @@ const casadi_int* heli_step_sparsity_in(casadi_int i);
 const casadi_int* heli_step_sparsity_out(casadi_int i);
 int heli_step_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int heli_step_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define heli_step_SZ_ARG 64
-#define heli_step_SZ_RES 21
+#define heli_step_SZ_ARG 65
+#define heli_step_SZ_RES 19
 #define heli_step_SZ_IW 0
-#define heli_step_SZ_W 2285
+#define heli_step_SZ_W 562
 int heli_rhs(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int heli_rhs_checkout(void);
 void heli_rhs_release(int mem);
@@ -118,9 +118,9 @@ const casadi_int* heli_fac1_sparsity_out(casadi_int i);
 int heli_fac1_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int heli_fac1_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 #define heli_fac1_SZ_ARG 7
-#define heli_fac1_SZ_RES 4
+#define heli_fac1_SZ_RES 3
 #define heli_fac1_SZ_IW 0
-#define heli_fac1_SZ_W 151
+#define heli_fac1_SZ_W 45
 int heli_fac2(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int heli_fac2_checkout(void);
 void heli_fac2_release(int mem);
@@ -135,10 +135,10 @@ const casadi_int* heli_fac2_sparsity_in(casadi_int i);
 const casadi_int* heli_fac2_sparsity_out(casadi_int i);
 int heli_fac2_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int heli_fac2_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define heli_fac2_SZ_ARG 14
-#define heli_fac2_SZ_RES 4
+#define heli_fac2_SZ_ARG 15
+#define heli_fac2_SZ_RES 3
 #define heli_fac2_SZ_IW 0
-#define heli_fac2_SZ_W 395
+#define heli_fac2_SZ_W 64
 int heli_stagefac(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int heli_stagefac_checkout(void);
 void heli_stagefac_release(int mem);

@@ -42,13 +42,22 @@ static size_t g_nw = 0, g_niw = 0;
 #define HELI_NP2 ((size_t)HELI_NO2 * HELI_ST2)
 #define HELI_NOMAX (HELI_NO1 > HELI_NO2 ? HELI_NO1 : HELI_NO2)
 static double *g_wp[2] = {NULL, NULL};
-/* in the same aligned pool: the step's B factors (4 columns of stride HELI_ST<n>, padding
-   zero), W contracted over the time inputs at the stage times 1..3 (3 nx such columns), and the
-   B factor of the next step's stage 0 */
-static double *g_bp[2] = {NULL, NULL}, *g_P[2] = {NULL, NULL}, *g_bn[2] = {NULL, NULL};
+/* in the same aligned pool: two sets of a step's B factors per network (4 columns of stride
+   HELI_ST<n>, padding zero; g_fb[n][s]) and W contracted over the time inputs at the stage
+   times 1..3 (3 nx such columns). The A factors (4 columns of HELI_NO<n>) in g_fa. A step uses
+   one set; the next step's stage-0 factors go to column 0 of the other, while the update still
+   reads the step's (accept), and the sets swap. */
+static double *g_fb[2][2] = {{NULL, NULL}, {NULL, NULL}}, *g_P[2] = {NULL, NULL};
 #define HELI_POOL \
-  (HELI_NP1 + HELI_NP2 + (5 + 3 * HELI_NX1) * (size_t)HELI_ST1 + (5 + 3 * HELI_NX2) * (size_t)HELI_ST2 + 8)
+  (HELI_NP1 + HELI_NP2 + (8 + 3 * HELI_NX1) * (size_t)HELI_ST1 + (8 + 3 * HELI_NX2) * (size_t)HELI_ST2 + 8)
 static const int g_no[2] = {HELI_NO1, HELI_NO2}, g_st[2] = {HELI_ST1, HELI_ST2};
+static double g_fa[2][2][4 * HELI_NOMAX];
+/* the Gaussians of the stages 1..3 of a step (3 x 3 HELI_D<n>), from which the driver forms
+   their factors */
+static double g_phi[2][9 * (HELI_D1 > HELI_D2 ? HELI_D1 : HELI_D2)];
+/* stage 0's Gaussians (network 1's, then network 2's) and switching values at (t, x), formed
+   once per accepted step (call_fac) and taken by every attempt from there */
+static double g_phi0[3 * (HELI_D1 + HELI_D2)], g_sw0[2];
 static const int g_pre[2] = {HELI_PRE1, HELI_PRE2}, g_post[2] = {HELI_POST1, HELI_POST2};
 static const int g_nx[2] = {HELI_NX1, HELI_NX2}, g_nr[2] = {HELI_NR1, HELI_NR2};
 /* the offset of row i, column c of network n's W (codegen.positions) */
@@ -127,12 +136,12 @@ static int ensure_work(void) {
     /* every part a multiple of 8 doubles long: all 64-byte aligned */
     g_wp[0] = (double *)(((uintptr_t)wp_raw + 63) & ~(uintptr_t)63);
     g_wp[1] = g_wp[0] + HELI_NP1;
-    g_bp[0] = g_wp[1] + HELI_NP2;
-    g_bp[1] = g_bp[0] + 4 * (size_t)HELI_ST1;
-    g_P[0] = g_bp[1] + 4 * (size_t)HELI_ST2;
+    g_fb[0][0] = g_wp[1] + HELI_NP2;
+    g_fb[0][1] = g_fb[0][0] + 4 * (size_t)HELI_ST1;
+    g_fb[1][0] = g_fb[0][1] + 4 * (size_t)HELI_ST1;
+    g_fb[1][1] = g_fb[1][0] + 4 * (size_t)HELI_ST2;
+    g_P[0] = g_fb[1][1] + 4 * (size_t)HELI_ST2;
     g_P[1] = g_P[0] + 3 * HELI_NX1 * (size_t)HELI_ST1;
-    g_bn[0] = g_P[1] + 3 * HELI_NX2 * (size_t)HELI_ST2;
-    g_bn[1] = g_bn[0] + HELI_ST1;
   }
   g_nw = need_w; g_niw = need_iw;
   return (g_w && g_iw && g_arg && g_res && wp_raw) ? 0 : -1;
@@ -276,10 +285,10 @@ double heli_error_scan_net(int n, const double *c, const double *A, const double
   if (ensure_work()) return -1.0;
   s.no = g_no[n]; s.ni = n == 0 ? HELI_NI1 : HELI_NI2; s.st = g_st[n];
   for (k = 0; k < 10; k++) s.c[k] = c[k];
-  s.A = (double *)A; s.B = g_bp[n];
-  memset(g_bp[n], 0, 4 * (size_t)s.st * sizeof(double));
+  s.A = (double *)A; s.B = g_fb[n][1];
+  memset(s.B, 0, 4 * (size_t)s.st * sizeof(double));
   for (k = 0; k < 4; k++)
-    for (i = 0; i < s.ni; i++) g_bp[n][k * s.st + i] = B[k * s.ni + i];
+    for (i = 0; i < s.ni; i++) s.B[k * s.st + i] = B[k * s.ni + i];
   weights_copy(n, g_wp[n], (double *)W, 1);
   g_pre_ok = 0;
   return error_max_with_w(&s, g_wp[n]);
@@ -418,17 +427,26 @@ static int set_r0(double t, const double *pc) {
   return heli_ref(g_arg, g_res, g_iw, g_w, 0);
 }
 
-/* The Kronecker factors A, B of network n's regressor at (g_r0, xp). */
+/* Network n's stage-0 values at (g_r0, xp) (network 2's input needs y1 and network 1's
+   switching value): its Gaussians and switching value into g_phi0, g_sw0 (the step takes
+   them), and from the Gaussians the Kronecker factors A, B of its regressor. */
 static int call_fac(int n, const double *xp, double y1, const double *pc, const double *lat1,
                     const double *lat2, const double *pm, double *A, double *B) {
+  double *phi = g_phi0 + (n == 0 ? 0 : 3 * HELI_D1);
+  int rc;
   if (n == 0) {
     g_arg[0] = g_r0; g_arg[1] = xp; g_arg[2] = pc; g_arg[3] = lat1;
-    g_res[0] = A; g_res[1] = B;
-    return heli_fac1(g_arg, g_res, g_iw, g_w, 0);
+    g_res[0] = phi; g_res[1] = &g_sw0[0];
+    rc = heli_fac1(g_arg, g_res, g_iw, g_w, 0);
+  } else {
+    g_arg[0] = g_r0; g_arg[1] = xp; g_arg[2] = &y1; g_arg[3] = &g_sw0[0]; g_arg[4] = pc; g_arg[5] = lat1;
+    g_arg[6] = lat2; g_arg[7] = pm;
+    g_res[0] = phi; g_res[1] = &g_sw0[1];
+    rc = heli_fac2(g_arg, g_res, g_iw, g_w, 0);
   }
-  g_arg[0] = g_r0; g_arg[1] = xp; g_arg[2] = &y1; g_arg[3] = pc; g_arg[4] = lat1; g_arg[5] = lat2; g_arg[6] = pm;
-  g_res[0] = A; g_res[1] = B;
-  return heli_fac2(g_arg, g_res, g_iw, g_w, 0);
+  if (rc) return rc;
+  g_arg[0] = phi; g_res[0] = A; g_res[1] = B;
+  return n == 0 ? HELI_FACTORS1(g_arg, g_res, g_iw, g_w, 0) : HELI_FACTORS2(g_arg, g_res, g_iw, g_w, 0);
 }
 
 static double call_contract(int n, const double *W, const double *A, const double *B) {
@@ -475,15 +493,27 @@ double heli_switch_net(int n, const double *z, const double *lat, const double *
   return v;
 }
 
-/* Stage-0 network outputs y = W^T S at (t, xp) with the padded weights (S2 needs y1 first). */
+/* Stage-0 network outputs y = W^T S at (t, xp) with the padded weights (S2 needs y1 first),
+   and the stage-0 factors into column 0 of the step's sets. */
 static void first_stage(double t, const double *xp, const double *pc, const double *lat1, const double *lat2,
-                        const double *pm, double *ws) {
-  static double A1[HELI_NO1], B1[HELI_NI1], A2[HELI_NO2], B2[HELI_NI2];
+                        const double *pm, double *ws, heli_wstep *w1, heli_wstep *w2) {
   set_r0(t, pc);
-  call_fac(0, xp, 0.0, pc, lat1, lat2, pm, A1, B1);
-  ws[0] = call_contract(0, g_wp[0], A1, B1);
-  call_fac(1, xp, ws[0], pc, lat1, lat2, pm, A2, B2);
-  ws[1] = call_contract(1, g_wp[1], A2, B2);
+  call_fac(0, xp, 0.0, pc, lat1, lat2, pm, w1->A, w1->B);
+  ws[0] = call_contract(0, g_wp[0], w1->A, w1->B);
+  call_fac(1, xp, ws[0], pc, lat1, lat2, pm, w2->A, w2->B);
+  ws[1] = call_contract(1, g_wp[1], w2->A, w2->B);
+}
+
+/* The Kronecker factors of the stages 1..3 of network n's step into columns 1..3 of its set,
+   from their Gaussians (g_phi[n]): written in place, where the step would copy them out. */
+static void stage_factors(int n, heli_wstep *s) {
+  const int d3 = 3 * (n == 0 ? HELI_D1 : HELI_D2);
+  int k;
+  for (k = 1; k < 4; k++) {
+    g_arg[0] = g_phi[n] + (k - 1) * d3; g_res[0] = s->A + k * s->no; g_res[1] = s->B + k * s->st;
+    if (n == 0) HELI_FACTORS1(g_arg, g_res, g_iw, g_w, 0);
+    else HELI_FACTORS2(g_arg, g_res, g_iw, g_w, 0);
+  }
 }
 
 /* One step attempt: the generated ROS34PW2 step (plant, stages, coefficients) and the weights'
@@ -496,25 +526,33 @@ static int attempt(double t, double h, const double *xp, const double *ws, const
   int rc = prepare(t, h, pc, lat1, lat2);
   if (rc) return rc;
   g_arg[0] = &t; g_arg[1] = &h; g_arg[2] = xp; g_arg[3] = g_P[0]; g_arg[4] = g_P[1]; g_arg[5] = ws;
-  g_arg[6] = g_rs; g_arg[7] = g_r0; g_arg[8] = pp; g_arg[9] = pc; g_arg[10] = lat1; g_arg[11] = lat2;
-  g_arg[12] = pm; g_arg[13] = atol; g_arg[14] = &rtol;
-  g_res[0] = xp_new; g_res[1] = err; g_res[2] = w1->c; g_res[3] = w1->A; g_res[4] = w1->B;
-  g_res[5] = w2->c; g_res[6] = w2->A; g_res[7] = w2->B;
+  g_arg[6] = g_phi0; g_arg[7] = g_sw0; g_arg[8] = g_rs; g_arg[9] = g_r0; g_arg[10] = pp; g_arg[11] = pc;
+  g_arg[12] = lat1; g_arg[13] = lat2; g_arg[14] = pm; g_arg[15] = atol; g_arg[16] = &rtol;
+  g_res[0] = xp_new; g_res[1] = err; g_res[2] = w1->c; g_res[3] = g_phi[0]; g_res[4] = w2->c; g_res[5] = g_phi[1];
   rc = heli_step(g_arg, g_res, g_iw, g_w, 0);
   if (rc) return rc;
+  stage_factors(0, w1);
+  stage_factors(1, w2);
   *err = weight_error(w1, g_wp[0], atmin[0], wmax[0], *err);
   *err = weight_error(w2, g_wp[1], atmin[1], wmax[1], *err);
   return 0;
 }
 
+/* The other factor set of network n's step (its column 0: the next step's stage 0). */
+static void other_set(int n, const heli_wstep *s, double **A, double **B) {
+  const int k = s->A == g_fa[n][0] ? 1 : 0;
+  *A = g_fa[n][k]; *B = g_fb[n][k];
+}
+
 /* Move xp and the weights to the new state in place after the step of size h from t, and
-   compute for the next step, of size h_next, its stage-0 outputs ws at (t_new, x) and its
+   compute for the next step, of size h_next, its stage-0 outputs ws at (t_new, x), its
+   stage-0 factors (into the other sets, which the steps use from then on) and its
    contractions P (prepare). The reference at t_new is the accepted step's last stage's
    (alpha_4 = 1), unless the step landed on a breakpoint (t_new is then not t + h bitwise). */
 static void accept(double t, double h, double t_new, double h_next, double *xp, const double *xp_new,
-                   const heli_wstep *w1, const heli_wstep *w2, const double *pc, const double *lat1,
+                   heli_wstep *w1, heli_wstep *w2, const double *pc, const double *lat1,
                    const double *lat2, const double *pm, double *ws, double *wmax) {
-  static double A1[HELI_NO1], A2[HELI_NO2];
+  double *A1, *B1, *A2, *B2;
   int ok;
   if (g_pre_ok && g_pre_t == t && g_pre_h == h && t + h == t_new)
     memcpy(g_r0, g_rs + 2 * HELI_N_REF, HELI_N_REF * sizeof(double));
@@ -522,10 +560,13 @@ static void accept(double t, double h, double t_new, double h_next, double *xp, 
     set_r0(t_new, pc);
   ok = stage_refs(t_new, h_next, pc, lat1, lat2) == 0;
   memcpy(xp, xp_new, HELI_N_XP * sizeof(double));
-  call_fac(0, xp, 0.0, pc, lat1, lat2, pm, A1, g_bn[0]);
-  ws[0] = weight_apply(0, w1, A1, g_bn[0], &wmax[0]);
-  call_fac(1, xp, ws[0], pc, lat1, lat2, pm, A2, g_bn[1]);
-  ws[1] = weight_apply(1, w2, A2, g_bn[1], &wmax[1]);
+  other_set(0, w1, &A1, &B1);
+  other_set(1, w2, &A2, &B2);
+  call_fac(0, xp, 0.0, pc, lat1, lat2, pm, A1, B1);
+  ws[0] = weight_apply(0, w1, A1, B1, &wmax[0]);
+  call_fac(1, xp, ws[0], pc, lat1, lat2, pm, A2, B2);
+  ws[1] = weight_apply(1, w2, A2, B2, &wmax[1]);
+  w1->A = A1; w1->B = B1; w2->A = A2; w2->B = B2;
   g_pre_ok = ok; g_pre_t = t_new; g_pre_h = h_next;
 }
 
@@ -544,9 +585,8 @@ static heli_wstep g_w1 = {{0}, NULL, NULL, HELI_NO1, HELI_NI1, HELI_ST1},
 /* Per-call setup: work areas, factor buffers, the weights' smallest atol and max |W|, and the
    weights of x copied into the padded buffers. */
 static int setup(const double *x, const double *atol, double *atmin, double *wmax) {
-  static double A1[HELI_NO1 * 4], A2[HELI_NO2 * 4];
   if (ensure_work()) return -1;
-  g_w1.A = A1; g_w1.B = g_bp[0]; g_w2.A = A2; g_w2.B = g_bp[1];
+  g_w1.A = g_fa[0][0]; g_w1.B = g_fb[0][0]; g_w2.A = g_fa[1][0]; g_w2.B = g_fb[1][0];
   atmin[0] = min_of(atol + HELI_N_XP, HELI_N1);
   atmin[1] = min_of(atol + HELI_N_XP + HELI_N1, HELI_N2);
   wmax[0] = absmax(x + HELI_N_XP, HELI_N1);
@@ -565,7 +605,7 @@ int heli_step_full(double t, double h, const double *x, const double *pp, const 
   unsigned int fpmode;
   if (setup(x, atol, atmin, wmax)) return -1;
   HELI_FTZ_ON(fpmode);
-  first_stage(t, x, pc, lat1, lat2, pm, y);
+  first_stage(t, x, pc, lat1, lat2, pm, y, &g_w1, &g_w2);
   rc = attempt(t, h, x, y, pp, pc, lat1, lat2, pm, atol, atmin, wmax, rtol, xp_new, err, &g_w1, &g_w2);
   if (!rc) {
     memcpy(x_new, x, HELI_N_STATE * sizeof(double));
@@ -640,7 +680,7 @@ int heli_advance(double t0, double t_end, double *x, double *h_io,
   HELI_FTZ_ON(fpmode);
   /* stage 0 is at (t, x) whatever h: computed once, reused by a retry, and for the next
      step fused into the weight update (accept) */
-  first_stage(t, x, pc, lat1, lat2, pm, ws);
+  first_stage(t, x, pc, lat1, lat2, pm, ws, &g_w1, &g_w2);
   for (k = 0; k < n_breaks; k++)
     if (fabs(t0 - breaks[k]) <= 1e-12 * (1 + fabs(t0)) && h > h_restart) h = h_restart;
   while (t < t_end) {

@@ -318,7 +318,7 @@ def _kron_c(dims: list[int], out: str) -> str:
         src, n = dst, 3 * n
     if len(dims) == 1:
         lines.append(f"for (k = 0; k < 3; ++k) {out}[k] = phi[{3 * dims[0]} + k];")
-    return "{\ncasadi_int i, k;\n" + "\n".join(lines) + "\n}\n"
+    return "{\n" + ("casadi_int k;" if len(dims) == 1 else "casadi_int i, k;") + "\n" + "\n".join(lines) + "\n}\n"
 
 
 @lru_cache(maxsize=None)
@@ -354,9 +354,10 @@ def factors(phi: ca.MX) -> tuple[ca.MX, ca.MX]:
 
 
 _PDOT_BODY = """/* r = sum_x E[x] (P[(J NX + x) st : ... + NI] . b): the stage's W^T S from W contracted over
-   the time inputs in advance (driver: precontract, weight_apply), E = the Gaussians of A's
-   other inputs (one 1 if there are none); vectorized reductions */
-casadi_real s = 0;
+   the time inputs in advance (driver: precontract, weight_apply), b = the Kronecker factor B
+   of the stage's regressor and E = the Gaussians of A's other inputs (one 1 if there are
+   none), both formed here from phi; vectorized reductions */
+casadi_real s = 0, b[NI];
 casadi_int i, x;
 KRON
 for (x = 0; x < NX; ++x) {
@@ -372,18 +373,18 @@ r[0] = s;
 
 @lru_cache(maxsize=None)
 def pdot_kernel(m: int, j: int) -> ca.Function:
-    """``(P, b, phi) -> W^T S`` at stage j + 1 of a step, for the network over m inputs: P holds
+    """``(P, phi) -> W^T S`` at stage j + 1 of a step, for the network over m inputs: P holds
     W contracted over its time inputs at the stage times 1..3 (``3 nx`` columns of stride st),
-    b is the stage's factor B, phi its Gaussians (for A's inputs other than the time inputs)."""
+    phi the stage's Gaussians (for B and for A's inputs other than the time inputs)."""
     lay = layout(m)
     ex = [d for d in lay["adims"] if d not in lay["rdims"]]
-    kron = (f"casadi_real E[{lay['nx']}];\n" + _kron_c(ex, "E")) if ex else "const casadi_real E[1] = {1};"
+    kron = (f"casadi_real E[{lay['nx']}];\n" + _kron_c(ex, "E")) if ex else "const casadi_real E[1] = {1};\n"
+    kron += _kron_c(list(lay["ndims"]), "b")
     body = _PDOT_BODY.replace("KRON", kron).replace("NX", str(lay["nx"])).replace("NI", str(lay["ni"]))
     body = body.replace("ST", str(lay["st"])).replace("J", str(j))
-    return ca.Function.jit(f"{PREFIX}pdot{m}_{j}", body, ["p", "b", "phi"], ["r"],
-                           [ca.Sparsity.dense(3 * lay["nx"] * lay["st"], 1), ca.Sparsity.dense(lay["ni"], 1),
-                            ca.Sparsity.dense(3 * m, 1)], [ca.Sparsity.dense(1, 1)],
-                           {"buffered": False, "jit": False})
+    return ca.Function.jit(f"{PREFIX}pdot{m}_{j}", body, ["p", "phi"], ["r"],
+                           [ca.Sparsity.dense(3 * lay["nx"] * lay["st"], 1), ca.Sparsity.dense(3 * m, 1)],
+                           [ca.Sparsity.dense(1, 1)], {"buffered": False, "jit": False})
 
 
 def vmax(a: ca.MX, b: ca.MX) -> ca.MX:
@@ -460,6 +461,9 @@ class Generator:
         self.pm = ca.MX.sym("pm", len(PARAMETERS))
         self.atol = ca.MX.sym("atol", N_STATE)
         self.ws0 = ca.MX.sym("ws0", 2)
+        # stage 0's Gaussians (network 1's, then network 2's) and switching values (heli_fac1/2)
+        self.phi0 = ca.MX.sym("phi0", 3 * sum(DIMS))
+        self.sw0 = ca.MX.sym("sw0", 2)
         self.rtol = ca.MX.sym("rtol")
         # the core functions take the reference values r = ref_fn(t), formed once per stage time
         self.f = {k: self.cl.staged(k) for k in ("z1", "z2", "core", "jac", "aux")}
@@ -497,8 +501,8 @@ class Generator:
 
     def step(self) -> ca.Function:
         """One ROS34PW2 step with the structured Jacobian: the new plant state, the plant's
-        error (max-norm) and, per network, the coefficients and factors of the new weights and
-        their error (formed by the driver).
+        error (max-norm) and, per network, the coefficients of the new weights and their error
+        and the Gaussians of stages 1..3 (the driver forms the weights from them).
 
         The weight dynamics are linear and the weights enter only through W^T S, so every
         weight-space vector of the step lies in span{W, S(stage 0..3)}: the stages carry
@@ -514,6 +518,7 @@ class Generator:
         tr = _Segments("heli_step")
         leaf = tr.leaf
         h, xp, ws0, rs, r0 = (leaf(v) for v in (self.h, self.xp, self.ws0, self.rs, self.r0))
+        phi0, sw0 = leaf(self.phi0), leaf(self.sw0)
         pp, pc, lat1, lat2, pm = (leaf(v) for v in (self.pp, self.pc, self.lat1, self.lat2, self.pm))
         atol, rtol = leaf(self.atol), leaf(self.rtol)
         pcx = lambda name: pc[CTRL.index(name)]  # noqa: E731
@@ -523,7 +528,7 @@ class Generator:
         rr, _ = tr.flush([ca.vertcat(pcx("r11"), pcx("r12")), ca.vertcat(pcx("r21"), pcx("r22"))])
         phis = ([], [])        # per network: the Gaussians (phi, 3 per dimension) of each stage
         wdots = ([], [])       # per network: W . S(stage)
-        fac = ([], [])         # per network: (A, B) Kronecker factors of each stage's S (MX)
+        gauss = ([], [])       # per network: each stage's Gaussians (MX, for the outputs)
 
         def gram(n, k, i):
             """<basis_k, S(stage i)> for network n; basis 0 is W, basis k>=1 is S(stage k-1)."""
@@ -533,14 +538,13 @@ class Generator:
             return gram_fn(dims[n])(phis[n][a], phis[n][b])
 
         def kernels(n, z, i):
-            """Network n's C kernels at stage i on its input z (MX): Gaussians, Kronecker
-            factors, W^T S (stage 0's comes in: driver, first_stage; the later stages' from W
-            contracted over the time inputs in advance, P) and the switching value (a leaf)."""
+            """Network n's C kernels at stage i > 0 on its input z (MX): Gaussians, W^T S
+            (from W contracted over the time inputs in advance, P) and the switching value
+            (a leaf)."""
             phi = gaussians(z, lats[n], dims[n])
-            A, B = factors(phi)
-            fac[n].append((A, B))
+            gauss[n].append(phi)
             phis[n].append(leaf(phi))
-            wdots[n].append(ws0[n] if i == 0 else leaf(pdot_kernel(dims[n], i - 1)(self.P[n], B, phi)))
+            wdots[n].append(leaf(pdot_kernel(dims[n], i - 1)(self.P[n], phi)))
             return leaf(switch_kernel(dims[n])(z, lats[n], rr[n]))
 
         def output(n, coef, i):
@@ -552,8 +556,9 @@ class Generator:
             Xp = xp + sum((co["A"][i, j] * Up[j] for j in range(i) if co["A"][i, j] != 0), ca.SX.zeros(N_XP))
             # the later stages' reference values come in (the driver formed them for P)
             ri = r0 if i == 0 else rs[:, i - 1]
-            (z1,), kept = tr.flush([self.f["z1"](ri, Xp, pc)], keep)
-            if i > 0:  # the stage before's values from here on as leaves (not recomputed)
+            if i > 0:
+                (z1,), kept = tr.flush([self.f["z1"](ri, Xp, pc)], keep)
+                # the stage before's values from here on as leaves (not recomputed)
                 it = iter(kept)
                 Up[-1] = next(it)
                 for n in range(2):
@@ -562,11 +567,19 @@ class Generator:
                     Kinv, g, c, v0 = next(it), (next(it), next(it)), (next(it), next(it)), (next(it), next(it))
             Xp = xp + sum((co["A"][i, j] * Up[j] for j in range(i) if co["A"][i, j] != 0), ca.SX.zeros(N_XP))
             XW = [_comb([co["A"][i, j] for j in range(i)], UW[n], base=True) for n in range(2)]
-            sw1 = kernels(0, z1, i)
-            y1 = output(0, XW[0], i)
-            (z2,), (y1,) = tr.flush([self.f["z2"](ri, sw1, Xp, y1, pc, lat1, pm)], [y1])
-            sw2 = kernels(1, z2, i)
-            y2 = output(1, XW[1], i)
+            if i == 0:  # stage 0 is at (t, xp) for every attempt: its values come in
+                d1 = 3 * dims[0]
+                phis[0].append(phi0[:d1])
+                phis[1].append(phi0[d1:])
+                wdots[0].append(ws0[0])
+                wdots[1].append(ws0[1])
+                sw1, sw2, y1, y2 = sw0[0], sw0[1], ws0[0], ws0[1]
+            else:
+                sw1 = kernels(0, z1, i)
+                y1 = output(0, XW[0], i)
+                (z2,), (y1,) = tr.flush([self.f["z2"](ri, sw1, Xp, y1, pc, lat1, pm)], [y1])
+                sw2 = kernels(1, z2, i)
+                y2 = output(1, XW[1], i)
             xp_dot, s1, s2, v1, v2 = self.f["core"](ri, sw1, sw2, Xp, y1, y2, pp, pc, lat1, lat2, pm)
             if i == 0:
                 Jpp, g1, g2, c1, c2 = self.f["jac"](ri, Xp, y1, y2, pp, pc, lat1, lat2, pm)
@@ -612,17 +625,14 @@ class Generator:
             ce = _comb(list(co["m"] - co["mhat"]), UW[n], base=False)
             coefs.append(ca.vertcat(*(ca.SX(a) for a in cn + ce)))
         (xp_new, err, cf1, cf2), _ = tr.flush([xp_new, err, *coefs])
-        outs = [xp_new, err]
-        for n, cf in enumerate((cf1, cf2)):
-            # B columns padded to the stride of the weights' columns (aligned loads in the driver)
-            no, ni, st = padded(dims[n])
-            Bp = [ca.vertcat(b, ca.MX.zeros(st - ni)) if st > ni else b for _, b in fac[n]]
-            outs += [cf, ca.horzcat(*[a for a, _ in fac[n]]), ca.horzcat(*Bp)]
-        names = ["xp_new", "err_p", "c1", "A1", "B1", "c2", "A2", "B2"]
-        return ca.Function("heli_step", [self.t, self.h, self.xp, *self.P, self.ws0, self.rs, self.r0, self.pp, self.pc,
-                                          self.lat1, self.lat2, self.pm, self.atol, self.rtol],
-                           outs, ["t", "h", "xp", "p1", "p2", "ws0", "rs", "r0", "pp", "pc", "lat1", "lat2", "pm",
-                                  "atol", "rtol"], names)
+        # the driver forms the stages' Kronecker factors from their Gaussians in its own
+        # buffers (a kernel call each, stage 0's at the accepted point before: accept)
+        outs = [xp_new, err, cf1, ca.horzcat(*gauss[0]), cf2, ca.horzcat(*gauss[1])]
+        names = ["xp_new", "err_p", "c1", "phi1", "c2", "phi2"]
+        return ca.Function("heli_step", [self.t, self.h, self.xp, *self.P, self.ws0, self.phi0, self.sw0, self.rs,
+                                          self.r0, self.pp, self.pc, self.lat1, self.lat2, self.pm, self.atol, self.rtol],
+                           outs, ["t", "h", "xp", "p1", "p2", "ws0", "phi0", "sw0", "rs", "r0", "pp", "pc", "lat1",
+                                  "lat2", "pm", "atol", "rtol"], names)
 
     def stage_factors(self) -> ca.Function:
         """``heli_stagefac(t, h, pc, lat1, lat2) -> (rs, R1, R2)``: the reference values at the
@@ -646,17 +656,20 @@ class Generator:
                            ["t", "h", "pc", "lat1", "lat2"], ["rs", "R1", "R2"])
 
     def first_factors(self) -> tuple[ca.Function, ca.Function]:
-        """Kronecker factors (A, B) of S1 and S2 at (t, xp) with r the reference values at t
-        (S2 also needs y1 = W1^T S1): the driver contracts the weights with them for the next
-        step's stage 0, fused into the pass that updates the weights."""
-        xp, y1, r = ca.MX.sym("xp", N_XP), ca.MX.sym("y1"), self.r0
+        """The Gaussians phi and the switching value sw of network 1 and of network 2 at
+        (t, xp), with r the reference values at t (network 2's input also needs y1 = W1^T S1
+        and sw1): a step's stage 0 for every attempt from (t, xp). The driver forms the
+        Kronecker factors from phi and contracts the weights with them for the next step's
+        stage 0, fused into the pass that updates the weights; the step takes phi and sw."""
+        xp, y1, sw1, r = ca.MX.sym("xp", N_XP), ca.MX.sym("y1"), ca.MX.sym("sw1"), self.r0
         z1 = self.f["z1"](r, xp, self.pc)
-        z2 = self.f["z2"](r, self.switching(0, z1), xp, y1, self.pc, self.lat1, self.pm)
-        A1, B1 = factors(gaussians(z1, self.lat1, DIMS[0]))
-        A2, B2 = factors(gaussians(z2, self.lat2, DIMS[1]))
-        return (ca.Function("heli_fac1", [r, xp, self.pc, self.lat1], [A1, B1], ["r", "xp", "pc", "lat1"], ["A", "B"]),
-                ca.Function("heli_fac2", [r, xp, y1, self.pc, self.lat1, self.lat2, self.pm], [A2, B2],
-                            ["r", "xp", "y1", "pc", "lat1", "lat2", "pm"], ["A", "B"]))
+        z2 = self.f["z2"](r, sw1, xp, y1, self.pc, self.lat1, self.pm)
+        return (ca.Function("heli_fac1", [r, xp, self.pc, self.lat1],
+                            [gaussians(z1, self.lat1, DIMS[0]), self.switching(0, z1)],
+                            ["r", "xp", "pc", "lat1"], ["phi", "sw"]),
+                ca.Function("heli_fac2", [r, xp, y1, sw1, self.pc, self.lat1, self.lat2, self.pm],
+                            [gaussians(z2, self.lat2, DIMS[1]), self.switching(1, z2)],
+                            ["r", "xp", "y1", "sw1", "pc", "lat1", "lat2", "pm"], ["phi", "sw"]))
 
     def reference(self) -> ca.Function:
         """``heli_ref(t, pc) -> r``: the reference values at t (the driver's, where no step
