@@ -22,6 +22,8 @@
 #define HELI_POST1 1
 #define HELI_NX1 1
 #define HELI_NR1 27
+#define HELI_NB1 4
+#define HELI_BDIMS1 {0, 1, 2, 3}
 #define HELI_CONTRACT1 heli_contract7
 #define HELI_GAUSS1 heli_gauss7
 #define HELI_SWITCH1 heli_switch7
@@ -33,6 +35,8 @@
 #define HELI_POST2 27
 #define HELI_NX2 3
 #define HELI_NR2 27
+#define HELI_NB2 5
+#define HELI_BDIMS2 {0, 1, 6, 7, 8}
 #define HELI_CONTRACT2 heli_contract9
 #define HELI_GAUSS2 heli_gauss9
 #define HELI_SWITCH2 heli_switch9

@@ -157,7 +157,44 @@ typedef struct {
   double c[10];
   double *A, *B;
   int no, ni, st;  /* st: ni rounded up to 16 rows (codegen.padded), B's column stride */
+  double g[10];    /* B^T B: g00 g01 g02 g03 g11 g12 g13 g22 g23 g33 (gram_from_phi) */
 } heli_wstep;
+
+/* B's inputs of each network (codegen.layout: ndims) */
+static const int g_bd1[HELI_NB1] = HELI_BDIMS1, g_bd2[HELI_NB2] = HELI_BDIMS2;
+static const int *const g_bd[2] = {g_bd1, g_bd2}, g_nb[2] = {HELI_NB1, HELI_NB2};
+
+/* G = B^T B of a step's four stage factors B_k = (x)_d phi_k,d over B's inputs d, from the
+   Gaussians: B_k^T B_l = prod_d phi_k,d^T phi_l,d (3 products an input, where a pass over B
+   costs ni rows). phi[k]: stage k's Gaussians, 3 per input of network n (phi[3 j + i]). */
+static void gram_from_phi(int n, const double *const phi[4], double *G) {
+  int k, l, j, m = 0;
+  for (k = 0; k < 4; k++)
+    for (l = k; l < 4; l++) {
+      const double *a = phi[k], *b = phi[l];
+      double g = 1.0;
+      for (j = 0; j < g_nb[n]; j++) {
+        const int o = 3 * g_bd[n][j];
+        g *= a[o] * b[o] + a[o + 1] * b[o + 1] + a[o + 2] * b[o + 2];
+      }
+      G[m++] = g;
+    }
+}
+
+/* G = B^T B by a pass over B's columns (4 of stride st): the tests' eps_max, whose B is any
+   ni x 4 matrix. */
+static void gram_of_columns(const double *restrict B, int ni, int st, double *G) {
+  double g00 = 0, g01 = 0, g02 = 0, g03 = 0, g11 = 0, g12 = 0, g13 = 0, g22 = 0, g23 = 0, g33 = 0;
+  int i;
+#pragma omp simd reduction(+ : g00, g01, g02, g03, g11, g12, g13, g22, g23, g33)
+  for (i = 0; i < ni; i++) {
+    const double b0 = B[i], b1 = B[i + st], b2 = B[i + 2 * st], b3 = B[i + 3 * st];
+    g00 += b0 * b0; g01 += b0 * b1; g02 += b0 * b2; g03 += b0 * b3; g11 += b1 * b1;
+    g12 += b1 * b2; g13 += b1 * b3; g22 += b2 * b2; g23 += b2 * b3; g33 += b3 * b3;
+  }
+  G[0] = g00; G[1] = g01; G[2] = g02; G[3] = g03; G[4] = g11;
+  G[5] = g12; G[6] = g13; G[7] = g22; G[8] = g23; G[9] = g33;
+}
 
 /* max |a| (NaN-free input). "omp simd" lets the max reduction vectorize (with -fopenmp-simd;
    elsewhere the pragma is ignored and the loop is plain C). */
@@ -205,7 +242,7 @@ static double row_max(const double *restrict B, const double *b, int ni, int st)
 }
 
 /* max over nodes of |eps|, eps = the rank-4 part of the weights' error, by bounds: a row's
-   max |eps| is at most its 2-norm, sqrt(b^T G b) with G = B^T B (4 x 4) and b = c_{6..9} A[o,:]
+   max |eps| is at most its 2-norm, sqrt(b^T G b) with G = B^T B (4 x 4, s->g) and b = c_{6..9} A[o,:]
    (plus a rounding margin, since the stages nearly cancel: 1e-13 (sum_k |b_k| |B_k|)^2), so only
    rows whose 2-norm exceeds the largest max found so far are scanned, the row with the largest
    2-norm first. The squared
@@ -218,15 +255,9 @@ static double eps_max(const heli_wstep *s, double floor_) {
   const double *c = s->c, *restrict A = s->A, *restrict B = s->B;
   const int no = s->no, ni = s->ni, st = s->st;
   double best = -1.0, emax, e2, nan_check = 0.0;
-  double g00 = 0, g01 = 0, g02 = 0, g03 = 0, g11 = 0, g12 = 0, g13 = 0, g22 = 0, g23 = 0, g33 = 0;
-  int o, k, i, obest = 0;
-  /* the 10 distinct entries of G = B^T B in one pass over B */
-#pragma omp simd reduction(+ : g00, g01, g02, g03, g11, g12, g13, g22, g23, g33)
-  for (i = 0; i < ni; i++) {
-    const double b0 = B[i], b1 = B[i + st], b2 = B[i + 2 * st], b3 = B[i + 3 * st];
-    g00 += b0 * b0; g01 += b0 * b1; g02 += b0 * b2; g03 += b0 * b3; g11 += b1 * b1;
-    g12 += b1 * b2; g13 += b1 * b3; g22 += b2 * b2; g23 += b2 * b3; g33 += b3 * b3;
-  }
+  double g00 = s->g[0], g01 = s->g[1], g02 = s->g[2], g03 = s->g[3], g11 = s->g[4], g12 = s->g[5],
+         g13 = s->g[6], g22 = s->g[7], g23 = s->g[8], g33 = s->g[9];
+  int o, k, obest = 0;
   {
     const double c6 = c[6], c7 = c[7], c8 = c[8], c9 = c[9];
     /* |B_k| (2-norms): sum_i |B_ik B_il| <= |B_k| |B_l| bounds the rounding of G and q2 */
@@ -238,7 +269,8 @@ static double eps_max(const heli_wstep *s, double floor_) {
       const double q2 = g00 * b0 * b0 + g11 * b1 * b1 + g22 * b2 * b2 + g33 * b3 * b3 + g01 * b0 * b1 +
                         g02 * b0 * b2 + g03 * b0 * b3 + g12 * b1 * b2 + g13 * b1 * b3 + g23 * b2 * b3;
       const double qa = fabs(b0) * n0 + fabs(b1) * n1 + fabs(b2) * n2 + fabs(b3) * n3;
-      /* 1e-13 qa^2 >= the rounding error of G (ni <= 729 products) and of this 16-term sum */
+      /* 1e-13 qa^2 >= the rounding error of G (a sum of ni <= 729 products, or a product of
+         <= 9 three-term dots) and of this 16-term sum */
       q[o] = (q2 + 1e-13 * qa * qa) * (1.0 + 1e-13);
       nan_check += q[o];
     }
@@ -274,7 +306,16 @@ double heli_eps_max(const double *c, const double *A, const double *B, int no, i
   for (k = 0; k < 10; k++) s.c[k] = c[k];
   s.A = (double *)A; s.B = (double *)B; s.no = no; s.ni = ni; s.st = ni;
   if (no > (HELI_NO2 > HELI_NO1 ? HELI_NO2 : HELI_NO1)) return -1.0;
+  gram_of_columns(B, ni, ni, s.g);
   return eps_max(&s, 0.0);
+}
+
+/* gram_from_phi for tests: network n (0, 1), phi the four stages' Gaussians (3 per input each,
+   stage after stage), G[10] as in heli_wstep. */
+void heli_bgram_net(int n, const double *phi, double *G) {
+  const int d3 = 3 * (n == 0 ? HELI_D1 : HELI_D2);
+  const double *const p[4] = {phi, phi + d3, phi + 2 * d3, phi + 3 * d3};
+  gram_from_phi(n, p, G);
 }
 
 /* error_max_with_w for tests: network n (0, 1), c[10] as from the step, A no x 4 and B ni x 4
@@ -533,6 +574,12 @@ static int attempt(double t, double h, const double *xp, const double *ws, const
   if (rc) return rc;
   stage_factors(0, w1);
   stage_factors(1, w2);
+  {
+    const double *const p1[4] = {g_phi0, g_phi[0], g_phi[0] + 3 * HELI_D1, g_phi[0] + 6 * HELI_D1};
+    const double *const p2[4] = {g_phi0 + 3 * HELI_D1, g_phi[1], g_phi[1] + 3 * HELI_D2, g_phi[1] + 6 * HELI_D2};
+    gram_from_phi(0, p1, w1->g);
+    gram_from_phi(1, p2, w2->g);
+  }
   *err = weight_error(w1, g_wp[0], atmin[0], wmax[0], *err);
   *err = weight_error(w2, g_wp[1], atmin[1], wmax[1], *err);
   return 0;

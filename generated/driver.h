@@ -50,6 +50,10 @@ void heli_driver_counts(long long *out);
 /* for tests: max over the nodes of |sum_k c[6+k] A[o,k] B[i,k]| as the driver finds it */
 double heli_eps_max(const double *c, const double *A, const double *B, int no, int ni);
 
+/* for tests: B^T B of network n's four stage factors from their Gaussians (phi: 4 stages of 3
+   per input, stage after stage), G[10] = g00 g01 g02 g03 g11 g12 g13 g22 g23 g33 */
+void heli_bgram_net(int n, const double *phi, double *G);
+
 /* for tests: max over nodes of |c5 W + sum_k c_{6+k} A[:,k] (x) B[:,k]| for network n by the
    driver's full scan of W in its layout (W in node order, A no x 4, B ni x 4 column-major) */
 double heli_error_scan_net(int n, const double *c, const double *A, const double *B, const double *W);

@@ -719,6 +719,8 @@ def _header_defines() -> str:
                   f"#define HELI_ST{n} {lay['st']}", f"#define HELI_PRE{n} {lay['pre']}",
                   f"#define HELI_POST{n} {lay['post']}", f"#define HELI_NX{n} {lay['nx']}",
                   f"#define HELI_NR{n} {lay['nr']}",
+                  f"#define HELI_NB{n} {len(lay['ndims'])}",
+                  f"#define HELI_BDIMS{n} {{{', '.join(str(d) for d in lay['ndims'])}}}",
                   f"#define HELI_CONTRACT{n} {contraction(m).name()}", f"#define HELI_GAUSS{n} {gauss_kernel(m).name()}",
                   f"#define HELI_SWITCH{n} {switch_kernel(m).name()}",
                   f"#define HELI_FACTORS{n} {factors_kernel(m).name()}"]

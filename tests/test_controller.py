@@ -65,6 +65,23 @@ def test_kronecker_regressor_and_contraction_match_explicit_centres(m, rng, cbac
     assert fn(n, _ptr(w), _ptr(a), _ptr(b)) == pytest.approx(w @ expect, rel=1e-12)
 
 
+@pytest.mark.parametrize("m", [7, 9])
+def test_weight_error_gram_from_gaussians_equals_the_factors_gram(m, rng, cbackend):
+    """The driver's B^T B of a step's four stage factors from their Gaussians (a product over
+    B's inputs of 3-term dots) against the dot products of the factors B themselves, as the
+    generated factor kernel forms them (checked against the explicit regressor above)."""
+    n, (no, ni, _) = (0 if m == 7 else 1), codegen.padded(m)
+    phis = rng.uniform(0, 1, (4, 3 * m))
+    B = np.zeros((4, ni))
+    for k in range(4):
+        a = np.zeros(no)
+        assert cbackend.lib.heli_factors_net(n, _ptr(phis[k]), _ptr(a), _ptr(B[k])) == 0
+    expect = [B[k] @ B[j] for k in range(4) for j in range(k, 4)]
+    got = np.zeros(10)
+    cbackend.lib.heli_bgram_net(n, _ptr(phis.ravel()), _ptr(got))
+    np.testing.assert_allclose(got, expect, rtol=1e-13)
+
+
 def test_gaussian_kernel_exp_against_numpy(cbackend):
     """The kernel's own exp against NumPy's over the whole argument range [-745, 0] (one
     dimension, centre 0, width 1, so phi = exp(-z^2), exp(-(z-1)^2), exp(-(z-2)^2)): at most
