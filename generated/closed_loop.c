@@ -194,8 +194,8 @@ CASADI_SYMBOL_EXPORT int closed_loop_casadi_real_size(void) { return (int) sizeo
 
 static const casadi_int casadi_s0[3] = {1, 1, 1};
 static const casadi_int casadi_s1[3] = {7, 1, 1};
-static const casadi_int casadi_s2[3] = {288, 1, 1};
-static const casadi_int casadi_s3[3] = {2304, 1, 1};
+static const casadi_int casadi_s2[3] = {264, 1, 1};
+static const casadi_int casadi_s3[3] = {2232, 1, 1};
 static const casadi_int casadi_s4[3] = {2, 1, 1};
 static const casadi_int casadi_s5[3] = {48, 1, 1};
 static const casadi_int casadi_s6[3] = {6, 3, 1};
@@ -210,9 +210,9 @@ static const casadi_int casadi_s14[3] = {21, 3, 1};
 static const casadi_int casadi_s15[3] = {27, 3, 1};
 static const casadi_int casadi_s16[3] = {17, 1, 1};
 static const casadi_int casadi_s17[3] = {21, 1, 1};
-static const casadi_int casadi_s18[3] = {2592, 1, 1};
+static const casadi_int casadi_s18[3] = {2376, 1, 1};
 static const casadi_int casadi_s19[3] = {81, 1, 1};
-static const casadi_int casadi_s20[3] = {20736, 1, 1};
+static const casadi_int casadi_s20[3] = {20088, 1, 1};
 static const casadi_int casadi_s21[3] = {243, 1, 1};
 static const casadi_int casadi_s22[3] = {9, 1, 1};
 
@@ -3206,7 +3206,7 @@ static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   return 0;
 }
 
-/* heli_pdot7_0:(p[288],phi[21])->(r) */
+/* heli_pdot7_0:(p[264],phi[21])->(r) */
 static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real *r;
   const casadi_real *p, *phi;
@@ -3230,7 +3230,7 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   }
 
   for (x = 0; x < 1; ++x) {
-      const casadi_real *pj = p + (0 * 1 + x) * 96;
+      const casadi_real *pj = p + (0 * 1 + x) * 88;
       casadi_real u = 0;
     #pragma omp simd reduction(+ : u)
       for (i = 0; i < 81; ++i) u += pj[i] * b[i];
@@ -3549,7 +3549,7 @@ static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   return 0;
 }
 
-/* heli_pdot9_0:(p[2304],phi[27])->(r) */
+/* heli_pdot9_0:(p[2232],phi[27])->(r) */
 static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real *r;
   const casadi_real *p, *phi;
@@ -3579,7 +3579,7 @@ static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   }
 
   for (x = 0; x < 3; ++x) {
-      const casadi_real *pj = p + (0 * 3 + x) * 256;
+      const casadi_real *pj = p + (0 * 3 + x) * 248;
       casadi_real u = 0;
     #pragma omp simd reduction(+ : u)
       for (i = 0; i < 243; ++i) u += pj[i] * b[i];
@@ -4570,7 +4570,7 @@ static int casadi_f10(const casadi_real** arg, casadi_real** res, casadi_int* iw
   return 0;
 }
 
-/* heli_pdot7_1:(p[288],phi[21])->(r) */
+/* heli_pdot7_1:(p[264],phi[21])->(r) */
 static int casadi_f11(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real *r;
   const casadi_real *p, *phi;
@@ -4594,7 +4594,7 @@ static int casadi_f11(const casadi_real** arg, casadi_real** res, casadi_int* iw
   }
 
   for (x = 0; x < 1; ++x) {
-      const casadi_real *pj = p + (1 * 1 + x) * 96;
+      const casadi_real *pj = p + (1 * 1 + x) * 88;
       casadi_real u = 0;
     #pragma omp simd reduction(+ : u)
       for (i = 0; i < 81; ++i) u += pj[i] * b[i];
@@ -4906,7 +4906,7 @@ static int casadi_f12(const casadi_real** arg, casadi_real** res, casadi_int* iw
   return 0;
 }
 
-/* heli_pdot9_1:(p[2304],phi[27])->(r) */
+/* heli_pdot9_1:(p[2232],phi[27])->(r) */
 static int casadi_f13(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real *r;
   const casadi_real *p, *phi;
@@ -4936,7 +4936,7 @@ static int casadi_f13(const casadi_real** arg, casadi_real** res, casadi_int* iw
   }
 
   for (x = 0; x < 3; ++x) {
-      const casadi_real *pj = p + (1 * 3 + x) * 256;
+      const casadi_real *pj = p + (1 * 3 + x) * 248;
       casadi_real u = 0;
     #pragma omp simd reduction(+ : u)
       for (i = 0; i < 243; ++i) u += pj[i] * b[i];
@@ -6175,7 +6175,7 @@ static int casadi_f14(const casadi_real** arg, casadi_real** res, casadi_int* iw
   return 0;
 }
 
-/* heli_pdot7_2:(p[288],phi[21])->(r) */
+/* heli_pdot7_2:(p[264],phi[21])->(r) */
 static int casadi_f15(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real *r;
   const casadi_real *p, *phi;
@@ -6199,7 +6199,7 @@ static int casadi_f15(const casadi_real** arg, casadi_real** res, casadi_int* iw
   }
 
   for (x = 0; x < 1; ++x) {
-      const casadi_real *pj = p + (2 * 1 + x) * 96;
+      const casadi_real *pj = p + (2 * 1 + x) * 88;
       casadi_real u = 0;
     #pragma omp simd reduction(+ : u)
       for (i = 0; i < 81; ++i) u += pj[i] * b[i];
@@ -6609,7 +6609,7 @@ static int casadi_f16(const casadi_real** arg, casadi_real** res, casadi_int* iw
   return 0;
 }
 
-/* heli_pdot9_2:(p[2304],phi[27])->(r) */
+/* heli_pdot9_2:(p[2232],phi[27])->(r) */
 static int casadi_f17(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real *r;
   const casadi_real *p, *phi;
@@ -6639,7 +6639,7 @@ static int casadi_f17(const casadi_real** arg, casadi_real** res, casadi_int* iw
   }
 
   for (x = 0; x < 3; ++x) {
-      const casadi_real *pj = p + (2 * 3 + x) * 256;
+      const casadi_real *pj = p + (2 * 3 + x) * 248;
       casadi_real u = 0;
     #pragma omp simd reduction(+ : u)
       for (i = 0; i < 243; ++i) u += pj[i] * b[i];
@@ -8428,7 +8428,7 @@ static int casadi_f18(const casadi_real** arg, casadi_real** res, casadi_int* iw
   return 0;
 }
 
-/* heli_step:(t,h,xp[7],p1[288],p2[2304],ws0[2],phi0[48],sw0[2],rs[6x3],r0[6],pp[16],pc[27],lat1[7x3],lat2[9x3],pm[16],atol[21877],rtol)->(xp_new[7],err_p,c1[10],phi1[21x3],c2[10],phi2[27x3]) */
+/* heli_step:(t,h,xp[7],p1[264],p2[2232],ws0[2],phi0[48],sw0[2],rs[6x3],r0[6],pp[16],pc[27],lat1[7x3],lat2[9x3],pm[16],atol[21877],rtol)->(xp_new[7],err_p,c1[10],phi1[21x3],c2[10],phi2[27x3]) */
 static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+6, w00, *w01=w+284, *w02=w+291, w09, *w10=w+293, *w11=w+299, *w14=w+301, *w15=w+308, w16, w17, w18;
   casadi_real w19, *w20=w+315, *w21=w+364, *w22=w+367, *w23=w+369, *w24=w+371, w25, w26, *w27=w+373, w29, *w30=w+394, w31;
@@ -11147,7 +11147,7 @@ CASADI_SYMBOL_EXPORT int heli_ref_work_bytes(casadi_int *sz_arg, casadi_int* sz_
   return 0;
 }
 
-/* heli_contract7:(wm[2592],fa[27],fb[81])->(r) */
+/* heli_contract7:(wm[2376],fa[27],fb[81])->(r) */
 static int casadi_f33(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real *r;
   const casadi_real *fa, *fb, *wm;
@@ -11156,19 +11156,21 @@ static int casadi_f33(const casadi_real** arg, casadi_real** res, casadi_int* iw
   fb = *arg++;
   r = *res++;
   /* r = B^T W_mat A with W_mat 81 x 27 in the driver's blocked layout (see layout(): blocks of
-     16 rows, each block's 27 columns of 16 consecutive doubles): acc = W_mat A block by block,
-     axpys over the 16 rows of a block (the loop vectorizes), then r = B . acc (a vectorized
-     reduction: a serial sum of 243 products is a chain of 243 dependent additions) */
-  casadi_real acc[96], s = 0;
+     16 rows, the last of 8 where 88 is not a multiple of 16, each block's 27 columns of its rows
+     consecutive): acc = W_mat A block by block, axpys over the rows of a block (the loop
+     vectorizes), then r = B . acc (a vectorized reduction: a serial sum of 243 products is a
+     chain of 243 dependent additions) */
+  casadi_real acc[88], s = 0;
   casadi_int i, o, b;
-  for (b = 0; b < 96; b += 16) {
+  for (b = 0; b < 88; b += 16) {
       const casadi_real *w = wm + b * 27;
+      const casadi_int hb = 88 - b < 16 ? 88 - b : 16;
       casadi_real a[16] = {0};
       for (o = 0; o < 27; ++o) {
           const casadi_real f = fa[o];
-          for (i = 0; i < 16; ++i) a[i] += f * w[16 * o + i];
+          for (i = 0; i < hb; ++i) a[i] += f * w[hb * o + i];
         }
-      for (i = 0; i < 16; ++i) acc[b + i] = a[i];
+      for (i = 0; i < hb; ++i) acc[b + i] = a[i];
   }
   #pragma omp simd reduction(+ : s)
   for (i = 0; i < 81; ++i) s += fb[i] * acc[i];
@@ -11251,7 +11253,7 @@ CASADI_SYMBOL_EXPORT int heli_contract7_work_bytes(casadi_int *sz_arg, casadi_in
   return 0;
 }
 
-/* heli_contract9:(wm[20736],fa[81],fb[243])->(r) */
+/* heli_contract9:(wm[20088],fa[81],fb[243])->(r) */
 static int casadi_f34(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real *r;
   const casadi_real *fa, *fb, *wm;
@@ -11260,19 +11262,21 @@ static int casadi_f34(const casadi_real** arg, casadi_real** res, casadi_int* iw
   fb = *arg++;
   r = *res++;
   /* r = B^T W_mat A with W_mat 243 x 81 in the driver's blocked layout (see layout(): blocks of
-     16 rows, each block's 81 columns of 16 consecutive doubles): acc = W_mat A block by block,
-     axpys over the 16 rows of a block (the loop vectorizes), then r = B . acc (a vectorized
-     reduction: a serial sum of 243 products is a chain of 243 dependent additions) */
-  casadi_real acc[256], s = 0;
+     16 rows, the last of 8 where 248 is not a multiple of 16, each block's 81 columns of its rows
+     consecutive): acc = W_mat A block by block, axpys over the rows of a block (the loop
+     vectorizes), then r = B . acc (a vectorized reduction: a serial sum of 243 products is a
+     chain of 243 dependent additions) */
+  casadi_real acc[248], s = 0;
   casadi_int i, o, b;
-  for (b = 0; b < 256; b += 16) {
+  for (b = 0; b < 248; b += 16) {
       const casadi_real *w = wm + b * 81;
+      const casadi_int hb = 248 - b < 16 ? 248 - b : 16;
       casadi_real a[16] = {0};
       for (o = 0; o < 81; ++o) {
           const casadi_real f = fa[o];
-          for (i = 0; i < 16; ++i) a[i] += f * w[16 * o + i];
+          for (i = 0; i < hb; ++i) a[i] += f * w[hb * o + i];
         }
-      for (i = 0; i < 16; ++i) acc[b + i] = a[i];
+      for (i = 0; i < hb; ++i) acc[b + i] = a[i];
   }
   #pragma omp simd reduction(+ : s)
   for (i = 0; i < 243; ++i) s += fb[i] * acc[i];

@@ -17,7 +17,7 @@
 #define HELI_N_REF 6
 #define HELI_NO1 27
 #define HELI_NI1 81
-#define HELI_ST1 96
+#define HELI_ST1 88
 #define HELI_PRE1 81
 #define HELI_POST1 1
 #define HELI_NX1 1
@@ -30,7 +30,7 @@
 #define HELI_FACTORS1 heli_factors7
 #define HELI_NO2 81
 #define HELI_NI2 243
-#define HELI_ST2 256
+#define HELI_ST2 248
 #define HELI_PRE2 9
 #define HELI_POST2 27
 #define HELI_NX2 3

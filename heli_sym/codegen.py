@@ -199,19 +199,21 @@ def kron(phis: list[ca.MX]) -> ca.MX:
 
 
 _CONTRACT_BODY = """/* r = B^T W_mat A with W_mat NI x NO in the driver's blocked layout (see layout(): blocks of
-   16 rows, each block's NO columns of 16 consecutive doubles): acc = W_mat A block by block,
-   axpys over the 16 rows of a block (the loop vectorizes), then r = B . acc (a vectorized
-   reduction: a serial sum of 243 products is a chain of 243 dependent additions) */
+   16 rows, the last of 8 where ST is not a multiple of 16, each block's NO columns of its rows
+   consecutive): acc = W_mat A block by block, axpys over the rows of a block (the loop
+   vectorizes), then r = B . acc (a vectorized reduction: a serial sum of 243 products is a
+   chain of 243 dependent additions) */
 casadi_real acc[ST], s = 0;
 casadi_int i, o, b;
 for (b = 0; b < ST; b += 16) {
   const casadi_real *w = wm + b * NO;
+  const casadi_int hb = ST - b < 16 ? ST - b : 16;
   casadi_real a[16] = {0};
   for (o = 0; o < NO; ++o) {
     const casadi_real f = fa[o];
-    for (i = 0; i < 16; ++i) a[i] += f * w[16 * o + i];
+    for (i = 0; i < hb; ++i) a[i] += f * w[hb * o + i];
   }
-  for (i = 0; i < 16; ++i) acc[b + i] = a[i];
+  for (i = 0; i < hb; ++i) acc[b + i] = a[i];
 }
 #pragma omp simd reduction(+ : s)
 for (i = 0; i < NI; ++i) s += fb[i] * acc[i];
@@ -256,10 +258,12 @@ def layout(m: int) -> dict:
     (``ndims``).
 
     W is held as an ni x no matrix (a column per node of A's inputs, ni rounded up to ``st``,
-    a multiple of 16 rows) in blocks of 16 rows: block b holds rows 16 b .. 16 b + 15 of all
-    no columns, 16 consecutive doubles a column, so element (i, c) is at
-    ``(i // 16) 16 no + 16 c + i % 16`` (the driver's passes over W, 16 rows at a time across
-    the columns, then read it in order), in a 64-byte aligned buffer, the padding zero. Since
+    a multiple of 8 rows) in blocks of 16 rows, the last of 8 if st is not a multiple of 16:
+    block b holds rows 16 b .. 16 b + h_b - 1 of all no columns (h_b = min(16, st - 16 b)),
+    h_b consecutive doubles a column, so element (i, c) is at ``(i // 16) 16 no + h c + i % 16``
+    with h the height of its block (the driver's passes over W, a block at a time across the
+    columns, then read it in order; the last block of 8 spares 8 padding rows of the 16 a pass
+    would otherwise move: W2 has 243 rows), in a 64-byte aligned buffer, the padding zero. Since
     the time inputs of every stage are known before the step, the driver contracts W over them
     for all stage times in one pass (docs/integration.md). A's inputs must be consecutive (both
     networks' are): the canonical node (first input slowest) ``(p no + c) post + q`` is then
@@ -274,7 +278,7 @@ def layout(m: int) -> dict:
     nd = tuple(j for j in range(m) if j not in ad)
     no, ni = 3 ** len(ad), 3 ** len(nd)
     return {"rdims": rd, "adims": ad, "ndims": nd, "no": no, "ni": ni, "nx": 3 ** e, "nr": 3 ** len(rd),
-            "st": -(-ni // 16) * 16, "pre": 3 ** ad[0], "post": 3 ** (m - ad[-1] - 1)}
+            "st": -(-ni // 8) * 8, "pre": 3 ** ad[0], "post": 3 ** (m - ad[-1] - 1)}
 
 
 def padded(m: int) -> tuple[int, int, int]:
@@ -299,7 +303,8 @@ def positions(m: int) -> np.ndarray:
     c) of the padded st x no weight matrix, as an st x no array."""
     lay = layout(m)
     i, c = np.arange(lay["st"])[:, None], np.arange(lay["no"])[None, :]
-    return i // 16 * 16 * lay["no"] + 16 * c + i % 16
+    height = np.minimum(16, lay["st"] - i // 16 * 16)
+    return i // 16 * 16 * lay["no"] + height * c + i % 16
 
 
 def _kron_c(dims: list[int], out: str) -> str:

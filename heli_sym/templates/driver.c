@@ -34,9 +34,10 @@ static size_t g_nw = 0, g_niw = 0;
 
 /* The weights during an integration, in the layout of codegen.layout: network n's W as a
    HELI_ST<n> x HELI_NO<n> matrix (HELI_NI<n> rows and zero padding, a column per node of A's
-   inputs: the network's time inputs and, for W2, q2' before them) in blocks of 16 rows, each
-   block's columns 16 consecutive doubles (HELI_W(n, i, c)), 64-byte aligned; the passes over
-   W, 16 rows at a time across the columns, read it in order. heli_advance copies them in from
+   inputs: the network's time inputs and, for W2, q2' before them) in blocks of 16 rows (the
+   last of 8 where HELI_ST<n>, a multiple of 8, is not one of 16), each block's columns
+   consecutive (HELI_W(n, i, c)), 64-byte aligned; the passes over W, a block at a time across
+   the columns, read it in order. heli_advance copies them in from
    x and back out at its end (x holds them in node order, first input slowest). */
 #define HELI_NP1 ((size_t)HELI_NO1 * HELI_ST1)
 #define HELI_NP2 ((size_t)HELI_NO2 * HELI_ST2)
@@ -61,10 +62,12 @@ static double g_phi0[3 * (HELI_D1 + HELI_D2)], g_sw0[2];
 static const int g_pre[2] = {HELI_PRE1, HELI_PRE2}, g_post[2] = {HELI_POST1, HELI_POST2};
 static const int g_nx[2] = {HELI_NX1, HELI_NX2}, g_nr[2] = {HELI_NR1, HELI_NR2};
 /* the offset of row i, column c of network n's W (codegen.positions) */
-#define HELI_W(n, i, c) ((size_t)((i) / 16) * 16 * g_no[n] + 16 * (size_t)(c) + (i) % 16)
+#define HELI_HB(n, b) (g_st[n] - 16 * (b) < 16 ? g_st[n] - 16 * (b) : 16)  /* rows of block b */
+#define HELI_W(n, i, c) ((size_t)((i) / 16) * 16 * g_no[n] + (size_t)HELI_HB(n, (i) / 16) * (c) + (i) % 16)
 /* what the kernels rely on (a negative array size stops the compilation otherwise): whole
-   16-row blocks, and A's columns = the time nodes within each node of its other inputs */
-typedef char heli_check_layout[(HELI_ST1 % 16 == 0 && HELI_ST2 % 16 == 0 && HELI_NO1 == HELI_NX1 * HELI_NR1 &&
+   blocks of 16 rows and at most a last one of 8, and A's columns = the time nodes within each
+   node of its other inputs */
+typedef char heli_check_layout[(HELI_ST1 % 8 == 0 && HELI_ST2 % 8 == 0 && HELI_NO1 == HELI_NX1 * HELI_NR1 &&
                                 HELI_NO2 == HELI_NX2 * HELI_NR2) ? 1 : -1];
 /* the stage times 1..3 the contractions P were formed for, their reference values and the
    networks' time factors there (heli_stagefac) */
@@ -156,7 +159,7 @@ long long heli_n_state(void) { return HELI_N_STATE; }
 typedef struct {
   double c[10];
   double *A, *B;
-  int no, ni, st;  /* st: ni rounded up to 16 rows (codegen.padded), B's column stride */
+  int no, ni, st;  /* st: ni rounded up to 8 rows (codegen.padded), B's column stride */
   double g[10];    /* B^T B: g00 g01 g02 g03 g11 g12 g13 g22 g23 g33 (gram_from_phi) */
 } heli_wstep;
 
@@ -207,7 +210,7 @@ static double absmax(const double *a, int n) {
 }
 
 /* max over nodes of |c5 w + eps|, eps the rank-4 part of the error, by a full scan (the case
-   where the W term matters), a block of 16 rows at a time (vectorized; the padding rows are
+   where the W term matters), a block of rows at a time (vectorized; the padding rows are
    zero in W and B). */
 static double error_max_with_w(const heli_wstep *s, const double *W) {
   const double *c = s->c, *A = s->A, *restrict B = s->B;
@@ -215,16 +218,18 @@ static double error_max_with_w(const heli_wstep *s, const double *W) {
   const double c5 = c[5];
   double m = 0.0;
   int o, i, b;
-  for (b = 0; b < st; b += 16)
+  for (b = 0; b < st; b += 16) {
+    const int hb = st - b < 16 ? st - b : 16;
     for (o = 0; o < no; o++) {
       const double b0 = c[6] * A[o], b1 = c[7] * A[o + no], b2 = c[8] * A[o + 2 * no], b3 = c[9] * A[o + 3 * no];
-      const double *restrict w = W + (size_t)b * no + 16 * (size_t)o, *restrict bb = B + b;
+      const double *restrict w = W + (size_t)b * no + (size_t)hb * o, *restrict bb = B + b;
 #pragma omp simd reduction(max : m)
-      for (i = 0; i < 16; i++) {
+      for (i = 0; i < hb; i++) {
         double e = fabs(c5 * w[i] + b0 * bb[i] + b1 * bb[i + st] + b2 * bb[i + 2 * st] + b3 * bb[i + 3 * st]);
         m = e > m ? e : m;
       }
     }
+  }
   return m;
 }
 
@@ -357,7 +362,7 @@ static double weight_error(const heli_wstep *s, const double *W, double atmin, d
 
 /* Vectors of doubles (GNU C vector extension, gcc and clang) as wide as the target's registers:
    the kernels below block the weights by registers, which gcc does not do for plain loops here.
-   A block is 16 rows, HELI_NV vectors. may_alias: they are read and written through pointers
+   A block is 16 rows, HELI_NV vectors (the last may be 8). may_alias: they are read and written through pointers
    into double arrays. */
 #if defined(__AVX512F__)
 #define HELI_VL 8
@@ -369,43 +374,90 @@ static double weight_error(const heli_wstep *s, const double *W, double atmin, d
 #define HELI_NV (16 / HELI_VL)
 typedef double heli_vd __attribute__((vector_size(8 * HELI_VL), may_alias));
 
+/* A block's kernel, inlined with nq constant: HELI_NV vectors (16 rows) or half of them (the
+   last block of 8 rows). */
+#define HELI_BLOCK static inline __attribute__((always_inline))
+
+/* precontract on one block: nq vectors of rows from n0, the block's columns nq HELI_VL doubles
+   apart from Wb. */
+HELI_BLOCK void precontract_block(const int nq, const double *Wb, const double *R, double *P, int n0, int nx,
+                                  int nr, int st, int sx) {
+  int x, r, q;
+  for (x = 0; x < nx; x++) {
+    heli_vd p0[HELI_NV], p1[HELI_NV], p2[HELI_NV];
+    heli_vd *o = (heli_vd *)(P + (size_t)x * st + n0);
+    for (q = 0; q < nq; q++) p0[q] = p1[q] = p2[q] = (heli_vd){0};
+    for (r = 0; r < nr; r++) {
+      const heli_vd *w = (const heli_vd *)(Wb + (size_t)nq * HELI_VL * (x * nr + r));
+      const double e0 = R[r], e1 = R[r + nr], e2 = R[r + 2 * nr];
+      for (q = 0; q < nq; q++) { p0[q] += e0 * w[q]; p1[q] += e1 * w[q]; p2[q] += e2 * w[q]; }
+    }
+    for (q = 0; q < nq; q++) { o[q] = p0[q]; o[sx + q] = p1[q]; o[2 * sx + q] = p2[q]; }
+  }
+}
+
 /* P[j, x] = W[:, x nr : (x + 1) nr] R[:, j] (j = 0..2, x < nx): W contracted over the time
    inputs (the last nr of A's no = nx nr columns) at the stage times 1..3 (R: nr x 3), read-only,
-   16 rows at a time across the columns so that the accumulators stay in registers. */
+   a block of rows at a time across the columns so that the accumulators stay in registers. */
 static void precontract(int n) {
   const double *W = g_wp[n], *R = g_R[n];
   double *P = g_P[n];
   const int nx = g_nx[n], nr = g_nr[n], st = g_st[n], sx = nx * st / HELI_VL;  /* P's stride over j, in vectors */
-  int n0, x, r, q;
-  for (n0 = 0; n0 < st; n0 += 16)
-    for (x = 0; x < nx; x++) {
-      heli_vd p0[HELI_NV], p1[HELI_NV], p2[HELI_NV];
-      heli_vd *o = (heli_vd *)(P + (size_t)x * st + n0);
-      for (q = 0; q < HELI_NV; q++) p0[q] = p1[q] = p2[q] = (heli_vd){0};
-      for (r = 0; r < nr; r++) {
-        const heli_vd *w = (const heli_vd *)(W + HELI_W(n, n0, x * nr + r));
-        const double e0 = R[r], e1 = R[r + nr], e2 = R[r + 2 * nr];
-        for (q = 0; q < HELI_NV; q++) { p0[q] += e0 * w[q]; p1[q] += e1 * w[q]; p2[q] += e2 * w[q]; }
+  int n0;
+  for (n0 = 0; n0 < st; n0 += 16) {
+    const double *Wb = W + (size_t)n0 * g_no[n];  /* block n0 / 16 */
+    if (st - n0 >= 16) precontract_block(HELI_NV, Wb, R, P, n0, nx, nr, st, sx);
+    else precontract_block(HELI_NV / 2, Wb, R, P, n0, nx, nr, st, sx);
+  }
+}
+
+/* weight_apply on one block (as precontract_block); returns the block's share of the stage-0
+   output, lane by lane. */
+HELI_BLOCK heli_vd apply_block(const int nq, double *Wb, double *P, const double *B, const double *Bn, int n0,
+                               int st, int sx, int nx, int nr, double c0, const double (*ca)[4],
+                               const double (*ee)[4]) {
+  const int sv = st / HELI_VL;
+  const heli_vd *b = (const heli_vd *)(B + n0), *bn = (const heli_vd *)(Bn + n0);
+  heli_vd b0[HELI_NV], b1[HELI_NV], b2[HELI_NV], b3[HELI_NV], a0[HELI_NV], rr = {0};
+  int x, k, q;
+  for (q = 0; q < nq; q++) {
+    b0[q] = b[q]; b1[q] = b[sv + q]; b2[q] = b[2 * sv + q]; b3[q] = b[3 * sv + q]; a0[q] = (heli_vd){0};
+  }
+  for (x = 0; x < nx; x++) {
+    heli_vd p1[HELI_NV], p2[HELI_NV], p3[HELI_NV];
+    heli_vd *o = (heli_vd *)(P + (size_t)x * st + n0);
+    for (q = 0; q < nq; q++) p1[q] = p2[q] = p3[q] = (heli_vd){0};
+    for (k = x * nr; k < (x + 1) * nr; k++) {
+      heli_vd *w = (heli_vd *)(Wb + (size_t)nq * HELI_VL * k);
+      const double k0 = ca[k][0], k1 = ca[k][1], k2 = ca[k][2], k3 = ca[k][3];
+      const double e0 = ee[k][0], e1 = ee[k][1], e2 = ee[k][2], e3 = ee[k][3];
+      for (q = 0; q < nq; q++) {
+        const heli_vd v = c0 * w[q] + k0 * b0[q] + k1 * b1[q] + k2 * b2[q] + k3 * b3[q];
+        w[q] = v;
+        a0[q] += e0 * v; p1[q] += e1 * v; p2[q] += e2 * v; p3[q] += e3 * v;
       }
-      for (q = 0; q < HELI_NV; q++) { o[q] = p0[q]; o[sx + q] = p1[q]; o[2 * sx + q] = p2[q]; }
     }
+    for (q = 0; q < nq; q++) { o[q] = p1[q]; o[sx + q] = p2[q]; o[2 * sx + q] = p3[q]; }
+  }
+  for (q = 0; q < nq; q++) rr += bn[q] * a0[q];
+  return rr;
 }
 
 /* Accept: W <- W_new = c0 W + sum_k c_{1+k} B[:,k] A[:,k]^T in place, and from W_new in the
    same pass the next step's contractions: its stage-0 output W_new^T (An (x) Bn) (returned)
-   and P (as precontract, at its stage times 1..3: g_R[n], set by the caller). 16 rows at a
-   time across all columns: the rows' B values (4 x 16) and the accumulators (4 x 16) stay in
-   registers, each weight is loaded and stored once (docs/integration.md).
+   and P (as precontract, at its stage times 1..3: g_R[n], set by the caller). A block of rows
+   at a time across all columns: the rows' B values (4 x 16) and the accumulators (4 x 16) stay
+   in registers, each weight is loaded and stored once (docs/integration.md).
    *wmax is advanced to a bound on max |W_new|: |c0| wmax + sum_k |c_{1+k}| (Gaussians <= 1). */
 static double weight_apply(int n, const heli_wstep *s, const double *An, const double *Bn, double *wmax) {
   double *W = g_wp[n], *P = g_P[n];
   const double *c = s->c, *A = s->A, *R = g_R[n];
-  const int no = s->no, st = s->st, sv = st / HELI_VL, nx = g_nx[n], nr = g_nr[n], sx = nx * sv;
+  const int no = s->no, st = s->st, nx = g_nx[n], nr = g_nr[n], sx = nx * (st / HELI_VL);
   const double c0 = c[0];
   double ca[HELI_NOMAX][4], ee[HELI_NOMAX][4];  /* per column: the update's and the contractions' factors */
   double out = 0.0;
   heli_vd rr = {0};
-  int n0, x, r, k, q;
+  int n0, r, k, q;
   *wmax = fabs(c0) * *wmax + fabs(c[1]) + fabs(c[2]) + fabs(c[3]) + fabs(c[4]);
   for (k = 0; k < no; k++) {
     r = k % nr;
@@ -414,28 +466,9 @@ static double weight_apply(int n, const heli_wstep *s, const double *An, const d
     ee[k][0] = An[k]; ee[k][1] = R[r]; ee[k][2] = R[r + nr]; ee[k][3] = R[r + 2 * nr];
   }
   for (n0 = 0; n0 < st; n0 += 16) {
-    const heli_vd *b = (const heli_vd *)(s->B + n0), *bn = (const heli_vd *)(Bn + n0);
-    heli_vd b0[HELI_NV], b1[HELI_NV], b2[HELI_NV], b3[HELI_NV], a0[HELI_NV];
-    for (q = 0; q < HELI_NV; q++) {
-      b0[q] = b[q]; b1[q] = b[sv + q]; b2[q] = b[2 * sv + q]; b3[q] = b[3 * sv + q]; a0[q] = (heli_vd){0};
-    }
-    for (x = 0; x < nx; x++) {
-      heli_vd p1[HELI_NV], p2[HELI_NV], p3[HELI_NV];
-      heli_vd *o = (heli_vd *)(P + (size_t)x * st + n0);
-      for (q = 0; q < HELI_NV; q++) p1[q] = p2[q] = p3[q] = (heli_vd){0};
-      for (k = x * nr; k < (x + 1) * nr; k++) {
-        heli_vd *w = (heli_vd *)(W + HELI_W(n, n0, k));
-        const double k0 = ca[k][0], k1 = ca[k][1], k2 = ca[k][2], k3 = ca[k][3];
-        const double e0 = ee[k][0], e1 = ee[k][1], e2 = ee[k][2], e3 = ee[k][3];
-        for (q = 0; q < HELI_NV; q++) {
-          const heli_vd v = c0 * w[q] + k0 * b0[q] + k1 * b1[q] + k2 * b2[q] + k3 * b3[q];
-          w[q] = v;
-          a0[q] += e0 * v; p1[q] += e1 * v; p2[q] += e2 * v; p3[q] += e3 * v;
-        }
-      }
-      for (q = 0; q < HELI_NV; q++) { o[q] = p1[q]; o[sx + q] = p2[q]; o[2 * sx + q] = p3[q]; }
-    }
-    for (q = 0; q < HELI_NV; q++) rr += bn[q] * a0[q];
+    double *Wb = W + (size_t)n0 * no;  /* block n0 / 16 */
+    if (st - n0 >= 16) rr += apply_block(HELI_NV, Wb, P, s->B, Bn, n0, st, sx, nx, nr, c0, ca, ee);
+    else rr += apply_block(HELI_NV / 2, Wb, P, s->B, Bn, n0, st, sx, nx, nr, c0, ca, ee);
   }
   for (q = 0; q < HELI_VL; q++) out += rr[q];
   return out;
