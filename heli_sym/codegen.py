@@ -410,6 +410,49 @@ def _comb(weights, coefs: list[list], base: bool) -> list:
     return out
 
 
+def shared_reciprocals(f: ca.Function) -> ca.Function:
+    """The SX function f with each division by a denominator that several divisions share
+    replaced by a multiplication with its reciprocal, formed once (x / y -> -(x (-1/y)): CasADi
+    folds x (1/y) back into x / y; the negations are exact). A division costs about 8
+    multiplications here, and the symbolic model divides by the same masses, widths and norms
+    again and again (the 7 x 7 inverse: 98 divisions by 7 norms). Results change in rounding
+    only (x (1/y) is within an ulp or so of x / y)."""
+    n = f.n_instructions()
+    ids = [f.instruction_id(k) for k in range(n)]
+    ins = [f.instruction_input(k) for k in range(n)]
+    outs = [f.instruction_output(k) for k in range(n)]
+    src, uses = {}, {}  # the instruction that set each work slot; divisions per denominator
+    for k in range(n):
+        if ids[k] == ca.OP_DIV:
+            uses[src[ins[k][1]]] = uses.get(src[ins[k][1]], 0) + 1
+        if ids[k] != ca.OP_OUTPUT:
+            src[outs[k][0]] = k
+    syms = [ca.SX.sym(f.name_in(i), f.sparsity_in(i)) for i in range(f.n_in())]
+    res = [ca.SX.zeros(f.sparsity_out(i)) for i in range(f.n_out())]
+    work, recip = {}, {}
+    for k in range(n):
+        op, i = ids[k], ins[k]
+        if op == ca.OP_OUTPUT:
+            res[outs[k][0]].nz[outs[k][1]] = work[i[0]]
+            continue
+        if op == ca.OP_INPUT:
+            v = syms[i[0]].nz[i[1]]
+        elif op == ca.OP_CONST:
+            v = ca.SX(f.instruction_constant(k))
+        elif op == ca.OP_DIV and uses[src[i[1]]] > 1:
+            d = src[i[1]]
+            if d not in recip:
+                recip[d] = ca.SX(-1.0) / work[i[1]]
+            v = -(work[i[0]] * recip[d])
+        elif len(i) == 2:
+            v = ca.SX.binary(op, work[i[0]], work[i[1]])
+        else:
+            v = ca.SX.unary(op, work[i[0]])
+        work[outs[k][0]] = v
+        src[outs[k][0]] = k
+    return ca.Function(f.name(), syms, res, f.name_in(), f.name_out())
+
+
 class _Segments:
     """Straight-line SX between the C kernels of an MX function.
 
@@ -440,7 +483,7 @@ class _Segments:
         outs = [ca.SX(e) for e in [*exprs, *keep]]
         used = {re.match(r"(L\d+)", v.name()).group(1) for e in outs for v in ca.symvar(e)}
         names = sorted(used, key=lambda k: int(k[1:]))
-        f = ca.Function(f"{self.prefix}_seg{self.count}", [self.leaves[k][0] for k in names], outs)
+        f = shared_reciprocals(ca.Function(f"{self.prefix}_seg{self.count}", [self.leaves[k][0] for k in names], outs))
         self.count += 1
         res = f.call([self.leaves[k][1] for k in names])
         return res[:len(exprs)], [self.leaf(m) for m in res[len(exprs):]]
@@ -471,8 +514,8 @@ class Generator:
         self.sw0 = ca.MX.sym("sw0", 2)
         self.rtol = ca.MX.sym("rtol")
         # the core functions take the reference values r = ref_fn(t), formed once per stage time
-        self.f = {k: self.cl.staged(k) for k in ("z1", "z2", "core", "jac", "aux")}
-        self.f["ref"] = self.cl.ref_fn
+        self.f = {k: shared_reciprocals(self.cl.staged(k)) for k in ("z1", "z2", "core", "jac", "aux")}
+        self.f["ref"] = shared_reciprocals(self.cl.ref_fn)
 
     def pc_(self, name):
         return self.pc[CTRL.index(name)]

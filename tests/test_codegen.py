@@ -7,6 +7,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import casadi as ca
 import numpy as np
 import pytest
 
@@ -144,3 +145,22 @@ def test_concurrent_builds_share_one_cache(tmp_path):
     infos = [json.loads(p.communicate(timeout=300)[0]) for p in procs]
     assert sorted(i["cached"] for i in infos) == [False, True]  # one compiled, the other waited and reused
     assert len(list((tmp_path / "cache").glob("*.so"))) == 1
+
+
+def test_shared_reciprocals_keep_the_values_and_remove_divisions(rng):
+    """The step's SX with shared denominators' reciprocals formed once (codegen's rewrite of the
+    instructions) against the original functions at random inputs: the 7 x 7 inverse (98
+    divisions by 7 norms) and the frozen-network Jacobian of the symbolic closed loop."""
+    def divisions(f):
+        return sum(f.instruction_id(k) == ca.OP_DIV for k in range(f.n_instructions()))
+
+    K = rng.normal(size=(7, 7)) + 5 * np.eye(7)
+    inv, inv_r = codegen.inverse_7(), codegen.shared_reciprocals(codegen.inverse_7())
+    assert divisions(inv_r) == 7 < divisions(inv)
+    np.testing.assert_allclose(np.array(inv_r(K)), np.linalg.inv(K), rtol=1e-12, atol=1e-14)
+    jac = codegen._closed_loop().staged("jac")
+    jac_r = codegen.shared_reciprocals(jac)
+    assert divisions(jac_r) < divisions(jac) / 2
+    args = [rng.uniform(0.5, 1.5, jac.sparsity_in(i).shape) for i in range(jac.n_in())]
+    for a, b in zip(jac(*args), jac_r(*args)):
+        np.testing.assert_allclose(np.array(b), np.array(a), rtol=1e-12, atol=1e-12 * np.max(np.abs(np.array(a))))
