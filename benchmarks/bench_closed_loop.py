@@ -105,13 +105,17 @@ def main() -> None:
     print(f"== NumPy peer over [0, {a.peer_window:g}] s, same scheme and tolerances")
     from heli_sym.numpy_backend import NumpyBackend
     nb = NumpyBackend()
-    rn = simulate.run(cfg, nb, t_final=a.peer_window, sync_dt=a.peer_window)
-    rc = [simulate.run(cfg, cb, t_final=a.peer_window, sync_dt=a.peer_window) for _ in range(a.repeats)]
-    wc = statistics.median(x.wall_s for x in rc)
-    agree = float(np.max(np.abs(rn.x_final - rc[0].x_final)))
-    ratio = rn.wall_s / wc
-    print(f"NumPy {rn.wall_s:.2f} s ({rn.steps} steps), C {wc:.3f} s ({rc[0].steps} steps): C/NumPy speed ratio "
-          f"{ratio:.0f}x per simulated second; final states agree to {agree:.1e}")
+    # both sides repeated, interleaved (a noisy spell slows both), and their medians compared
+    rn, rc = [], []
+    for _ in range(a.repeats):
+        rn.append(simulate.run(cfg, nb, t_final=a.peer_window, sync_dt=a.peer_window))
+        rc.append(simulate.run(cfg, cb, t_final=a.peer_window, sync_dt=a.peer_window))
+    wn, wc = statistics.median(x.wall_s for x in rn), statistics.median(x.wall_s for x in rc)
+    agree = float(np.max(np.abs(rn[0].x_final - rc[0].x_final)))
+    ratio = wn / wc
+    print(f"NumPy {wn:.2f} s (median of {a.repeats}; runs {', '.join(f'{x.wall_s:.2f}' for x in rn)}; "
+          f"{rn[0].steps} steps), C {wc:.4f} s ({rc[0].steps} steps): C/NumPy speed ratio {ratio:.0f}x per "
+          f"simulated second; final states agree to {agree:.1e}")
 
     print("== hand-written script: NumPy fixed-step RK4 at h = 2e-4 s (the stability bound 3.9e-4 s with a margin)")
     per = rk4_numpy_per_step(cfg, nb)
@@ -139,6 +143,7 @@ def main() -> None:
     print(f"weights W2 relative difference {w2:.2e}; fine run {rf.steps} steps in {rf.wall_s:.1f} s")
 
     out = {"build": b, "c_wall_s": wall, "steps": r.steps, "rejected": r.rejected, "numpy_ratio": ratio,
+           "numpy_peer_s": wn, "c_peer_s": wc,
            "rk4_script_ratio": est / wall, "peak_rss_mb": rss, "accuracy_sync": acc, "accuracy_max_stats": stats,
            "w2_rel": w2, "numpy_agreement": agree}
     if a.json:

@@ -328,8 +328,10 @@ def _kron_c(dims: list[int], out: str) -> str:
 
 @lru_cache(maxsize=None)
 def factors_kernel(m: int) -> ca.Function:
-    """``phi[3m] -> (A, B)``: the Kronecker factors of S = A (x) B (``layout``) as a C kernel
-    that CasADi inlines; as MX outer products each level costs a call, a clear and a copy."""
+    """``phi[3m] -> (A, B)``: the Kronecker factors of S = A (x) B (``layout``; phi as from
+    ``gaussians``; as a matrix S_mat = B A^T, row i and column c as the driver's weights) as a C
+    kernel, which the driver calls on each stage's Gaussians into its own buffers (driver.c:
+    stage_factors, call_fac; as an output of the step each factor cost a copy)."""
     lay = layout(m)
     body = _kron_c(list(lay["adims"]), "A") + _kron_c(list(lay["ndims"]), "B")
     return ca.Function.jit(f"{PREFIX}factors{m}", body, ["phi"], ["A", "B"], [ca.Sparsity.dense(3 * m, 1)],
@@ -349,13 +351,6 @@ def stage_kron_kernel(k1: int, k2: int) -> ca.Function:
     return ca.Function.jit(f"{PREFIX}stagekron", body, ["phi"], ["R1", "R2"], [ca.Sparsity.dense(9 * k, 1)],
                            [ca.Sparsity.dense(3 ** k1, 3), ca.Sparsity.dense(3 ** k2, 3)],
                            {"buffered": False, "jit": False})
-
-
-def factors(phi: ca.MX) -> tuple[ca.MX, ca.MX]:
-    """S = A (x) B (``layout``; phi as from ``gaussians``); as a matrix S_mat = B A^T (ni x no),
-    row i and column c as the driver's weights (stored in 16-row blocks, ``positions``). Built
-    by ``factors_kernel`` (generated C only)."""
-    return factors_kernel(phi.numel() // 3)(phi)
 
 
 _PDOT_BODY = """/* r = sum_x E[x] (P[(J NX + x) st : ... + NI] . b): the stage's W^T S from W contracted over
@@ -703,7 +698,7 @@ class Generator:
                            [ca.horzcat(*rs), R1, R2],
                            ["t", "h", "pc", "lat1", "lat2"], ["rs", "R1", "R2"])
 
-    def first_factors(self) -> tuple[ca.Function, ca.Function]:
+    def stage0(self) -> tuple[ca.Function, ca.Function]:
         """The Gaussians phi and the switching value sw of network 1 and of network 2 at
         (t, xp), with r the reference values at t (network 2's input also needs y1 = W1^T S1
         and sw1): a step's stage 0 for every attempt from (t, xp). The driver forms the
@@ -747,7 +742,7 @@ class Generator:
 def functions() -> dict[str, ca.Function]:
     """The MX functions (built once per process)."""
     g = Generator()
-    fac1, fac2 = g.first_factors()
+    fac1, fac2 = g.stage0()
     return {"step": g.step(), "rhs": g.rhs(), "aux": g.aux(), "fac1": fac1, "fac2": fac2, "stagefac": g.stage_factors(),
             "ref": g.reference(),
             "contract1": contraction(DIMS[0]), "contract2": contraction(DIMS[1]),
