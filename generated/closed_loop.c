@@ -63,6 +63,7 @@ extern "C" {
 #define casadi_f34 CASADI_PREFIX(f34)
 #define casadi_f35 CASADI_PREFIX(f35)
 #define casadi_f36 CASADI_PREFIX(f36)
+#define casadi_f37 CASADI_PREFIX(f37)
 #define casadi_f4 CASADI_PREFIX(f4)
 #define casadi_f5 CASADI_PREFIX(f5)
 #define casadi_f6 CASADI_PREFIX(f6)
@@ -10949,8 +10950,631 @@ CASADI_SYMBOL_EXPORT int heli_fac2_work_bytes(casadi_int *sz_arg, casadi_int* sz
   return 0;
 }
 
-/* cl_zref:(r[6],pc[27])->(zr[6]) */
+/* heli_ref_lanes:(x[4],arg1[27])->(out[6x3]) */
 static int casadi_f29(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real *out;
+  const casadi_real *arg1, *x;
+  x = *arg++;
+  arg1 = *arg++;
+  out = *res++;
+  casadi_real w0[4], w1[4], w2[4], w3[4], w4[4], w5[4], w6[4], w7[4], w8[4], w9[4], w10[4], w11[4], w12[4], w13[4], w14[4], w15[4], w16[4], w17[4], w18[4], w19[4], w20[4], w21[4], w22[4], w23[4], w24[4], w25[4], w26[4], w27[4], w28[4], w29[4], w30[4], w31[4], w32[4], w33[4], w34[4], w35[4], w36[4], w37[4], w38[4], w39[4], w40[4], w41[4], w42[4], w43[4], w44[4], w45[4], w46[4], w47[4], w48[4], w49[4], w50[4], w51[4], w52[4], w53[4];
+  casadi_int l;
+  for (l = 0; l < 4; ++l) w0[l] = 1.0;
+  for (l = 0; l < 4; ++l) w1[l] = arg1[22];
+  for (l = 0; l < 4; ++l) w2[l] = w0[l] - w1[l];
+  for (l = 0; l < 4; ++l) w3[l] = x[l];
+  for (l = 0; l < 4; ++l) w4[l] = 6.0;
+  for (l = 0; l < 4; ++l) w5[l] = w3[l] <= w4[l];
+  for (l = 0; l < 4; ++l) w6[l] = -0.2;
+  for (l = 0; l < 4; ++l) w7[l] = w5[l] ? w6[l] : 0;
+  for (l = 0; l < 4; ++l) w5[l] = !w5[l];
+  for (l = 0; l < 4; ++l) w8[l] = 0.1;
+  for (l = 0; l < 4; ++l) w9[l] = w3[l] - w4[l];
+  for (l = 0; l < 4; ++l) w10[l] = w8[l] * w9[l];
+  for (l = 0; l < 4; ++l) w11[l] = arg1[21];
+  for (l = 0; l < 4; ++l) w10[l] = w10[l] + w11[l];
+  for (l = 0; l < 4; ++l) w11[l] = cos(w10[l]);
+  for (l = 0; l < 4; ++l) w8[l] = w8[l] * w11[l];
+  for (l = 0; l < 4; ++l) w12[l] = 0.3;
+  for (l = 0; l < 4; ++l) w8[l] = w8[l] - w12[l];
+  for (l = 0; l < 4; ++l) w12[l] = w5[l] ? w8[l] : 0;
+  for (l = 0; l < 4; ++l) w7[l] = w7[l] + w12[l];
+  for (l = 0; l < 4; ++l) w7[l] = w2[l] * w7[l];
+  for (l = 0; l < 4; ++l) w12[l] = 0.2;
+  for (l = 0; l < 4; ++l) w8[l] = w8[l] + w12[l];
+  for (l = 0; l < 4; ++l) w12[l] = 0.5;
+  for (l = 0; l < 4; ++l) w13[l] = -1.0;
+  for (l = 0; l < 4; ++l) w14[l] = arg1[23];
+  for (l = 0; l < 4; ++l) w13[l] = w13[l] / w14[l];
+  for (l = 0; l < 4; ++l) w14[l] = w9[l] * w13[l];
+  for (l = 0; l < 4; ++l) w14[l] = -w14[l];
+  #pragma omp simd
+  for (l = 0; l < 4; ++l) {
+    const casadi_real x0 = w14[l], a = -2 * fabs(x0); casadi_real m;
+    {
+        const casadi_real x = a >= -708.0 ? a : -708.0;
+        const casadi_real sh = 6755399441055744.0;                      /* 1.5 2^52 */
+        const casadi_real kd = (x * 1.4426950408889634 + sh) - sh;      /* round(x / ln2) */
+        const casadi_real r = (x - kd * 6.93147180369123816490e-01) - kd * 1.90821492927058770002e-10;
+        casadi_real p = 1.0 / 6227020800.0;
+        union { casadi_real d; long long i; } sc;
+        p = p * r + 1.0 / 479001600.0; p = p * r + 1.0 / 39916800.0; p = p * r + 1.0 / 3628800.0;
+        p = p * r + 1.0 / 362880.0; p = p * r + 1.0 / 40320.0; p = p * r + 1.0 / 5040.0; p = p * r + 1.0 / 720.0;
+        p = p * r + 1.0 / 120.0; p = p * r + 1.0 / 24.0; p = p * r + 1.0 / 6.0; p = p * r + 0.5;
+        p = p * r + 1.0;
+        sc.i = ((long long)kd + 1023) << 52;
+        m = kd == 0 ? p * r : (p * r + 1.0) * sc.d - 1.0;
+    }
+    w14[l] = x0 == x0 ? (x0 < 0 ? m / (2 + m) : -m / (2 + m)) : x0;
+  }
+  for (l = 0; l < 4; ++l) w15[l] = w0[l] + w14[l];
+  for (l = 0; l < 4; ++l) w15[l] = w12[l] * w15[l];
+  for (l = 0; l < 4; ++l) w16[l] = 1000000000.0;
+  for (l = 0; l < 4; ++l) w16[l] = w3[l] - w16[l];
+  for (l = 0; l < 4; ++l) w16[l] = w16[l] * w13[l];
+  for (l = 0; l < 4; ++l) w16[l] = -w16[l];
+  #pragma omp simd
+  for (l = 0; l < 4; ++l) {
+    const casadi_real x0 = w16[l], a = -2 * fabs(x0); casadi_real m;
+    {
+        const casadi_real x = a >= -708.0 ? a : -708.0;
+        const casadi_real sh = 6755399441055744.0;                      /* 1.5 2^52 */
+        const casadi_real kd = (x * 1.4426950408889634 + sh) - sh;      /* round(x / ln2) */
+        const casadi_real r = (x - kd * 6.93147180369123816490e-01) - kd * 1.90821492927058770002e-10;
+        casadi_real p = 1.0 / 6227020800.0;
+        union { casadi_real d; long long i; } sc;
+        p = p * r + 1.0 / 479001600.0; p = p * r + 1.0 / 39916800.0; p = p * r + 1.0 / 3628800.0;
+        p = p * r + 1.0 / 362880.0; p = p * r + 1.0 / 40320.0; p = p * r + 1.0 / 5040.0; p = p * r + 1.0 / 720.0;
+        p = p * r + 1.0 / 120.0; p = p * r + 1.0 / 24.0; p = p * r + 1.0 / 6.0; p = p * r + 0.5;
+        p = p * r + 1.0;
+        sc.i = ((long long)kd + 1023) << 52;
+        m = kd == 0 ? p * r : (p * r + 1.0) * sc.d - 1.0;
+    }
+    w16[l] = x0 == x0 ? (x0 < 0 ? m / (2 + m) : -m / (2 + m)) : x0;
+  }
+  for (l = 0; l < 4; ++l) w17[l] = w0[l] + w16[l];
+  for (l = 0; l < 4; ++l) w17[l] = w12[l] * w17[l];
+  for (l = 0; l < 4; ++l) w17[l] = w15[l] - w17[l];
+  for (l = 0; l < 4; ++l) w18[l] = w8[l] * w17[l];
+  for (l = 0; l < 4; ++l) w6[l] = w6[l] + w18[l];
+  for (l = 0; l < 4; ++l) w6[l] = w1[l] * w6[l];
+  for (l = 0; l < 4; ++l) w7[l] = w7[l] + w6[l];
+  for (l = 0; l < 3; ++l) out[0 + 6 * l] = w7[l];
+  for (l = 0; l < 4; ++l) w7[l] = 0.010000000000000002;
+  for (l = 0; l < 4; ++l) w10[l] = sin(w10[l]);
+  for (l = 0; l < 4; ++l) w7[l] = w7[l] * w10[l];
+  for (l = 0; l < 4; ++l) w10[l] = w2[l] * w7[l];
+  for (l = 0; l < 4; ++l) w10[l] = -w10[l];
+  for (l = 0; l < 4; ++l) w10[l] = w5[l] ? w10[l] : 0;
+  for (l = 0; l < 4; ++l) w6[l] = w16[l] * w16[l];
+  for (l = 0; l < 4; ++l) w6[l] = w0[l] - w6[l];
+  for (l = 0; l < 4; ++l) w6[l] = w6[l] * w13[l];
+  for (l = 0; l < 4; ++l) w18[l] = w12[l] * w6[l];
+  for (l = 0; l < 4; ++l) w19[l] = w14[l] * w14[l];
+  for (l = 0; l < 4; ++l) w19[l] = w0[l] - w19[l];
+  for (l = 0; l < 4; ++l) w19[l] = w19[l] * w13[l];
+  for (l = 0; l < 4; ++l) w20[l] = w12[l] * w19[l];
+  for (l = 0; l < 4; ++l) w18[l] = w18[l] - w20[l];
+  for (l = 0; l < 4; ++l) w21[l] = w8[l] * w18[l];
+  for (l = 0; l < 4; ++l) w22[l] = w17[l] * w7[l];
+  for (l = 0; l < 4; ++l) w21[l] = w21[l] - w22[l];
+  for (l = 0; l < 4; ++l) w21[l] = w1[l] * w21[l];
+  for (l = 0; l < 4; ++l) w10[l] = w10[l] + w21[l];
+  for (l = 0; l < 3; ++l) out[1 + 6 * l] = w10[l];
+  for (l = 0; l < 4; ++l) w10[l] = 0.0010000000000000002;
+  for (l = 0; l < 4; ++l) w10[l] = w10[l] * w11[l];
+  for (l = 0; l < 4; ++l) w11[l] = w2[l] * w10[l];
+  for (l = 0; l < 4; ++l) w11[l] = -w11[l];
+  for (l = 0; l < 4; ++l) w5[l] = w5[l] ? w11[l] : 0;
+  for (l = 0; l < 4; ++l) w16[l] = w16[l] + w16[l];
+  for (l = 0; l < 4; ++l) w16[l] = w16[l] * w6[l];
+  for (l = 0; l < 4; ++l) w16[l] = w16[l] * w13[l];
+  for (l = 0; l < 4; ++l) w16[l] = w12[l] * w16[l];
+  for (l = 0; l < 4; ++l) w14[l] = w14[l] + w14[l];
+  for (l = 0; l < 4; ++l) w14[l] = w14[l] * w19[l];
+  for (l = 0; l < 4; ++l) w14[l] = w14[l] * w13[l];
+  for (l = 0; l < 4; ++l) w14[l] = w12[l] * w14[l];
+  for (l = 0; l < 4; ++l) w16[l] = w16[l] - w14[l];
+  for (l = 0; l < 4; ++l) w8[l] = w8[l] * w16[l];
+  for (l = 0; l < 4; ++l) w16[l] = w18[l] * w7[l];
+  for (l = 0; l < 4; ++l) w8[l] = w8[l] - w16[l];
+  for (l = 0; l < 4; ++l) w7[l] = w7[l] * w18[l];
+  for (l = 0; l < 4; ++l) w17[l] = w17[l] * w10[l];
+  for (l = 0; l < 4; ++l) w7[l] = w7[l] + w17[l];
+  for (l = 0; l < 4; ++l) w8[l] = w8[l] - w7[l];
+  for (l = 0; l < 4; ++l) w8[l] = w1[l] * w8[l];
+  for (l = 0; l < 4; ++l) w5[l] = w5[l] + w8[l];
+  for (l = 0; l < 3; ++l) out[2 + 6 * l] = w5[l];
+  for (l = 0; l < 4; ++l) w5[l] = arg1[20];
+  for (l = 0; l < 4; ++l) w4[l] = w4[l] <= w3[l];
+  for (l = 0; l < 4; ++l) w8[l] = 12.0;
+  for (l = 0; l < 4; ++l) w7[l] = w3[l] < w8[l];
+  for (l = 0; l < 4; ++l) w4[l] = w4[l] && w7[l];
+  for (l = 0; l < 4; ++l) w7[l] = -0.02;
+  for (l = 0; l < 4; ++l) w17[l] = w9[l] * w9[l];
+  for (l = 0; l < 4; ++l) w17[l] = w7[l] * w17[l];
+  #pragma omp simd
+  for (l = 0; l < 4; ++l) {
+    const casadi_real x0 = w17[l]; casadi_real e;
+    {
+        const casadi_real sh = 6755399441055744.0;                      /* 1.5 2^52 */
+        const casadi_real kd = ((x0 >= -708.0 ? (x0 <= 709.0 ? x0 : 709.0) : -708.0) * 1.4426950408889634 + sh) - sh;      /* round(x / ln2) */
+        const casadi_real r = ((x0 >= -708.0 ? (x0 <= 709.0 ? x0 : 709.0) : -708.0) - kd * 6.93147180369123816490e-01) - kd * 1.90821492927058770002e-10;
+        casadi_real p = 1.0 / 6227020800.0;
+        union { casadi_real d; long long i; } sc;
+        p = p * r + 1.0 / 479001600.0; p = p * r + 1.0 / 39916800.0; p = p * r + 1.0 / 3628800.0;
+        p = p * r + 1.0 / 362880.0; p = p * r + 1.0 / 40320.0; p = p * r + 1.0 / 5040.0; p = p * r + 1.0 / 720.0;
+        p = p * r + 1.0 / 120.0; p = p * r + 1.0 / 24.0; p = p * r + 1.0 / 6.0; p = p * r + 0.5;
+        p = p * r + 1.0; p = p * r + 1.0;
+        sc.i = ((long long)kd + 1023) << 52;
+        e = p * sc.d;
+    }
+    w17[l] = x0 >= -708.0 ? (x0 <= 709.0 ? e : (x0 == x0 ? HUGE_VAL : x0)) : (x0 == x0 ? 0.0 : x0);
+  }
+  for (l = 0; l < 4; ++l) w10[l] = w0[l] - w17[l];
+  for (l = 0; l < 4; ++l) w18[l] = w4[l] ? w10[l] : 0;
+  for (l = 0; l < 4; ++l) w16[l] = w8[l] <= w3[l];
+  for (l = 0; l < 4; ++l) w19[l] = 24.0;
+  for (l = 0; l < 4; ++l) w6[l] = w3[l] < w19[l];
+  for (l = 0; l < 4; ++l) w16[l] = w16[l] && w6[l];
+  for (l = 0; l < 4; ++l) w6[l] = 0.51;
+  for (l = 0; l < 4; ++l) w16[l] = w16[l] ? w6[l] : 0;
+  for (l = 0; l < 4; ++l) w18[l] = w18[l] + w16[l];
+  for (l = 0; l < 4; ++l) w16[l] = w19[l] <= w3[l];
+  for (l = 0; l < 4; ++l) w11[l] = 30.0;
+  for (l = 0; l < 4; ++l) w21[l] = w3[l] < w11[l];
+  for (l = 0; l < 4; ++l) w16[l] = w16[l] && w21[l];
+  for (l = 0; l < 4; ++l) w19[l] = w3[l] - w19[l];
+  for (l = 0; l < 4; ++l) w21[l] = w19[l] * w19[l];
+  for (l = 0; l < 4; ++l) w21[l] = w7[l] * w21[l];
+  #pragma omp simd
+  for (l = 0; l < 4; ++l) {
+    const casadi_real x0 = w21[l]; casadi_real e;
+    {
+        const casadi_real sh = 6755399441055744.0;                      /* 1.5 2^52 */
+        const casadi_real kd = ((x0 >= -708.0 ? (x0 <= 709.0 ? x0 : 709.0) : -708.0) * 1.4426950408889634 + sh) - sh;      /* round(x / ln2) */
+        const casadi_real r = ((x0 >= -708.0 ? (x0 <= 709.0 ? x0 : 709.0) : -708.0) - kd * 6.93147180369123816490e-01) - kd * 1.90821492927058770002e-10;
+        casadi_real p = 1.0 / 6227020800.0;
+        union { casadi_real d; long long i; } sc;
+        p = p * r + 1.0 / 479001600.0; p = p * r + 1.0 / 39916800.0; p = p * r + 1.0 / 3628800.0;
+        p = p * r + 1.0 / 362880.0; p = p * r + 1.0 / 40320.0; p = p * r + 1.0 / 5040.0; p = p * r + 1.0 / 720.0;
+        p = p * r + 1.0 / 120.0; p = p * r + 1.0 / 24.0; p = p * r + 1.0 / 6.0; p = p * r + 0.5;
+        p = p * r + 1.0; p = p * r + 1.0;
+        sc.i = ((long long)kd + 1023) << 52;
+        e = p * sc.d;
+    }
+    w21[l] = x0 >= -708.0 ? (x0 <= 709.0 ? e : (x0 == x0 ? HUGE_VAL : x0)) : (x0 == x0 ? 0.0 : x0);
+  }
+  for (l = 0; l < 4; ++l) w22[l] = 0.49;
+  for (l = 0; l < 4; ++l) w23[l] = w21[l] - w22[l];
+  for (l = 0; l < 4; ++l) w24[l] = w16[l] ? w23[l] : 0;
+  for (l = 0; l < 4; ++l) w18[l] = w18[l] + w24[l];
+  for (l = 0; l < 4; ++l) w24[l] = 42.0;
+  for (l = 0; l < 4; ++l) w25[l] = w24[l] <= w3[l];
+  for (l = 0; l < 4; ++l) w26[l] = 48.0;
+  for (l = 0; l < 4; ++l) w27[l] = w3[l] < w26[l];
+  for (l = 0; l < 4; ++l) w25[l] = w25[l] && w27[l];
+  for (l = 0; l < 4; ++l) w24[l] = w3[l] - w24[l];
+  for (l = 0; l < 4; ++l) w27[l] = w24[l] * w24[l];
+  for (l = 0; l < 4; ++l) w27[l] = w7[l] * w27[l];
+  #pragma omp simd
+  for (l = 0; l < 4; ++l) {
+    const casadi_real x0 = w27[l]; casadi_real e;
+    {
+        const casadi_real sh = 6755399441055744.0;                      /* 1.5 2^52 */
+        const casadi_real kd = ((x0 >= -708.0 ? (x0 <= 709.0 ? x0 : 709.0) : -708.0) * 1.4426950408889634 + sh) - sh;      /* round(x / ln2) */
+        const casadi_real r = ((x0 >= -708.0 ? (x0 <= 709.0 ? x0 : 709.0) : -708.0) - kd * 6.93147180369123816490e-01) - kd * 1.90821492927058770002e-10;
+        casadi_real p = 1.0 / 6227020800.0;
+        union { casadi_real d; long long i; } sc;
+        p = p * r + 1.0 / 479001600.0; p = p * r + 1.0 / 39916800.0; p = p * r + 1.0 / 3628800.0;
+        p = p * r + 1.0 / 362880.0; p = p * r + 1.0 / 40320.0; p = p * r + 1.0 / 5040.0; p = p * r + 1.0 / 720.0;
+        p = p * r + 1.0 / 120.0; p = p * r + 1.0 / 24.0; p = p * r + 1.0 / 6.0; p = p * r + 0.5;
+        p = p * r + 1.0; p = p * r + 1.0;
+        sc.i = ((long long)kd + 1023) << 52;
+        e = p * sc.d;
+    }
+    w27[l] = x0 >= -708.0 ? (x0 <= 709.0 ? e : (x0 == x0 ? HUGE_VAL : x0)) : (x0 == x0 ? 0.0 : x0);
+  }
+  for (l = 0; l < 4; ++l) w28[l] = w0[l] - w27[l];
+  for (l = 0; l < 4; ++l) w29[l] = w25[l] ? w28[l] : 0;
+  for (l = 0; l < 4; ++l) w18[l] = w18[l] + w29[l];
+  for (l = 0; l < 4; ++l) w29[l] = w26[l] <= w3[l];
+  for (l = 0; l < 4; ++l) w30[l] = 60.0;
+  for (l = 0; l < 4; ++l) w31[l] = w3[l] < w30[l];
+  for (l = 0; l < 4; ++l) w29[l] = w29[l] && w31[l];
+  for (l = 0; l < 4; ++l) w29[l] = w29[l] ? w6[l] : 0;
+  for (l = 0; l < 4; ++l) w18[l] = w18[l] + w29[l];
+  for (l = 0; l < 4; ++l) w29[l] = w30[l] <= w3[l];
+  for (l = 0; l < 4; ++l) w31[l] = 66.0;
+  for (l = 0; l < 4; ++l) w32[l] = w3[l] < w31[l];
+  for (l = 0; l < 4; ++l) w29[l] = w29[l] && w32[l];
+  for (l = 0; l < 4; ++l) w30[l] = w3[l] - w30[l];
+  for (l = 0; l < 4; ++l) w32[l] = w30[l] * w30[l];
+  for (l = 0; l < 4; ++l) w7[l] = w7[l] * w32[l];
+  #pragma omp simd
+  for (l = 0; l < 4; ++l) {
+    const casadi_real x0 = w7[l]; casadi_real e;
+    {
+        const casadi_real sh = 6755399441055744.0;                      /* 1.5 2^52 */
+        const casadi_real kd = ((x0 >= -708.0 ? (x0 <= 709.0 ? x0 : 709.0) : -708.0) * 1.4426950408889634 + sh) - sh;      /* round(x / ln2) */
+        const casadi_real r = ((x0 >= -708.0 ? (x0 <= 709.0 ? x0 : 709.0) : -708.0) - kd * 6.93147180369123816490e-01) - kd * 1.90821492927058770002e-10;
+        casadi_real p = 1.0 / 6227020800.0;
+        union { casadi_real d; long long i; } sc;
+        p = p * r + 1.0 / 479001600.0; p = p * r + 1.0 / 39916800.0; p = p * r + 1.0 / 3628800.0;
+        p = p * r + 1.0 / 362880.0; p = p * r + 1.0 / 40320.0; p = p * r + 1.0 / 5040.0; p = p * r + 1.0 / 720.0;
+        p = p * r + 1.0 / 120.0; p = p * r + 1.0 / 24.0; p = p * r + 1.0 / 6.0; p = p * r + 0.5;
+        p = p * r + 1.0; p = p * r + 1.0;
+        sc.i = ((long long)kd + 1023) << 52;
+        e = p * sc.d;
+    }
+    w7[l] = x0 >= -708.0 ? (x0 <= 709.0 ? e : (x0 == x0 ? HUGE_VAL : x0)) : (x0 == x0 ? 0.0 : x0);
+  }
+  for (l = 0; l < 4; ++l) w22[l] = w7[l] - w22[l];
+  for (l = 0; l < 4; ++l) w32[l] = w29[l] ? w22[l] : 0;
+  for (l = 0; l < 4; ++l) w18[l] = w18[l] + w32[l];
+  for (l = 0; l < 4; ++l) w18[l] = w2[l] * w18[l];
+  for (l = 0; l < 4; ++l) w8[l] = w3[l] - w8[l];
+  for (l = 0; l < 4; ++l) w8[l] = w8[l] * w13[l];
+  for (l = 0; l < 4; ++l) w8[l] = -w8[l];
+  #pragma omp simd
+  for (l = 0; l < 4; ++l) {
+    const casadi_real x0 = w8[l], a = -2 * fabs(x0); casadi_real m;
+    {
+        const casadi_real x = a >= -708.0 ? a : -708.0;
+        const casadi_real sh = 6755399441055744.0;                      /* 1.5 2^52 */
+        const casadi_real kd = (x * 1.4426950408889634 + sh) - sh;      /* round(x / ln2) */
+        const casadi_real r = (x - kd * 6.93147180369123816490e-01) - kd * 1.90821492927058770002e-10;
+        casadi_real p = 1.0 / 6227020800.0;
+        union { casadi_real d; long long i; } sc;
+        p = p * r + 1.0 / 479001600.0; p = p * r + 1.0 / 39916800.0; p = p * r + 1.0 / 3628800.0;
+        p = p * r + 1.0 / 362880.0; p = p * r + 1.0 / 40320.0; p = p * r + 1.0 / 5040.0; p = p * r + 1.0 / 720.0;
+        p = p * r + 1.0 / 120.0; p = p * r + 1.0 / 24.0; p = p * r + 1.0 / 6.0; p = p * r + 0.5;
+        p = p * r + 1.0;
+        sc.i = ((long long)kd + 1023) << 52;
+        m = kd == 0 ? p * r : (p * r + 1.0) * sc.d - 1.0;
+    }
+    w8[l] = x0 == x0 ? (x0 < 0 ? m / (2 + m) : -m / (2 + m)) : x0;
+  }
+  for (l = 0; l < 4; ++l) w32[l] = w0[l] + w8[l];
+  for (l = 0; l < 4; ++l) w32[l] = w12[l] * w32[l];
+  for (l = 0; l < 4; ++l) w15[l] = w15[l] - w32[l];
+  for (l = 0; l < 4; ++l) w33[l] = w10[l] * w15[l];
+  for (l = 0; l < 4; ++l) w34[l] = w19[l] * w13[l];
+  for (l = 0; l < 4; ++l) w34[l] = -w34[l];
+  #pragma omp simd
+  for (l = 0; l < 4; ++l) {
+    const casadi_real x0 = w34[l], a = -2 * fabs(x0); casadi_real m;
+    {
+        const casadi_real x = a >= -708.0 ? a : -708.0;
+        const casadi_real sh = 6755399441055744.0;                      /* 1.5 2^52 */
+        const casadi_real kd = (x * 1.4426950408889634 + sh) - sh;      /* round(x / ln2) */
+        const casadi_real r = (x - kd * 6.93147180369123816490e-01) - kd * 1.90821492927058770002e-10;
+        casadi_real p = 1.0 / 6227020800.0;
+        union { casadi_real d; long long i; } sc;
+        p = p * r + 1.0 / 479001600.0; p = p * r + 1.0 / 39916800.0; p = p * r + 1.0 / 3628800.0;
+        p = p * r + 1.0 / 362880.0; p = p * r + 1.0 / 40320.0; p = p * r + 1.0 / 5040.0; p = p * r + 1.0 / 720.0;
+        p = p * r + 1.0 / 120.0; p = p * r + 1.0 / 24.0; p = p * r + 1.0 / 6.0; p = p * r + 0.5;
+        p = p * r + 1.0;
+        sc.i = ((long long)kd + 1023) << 52;
+        m = kd == 0 ? p * r : (p * r + 1.0) * sc.d - 1.0;
+    }
+    w34[l] = x0 == x0 ? (x0 < 0 ? m / (2 + m) : -m / (2 + m)) : x0;
+  }
+  for (l = 0; l < 4; ++l) w35[l] = w0[l] + w34[l];
+  for (l = 0; l < 4; ++l) w35[l] = w12[l] * w35[l];
+  for (l = 0; l < 4; ++l) w32[l] = w32[l] - w35[l];
+  for (l = 0; l < 4; ++l) w32[l] = w6[l] * w32[l];
+  for (l = 0; l < 4; ++l) w33[l] = w33[l] + w32[l];
+  for (l = 0; l < 4; ++l) w11[l] = w3[l] - w11[l];
+  for (l = 0; l < 4; ++l) w11[l] = w11[l] * w13[l];
+  for (l = 0; l < 4; ++l) w11[l] = -w11[l];
+  #pragma omp simd
+  for (l = 0; l < 4; ++l) {
+    const casadi_real x0 = w11[l], a = -2 * fabs(x0); casadi_real m;
+    {
+        const casadi_real x = a >= -708.0 ? a : -708.0;
+        const casadi_real sh = 6755399441055744.0;                      /* 1.5 2^52 */
+        const casadi_real kd = (x * 1.4426950408889634 + sh) - sh;      /* round(x / ln2) */
+        const casadi_real r = (x - kd * 6.93147180369123816490e-01) - kd * 1.90821492927058770002e-10;
+        casadi_real p = 1.0 / 6227020800.0;
+        union { casadi_real d; long long i; } sc;
+        p = p * r + 1.0 / 479001600.0; p = p * r + 1.0 / 39916800.0; p = p * r + 1.0 / 3628800.0;
+        p = p * r + 1.0 / 362880.0; p = p * r + 1.0 / 40320.0; p = p * r + 1.0 / 5040.0; p = p * r + 1.0 / 720.0;
+        p = p * r + 1.0 / 120.0; p = p * r + 1.0 / 24.0; p = p * r + 1.0 / 6.0; p = p * r + 0.5;
+        p = p * r + 1.0;
+        sc.i = ((long long)kd + 1023) << 52;
+        m = kd == 0 ? p * r : (p * r + 1.0) * sc.d - 1.0;
+    }
+    w11[l] = x0 == x0 ? (x0 < 0 ? m / (2 + m) : -m / (2 + m)) : x0;
+  }
+  for (l = 0; l < 4; ++l) w32[l] = w0[l] + w11[l];
+  for (l = 0; l < 4; ++l) w32[l] = w12[l] * w32[l];
+  for (l = 0; l < 4; ++l) w35[l] = w35[l] - w32[l];
+  for (l = 0; l < 4; ++l) w32[l] = w23[l] * w35[l];
+  for (l = 0; l < 4; ++l) w33[l] = w33[l] + w32[l];
+  for (l = 0; l < 4; ++l) w32[l] = w24[l] * w13[l];
+  for (l = 0; l < 4; ++l) w32[l] = -w32[l];
+  #pragma omp simd
+  for (l = 0; l < 4; ++l) {
+    const casadi_real x0 = w32[l], a = -2 * fabs(x0); casadi_real m;
+    {
+        const casadi_real x = a >= -708.0 ? a : -708.0;
+        const casadi_real sh = 6755399441055744.0;                      /* 1.5 2^52 */
+        const casadi_real kd = (x * 1.4426950408889634 + sh) - sh;      /* round(x / ln2) */
+        const casadi_real r = (x - kd * 6.93147180369123816490e-01) - kd * 1.90821492927058770002e-10;
+        casadi_real p = 1.0 / 6227020800.0;
+        union { casadi_real d; long long i; } sc;
+        p = p * r + 1.0 / 479001600.0; p = p * r + 1.0 / 39916800.0; p = p * r + 1.0 / 3628800.0;
+        p = p * r + 1.0 / 362880.0; p = p * r + 1.0 / 40320.0; p = p * r + 1.0 / 5040.0; p = p * r + 1.0 / 720.0;
+        p = p * r + 1.0 / 120.0; p = p * r + 1.0 / 24.0; p = p * r + 1.0 / 6.0; p = p * r + 0.5;
+        p = p * r + 1.0;
+        sc.i = ((long long)kd + 1023) << 52;
+        m = kd == 0 ? p * r : (p * r + 1.0) * sc.d - 1.0;
+    }
+    w32[l] = x0 == x0 ? (x0 < 0 ? m / (2 + m) : -m / (2 + m)) : x0;
+  }
+  for (l = 0; l < 4; ++l) w36[l] = w0[l] + w32[l];
+  for (l = 0; l < 4; ++l) w36[l] = w12[l] * w36[l];
+  for (l = 0; l < 4; ++l) w26[l] = w3[l] - w26[l];
+  for (l = 0; l < 4; ++l) w26[l] = w26[l] * w13[l];
+  for (l = 0; l < 4; ++l) w26[l] = -w26[l];
+  #pragma omp simd
+  for (l = 0; l < 4; ++l) {
+    const casadi_real x0 = w26[l], a = -2 * fabs(x0); casadi_real m;
+    {
+        const casadi_real x = a >= -708.0 ? a : -708.0;
+        const casadi_real sh = 6755399441055744.0;                      /* 1.5 2^52 */
+        const casadi_real kd = (x * 1.4426950408889634 + sh) - sh;      /* round(x / ln2) */
+        const casadi_real r = (x - kd * 6.93147180369123816490e-01) - kd * 1.90821492927058770002e-10;
+        casadi_real p = 1.0 / 6227020800.0;
+        union { casadi_real d; long long i; } sc;
+        p = p * r + 1.0 / 479001600.0; p = p * r + 1.0 / 39916800.0; p = p * r + 1.0 / 3628800.0;
+        p = p * r + 1.0 / 362880.0; p = p * r + 1.0 / 40320.0; p = p * r + 1.0 / 5040.0; p = p * r + 1.0 / 720.0;
+        p = p * r + 1.0 / 120.0; p = p * r + 1.0 / 24.0; p = p * r + 1.0 / 6.0; p = p * r + 0.5;
+        p = p * r + 1.0;
+        sc.i = ((long long)kd + 1023) << 52;
+        m = kd == 0 ? p * r : (p * r + 1.0) * sc.d - 1.0;
+    }
+    w26[l] = x0 == x0 ? (x0 < 0 ? m / (2 + m) : -m / (2 + m)) : x0;
+  }
+  for (l = 0; l < 4; ++l) w37[l] = w0[l] + w26[l];
+  for (l = 0; l < 4; ++l) w37[l] = w12[l] * w37[l];
+  for (l = 0; l < 4; ++l) w36[l] = w36[l] - w37[l];
+  for (l = 0; l < 4; ++l) w38[l] = w28[l] * w36[l];
+  for (l = 0; l < 4; ++l) w33[l] = w33[l] + w38[l];
+  for (l = 0; l < 4; ++l) w38[l] = w30[l] * w13[l];
+  for (l = 0; l < 4; ++l) w38[l] = -w38[l];
+  #pragma omp simd
+  for (l = 0; l < 4; ++l) {
+    const casadi_real x0 = w38[l], a = -2 * fabs(x0); casadi_real m;
+    {
+        const casadi_real x = a >= -708.0 ? a : -708.0;
+        const casadi_real sh = 6755399441055744.0;                      /* 1.5 2^52 */
+        const casadi_real kd = (x * 1.4426950408889634 + sh) - sh;      /* round(x / ln2) */
+        const casadi_real r = (x - kd * 6.93147180369123816490e-01) - kd * 1.90821492927058770002e-10;
+        casadi_real p = 1.0 / 6227020800.0;
+        union { casadi_real d; long long i; } sc;
+        p = p * r + 1.0 / 479001600.0; p = p * r + 1.0 / 39916800.0; p = p * r + 1.0 / 3628800.0;
+        p = p * r + 1.0 / 362880.0; p = p * r + 1.0 / 40320.0; p = p * r + 1.0 / 5040.0; p = p * r + 1.0 / 720.0;
+        p = p * r + 1.0 / 120.0; p = p * r + 1.0 / 24.0; p = p * r + 1.0 / 6.0; p = p * r + 0.5;
+        p = p * r + 1.0;
+        sc.i = ((long long)kd + 1023) << 52;
+        m = kd == 0 ? p * r : (p * r + 1.0) * sc.d - 1.0;
+    }
+    w38[l] = x0 == x0 ? (x0 < 0 ? m / (2 + m) : -m / (2 + m)) : x0;
+  }
+  for (l = 0; l < 4; ++l) w39[l] = w0[l] + w38[l];
+  for (l = 0; l < 4; ++l) w39[l] = w12[l] * w39[l];
+  for (l = 0; l < 4; ++l) w37[l] = w37[l] - w39[l];
+  for (l = 0; l < 4; ++l) w37[l] = w6[l] * w37[l];
+  for (l = 0; l < 4; ++l) w33[l] = w33[l] + w37[l];
+  for (l = 0; l < 4; ++l) w3[l] = w3[l] - w31[l];
+  for (l = 0; l < 4; ++l) w3[l] = w3[l] * w13[l];
+  for (l = 0; l < 4; ++l) w3[l] = -w3[l];
+  #pragma omp simd
+  for (l = 0; l < 4; ++l) {
+    const casadi_real x0 = w3[l], a = -2 * fabs(x0); casadi_real m;
+    {
+        const casadi_real x = a >= -708.0 ? a : -708.0;
+        const casadi_real sh = 6755399441055744.0;                      /* 1.5 2^52 */
+        const casadi_real kd = (x * 1.4426950408889634 + sh) - sh;      /* round(x / ln2) */
+        const casadi_real r = (x - kd * 6.93147180369123816490e-01) - kd * 1.90821492927058770002e-10;
+        casadi_real p = 1.0 / 6227020800.0;
+        union { casadi_real d; long long i; } sc;
+        p = p * r + 1.0 / 479001600.0; p = p * r + 1.0 / 39916800.0; p = p * r + 1.0 / 3628800.0;
+        p = p * r + 1.0 / 362880.0; p = p * r + 1.0 / 40320.0; p = p * r + 1.0 / 5040.0; p = p * r + 1.0 / 720.0;
+        p = p * r + 1.0 / 120.0; p = p * r + 1.0 / 24.0; p = p * r + 1.0 / 6.0; p = p * r + 0.5;
+        p = p * r + 1.0;
+        sc.i = ((long long)kd + 1023) << 52;
+        m = kd == 0 ? p * r : (p * r + 1.0) * sc.d - 1.0;
+    }
+    w3[l] = x0 == x0 ? (x0 < 0 ? m / (2 + m) : -m / (2 + m)) : x0;
+  }
+  for (l = 0; l < 4; ++l) w31[l] = w0[l] + w3[l];
+  for (l = 0; l < 4; ++l) w31[l] = w12[l] * w31[l];
+  for (l = 0; l < 4; ++l) w39[l] = w39[l] - w31[l];
+  for (l = 0; l < 4; ++l) w31[l] = w22[l] * w39[l];
+  for (l = 0; l < 4; ++l) w33[l] = w33[l] + w31[l];
+  for (l = 0; l < 4; ++l) w33[l] = w1[l] * w33[l];
+  for (l = 0; l < 4; ++l) w18[l] = w18[l] + w33[l];
+  for (l = 0; l < 4; ++l) w18[l] = w5[l] * w18[l];
+  for (l = 0; l < 3; ++l) out[3 + 6 * l] = w18[l];
+  for (l = 0; l < 4; ++l) w18[l] = 0.04;
+  for (l = 0; l < 4; ++l) w9[l] = w18[l] * w9[l];
+  for (l = 0; l < 4; ++l) w33[l] = w17[l] * w9[l];
+  for (l = 0; l < 4; ++l) w31[l] = w4[l] ? w33[l] : 0;
+  for (l = 0; l < 4; ++l) w19[l] = w18[l] * w19[l];
+  for (l = 0; l < 4; ++l) w37[l] = w21[l] * w19[l];
+  for (l = 0; l < 4; ++l) w40[l] = -w37[l];
+  for (l = 0; l < 4; ++l) w40[l] = w16[l] ? w40[l] : 0;
+  for (l = 0; l < 4; ++l) w31[l] = w31[l] + w40[l];
+  for (l = 0; l < 4; ++l) w24[l] = w18[l] * w24[l];
+  for (l = 0; l < 4; ++l) w40[l] = w27[l] * w24[l];
+  for (l = 0; l < 4; ++l) w41[l] = w25[l] ? w40[l] : 0;
+  for (l = 0; l < 4; ++l) w31[l] = w31[l] + w41[l];
+  for (l = 0; l < 4; ++l) w30[l] = w18[l] * w30[l];
+  for (l = 0; l < 4; ++l) w41[l] = w7[l] * w30[l];
+  for (l = 0; l < 4; ++l) w42[l] = -w41[l];
+  for (l = 0; l < 4; ++l) w42[l] = w29[l] ? w42[l] : 0;
+  for (l = 0; l < 4; ++l) w31[l] = w31[l] + w42[l];
+  for (l = 0; l < 4; ++l) w31[l] = w2[l] * w31[l];
+  for (l = 0; l < 4; ++l) w42[l] = w15[l] * w33[l];
+  for (l = 0; l < 4; ++l) w43[l] = w8[l] * w8[l];
+  for (l = 0; l < 4; ++l) w43[l] = w0[l] - w43[l];
+  for (l = 0; l < 4; ++l) w43[l] = w43[l] * w13[l];
+  for (l = 0; l < 4; ++l) w44[l] = w12[l] * w43[l];
+  for (l = 0; l < 4; ++l) w20[l] = w44[l] - w20[l];
+  for (l = 0; l < 4; ++l) w45[l] = w10[l] * w20[l];
+  for (l = 0; l < 4; ++l) w42[l] = w42[l] + w45[l];
+  for (l = 0; l < 4; ++l) w45[l] = w34[l] * w34[l];
+  for (l = 0; l < 4; ++l) w45[l] = w0[l] - w45[l];
+  for (l = 0; l < 4; ++l) w45[l] = w45[l] * w13[l];
+  for (l = 0; l < 4; ++l) w46[l] = w12[l] * w45[l];
+  for (l = 0; l < 4; ++l) w44[l] = w46[l] - w44[l];
+  for (l = 0; l < 4; ++l) w44[l] = w6[l] * w44[l];
+  for (l = 0; l < 4; ++l) w42[l] = w42[l] + w44[l];
+  for (l = 0; l < 4; ++l) w44[l] = w11[l] * w11[l];
+  for (l = 0; l < 4; ++l) w44[l] = w0[l] - w44[l];
+  for (l = 0; l < 4; ++l) w44[l] = w44[l] * w13[l];
+  for (l = 0; l < 4; ++l) w47[l] = w12[l] * w44[l];
+  for (l = 0; l < 4; ++l) w47[l] = w47[l] - w46[l];
+  for (l = 0; l < 4; ++l) w46[l] = w23[l] * w47[l];
+  for (l = 0; l < 4; ++l) w48[l] = w35[l] * w37[l];
+  for (l = 0; l < 4; ++l) w46[l] = w46[l] - w48[l];
+  for (l = 0; l < 4; ++l) w42[l] = w42[l] + w46[l];
+  for (l = 0; l < 4; ++l) w46[l] = w36[l] * w40[l];
+  for (l = 0; l < 4; ++l) w48[l] = w26[l] * w26[l];
+  for (l = 0; l < 4; ++l) w48[l] = w0[l] - w48[l];
+  for (l = 0; l < 4; ++l) w48[l] = w48[l] * w13[l];
+  for (l = 0; l < 4; ++l) w49[l] = w12[l] * w48[l];
+  for (l = 0; l < 4; ++l) w50[l] = w32[l] * w32[l];
+  for (l = 0; l < 4; ++l) w50[l] = w0[l] - w50[l];
+  for (l = 0; l < 4; ++l) w50[l] = w50[l] * w13[l];
+  for (l = 0; l < 4; ++l) w51[l] = w12[l] * w50[l];
+  for (l = 0; l < 4; ++l) w51[l] = w49[l] - w51[l];
+  for (l = 0; l < 4; ++l) w52[l] = w28[l] * w51[l];
+  for (l = 0; l < 4; ++l) w46[l] = w46[l] + w52[l];
+  for (l = 0; l < 4; ++l) w42[l] = w42[l] + w46[l];
+  for (l = 0; l < 4; ++l) w46[l] = w38[l] * w38[l];
+  for (l = 0; l < 4; ++l) w46[l] = w0[l] - w46[l];
+  for (l = 0; l < 4; ++l) w46[l] = w46[l] * w13[l];
+  for (l = 0; l < 4; ++l) w52[l] = w12[l] * w46[l];
+  for (l = 0; l < 4; ++l) w49[l] = w52[l] - w49[l];
+  for (l = 0; l < 4; ++l) w49[l] = w6[l] * w49[l];
+  for (l = 0; l < 4; ++l) w42[l] = w42[l] + w49[l];
+  for (l = 0; l < 4; ++l) w49[l] = w3[l] * w3[l];
+  for (l = 0; l < 4; ++l) w0[l] = w0[l] - w49[l];
+  for (l = 0; l < 4; ++l) w0[l] = w0[l] * w13[l];
+  for (l = 0; l < 4; ++l) w49[l] = w12[l] * w0[l];
+  for (l = 0; l < 4; ++l) w49[l] = w49[l] - w52[l];
+  for (l = 0; l < 4; ++l) w52[l] = w22[l] * w49[l];
+  for (l = 0; l < 4; ++l) w53[l] = w39[l] * w41[l];
+  for (l = 0; l < 4; ++l) w52[l] = w52[l] - w53[l];
+  for (l = 0; l < 4; ++l) w42[l] = w42[l] + w52[l];
+  for (l = 0; l < 4; ++l) w42[l] = w1[l] * w42[l];
+  for (l = 0; l < 4; ++l) w31[l] = w31[l] + w42[l];
+  for (l = 0; l < 4; ++l) w31[l] = w5[l] * w31[l];
+  for (l = 0; l < 3; ++l) out[4 + 6 * l] = w31[l];
+  for (l = 0; l < 4; ++l) w17[l] = w18[l] * w17[l];
+  for (l = 0; l < 4; ++l) w9[l] = w9[l] * w33[l];
+  for (l = 0; l < 4; ++l) w17[l] = w17[l] - w9[l];
+  for (l = 0; l < 4; ++l) w4[l] = w4[l] ? w17[l] : 0;
+  for (l = 0; l < 4; ++l) w21[l] = w18[l] * w21[l];
+  for (l = 0; l < 4; ++l) w19[l] = w19[l] * w37[l];
+  for (l = 0; l < 4; ++l) w21[l] = w21[l] - w19[l];
+  for (l = 0; l < 4; ++l) w19[l] = -w21[l];
+  for (l = 0; l < 4; ++l) w16[l] = w16[l] ? w19[l] : 0;
+  for (l = 0; l < 4; ++l) w4[l] = w4[l] + w16[l];
+  for (l = 0; l < 4; ++l) w27[l] = w18[l] * w27[l];
+  for (l = 0; l < 4; ++l) w24[l] = w24[l] * w40[l];
+  for (l = 0; l < 4; ++l) w27[l] = w27[l] - w24[l];
+  for (l = 0; l < 4; ++l) w25[l] = w25[l] ? w27[l] : 0;
+  for (l = 0; l < 4; ++l) w4[l] = w4[l] + w25[l];
+  for (l = 0; l < 4; ++l) w18[l] = w18[l] * w7[l];
+  for (l = 0; l < 4; ++l) w30[l] = w30[l] * w41[l];
+  for (l = 0; l < 4; ++l) w18[l] = w18[l] - w30[l];
+  for (l = 0; l < 4; ++l) w30[l] = -w18[l];
+  for (l = 0; l < 4; ++l) w29[l] = w29[l] ? w30[l] : 0;
+  for (l = 0; l < 4; ++l) w4[l] = w4[l] + w29[l];
+  for (l = 0; l < 4; ++l) w2[l] = w2[l] * w4[l];
+  for (l = 0; l < 4; ++l) w4[l] = w33[l] * w20[l];
+  for (l = 0; l < 4; ++l) w15[l] = w15[l] * w17[l];
+  for (l = 0; l < 4; ++l) w4[l] = w4[l] + w15[l];
+  for (l = 0; l < 4; ++l) w20[l] = w20[l] * w33[l];
+  for (l = 0; l < 4; ++l) w8[l] = w8[l] + w8[l];
+  for (l = 0; l < 4; ++l) w8[l] = w8[l] * w43[l];
+  for (l = 0; l < 4; ++l) w8[l] = w8[l] * w13[l];
+  for (l = 0; l < 4; ++l) w8[l] = w12[l] * w8[l];
+  for (l = 0; l < 4; ++l) w14[l] = w8[l] - w14[l];
+  for (l = 0; l < 4; ++l) w10[l] = w10[l] * w14[l];
+  for (l = 0; l < 4; ++l) w20[l] = w20[l] + w10[l];
+  for (l = 0; l < 4; ++l) w4[l] = w4[l] + w20[l];
+  for (l = 0; l < 4; ++l) w34[l] = w34[l] + w34[l];
+  for (l = 0; l < 4; ++l) w34[l] = w34[l] * w45[l];
+  for (l = 0; l < 4; ++l) w34[l] = w34[l] * w13[l];
+  for (l = 0; l < 4; ++l) w34[l] = w12[l] * w34[l];
+  for (l = 0; l < 4; ++l) w8[l] = w34[l] - w8[l];
+  for (l = 0; l < 4; ++l) w8[l] = w6[l] * w8[l];
+  for (l = 0; l < 4; ++l) w4[l] = w4[l] + w8[l];
+  for (l = 0; l < 4; ++l) w11[l] = w11[l] + w11[l];
+  for (l = 0; l < 4; ++l) w11[l] = w11[l] * w44[l];
+  for (l = 0; l < 4; ++l) w11[l] = w11[l] * w13[l];
+  for (l = 0; l < 4; ++l) w11[l] = w12[l] * w11[l];
+  for (l = 0; l < 4; ++l) w11[l] = w11[l] - w34[l];
+  for (l = 0; l < 4; ++l) w23[l] = w23[l] * w11[l];
+  for (l = 0; l < 4; ++l) w11[l] = w47[l] * w37[l];
+  for (l = 0; l < 4; ++l) w23[l] = w23[l] - w11[l];
+  for (l = 0; l < 4; ++l) w37[l] = w37[l] * w47[l];
+  for (l = 0; l < 4; ++l) w35[l] = w35[l] * w21[l];
+  for (l = 0; l < 4; ++l) w37[l] = w37[l] + w35[l];
+  for (l = 0; l < 4; ++l) w23[l] = w23[l] - w37[l];
+  for (l = 0; l < 4; ++l) w4[l] = w4[l] + w23[l];
+  for (l = 0; l < 4; ++l) w23[l] = w40[l] * w51[l];
+  for (l = 0; l < 4; ++l) w36[l] = w36[l] * w27[l];
+  for (l = 0; l < 4; ++l) w23[l] = w23[l] + w36[l];
+  for (l = 0; l < 4; ++l) w51[l] = w51[l] * w40[l];
+  for (l = 0; l < 4; ++l) w26[l] = w26[l] + w26[l];
+  for (l = 0; l < 4; ++l) w26[l] = w26[l] * w48[l];
+  for (l = 0; l < 4; ++l) w26[l] = w26[l] * w13[l];
+  for (l = 0; l < 4; ++l) w26[l] = w12[l] * w26[l];
+  for (l = 0; l < 4; ++l) w32[l] = w32[l] + w32[l];
+  for (l = 0; l < 4; ++l) w32[l] = w32[l] * w50[l];
+  for (l = 0; l < 4; ++l) w32[l] = w32[l] * w13[l];
+  for (l = 0; l < 4; ++l) w32[l] = w12[l] * w32[l];
+  for (l = 0; l < 4; ++l) w32[l] = w26[l] - w32[l];
+  for (l = 0; l < 4; ++l) w28[l] = w28[l] * w32[l];
+  for (l = 0; l < 4; ++l) w51[l] = w51[l] + w28[l];
+  for (l = 0; l < 4; ++l) w23[l] = w23[l] + w51[l];
+  for (l = 0; l < 4; ++l) w4[l] = w4[l] + w23[l];
+  for (l = 0; l < 4; ++l) w38[l] = w38[l] + w38[l];
+  for (l = 0; l < 4; ++l) w38[l] = w38[l] * w46[l];
+  for (l = 0; l < 4; ++l) w38[l] = w38[l] * w13[l];
+  for (l = 0; l < 4; ++l) w38[l] = w12[l] * w38[l];
+  for (l = 0; l < 4; ++l) w26[l] = w38[l] - w26[l];
+  for (l = 0; l < 4; ++l) w6[l] = w6[l] * w26[l];
+  for (l = 0; l < 4; ++l) w4[l] = w4[l] + w6[l];
+  for (l = 0; l < 4; ++l) w3[l] = w3[l] + w3[l];
+  for (l = 0; l < 4; ++l) w3[l] = w3[l] * w0[l];
+  for (l = 0; l < 4; ++l) w3[l] = w3[l] * w13[l];
+  for (l = 0; l < 4; ++l) w12[l] = w12[l] * w3[l];
+  for (l = 0; l < 4; ++l) w12[l] = w12[l] - w38[l];
+  for (l = 0; l < 4; ++l) w22[l] = w22[l] * w12[l];
+  for (l = 0; l < 4; ++l) w12[l] = w49[l] * w41[l];
+  for (l = 0; l < 4; ++l) w22[l] = w22[l] - w12[l];
+  for (l = 0; l < 4; ++l) w41[l] = w41[l] * w49[l];
+  for (l = 0; l < 4; ++l) w39[l] = w39[l] * w18[l];
+  for (l = 0; l < 4; ++l) w41[l] = w41[l] + w39[l];
+  for (l = 0; l < 4; ++l) w22[l] = w22[l] - w41[l];
+  for (l = 0; l < 4; ++l) w4[l] = w4[l] + w22[l];
+  for (l = 0; l < 4; ++l) w1[l] = w1[l] * w4[l];
+  for (l = 0; l < 4; ++l) w2[l] = w2[l] + w1[l];
+  for (l = 0; l < 4; ++l) w5[l] = w5[l] * w2[l];
+  for (l = 0; l < 3; ++l) out[5 + 6 * l] = w5[l];
+  return 0;
+}
+
+/* cl_zref:(r[6],pc[27])->(zr[6]) */
+static int casadi_f30(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a0;
   a0=arg[0]? arg[0][0] : 0;
   if (res[0]!=0) res[0][0]=a0;
@@ -10968,7 +11592,7 @@ static int casadi_f29(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 /* heli_gauss18:(z[18],lat[18x3])->(phi[54]) */
-static int casadi_f30(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f31(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real *phi;
   const casadi_real *lat, *z;
   z = *arg++;
@@ -11011,7 +11635,7 @@ static int casadi_f30(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 /* heli_stagekron:(phi[54])->(R1[27x3],R2[27x3]) */
-static int casadi_f31(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f32(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real *R1, *R2;
   const casadi_real *phi;
   phi = *arg++;
@@ -11059,74 +11683,73 @@ static int casadi_f31(const casadi_real** arg, casadi_real** res, casadi_int* iw
 /* heli_stagefac:(t,h,pc[27],lat1[7x3],lat2[9x3])->(rs[6x3],R1[27x3],R2[27x3]) */
 static int casadi_f28(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i, j;
-  casadi_real **res1=res+3, *rr, w00, w01, w02, *w04=w+54, *w05=w+60, *w06=w+66, *w07=w+72, *w08=w+78, *w10=w+96, *w11=w+105;
-  casadi_real *w12=w+114, *w13=w+123, *w14=w+177, *w15=w+231, *w16=w+312;
-  const casadi_real **arg1=arg+5, *cs, *ct, *wr03, *wr09;
+  casadi_real **res1=res+3, *rr, w00, w01, w02, w03, w04, *w05=w+1, *w07=w+5, *w08=w+23, *w09=w+29, *w10=w+35;
+  casadi_real *w11=w+41, *w13=w+47, *w14=w+56, *w15=w+65, *w16=w+74, *w17=w+128, *w18=w+182, *w19=w+263;
+  const casadi_real **arg1=arg+5, *cs, *ct, *wr06, *wr12;
   w00 = arg[0] ? arg[0][0] : 0;
   w01 = 8.7173304301691801e-01;
   w02 = arg[1] ? arg[1][0] : 0;
   w01 *= w02;
   w01  = (w00+w01);
-  wr03 = arg[2] ? arg[2] : casadi_zeros;
-  arg1[0]=(&w01);
-  arg1[1]=wr03;
-  res1[0]=w04;
-  if (casadi_f20(arg1, res1, iw, w, 0)) return 1;
-  casadi_copy(w04, 6, res[0]);
-  w01 = 7.3157995778885243e-01;
-  w01 *= w02;
-  w01  = (w00+w01);
-  arg1[0]=(&w01);
-  arg1[1]=wr03;
-  res1[0]=w05;
-  if (casadi_f20(arg1, res1, iw, w, 0)) return 1;
-  if (res[0]) casadi_copy(w05, 6, res[0]+6);
+  w03 = 7.3157995778885243e-01;
+  w03 *= w02;
+  w03  = (w00+w03);
+  w04  = (w00+w02);
   w00 += w02;
-  arg1[0]=(&w00);
-  arg1[1]=wr03;
-  res1[0]=w06;
-  if (casadi_f20(arg1, res1, iw, w, 0)) return 1;
-  if (res[0]) casadi_copy(w06, 6, res[0]+12);
-  arg1[0]=w04;
-  arg1[1]=wr03;
+  rr=w05;
+  *rr++ = w01;
+  *rr++ = w03;
+  *rr++ = w04;
+  *rr++ = w00;
+  wr06 = arg[2] ? arg[2] : casadi_zeros;
+  arg1[0]=w05;
+  arg1[1]=wr06;
   res1[0]=w07;
   if (casadi_f29(arg1, res1, iw, w, 0)) return 1;
-  arg1[0]=w05;
-  arg1[1]=wr03;
-  res1[0]=w04;
-  if (casadi_f29(arg1, res1, iw, w, 0)) return 1;
-  arg1[0]=w06;
-  arg1[1]=wr03;
-  res1[0]=w05;
-  if (casadi_f29(arg1, res1, iw, w, 0)) return 1;
-  rr=w08;
-  for (i=0, cs=w07; i<6; ++i) *rr++ = *cs++;
-  for (i=0, cs=w04; i<6; ++i) *rr++ = *cs++;
-  for (i=0, cs=w05; i<6; ++i) *rr++ = *cs++;
-  wr09 = arg[3] ? arg[3] : casadi_zeros;
-  for (rr=w10, cs=wr09+0; cs!=wr09+21; cs+=7) for (ct=cs+4; ct!=cs+7; ct+=1) *rr++ = *ct;
-  for (i=0, rr=w11, cs=w10; i<3; ++i) for (j=0; j<3; ++j) rr[i+j*3] = *cs++;
-  wr03 = arg[4] ? arg[4] : casadi_zeros;
-  for (rr=w10, cs=wr03+0; cs!=wr03+27; cs+=9) for (ct=cs+3; ct!=cs+6; ct+=1) *rr++ = *ct;
-  for (i=0, rr=w12, cs=w10; i<3; ++i) for (j=0; j<3; ++j) rr[i+j*3] = *cs++;
-  rr=w13;
-  for (i=0, cs=w11; i<9; ++i) *rr++ = *cs++;
-  for (i=0, cs=w12; i<9; ++i) *rr++ = *cs++;
-  for (i=0, cs=w11; i<9; ++i) *rr++ = *cs++;
-  for (i=0, cs=w12; i<9; ++i) *rr++ = *cs++;
-  for (i=0, cs=w11; i<9; ++i) *rr++ = *cs++;
-  for (i=0, cs=w12; i<9; ++i) *rr++ = *cs++;
-  for (i=0, rr=w14, cs=w13; i<18; ++i) for (j=0; j<3; ++j) rr[i+j*18] = *cs++;
+  casadi_copy(w07, 18, res[0]);
+  for (rr=w08, cs=w07+0; cs!=w07+6; cs+=1) *rr++ = *cs;
   arg1[0]=w08;
-  arg1[1]=w14;
-  res1[0]=w13;
+  arg1[1]=wr06;
+  res1[0]=w09;
   if (casadi_f30(arg1, res1, iw, w, 0)) return 1;
-  arg1[0]=w13;
-  res1[0]=w15;
-  res1[1]=w16;
+  for (rr=w08, cs=w07+6; cs!=w07+12; cs+=1) *rr++ = *cs;
+  arg1[0]=w08;
+  arg1[1]=wr06;
+  res1[0]=w10;
+  if (casadi_f30(arg1, res1, iw, w, 0)) return 1;
+  for (rr=w08, cs=w07+12; cs!=w07+18; cs+=1) *rr++ = *cs;
+  arg1[0]=w08;
+  arg1[1]=wr06;
+  res1[0]=w11;
+  if (casadi_f30(arg1, res1, iw, w, 0)) return 1;
+  rr=w07;
+  for (i=0, cs=w09; i<6; ++i) *rr++ = *cs++;
+  for (i=0, cs=w10; i<6; ++i) *rr++ = *cs++;
+  for (i=0, cs=w11; i<6; ++i) *rr++ = *cs++;
+  wr12 = arg[3] ? arg[3] : casadi_zeros;
+  for (rr=w13, cs=wr12+0; cs!=wr12+21; cs+=7) for (ct=cs+4; ct!=cs+7; ct+=1) *rr++ = *ct;
+  for (i=0, rr=w14, cs=w13; i<3; ++i) for (j=0; j<3; ++j) rr[i+j*3] = *cs++;
+  wr06 = arg[4] ? arg[4] : casadi_zeros;
+  for (rr=w13, cs=wr06+0; cs!=wr06+27; cs+=9) for (ct=cs+3; ct!=cs+6; ct+=1) *rr++ = *ct;
+  for (i=0, rr=w15, cs=w13; i<3; ++i) for (j=0; j<3; ++j) rr[i+j*3] = *cs++;
+  rr=w16;
+  for (i=0, cs=w14; i<9; ++i) *rr++ = *cs++;
+  for (i=0, cs=w15; i<9; ++i) *rr++ = *cs++;
+  for (i=0, cs=w14; i<9; ++i) *rr++ = *cs++;
+  for (i=0, cs=w15; i<9; ++i) *rr++ = *cs++;
+  for (i=0, cs=w14; i<9; ++i) *rr++ = *cs++;
+  for (i=0, cs=w15; i<9; ++i) *rr++ = *cs++;
+  for (i=0, rr=w17, cs=w16; i<18; ++i) for (j=0; j<3; ++j) rr[i+j*18] = *cs++;
+  arg1[0]=w07;
+  arg1[1]=w17;
+  res1[0]=w16;
   if (casadi_f31(arg1, res1, iw, w, 0)) return 1;
-  casadi_copy(w15, 81, res[1]);
-  casadi_copy(w16, 81, res[2]);
+  arg1[0]=w16;
+  res1[0]=w18;
+  res1[1]=w19;
+  if (casadi_f32(arg1, res1, iw, w, 0)) return 1;
+  casadi_copy(w18, 81, res[1]);
+  casadi_copy(w19, 81, res[2]);
   return 0;
 }
 
@@ -11201,7 +11824,7 @@ CASADI_SYMBOL_EXPORT int heli_stagefac_work(casadi_int *sz_arg, casadi_int* sz_r
   if (sz_arg) *sz_arg = 11;
   if (sz_res) *sz_res = 5;
   if (sz_iw) *sz_iw = 0;
-  if (sz_w) *sz_w = 393;
+  if (sz_w) *sz_w = 344;
   return 0;
 }
 
@@ -11209,12 +11832,12 @@ CASADI_SYMBOL_EXPORT int heli_stagefac_work_bytes(casadi_int *sz_arg, casadi_int
   if (sz_arg) *sz_arg = 11*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 5*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
-  if (sz_w) *sz_w = 393*sizeof(casadi_real);
+  if (sz_w) *sz_w = 344*sizeof(casadi_real);
   return 0;
 }
 
 /* heli_ref:(t,pc[27])->(r[6]) */
-static int casadi_f32(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f33(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, w0, *w2=w+54;
   const casadi_real **arg1=arg+2, *wr1;
   w0 = arg[0] ? arg[0][0] : 0;
@@ -11228,7 +11851,7 @@ static int casadi_f32(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int heli_ref(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f32(arg, res, iw, w, mem);
+  return casadi_f33(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int heli_ref_checkout(void) {
@@ -11301,7 +11924,7 @@ CASADI_SYMBOL_EXPORT int heli_ref_work_bytes(casadi_int *sz_arg, casadi_int* sz_
 }
 
 /* heli_contract7:(wm[2376],fa[27],fb[81])->(r) */
-static int casadi_f33(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f34(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real *r;
   const casadi_real *fa, *fb, *wm;
   wm = *arg++;
@@ -11332,7 +11955,7 @@ static int casadi_f33(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int heli_contract7(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f33(arg, res, iw, w, mem);
+  return casadi_f34(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int heli_contract7_checkout(void) {
@@ -11407,7 +12030,7 @@ CASADI_SYMBOL_EXPORT int heli_contract7_work_bytes(casadi_int *sz_arg, casadi_in
 }
 
 /* heli_contract9:(wm[20088],fa[81],fb[243])->(r) */
-static int casadi_f34(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f35(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real *r;
   const casadi_real *fa, *fb, *wm;
   wm = *arg++;
@@ -11438,7 +12061,7 @@ static int casadi_f34(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int heli_contract9(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f34(arg, res, iw, w, mem);
+  return casadi_f35(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int heli_contract9_checkout(void) {
@@ -11809,7 +12432,7 @@ CASADI_SYMBOL_EXPORT int heli_switch9_work_bytes(casadi_int *sz_arg, casadi_int*
 }
 
 /* heli_factors7:(phi[21])->(A[27],B[81]) */
-static int casadi_f35(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f36(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real *A, *B;
   const casadi_real *phi;
   phi = *arg++;
@@ -11833,7 +12456,7 @@ static int casadi_f35(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int heli_factors7(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f35(arg, res, iw, w, mem);
+  return casadi_f36(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int heli_factors7_checkout(void) {
@@ -11906,7 +12529,7 @@ CASADI_SYMBOL_EXPORT int heli_factors7_work_bytes(casadi_int *sz_arg, casadi_int
 }
 
 /* heli_factors9:(phi[27])->(A[81],B[243]) */
-static int casadi_f36(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f37(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real *A, *B;
   const casadi_real *phi;
   phi = *arg++;
@@ -11934,7 +12557,7 @@ static int casadi_f36(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int heli_factors9(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f36(arg, res, iw, w, mem);
+  return casadi_f37(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int heli_factors9_checkout(void) {

@@ -160,7 +160,7 @@ int heli_stagefac_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int 
 #define heli_stagefac_SZ_ARG 11
 #define heli_stagefac_SZ_RES 5
 #define heli_stagefac_SZ_IW 0
-#define heli_stagefac_SZ_W 393
+#define heli_stagefac_SZ_W 344
 int heli_ref(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int heli_ref_checkout(void);
 void heli_ref_release(int mem);

@@ -567,6 +567,17 @@ double heli_switch_net(int n, const double *z, const double *lat, const double *
   return v;
 }
 
+/* The reference values at the stage times 1..3 of a step of size h from t as the step takes
+   them (heli_stagefac: the lane kernel), rs 6 x 3 column-major (for tests). */
+int heli_stage_refs_net(double t, double h, const double *pc, const double *lat1, const double *lat2, double *rs) {
+  int rc;
+  if (ensure_work()) return -1;
+  rc = stage_refs(t, h, pc, lat1, lat2);
+  g_pre_ok = 0;  /* g_rs, g_R no longer belong to the contractions P */
+  memcpy(rs, g_rs, 3 * HELI_N_REF * sizeof(double));
+  return rc;
+}
+
 /* Stage-0 network outputs y = W^T S at (t, xp) with the padded weights (S2 needs y1 first),
    and the stage-0 factors into column 0 of the step's sets. */
 static void first_stage(double t, const double *xp, const double *pc, const double *lat1, const double *lat2,

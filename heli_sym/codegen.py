@@ -448,6 +448,83 @@ def shared_reciprocals(f: ca.Function) -> ca.Function:
     return ca.Function(f.name(), syms, res, f.name_in(), f.name_out())
 
 
+# expm1(x) for one lane l of x (x <= 0 here), in C that vectorizes: as _EXP_C, and for
+# |x| < ln2 / 2 (k = 0) the polynomial without its constant term, r (1 + r/2 + ...), so that
+# tanh below keeps its relative accuracy near 0.
+_EXPM1_C = """{
+  const casadi_real x = XX >= -708.0 ? XX : -708.0;
+  const casadi_real sh = 6755399441055744.0;                      /* 1.5 2^52 */
+  const casadi_real kd = (x * 1.4426950408889634 + sh) - sh;      /* round(x / ln2) */
+  const casadi_real r = (x - kd * 6.93147180369123816490e-01) - kd * 1.90821492927058770002e-10;
+  casadi_real p = 1.0 / 6227020800.0;
+  union { casadi_real d; long long i; } sc;
+  p = p * r + 1.0 / 479001600.0; p = p * r + 1.0 / 39916800.0; p = p * r + 1.0 / 3628800.0;
+  p = p * r + 1.0 / 362880.0; p = p * r + 1.0 / 40320.0; p = p * r + 1.0 / 5040.0; p = p * r + 1.0 / 720.0;
+  p = p * r + 1.0 / 120.0; p = p * r + 1.0 / 24.0; p = p * r + 1.0 / 6.0; p = p * r + 0.5;
+  p = p * r + 1.0;
+  sc.i = ((long long)kd + 1023) << 52;
+  EE = kd == 0 ? p * r : (p * r + 1.0) * sc.d - 1.0;
+}
+"""
+
+# One SX instruction on every lane l (CasADi's scalar semantics: comparisons give 1 or 0).
+_LANE_OPS = {
+    ca.OP_ADD: "{0} + {1}", ca.OP_SUB: "{0} - {1}", ca.OP_MUL: "{0} * {1}", ca.OP_DIV: "{0} / {1}",
+    ca.OP_NEG: "-{0}", ca.OP_SQ: "{0} * {0}", ca.OP_TWICE: "{0} + {0}", ca.OP_FABS: "fabs({0})",
+    ca.OP_LT: "{0} < {1}", ca.OP_LE: "{0} <= {1}", ca.OP_EQ: "{0} == {1}", ca.OP_NE: "{0} != {1}",
+    ca.OP_NOT: "!{0}", ca.OP_AND: "{0} && {1}", ca.OP_OR: "{0} || {1}", ca.OP_IF_ELSE_ZERO: "{0} ? {1} : 0",
+    ca.OP_SIN: "sin({0})", ca.OP_COS: "cos({0})", ca.OP_SQRT: "sqrt({0})",
+}
+
+
+def lanes_kernel(f: ca.Function, lanes: int, n_out: int, name: str) -> ca.Function:
+    """The SX function f evaluated at ``lanes`` values of its first input (a scalar) at once,
+    its other inputs shared: ``(x[lanes], *others) -> (out[n x n_out])``, lane l of every
+    output in column l < n_out (the lanes beyond are padding). Generated C (kernel body, like
+    ``gauss_kernel``): each instruction of f as a loop over the lanes, which gcc turns into
+    vector instructions (the reference at the three stage times of a step: its arithmetic once
+    in place of three times, tanh and exp vectorized where libm is a call per value). tanh is
+    -m / (2 + m) with m = expm1(-2 |x|) (relative error a few ulp, also near 0); exp as in
+    ``gauss_kernel``; sin, cos and sqrt call libm per lane."""
+    if f.n_out() != 1 or not f.sparsity_in(0).is_scalar():
+        raise ValueError(f"{f.name()}: lanes_kernel needs a scalar first input and one output")
+    n = f.n_instructions()
+    ids = [f.instruction_id(k) for k in range(n)]
+    work = sorted({f.instruction_output(k)[0] for k in range(n) if ids[k] != ca.OP_OUTPUT})
+    lines = [f"casadi_real {', '.join(f'w{j}[{lanes}]' for j in work)};", "casadi_int l;"]
+    loop = f"for (l = 0; l < {lanes}; ++l) "
+    for k in range(n):
+        op, i, o = ids[k], f.instruction_input(k), f.instruction_output(k)
+        w = lambda j: f"w{j}[l]"  # noqa: E731
+        if op == ca.OP_INPUT:
+            src = "x[l]" if i[0] == 0 else f"arg{i[0]}[{i[1]}]"
+            lines.append(loop + f"{w(o[0])} = {src};")
+        elif op == ca.OP_OUTPUT:
+            lines.append(f"for (l = 0; l < {n_out}; ++l) out[{o[1]} + {f.nnz_out(0)} * l] = {w(i[0])};")
+        elif op == ca.OP_CONST:
+            lines.append(loop + f"{w(o[0])} = {float(f.instruction_constant(k))!r};")
+        elif op in (ca.OP_EXP, ca.OP_TANH):
+            x = w(i[0])
+            if op == ca.OP_EXP:
+                body = (f"const casadi_real x0 = {x}; casadi_real e;\n"
+                        + _exp_c("(x0 >= -708.0 ? (x0 <= 709.0 ? x0 : 709.0) : -708.0)", "e")
+                        + f"{w(o[0])} = x0 >= -708.0 ? (x0 <= 709.0 ? e : (x0 == x0 ? HUGE_VAL : x0)) "
+                          f": (x0 == x0 ? 0.0 : x0);")
+            else:
+                body = (f"const casadi_real x0 = {x}, a = -2 * fabs(x0); casadi_real m;\n"
+                        + _EXPM1_C.replace("XX", "a").replace("EE", "m")
+                        + f"{w(o[0])} = x0 == x0 ? (x0 < 0 ? m / (2 + m) : -m / (2 + m)) : x0;")
+            lines.append("#pragma omp simd\n" + loop + "{\n" + body + "\n}")
+        elif op in _LANE_OPS:
+            lines.append(loop + f"{w(o[0])} = " + _LANE_OPS[op].format(*(w(j) for j in i)) + ";")
+        else:
+            raise ValueError(f"{f.name()}: no lane code for CasADi operation {op}")
+    ins = [ca.Sparsity.dense(lanes, 1)] + [f.sparsity_in(j) for j in range(1, f.n_in())]
+    names = ["x"] + [f"arg{j}" for j in range(1, f.n_in())]
+    return ca.Function.jit(name, "\n".join(lines) + "\n", names, ["out"], ins,
+                           [ca.Sparsity.dense(f.nnz_out(0), n_out)], {"buffered": False, "jit": False})
+
+
 class _Segments:
     """Straight-line SX between the C kernels of an MX function.
 
@@ -688,14 +765,17 @@ class Generator:
             raise ValueError("the tableau's last stage time must be t + h exactly (alpha_4 = 1)")
         rds = [list(layout(m)["rdims"]) for m in DIMS]
         zref = self.cl.zref_fn()
-        rs = [self.f["ref"](self.t + co["alpha"][i] * self.h, self.pc) for i in range(1, 4)]
+        # the reference at the three stage times in one lane kernel (a fourth lane pads)
+        ts = ca.vertcat(*(self.t + co["alpha"][i] * self.h for i in (1, 2, 3, 3)))
+        r3 = lanes_kernel(self.f["ref"], 4, 3, f"{PREFIX}ref_lanes")(ts, self.pc)
+        rs = [r3[:, i] for i in range(3)]
         # the time inputs of both networks at the three stage times: one Gaussian kernel (54 exp
         # in one vectorized loop) and one kernel for the six Kronecker products
         lat = ca.vertcat(self.lat1[rds[0], :], self.lat2[rds[1], :])
         phi = gauss_kernel(3 * lat.size1())(ca.vertcat(*(zref(r, self.pc) for r in rs)), ca.repmat(lat, 3, 1))
         R1, R2 = stage_kron_kernel(len(rds[0]), len(rds[1]))(phi)
         return ca.Function("heli_stagefac", [self.t, self.h, self.pc, self.lat1, self.lat2],
-                           [ca.horzcat(*rs), R1, R2],
+                           [r3, R1, R2],
                            ["t", "h", "pc", "lat1", "lat2"], ["rs", "R1", "R2"])
 
     def stage0(self) -> tuple[ca.Function, ca.Function]:

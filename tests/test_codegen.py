@@ -82,9 +82,12 @@ def _portable_library_matches_native(tmp_path, native):
         res.append((st, stats, x))
     (sa, sta, xa), (sb, stb, xb) = res
     assert sa == sb == 0 and sta[0] > 20 and sta[1] > 0 and np.array_equal(sta[:2], stb[:2])
-    # the step sizes follow error estimates that differ by rounding: the states part at the
-    # tolerances' level (measured 8e-9 relative), far below what a wrong contraction leaves
-    np.testing.assert_allclose(xb[:N_XP], xa[:N_XP], rtol=1e-7, atol=1e-12)
+    # the step sizes follow error estimates that differ by rounding: the states part by a small
+    # fraction of the error control's scale atol + rtol |x| (measured 0.005 of it, in the yaw
+    # rate; 1e-7 relative: a fixed relative bound of 1e-7 was too tight for atol_dq = 1e-6),
+    # far below what a wrong contraction leaves
+    scale = atol[:N_XP] + sim["rtol"] * np.abs(xa[:N_XP])
+    assert np.all(np.abs(xb[:N_XP] - xa[:N_XP]) <= 0.05 * scale), np.abs(xb[:N_XP] - xa[:N_XP]) / scale
     np.testing.assert_allclose(xb[N_XP:], xa[N_XP:], rtol=0, atol=1e-6 * np.max(np.abs(xa[N_XP:])))
 
 

@@ -151,6 +151,29 @@ def test_reference_derivatives_against_finite_differences():
             assert v[k + 2] == pytest.approx((vp[k + 1] - vm[k + 1]) / (2 * h), abs=1e-6)
 
 
+@pytest.mark.parametrize("variant", ["smoothed", "paper"])
+def test_stage_reference_lane_kernel_matches_the_symbolic_reference(variant, rng, cbackend):
+    """The reference at a step's three stage times as the generated step forms it (one lane
+    kernel for the three times, its own exp and tanh) against the symbolic reference evaluated
+    by CasADi (libm), near the breakpoints too, where tanh's argument is small."""
+    import ctypes
+    from heli_sym.reference import BREAKS
+
+    cfg = config.load(sets=[f'reference.variant="{variant}"'])
+    inp = pack(cfg)
+    ref = ClosedLoop().ref_fn
+    alpha = codegen.ros_transformed()["alpha"][1:]
+    fn = cbackend.lib.heli_stage_refs_net
+    fn.argtypes = [ctypes.c_double, ctypes.c_double] + [ctypes.POINTER(ctypes.c_double)] * 4
+    ts = list(rng.uniform(0, 78, 20)) + [b + d for b in BREAKS for d in (-1e-3, -3e-9, 2e-9, 4e-4)]
+    for t in ts:
+        h = float(rng.uniform(1e-5, 5e-3))
+        got = np.zeros((3, 6))
+        assert fn(t, h, _ptr(inp["pc"]), _ptr(inp["lat1"].T.ravel()), _ptr(inp["lat2"].T.ravel()), _ptr(got)) == 0
+        expect = np.array([np.asarray(ref(t + a * h, inp["pc"])).ravel() for a in alpha])
+        np.testing.assert_allclose(got, expect, rtol=1e-13, atol=1e-13)
+
+
 def test_reference_jumps_at_12s_and_smoothed_variant_is_continuous():
     f = reference_function()
     before = [float(a) for a in f(12 - 1e-9, 1.0, 0.0, 0.0, 0.5)]

@@ -50,6 +50,10 @@ void heli_driver_counts(long long *out);
 /* for tests: max over the nodes of |sum_k c[6+k] A[o,k] B[i,k]| as the driver finds it */
 double heli_eps_max(const double *c, const double *A, const double *B, int no, int ni);
 
+/* for tests: the reference values at the stage times 1..3 of a step of size h from t, as the
+   generated step takes them (rs: 6 x 3, column-major) */
+int heli_stage_refs_net(double t, double h, const double *pc, const double *lat1, const double *lat2, double *rs);
+
 /* for tests: B^T B of network n's four stage factors from their Gaussians (phi: 4 stages of 3
    per input, stage after stage), G[10] = g00 g01 g02 g03 g11 g12 g13 g22 g23 g33 */
 void heli_bgram_net(int n, const double *phi, double *G);
