@@ -167,3 +167,43 @@ def test_shared_reciprocals_keep_the_values_and_remove_divisions(rng):
     args = [rng.uniform(0.5, 1.5, jac.sparsity_in(i).shape) for i in range(jac.n_in())]
     for a, b in zip(jac(*args), jac_r(*args)):
         np.testing.assert_allclose(np.array(b), np.array(a), rtol=1e-12, atol=1e-12 * np.max(np.abs(np.array(a))))
+
+
+def test_lane_kernel_exp_and_tanh_against_numpy(tmp_path):
+    """codegen.lanes_kernel's own exp and tanh (an SX function of them, generated as a lane
+    kernel, compiled here) against NumPy over their whole range: relative error a few ulp, for
+    tanh near 0 too (where 1 - e^-2x would cancel), saturation, underflow, inf and NaN."""
+    import ctypes
+
+    x, c = ca.SX.sym("x"), ca.SX.sym("c")
+    k = codegen.lanes_kernel(ca.Function("f", [x, c], [ca.vertcat(ca.tanh(x), ca.exp(x), c * x)]), 4, 4, "lanes_t")
+    cg = ca.CodeGenerator("lanes.c", {"with_header": False})
+    cg.add(k)
+    cg.generate(str(tmp_path) + os.sep)
+    cc = shutil.which("cc") or shutil.which("gcc")
+    if cc is None:
+        pytest.skip("needs a C compiler")
+    subprocess.run([cc, "-O2", "-std=c99", "-fPIC", "-shared", "lanes.c", "-o", "lanes.so", "-lm"], cwd=tmp_path,
+                   check=True, capture_output=True, timeout=120)
+    lib = ctypes.CDLL(str(tmp_path / "lanes.so"))
+    P = ctypes.POINTER(ctypes.c_double)
+    xs = np.r_[np.geomspace(1e-300, 800, 2000), -np.geomspace(1e-300, 800, 2000), 0.0, -0.0]
+    xs = np.r_[xs, np.inf, -np.inf, np.nan, 1.5]
+    xs = np.r_[xs, np.full(-len(xs) % 4, 0.5)]
+    out = np.zeros((len(xs), 3))
+    for i in range(0, len(xs), 4):
+        lane = np.ascontiguousarray(xs[i:i + 4], dtype=float)
+        res = np.zeros(12)
+        arg = (P * 2)(lane.ctypes.data_as(P), np.array([2.0]).ctypes.data_as(P))
+        ret = (P * 1)(res.ctypes.data_as(P))
+        assert lib.lanes_t(arg, ret, None, None, 0) == 0
+        out[i:i + 4] = res.reshape(4, 3)
+    with np.errstate(over="ignore"):
+        expect = np.c_[np.tanh(xs), np.exp(xs), 2 * xs]
+    fin = np.isfinite(expect)
+    np.testing.assert_array_equal(np.isnan(out), np.isnan(expect))
+    np.testing.assert_array_equal(out[~fin & ~np.isnan(expect)], expect[~fin & ~np.isnan(expect)])
+    tiny = np.abs(expect) < 2.3e-308  # exp's flushed range below -708
+    rel = np.abs(out[fin & ~tiny] - expect[fin & ~tiny]) / np.abs(expect[fin & ~tiny])
+    assert np.max(rel) < 5e-16
+    assert np.all(np.abs(out[tiny & fin]) <= 2.3e-308)
