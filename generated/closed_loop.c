@@ -11005,7 +11005,7 @@ static int casadi_f29(const casadi_real** arg, casadi_real** res, casadi_int* iw
         sc.i = ((long long)kd + 1023) << 52;
         m = kd == 0 ? p * r : (p * r + 1.0) * sc.d - 1.0;
     }
-    w14[l] = x0 == x0 ? (x0 < 0 ? m / (2 + m) : -m / (2 + m)) : x0;
+    w14[l] = x0 == x0 ? copysign(-m / (2 + m), x0) : x0;
   }
   for (l = 0; l < 4; ++l) w15[l] = w0[l] + w14[l];
   for (l = 0; l < 4; ++l) w15[l] = w12[l] * w15[l];
@@ -11030,7 +11030,7 @@ static int casadi_f29(const casadi_real** arg, casadi_real** res, casadi_int* iw
         sc.i = ((long long)kd + 1023) << 52;
         m = kd == 0 ? p * r : (p * r + 1.0) * sc.d - 1.0;
     }
-    w16[l] = x0 == x0 ? (x0 < 0 ? m / (2 + m) : -m / (2 + m)) : x0;
+    w16[l] = x0 == x0 ? copysign(-m / (2 + m), x0) : x0;
   }
   for (l = 0; l < 4; ++l) w17[l] = w0[l] + w16[l];
   for (l = 0; l < 4; ++l) w17[l] = w12[l] * w17[l];
@@ -11098,18 +11098,18 @@ static int casadi_f29(const casadi_real** arg, casadi_real** res, casadi_int* iw
     const casadi_real x0 = w17[l]; casadi_real e;
     {
         const casadi_real sh = 6755399441055744.0;                      /* 1.5 2^52 */
-        const casadi_real kd = ((x0 >= -708.0 ? (x0 <= 709.0 ? x0 : 709.0) : -708.0) * 1.4426950408889634 + sh) - sh;      /* round(x / ln2) */
-        const casadi_real r = ((x0 >= -708.0 ? (x0 <= 709.0 ? x0 : 709.0) : -708.0) - kd * 6.93147180369123816490e-01) - kd * 1.90821492927058770002e-10;
+        const casadi_real kd = ((x0 >= -708.0 ? (x0 <= 709.782712893384 ? x0 : 709.782712893384) : -708.0) * 1.4426950408889634 + sh) - sh;      /* round(x / ln2) */
+        const casadi_real r = ((x0 >= -708.0 ? (x0 <= 709.782712893384 ? x0 : 709.782712893384) : -708.0) - kd * 6.93147180369123816490e-01) - kd * 1.90821492927058770002e-10;
         casadi_real p = 1.0 / 6227020800.0;
         union { casadi_real d; long long i; } sc;
         p = p * r + 1.0 / 479001600.0; p = p * r + 1.0 / 39916800.0; p = p * r + 1.0 / 3628800.0;
         p = p * r + 1.0 / 362880.0; p = p * r + 1.0 / 40320.0; p = p * r + 1.0 / 5040.0; p = p * r + 1.0 / 720.0;
         p = p * r + 1.0 / 120.0; p = p * r + 1.0 / 24.0; p = p * r + 1.0 / 6.0; p = p * r + 0.5;
         p = p * r + 1.0; p = p * r + 1.0;
-        sc.i = ((long long)kd + 1023) << 52;
-        e = p * sc.d;
+        sc.i = ((long long)kd + 1022) << 52;
+        e = 2.0 * (p * sc.d);
     }
-    w17[l] = x0 >= -708.0 ? (x0 <= 709.0 ? e : (x0 == x0 ? HUGE_VAL : x0)) : (x0 == x0 ? 0.0 : x0);
+    w17[l] = x0 >= -708.0 ? (x0 <= 709.782712893384 ? e : (x0 == x0 ? HUGE_VAL : x0)) : (x0 == x0 ? 0.0 : x0);
   }
   for (l = 0; l < 4; ++l) w10[l] = w0[l] - w17[l];
   for (l = 0; l < 4; ++l) w18[l] = w4[l] ? w10[l] : 0;
@@ -11132,18 +11132,18 @@ static int casadi_f29(const casadi_real** arg, casadi_real** res, casadi_int* iw
     const casadi_real x0 = w21[l]; casadi_real e;
     {
         const casadi_real sh = 6755399441055744.0;                      /* 1.5 2^52 */
-        const casadi_real kd = ((x0 >= -708.0 ? (x0 <= 709.0 ? x0 : 709.0) : -708.0) * 1.4426950408889634 + sh) - sh;      /* round(x / ln2) */
-        const casadi_real r = ((x0 >= -708.0 ? (x0 <= 709.0 ? x0 : 709.0) : -708.0) - kd * 6.93147180369123816490e-01) - kd * 1.90821492927058770002e-10;
+        const casadi_real kd = ((x0 >= -708.0 ? (x0 <= 709.782712893384 ? x0 : 709.782712893384) : -708.0) * 1.4426950408889634 + sh) - sh;      /* round(x / ln2) */
+        const casadi_real r = ((x0 >= -708.0 ? (x0 <= 709.782712893384 ? x0 : 709.782712893384) : -708.0) - kd * 6.93147180369123816490e-01) - kd * 1.90821492927058770002e-10;
         casadi_real p = 1.0 / 6227020800.0;
         union { casadi_real d; long long i; } sc;
         p = p * r + 1.0 / 479001600.0; p = p * r + 1.0 / 39916800.0; p = p * r + 1.0 / 3628800.0;
         p = p * r + 1.0 / 362880.0; p = p * r + 1.0 / 40320.0; p = p * r + 1.0 / 5040.0; p = p * r + 1.0 / 720.0;
         p = p * r + 1.0 / 120.0; p = p * r + 1.0 / 24.0; p = p * r + 1.0 / 6.0; p = p * r + 0.5;
         p = p * r + 1.0; p = p * r + 1.0;
-        sc.i = ((long long)kd + 1023) << 52;
-        e = p * sc.d;
+        sc.i = ((long long)kd + 1022) << 52;
+        e = 2.0 * (p * sc.d);
     }
-    w21[l] = x0 >= -708.0 ? (x0 <= 709.0 ? e : (x0 == x0 ? HUGE_VAL : x0)) : (x0 == x0 ? 0.0 : x0);
+    w21[l] = x0 >= -708.0 ? (x0 <= 709.782712893384 ? e : (x0 == x0 ? HUGE_VAL : x0)) : (x0 == x0 ? 0.0 : x0);
   }
   for (l = 0; l < 4; ++l) w22[l] = 0.49;
   for (l = 0; l < 4; ++l) w23[l] = w21[l] - w22[l];
@@ -11162,18 +11162,18 @@ static int casadi_f29(const casadi_real** arg, casadi_real** res, casadi_int* iw
     const casadi_real x0 = w27[l]; casadi_real e;
     {
         const casadi_real sh = 6755399441055744.0;                      /* 1.5 2^52 */
-        const casadi_real kd = ((x0 >= -708.0 ? (x0 <= 709.0 ? x0 : 709.0) : -708.0) * 1.4426950408889634 + sh) - sh;      /* round(x / ln2) */
-        const casadi_real r = ((x0 >= -708.0 ? (x0 <= 709.0 ? x0 : 709.0) : -708.0) - kd * 6.93147180369123816490e-01) - kd * 1.90821492927058770002e-10;
+        const casadi_real kd = ((x0 >= -708.0 ? (x0 <= 709.782712893384 ? x0 : 709.782712893384) : -708.0) * 1.4426950408889634 + sh) - sh;      /* round(x / ln2) */
+        const casadi_real r = ((x0 >= -708.0 ? (x0 <= 709.782712893384 ? x0 : 709.782712893384) : -708.0) - kd * 6.93147180369123816490e-01) - kd * 1.90821492927058770002e-10;
         casadi_real p = 1.0 / 6227020800.0;
         union { casadi_real d; long long i; } sc;
         p = p * r + 1.0 / 479001600.0; p = p * r + 1.0 / 39916800.0; p = p * r + 1.0 / 3628800.0;
         p = p * r + 1.0 / 362880.0; p = p * r + 1.0 / 40320.0; p = p * r + 1.0 / 5040.0; p = p * r + 1.0 / 720.0;
         p = p * r + 1.0 / 120.0; p = p * r + 1.0 / 24.0; p = p * r + 1.0 / 6.0; p = p * r + 0.5;
         p = p * r + 1.0; p = p * r + 1.0;
-        sc.i = ((long long)kd + 1023) << 52;
-        e = p * sc.d;
+        sc.i = ((long long)kd + 1022) << 52;
+        e = 2.0 * (p * sc.d);
     }
-    w27[l] = x0 >= -708.0 ? (x0 <= 709.0 ? e : (x0 == x0 ? HUGE_VAL : x0)) : (x0 == x0 ? 0.0 : x0);
+    w27[l] = x0 >= -708.0 ? (x0 <= 709.782712893384 ? e : (x0 == x0 ? HUGE_VAL : x0)) : (x0 == x0 ? 0.0 : x0);
   }
   for (l = 0; l < 4; ++l) w28[l] = w0[l] - w27[l];
   for (l = 0; l < 4; ++l) w29[l] = w25[l] ? w28[l] : 0;
@@ -11196,18 +11196,18 @@ static int casadi_f29(const casadi_real** arg, casadi_real** res, casadi_int* iw
     const casadi_real x0 = w7[l]; casadi_real e;
     {
         const casadi_real sh = 6755399441055744.0;                      /* 1.5 2^52 */
-        const casadi_real kd = ((x0 >= -708.0 ? (x0 <= 709.0 ? x0 : 709.0) : -708.0) * 1.4426950408889634 + sh) - sh;      /* round(x / ln2) */
-        const casadi_real r = ((x0 >= -708.0 ? (x0 <= 709.0 ? x0 : 709.0) : -708.0) - kd * 6.93147180369123816490e-01) - kd * 1.90821492927058770002e-10;
+        const casadi_real kd = ((x0 >= -708.0 ? (x0 <= 709.782712893384 ? x0 : 709.782712893384) : -708.0) * 1.4426950408889634 + sh) - sh;      /* round(x / ln2) */
+        const casadi_real r = ((x0 >= -708.0 ? (x0 <= 709.782712893384 ? x0 : 709.782712893384) : -708.0) - kd * 6.93147180369123816490e-01) - kd * 1.90821492927058770002e-10;
         casadi_real p = 1.0 / 6227020800.0;
         union { casadi_real d; long long i; } sc;
         p = p * r + 1.0 / 479001600.0; p = p * r + 1.0 / 39916800.0; p = p * r + 1.0 / 3628800.0;
         p = p * r + 1.0 / 362880.0; p = p * r + 1.0 / 40320.0; p = p * r + 1.0 / 5040.0; p = p * r + 1.0 / 720.0;
         p = p * r + 1.0 / 120.0; p = p * r + 1.0 / 24.0; p = p * r + 1.0 / 6.0; p = p * r + 0.5;
         p = p * r + 1.0; p = p * r + 1.0;
-        sc.i = ((long long)kd + 1023) << 52;
-        e = p * sc.d;
+        sc.i = ((long long)kd + 1022) << 52;
+        e = 2.0 * (p * sc.d);
     }
-    w7[l] = x0 >= -708.0 ? (x0 <= 709.0 ? e : (x0 == x0 ? HUGE_VAL : x0)) : (x0 == x0 ? 0.0 : x0);
+    w7[l] = x0 >= -708.0 ? (x0 <= 709.782712893384 ? e : (x0 == x0 ? HUGE_VAL : x0)) : (x0 == x0 ? 0.0 : x0);
   }
   for (l = 0; l < 4; ++l) w22[l] = w7[l] - w22[l];
   for (l = 0; l < 4; ++l) w32[l] = w29[l] ? w22[l] : 0;
@@ -11233,7 +11233,7 @@ static int casadi_f29(const casadi_real** arg, casadi_real** res, casadi_int* iw
         sc.i = ((long long)kd + 1023) << 52;
         m = kd == 0 ? p * r : (p * r + 1.0) * sc.d - 1.0;
     }
-    w8[l] = x0 == x0 ? (x0 < 0 ? m / (2 + m) : -m / (2 + m)) : x0;
+    w8[l] = x0 == x0 ? copysign(-m / (2 + m), x0) : x0;
   }
   for (l = 0; l < 4; ++l) w32[l] = w0[l] + w8[l];
   for (l = 0; l < 4; ++l) w32[l] = w12[l] * w32[l];
@@ -11258,7 +11258,7 @@ static int casadi_f29(const casadi_real** arg, casadi_real** res, casadi_int* iw
         sc.i = ((long long)kd + 1023) << 52;
         m = kd == 0 ? p * r : (p * r + 1.0) * sc.d - 1.0;
     }
-    w34[l] = x0 == x0 ? (x0 < 0 ? m / (2 + m) : -m / (2 + m)) : x0;
+    w34[l] = x0 == x0 ? copysign(-m / (2 + m), x0) : x0;
   }
   for (l = 0; l < 4; ++l) w35[l] = w0[l] + w34[l];
   for (l = 0; l < 4; ++l) w35[l] = w12[l] * w35[l];
@@ -11285,7 +11285,7 @@ static int casadi_f29(const casadi_real** arg, casadi_real** res, casadi_int* iw
         sc.i = ((long long)kd + 1023) << 52;
         m = kd == 0 ? p * r : (p * r + 1.0) * sc.d - 1.0;
     }
-    w11[l] = x0 == x0 ? (x0 < 0 ? m / (2 + m) : -m / (2 + m)) : x0;
+    w11[l] = x0 == x0 ? copysign(-m / (2 + m), x0) : x0;
   }
   for (l = 0; l < 4; ++l) w32[l] = w0[l] + w11[l];
   for (l = 0; l < 4; ++l) w32[l] = w12[l] * w32[l];
@@ -11311,7 +11311,7 @@ static int casadi_f29(const casadi_real** arg, casadi_real** res, casadi_int* iw
         sc.i = ((long long)kd + 1023) << 52;
         m = kd == 0 ? p * r : (p * r + 1.0) * sc.d - 1.0;
     }
-    w32[l] = x0 == x0 ? (x0 < 0 ? m / (2 + m) : -m / (2 + m)) : x0;
+    w32[l] = x0 == x0 ? copysign(-m / (2 + m), x0) : x0;
   }
   for (l = 0; l < 4; ++l) w36[l] = w0[l] + w32[l];
   for (l = 0; l < 4; ++l) w36[l] = w12[l] * w36[l];
@@ -11335,7 +11335,7 @@ static int casadi_f29(const casadi_real** arg, casadi_real** res, casadi_int* iw
         sc.i = ((long long)kd + 1023) << 52;
         m = kd == 0 ? p * r : (p * r + 1.0) * sc.d - 1.0;
     }
-    w26[l] = x0 == x0 ? (x0 < 0 ? m / (2 + m) : -m / (2 + m)) : x0;
+    w26[l] = x0 == x0 ? copysign(-m / (2 + m), x0) : x0;
   }
   for (l = 0; l < 4; ++l) w37[l] = w0[l] + w26[l];
   for (l = 0; l < 4; ++l) w37[l] = w12[l] * w37[l];
@@ -11361,7 +11361,7 @@ static int casadi_f29(const casadi_real** arg, casadi_real** res, casadi_int* iw
         sc.i = ((long long)kd + 1023) << 52;
         m = kd == 0 ? p * r : (p * r + 1.0) * sc.d - 1.0;
     }
-    w38[l] = x0 == x0 ? (x0 < 0 ? m / (2 + m) : -m / (2 + m)) : x0;
+    w38[l] = x0 == x0 ? copysign(-m / (2 + m), x0) : x0;
   }
   for (l = 0; l < 4; ++l) w39[l] = w0[l] + w38[l];
   for (l = 0; l < 4; ++l) w39[l] = w12[l] * w39[l];
@@ -11388,7 +11388,7 @@ static int casadi_f29(const casadi_real** arg, casadi_real** res, casadi_int* iw
         sc.i = ((long long)kd + 1023) << 52;
         m = kd == 0 ? p * r : (p * r + 1.0) * sc.d - 1.0;
     }
-    w3[l] = x0 == x0 ? (x0 < 0 ? m / (2 + m) : -m / (2 + m)) : x0;
+    w3[l] = x0 == x0 ? copysign(-m / (2 + m), x0) : x0;
   }
   for (l = 0; l < 4; ++l) w31[l] = w0[l] + w3[l];
   for (l = 0; l < 4; ++l) w31[l] = w12[l] * w31[l];

@@ -54,6 +54,12 @@ double heli_eps_max(const double *c, const double *A, const double *B, int no, i
    generated step takes them (rs: 6 x 3, column-major) */
 int heli_stage_refs_net(double t, double h, const double *pc, const double *lat1, const double *lat2, double *rs);
 
+/* for tests: one attempt as heli_step_full, then the largest relative difference between the
+   weights' error Gram it used (from the Gaussians) and that of the factors it formed */
+double heli_attempt_gram_check(double t, double h, const double *x, const double *pp, const double *pc,
+                               const double *lat1, const double *lat2, const double *pm, const double *atol,
+                               double rtol);
+
 /* for tests: B^T B of network n's four stage factors from their Gaussians (phi: 4 stages of 3
    per input, stage after stage), G[10] = g00 g01 g02 g03 g11 g12 g13 g22 g23 g33 */
 void heli_bgram_net(int n, const double *phi, double *G);

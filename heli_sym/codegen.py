@@ -2,8 +2,8 @@
 
 The generated functions (CasADi MX, so the networks become loops, not straight-line code):
 
-- ``heli_step(t, h, xp, p1, p2, ws0, rs, r0, pp, pc, lat1, lat2, pm, atol, rtol)
-  -> (xp_new, err_p, c1, A1, B1, c2, A2, B2)``:
+- ``heli_step(t, h, xp, p1, p2, ws0, phi0, sw0, rs, r0, pp, pc, lat1, lat2, pm, atol, rtol)
+  -> (xp_new, err_p, c1, phi1, c2, phi2)``:
   one step of the Rosenbrock-W method ROS34PW2 (Rang & Angermann 2005: 4 stages, order 3,
   L-stable, embedded order 2). Its approximate Jacobian keeps the structure of the problem: the
   7 x 7 plant-controller block with the network outputs frozen, the diagonal weight block
@@ -12,18 +12,22 @@ The generated functions (CasADi MX, so the networks become loops, not straight-l
   onto the 7 plant states, and the step never reads the weights: stage 0's outputs ``ws0``
   come in, and so do ``p1, p2``, the weights contracted over each network's time inputs (the
   inputs that depend on the reference alone) at the stage times 1..3, from which a later
-  stage's ``W^T S`` costs 3^5 x 3 flops (``layout``), ``rs``, the reference values there, and
-  ``r0``, stage 0's.
-  The weights' new values and error estimate come out as coefficients ``c`` and rank-4
-  Kronecker factors ``A, B`` for the driver.
-- ``heli_stagefac(t, h, pc, lat1, lat2) -> (rs, R1, R2)``: the reference values and each
-  network's time factor at the stage times 1..3 of a step (the driver's contractions ``p``).
+  stage's ``W^T S`` costs 3^5 x 3 flops (``layout``), ``rs``, the reference values there,
+  ``r0``, stage 0's, and stage 0's Gaussians and switching values ``phi0, sw0``. The algebra
+  between the C kernels is straight-line SX (``_Segments``).
+  The weights' new values and error estimate come out as coefficients ``c`` of a rank-4 update
+  whose Kronecker factors the driver forms from the stages' Gaussians ``phi1, phi2``.
+- ``heli_stagefac(t, h, pc, lat1, lat2) -> (rs, R1, R2)``: the reference values (one lane
+  kernel for the three times, ``lanes_kernel``) and each network's time factor at the stage
+  times 1..3 of a step (the driver's contractions ``p``).
 - ``heli_ref(t, pc) -> r``: the reference values at t (the step takes stage 0's as ``r0``: the
   driver keeps them from the step before, whose last stage time is the new time).
-- ``heli_fac1/heli_fac2(r, xp, ...) -> (A, B)``: the Kronecker factors of S1, S2 at a state
-  (the driver's stage-0 contractions), and the kernels the step inlines, exported for the
-  driver and its test hooks: ``heli_contract7/9`` (W^T S), ``heli_gauss7/9`` (the Gaussians),
-  ``heli_factors7/9`` (the Kronecker factors), ``heli_switch7/9`` (the switching functions).
+- ``heli_fac1/heli_fac2(r, xp, ...) -> (phi, sw)``: the Gaussians and switching values of
+  networks 1 and 2 at a state (stage 0 of the steps from there; the driver forms its factors
+  for the stage-0 contractions), and the kernels exported for the driver and its test hooks:
+  ``heli_contract7/9`` (W^T S), ``heli_gauss7/9`` (the Gaussians, which the step inlines),
+  ``heli_factors7/9`` (the Kronecker factors, which the driver calls), ``heli_switch7/9`` (the
+  switching functions, inlined in the step).
 - ``heli_rhs(t, x, ...) -> xdot``: the full right-hand side (for tests and the NumPy oracle).
 - ``heli_aux(t, xp, y, ...) -> aux``: the logged signals (controller.AUX) of a logged sample.
 
@@ -467,6 +471,9 @@ _EXPM1_C = """{
 }
 """
 
+# the largest x with exp(x) finite (ln of the largest double, rounded down)
+_EXP_MAX = 709.782712893384
+
 # One SX instruction on every lane l (CasADi's scalar semantics: comparisons give 1 or 0).
 _LANE_OPS = {
     ca.OP_ADD: "{0} + {1}", ca.OP_SUB: "{0} - {1}", ca.OP_MUL: "{0} * {1}", ca.OP_DIV: "{0} / {1}",
@@ -486,8 +493,8 @@ def lanes_kernel(f: ca.Function, lanes: int, n_out: int, name: str) -> ca.Functi
     in place of three times, tanh and exp vectorized where libm is a call per value). tanh is
     -m / (2 + m) with m = expm1(-2 |x|) (relative error a few ulp, also near 0); exp as in
     ``gauss_kernel``; sin, cos and sqrt call libm per lane."""
-    if f.n_out() != 1 or not f.sparsity_in(0).is_scalar():
-        raise ValueError(f"{f.name()}: lanes_kernel needs a scalar first input and one output")
+    if f.n_out() != 1 or not f.sparsity_in(0).is_scalar() or not 0 < n_out <= lanes:
+        raise ValueError(f"{f.name()}: lanes_kernel needs a scalar first input, one output, 0 < n_out <= lanes")
     n = f.n_instructions()
     ids = [f.instruction_id(k) for k in range(n)]
     work = sorted({f.instruction_output(k)[0] for k in range(n) if ids[k] != ca.OP_OUTPUT})
@@ -502,18 +509,22 @@ def lanes_kernel(f: ca.Function, lanes: int, n_out: int, name: str) -> ca.Functi
         elif op == ca.OP_OUTPUT:
             lines.append(f"for (l = 0; l < {n_out}; ++l) out[{o[1]} + {f.nnz_out(0)} * l] = {w(i[0])};")
         elif op == ca.OP_CONST:
-            lines.append(loop + f"{w(o[0])} = {float(f.instruction_constant(k))!r};")
+            v = float(f.instruction_constant(k))
+            lit = repr(v) if np.isfinite(v) else ("NAN" if np.isnan(v) else ("HUGE_VAL" if v > 0 else "-HUGE_VAL"))
+            lines.append(loop + f"{w(o[0])} = {lit};")
         elif op in (ca.OP_EXP, ca.OP_TANH):
             x = w(i[0])
             if op == ca.OP_EXP:
+                # 2^(k-1) 2: k reaches 1024 below the overflow at 709.78
                 body = (f"const casadi_real x0 = {x}; casadi_real e;\n"
-                        + _exp_c("(x0 >= -708.0 ? (x0 <= 709.0 ? x0 : 709.0) : -708.0)", "e")
-                        + f"{w(o[0])} = x0 >= -708.0 ? (x0 <= 709.0 ? e : (x0 == x0 ? HUGE_VAL : x0)) "
+                        + _exp_c(f"(x0 >= -708.0 ? (x0 <= {_EXP_MAX!r} ? x0 : {_EXP_MAX!r}) : -708.0)", "e")
+                        .replace("+ 1023) << 52;", "+ 1022) << 52;").replace("e = p * sc.d;", "e = 2.0 * (p * sc.d);")
+                        + f"{w(o[0])} = x0 >= -708.0 ? (x0 <= {_EXP_MAX!r} ? e : (x0 == x0 ? HUGE_VAL : x0)) "
                           f": (x0 == x0 ? 0.0 : x0);")
             else:
                 body = (f"const casadi_real x0 = {x}, a = -2 * fabs(x0); casadi_real m;\n"
                         + _EXPM1_C.replace("XX", "a").replace("EE", "m")
-                        + f"{w(o[0])} = x0 == x0 ? (x0 < 0 ? m / (2 + m) : -m / (2 + m)) : x0;")
+                        + f"{w(o[0])} = x0 == x0 ? copysign(-m / (2 + m), x0) : x0;")
             lines.append("#pragma omp simd\n" + loop + "{\n" + body + "\n}")
         elif op in _LANE_OPS:
             lines.append(loop + f"{w(o[0])} = " + _LANE_OPS[op].format(*(w(j) for j in i)) + ";")

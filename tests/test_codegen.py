@@ -188,7 +188,7 @@ def test_lane_kernel_exp_and_tanh_against_numpy(tmp_path):
     lib = ctypes.CDLL(str(tmp_path / "lanes.so"))
     P = ctypes.POINTER(ctypes.c_double)
     xs = np.r_[np.geomspace(1e-300, 800, 2000), -np.geomspace(1e-300, 800, 2000), 0.0, -0.0]
-    xs = np.r_[xs, np.inf, -np.inf, np.nan, 1.5]
+    xs = np.r_[xs, np.inf, -np.inf, np.nan, 1.5, 709.5, 709.78, 709.8]
     xs = np.r_[xs, np.full(-len(xs) % 4, 0.5)]
     out = np.zeros((len(xs), 3))
     for i in range(0, len(xs), 4):
@@ -202,6 +202,7 @@ def test_lane_kernel_exp_and_tanh_against_numpy(tmp_path):
         expect = np.c_[np.tanh(xs), np.exp(xs), 2 * xs]
     fin = np.isfinite(expect)
     np.testing.assert_array_equal(np.isnan(out), np.isnan(expect))
+    np.testing.assert_array_equal(np.signbit(out[:, 0]), np.signbit(expect[:, 0]))  # tanh(-0) = -0
     np.testing.assert_array_equal(out[~fin & ~np.isnan(expect)], expect[~fin & ~np.isnan(expect)])
     tiny = np.abs(expect) < 2.3e-308  # exp's flushed range below -708
     rel = np.abs(out[fin & ~tiny] - expect[fin & ~tiny]) / np.abs(expect[fin & ~tiny])

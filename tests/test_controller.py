@@ -82,6 +82,26 @@ def test_weight_error_gram_from_gaussians_equals_the_factors_gram(m, rng, cbacke
     np.testing.assert_allclose(got, expect, rtol=1e-13)
 
 
+def test_step_error_gram_is_the_gram_of_its_factors(rng, cbackend):
+    """In an attempt the weights' error bounds use the Gram from the stages' Gaussians; it must
+    be the Gram of the very factors the attempt formed (stage 0's from the start point, stages
+    1..3 from the step's Gaussians), for both networks (a wrongly wired stage or a scaled Gram
+    leaves the run unchanged while the bounds no longer bound)."""
+    import ctypes
+    from heli_sym.simulate import CBackend, run, tolerances
+
+    cfg = config.load()
+    inp = pack(cfg)
+    fn = cbackend.lib.heli_attempt_gram_check
+    fn.restype = ctypes.c_double
+    fn.argtypes = [ctypes.c_double, ctypes.c_double] + [ctypes.POINTER(ctypes.c_double)] * 7 + [ctypes.c_double]
+    for t, h in ((0.3, 1e-3), (7.0, 2e-3)):
+        x = run(cfg, cbackend, t_final=t).x_final
+        args = [np.ascontiguousarray(a) for a in (x, *CBackend._inputs(inp), tolerances(cfg))]
+        d = fn(t, h, *(_ptr(a) for a in args), cfg["simulation"]["rtol"])
+        assert 0 <= d < 1e-13, d
+
+
 def test_gaussian_kernel_exp_against_numpy(cbackend):
     """The kernel's own exp against NumPy's over the whole argument range [-745, 0] (one
     dimension, centre 0, width 1, so phi = exp(-z^2), exp(-(z-1)^2), exp(-(z-2)^2)): at most

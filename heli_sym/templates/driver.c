@@ -1,8 +1,8 @@
 /* heli-sym closed-loop driver: the adaptive loop around the generated ROS34PW2 step.
    Step-size control with the embedded order-2 solution (max-norm, err <= 1 accepted),
    landing exactly on the reference's breakpoints, thinned logging, divergence checks; and
-   the passes over the weights, which the generated step leaves to it: the weights' error
-   (from the factors, no W read), the weights contracted over the networks' time inputs at
+   the passes over the weights, which the generated step leaves to it: the stages' Kronecker
+   factors (from their Gaussians), the weights' error (from the factors, no W read), the weights contracted over the networks' time inputs at
    the step's later stage times, and on acceptance the in-place update fused with the next
    step's contractions (docs/integration.md). */
 #include <math.h>
@@ -155,7 +155,8 @@ long long heli_n_state(void) { return HELI_N_STATE; }
 /* The weights of a step (per network, W an st x no matrix in the blocked layout above):
    W_new = c0 W + sum_k c_{1+k} A[o,k] B[i,k] and error estimate
    e = c5 W + sum_k c_{6+k} A[o,k] B[i,k], from the generated step's coefficients c[10] and the
-   Kronecker factors A (no x 4), B (4 columns of stride st) of the four stage regressors. */
+   Kronecker factors A (no x 4), B (4 columns of stride st) of the four stage regressors
+   (column 0 from call_fac at the step's start point, 1..3 from stage_factors). */
 typedef struct {
   double c[10];
   double *A, *B;
@@ -670,8 +671,8 @@ static double min_of(const double *a, int n) {
   return m;
 }
 
-static heli_wstep g_w1 = {{0}, NULL, NULL, HELI_NO1, HELI_NI1, HELI_ST1},
-                  g_w2 = {{0}, NULL, NULL, HELI_NO2, HELI_NI2, HELI_ST2};
+static heli_wstep g_w1 = {{0}, NULL, NULL, HELI_NO1, HELI_NI1, HELI_ST1, {0}},
+                  g_w2 = {{0}, NULL, NULL, HELI_NO2, HELI_NI2, HELI_ST2, {0}};
 
 /* Per-call setup: work areas, factor buffers, the weights' smallest atol and max |W|, and the
    weights of x copied into the padded buffers. */
@@ -705,6 +706,32 @@ int heli_step_full(double t, double h, const double *x, const double *pp, const 
   }
   HELI_FTZ_OFF(fpmode);
   return rc;
+}
+
+/* One attempt from (t, x) as heli_step_full (for tests), then the largest difference, relative to
+   the largest entry, between the weights' error Gram the attempt used (gram_from_phi, from the
+   stages' Gaussians) and the Gram of the factors it formed (gram_of_columns), over both
+   networks; -1 on failure. */
+double heli_attempt_gram_check(double t, double h, const double *x, const double *pp, const double *pc,
+                               const double *lat1, const double *lat2, const double *pm, const double *atol,
+                               double rtol) {
+  double atmin[2], wmax[2], xp_new[HELI_N_XP], ws[2], err, G[10], d = 0.0;
+  heli_wstep *w[2] = {&g_w1, &g_w2};
+  unsigned int fpmode;
+  int rc, n, k;
+  if (setup(x, atol, atmin, wmax)) return -1.0;
+  HELI_FTZ_ON(fpmode);
+  first_stage(t, x, pc, lat1, lat2, pm, ws, &g_w1, &g_w2);
+  rc = attempt(t, h, x, ws, pp, pc, lat1, lat2, pm, atol, atmin, wmax, rtol, xp_new, &err, &g_w1, &g_w2);
+  HELI_FTZ_OFF(fpmode);
+  if (rc) return -1.0;
+  for (n = 0; n < 2; n++) {
+    double gmax = 0.0;
+    gram_of_columns(w[n]->B, w[n]->ni, w[n]->st, G);
+    for (k = 0; k < 10; k++) gmax = fabs(G[k]) > gmax ? fabs(G[k]) : gmax;
+    for (k = 0; k < 10; k++) d = fabs(G[k] - w[n]->g[k]) > d * gmax ? fabs(G[k] - w[n]->g[k]) / gmax : d;
+  }
+  return d;
 }
 
 int heli_rhs_eval(double t, const double *x, const double *pp, const double *pc, const double *lat1,
