@@ -412,8 +412,8 @@ def _comb(weights, coefs: list[list], base: bool) -> list:
 def shared_reciprocals(f: ca.Function) -> ca.Function:
     """The SX function f with each division by a denominator that several divisions share
     replaced by a multiplication with its reciprocal, formed once (x / y -> -(x (-1/y)): CasADi
-    folds x (1/y) back into x / y; the negations are exact). A division costs about 8
-    multiplications here, and the symbolic model divides by the same masses, widths and norms
+    folds x (1/y) back into x / y; the negations are exact). A division takes the time of
+    about 8 multiplications (throughput), and the symbolic model divides by the same masses, widths and norms
     again and again (the 7 x 7 inverse: 98 divisions by 7 norms). Results change in rounding
     only (x (1/y) is within an ulp or so of x / y)."""
     n = f.n_instructions()
@@ -491,8 +491,9 @@ def lanes_kernel(f: ca.Function, lanes: int, n_out: int, name: str) -> ca.Functi
     ``gauss_kernel``): each instruction of f as a loop over the lanes, which gcc turns into
     vector instructions (the reference at the three stage times of a step: its arithmetic once
     in place of three times, tanh and exp vectorized where libm is a call per value). tanh is
-    -m / (2 + m) with m = expm1(-2 |x|) (relative error a few ulp, also near 0); exp as in
-    ``gauss_kernel``; sin, cos and sqrt call libm per lane."""
+    -m / (2 + m) with m = expm1(-2 |x|) (relative error a few ulp, also near 0; the sign of
+    zero kept); exp as in ``gauss_kernel``, finite up to 709.78; sin, cos and sqrt call libm per
+    lane (tests/test_codegen.py)."""
     if f.n_out() != 1 or not f.sparsity_in(0).is_scalar() or not 0 < n_out <= lanes:
         raise ValueError(f"{f.name()}: lanes_kernel needs a scalar first input, one output, 0 < n_out <= lanes")
     n = f.n_instructions()
