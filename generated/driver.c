@@ -2,9 +2,10 @@
    Step-size control with the embedded order-2 solution (max-norm, err <= 1 accepted),
    landing exactly on the reference's breakpoints, thinned logging, divergence checks; and
    the passes over the weights, which the generated step leaves to it: the stages' Kronecker
-   factors (from their Gaussians), the weights' error (from the factors, no W read), the weights contracted over the networks' time inputs at
-   the step's later stage times, and on acceptance the in-place update fused with the next
-   step's contractions (docs/integration.md). */
+   factors (from their Gaussians), the weights' error (from the factors, no W read), the
+   weights contracted over the networks' time inputs at the step's later stage times, and on
+   acceptance the in-place update fused with the next step's contractions
+   (docs/integration.md). */
 #include <math.h>
 #include <stdint.h>
 #include <stdlib.h>
@@ -363,8 +364,8 @@ static double weight_error(const heli_wstep *s, const double *W, double atmin, d
 
 /* Vectors of doubles (GNU C vector extension, gcc and clang) as wide as the target's registers:
    the kernels below block the weights by registers, which gcc does not do for plain loops here.
-   A block is 16 rows, HELI_NV vectors (the last may be 8). may_alias: they are read and written through pointers
-   into double arrays. */
+   A block is 16 rows, HELI_NV vectors (the last may be 8 rows). may_alias: they are read and
+   written through pointers into double arrays. */
 #if defined(__AVX512F__)
 #define HELI_VL 8
 #elif defined(__AVX__)
