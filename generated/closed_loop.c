@@ -3292,9 +3292,9 @@ static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw,
         p = p * r + 1.0 / 479001600.0; p = p * r + 1.0 / 39916800.0; p = p * r + 1.0 / 3628800.0;
         p = p * r + 1.0 / 362880.0; p = p * r + 1.0 / 40320.0; p = p * r + 1.0 / 5040.0; p = p * r + 1.0 / 720.0;
         p = p * r + 1.0 / 120.0; p = p * r + 1.0 / 24.0; p = p * r + 1.0 / 6.0; p = p * r + 0.5;
-        p = p * r + 1.0; p = p * r + 1.0;
+        p = p * r + 1.0;
         sc.i = ((long long)kd + 1023) << 52;
-        e = p * sc.d;
+        e = (p * r + 1.0) * sc.d;
     }
 
       phi[i] = x0 >= -708.0 ? e : (x0 == x0 ? 0.0 : x0);
@@ -3383,9 +3383,9 @@ static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw,
         p = p * r + 1.0 / 479001600.0; p = p * r + 1.0 / 39916800.0; p = p * r + 1.0 / 3628800.0;
         p = p * r + 1.0 / 362880.0; p = p * r + 1.0 / 40320.0; p = p * r + 1.0 / 5040.0; p = p * r + 1.0 / 720.0;
         p = p * r + 1.0 / 120.0; p = p * r + 1.0 / 24.0; p = p * r + 1.0 / 6.0; p = p * r + 0.5;
-        p = p * r + 1.0; p = p * r + 1.0;
+        p = p * r + 1.0;
         sc.i = ((long long)kd + 1023) << 52;
-        e = p * sc.d;
+        e = (p * r + 1.0) * sc.d;
     }
 
       u[j] = ax <= r1 ? 1.0 : (ax < r2 ? (r2 * r2 - xj * xj) * id * e : 0.0);
@@ -3635,9 +3635,9 @@ static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw,
         p = p * r + 1.0 / 479001600.0; p = p * r + 1.0 / 39916800.0; p = p * r + 1.0 / 3628800.0;
         p = p * r + 1.0 / 362880.0; p = p * r + 1.0 / 40320.0; p = p * r + 1.0 / 5040.0; p = p * r + 1.0 / 720.0;
         p = p * r + 1.0 / 120.0; p = p * r + 1.0 / 24.0; p = p * r + 1.0 / 6.0; p = p * r + 0.5;
-        p = p * r + 1.0; p = p * r + 1.0;
+        p = p * r + 1.0;
         sc.i = ((long long)kd + 1023) << 52;
-        e = p * sc.d;
+        e = (p * r + 1.0) * sc.d;
     }
 
       phi[i] = x0 >= -708.0 ? e : (x0 == x0 ? 0.0 : x0);
@@ -3718,9 +3718,9 @@ static int casadi_f9(const casadi_real** arg, casadi_real** res, casadi_int* iw,
         p = p * r + 1.0 / 479001600.0; p = p * r + 1.0 / 39916800.0; p = p * r + 1.0 / 3628800.0;
         p = p * r + 1.0 / 362880.0; p = p * r + 1.0 / 40320.0; p = p * r + 1.0 / 5040.0; p = p * r + 1.0 / 720.0;
         p = p * r + 1.0 / 120.0; p = p * r + 1.0 / 24.0; p = p * r + 1.0 / 6.0; p = p * r + 0.5;
-        p = p * r + 1.0; p = p * r + 1.0;
+        p = p * r + 1.0;
         sc.i = ((long long)kd + 1023) << 52;
-        e = p * sc.d;
+        e = (p * r + 1.0) * sc.d;
     }
 
       u[j] = ax <= r1 ? 1.0 : (ax < r2 ? (r2 * r2 - xj * xj) * id * e : 0.0);
@@ -10992,10 +10992,10 @@ static int casadi_f29(const casadi_real** arg, casadi_real** res, casadi_int* iw
   for (l = 0; l < 4; ++l) {
     const casadi_real x0 = w14[l], a = -2 * fabs(x0); casadi_real m;
     {
-        const casadi_real x = a >= -708.0 ? a : -708.0;
+        const casadi_real xc = a >= -708.0 ? a : -708.0;
         const casadi_real sh = 6755399441055744.0;                      /* 1.5 2^52 */
-        const casadi_real kd = (x * 1.4426950408889634 + sh) - sh;      /* round(x / ln2) */
-        const casadi_real r = (x - kd * 6.93147180369123816490e-01) - kd * 1.90821492927058770002e-10;
+        const casadi_real kd = (xc * 1.4426950408889634 + sh) - sh;      /* round(x / ln2) */
+        const casadi_real r = (xc - kd * 6.93147180369123816490e-01) - kd * 1.90821492927058770002e-10;
         casadi_real p = 1.0 / 6227020800.0;
         union { casadi_real d; long long i; } sc;
         p = p * r + 1.0 / 479001600.0; p = p * r + 1.0 / 39916800.0; p = p * r + 1.0 / 3628800.0;
@@ -11017,10 +11017,10 @@ static int casadi_f29(const casadi_real** arg, casadi_real** res, casadi_int* iw
   for (l = 0; l < 4; ++l) {
     const casadi_real x0 = w16[l], a = -2 * fabs(x0); casadi_real m;
     {
-        const casadi_real x = a >= -708.0 ? a : -708.0;
+        const casadi_real xc = a >= -708.0 ? a : -708.0;
         const casadi_real sh = 6755399441055744.0;                      /* 1.5 2^52 */
-        const casadi_real kd = (x * 1.4426950408889634 + sh) - sh;      /* round(x / ln2) */
-        const casadi_real r = (x - kd * 6.93147180369123816490e-01) - kd * 1.90821492927058770002e-10;
+        const casadi_real kd = (xc * 1.4426950408889634 + sh) - sh;      /* round(x / ln2) */
+        const casadi_real r = (xc - kd * 6.93147180369123816490e-01) - kd * 1.90821492927058770002e-10;
         casadi_real p = 1.0 / 6227020800.0;
         union { casadi_real d; long long i; } sc;
         p = p * r + 1.0 / 479001600.0; p = p * r + 1.0 / 39916800.0; p = p * r + 1.0 / 3628800.0;
@@ -11105,9 +11105,9 @@ static int casadi_f29(const casadi_real** arg, casadi_real** res, casadi_int* iw
         p = p * r + 1.0 / 479001600.0; p = p * r + 1.0 / 39916800.0; p = p * r + 1.0 / 3628800.0;
         p = p * r + 1.0 / 362880.0; p = p * r + 1.0 / 40320.0; p = p * r + 1.0 / 5040.0; p = p * r + 1.0 / 720.0;
         p = p * r + 1.0 / 120.0; p = p * r + 1.0 / 24.0; p = p * r + 1.0 / 6.0; p = p * r + 0.5;
-        p = p * r + 1.0; p = p * r + 1.0;
+        p = p * r + 1.0;
         sc.i = ((long long)kd + 1022) << 52;
-        e = 2.0 * (p * sc.d);
+        e = 2.0 * (p * r + 1.0) * sc.d;
     }
     w17[l] = x0 >= -708.0 ? (x0 <= 709.782712893384 ? e : (x0 == x0 ? HUGE_VAL : x0)) : (x0 == x0 ? 0.0 : x0);
   }
@@ -11139,9 +11139,9 @@ static int casadi_f29(const casadi_real** arg, casadi_real** res, casadi_int* iw
         p = p * r + 1.0 / 479001600.0; p = p * r + 1.0 / 39916800.0; p = p * r + 1.0 / 3628800.0;
         p = p * r + 1.0 / 362880.0; p = p * r + 1.0 / 40320.0; p = p * r + 1.0 / 5040.0; p = p * r + 1.0 / 720.0;
         p = p * r + 1.0 / 120.0; p = p * r + 1.0 / 24.0; p = p * r + 1.0 / 6.0; p = p * r + 0.5;
-        p = p * r + 1.0; p = p * r + 1.0;
+        p = p * r + 1.0;
         sc.i = ((long long)kd + 1022) << 52;
-        e = 2.0 * (p * sc.d);
+        e = 2.0 * (p * r + 1.0) * sc.d;
     }
     w21[l] = x0 >= -708.0 ? (x0 <= 709.782712893384 ? e : (x0 == x0 ? HUGE_VAL : x0)) : (x0 == x0 ? 0.0 : x0);
   }
@@ -11169,9 +11169,9 @@ static int casadi_f29(const casadi_real** arg, casadi_real** res, casadi_int* iw
         p = p * r + 1.0 / 479001600.0; p = p * r + 1.0 / 39916800.0; p = p * r + 1.0 / 3628800.0;
         p = p * r + 1.0 / 362880.0; p = p * r + 1.0 / 40320.0; p = p * r + 1.0 / 5040.0; p = p * r + 1.0 / 720.0;
         p = p * r + 1.0 / 120.0; p = p * r + 1.0 / 24.0; p = p * r + 1.0 / 6.0; p = p * r + 0.5;
-        p = p * r + 1.0; p = p * r + 1.0;
+        p = p * r + 1.0;
         sc.i = ((long long)kd + 1022) << 52;
-        e = 2.0 * (p * sc.d);
+        e = 2.0 * (p * r + 1.0) * sc.d;
     }
     w27[l] = x0 >= -708.0 ? (x0 <= 709.782712893384 ? e : (x0 == x0 ? HUGE_VAL : x0)) : (x0 == x0 ? 0.0 : x0);
   }
@@ -11203,9 +11203,9 @@ static int casadi_f29(const casadi_real** arg, casadi_real** res, casadi_int* iw
         p = p * r + 1.0 / 479001600.0; p = p * r + 1.0 / 39916800.0; p = p * r + 1.0 / 3628800.0;
         p = p * r + 1.0 / 362880.0; p = p * r + 1.0 / 40320.0; p = p * r + 1.0 / 5040.0; p = p * r + 1.0 / 720.0;
         p = p * r + 1.0 / 120.0; p = p * r + 1.0 / 24.0; p = p * r + 1.0 / 6.0; p = p * r + 0.5;
-        p = p * r + 1.0; p = p * r + 1.0;
+        p = p * r + 1.0;
         sc.i = ((long long)kd + 1022) << 52;
-        e = 2.0 * (p * sc.d);
+        e = 2.0 * (p * r + 1.0) * sc.d;
     }
     w7[l] = x0 >= -708.0 ? (x0 <= 709.782712893384 ? e : (x0 == x0 ? HUGE_VAL : x0)) : (x0 == x0 ? 0.0 : x0);
   }
@@ -11220,10 +11220,10 @@ static int casadi_f29(const casadi_real** arg, casadi_real** res, casadi_int* iw
   for (l = 0; l < 4; ++l) {
     const casadi_real x0 = w8[l], a = -2 * fabs(x0); casadi_real m;
     {
-        const casadi_real x = a >= -708.0 ? a : -708.0;
+        const casadi_real xc = a >= -708.0 ? a : -708.0;
         const casadi_real sh = 6755399441055744.0;                      /* 1.5 2^52 */
-        const casadi_real kd = (x * 1.4426950408889634 + sh) - sh;      /* round(x / ln2) */
-        const casadi_real r = (x - kd * 6.93147180369123816490e-01) - kd * 1.90821492927058770002e-10;
+        const casadi_real kd = (xc * 1.4426950408889634 + sh) - sh;      /* round(x / ln2) */
+        const casadi_real r = (xc - kd * 6.93147180369123816490e-01) - kd * 1.90821492927058770002e-10;
         casadi_real p = 1.0 / 6227020800.0;
         union { casadi_real d; long long i; } sc;
         p = p * r + 1.0 / 479001600.0; p = p * r + 1.0 / 39916800.0; p = p * r + 1.0 / 3628800.0;
@@ -11245,10 +11245,10 @@ static int casadi_f29(const casadi_real** arg, casadi_real** res, casadi_int* iw
   for (l = 0; l < 4; ++l) {
     const casadi_real x0 = w34[l], a = -2 * fabs(x0); casadi_real m;
     {
-        const casadi_real x = a >= -708.0 ? a : -708.0;
+        const casadi_real xc = a >= -708.0 ? a : -708.0;
         const casadi_real sh = 6755399441055744.0;                      /* 1.5 2^52 */
-        const casadi_real kd = (x * 1.4426950408889634 + sh) - sh;      /* round(x / ln2) */
-        const casadi_real r = (x - kd * 6.93147180369123816490e-01) - kd * 1.90821492927058770002e-10;
+        const casadi_real kd = (xc * 1.4426950408889634 + sh) - sh;      /* round(x / ln2) */
+        const casadi_real r = (xc - kd * 6.93147180369123816490e-01) - kd * 1.90821492927058770002e-10;
         casadi_real p = 1.0 / 6227020800.0;
         union { casadi_real d; long long i; } sc;
         p = p * r + 1.0 / 479001600.0; p = p * r + 1.0 / 39916800.0; p = p * r + 1.0 / 3628800.0;
@@ -11272,10 +11272,10 @@ static int casadi_f29(const casadi_real** arg, casadi_real** res, casadi_int* iw
   for (l = 0; l < 4; ++l) {
     const casadi_real x0 = w11[l], a = -2 * fabs(x0); casadi_real m;
     {
-        const casadi_real x = a >= -708.0 ? a : -708.0;
+        const casadi_real xc = a >= -708.0 ? a : -708.0;
         const casadi_real sh = 6755399441055744.0;                      /* 1.5 2^52 */
-        const casadi_real kd = (x * 1.4426950408889634 + sh) - sh;      /* round(x / ln2) */
-        const casadi_real r = (x - kd * 6.93147180369123816490e-01) - kd * 1.90821492927058770002e-10;
+        const casadi_real kd = (xc * 1.4426950408889634 + sh) - sh;      /* round(x / ln2) */
+        const casadi_real r = (xc - kd * 6.93147180369123816490e-01) - kd * 1.90821492927058770002e-10;
         casadi_real p = 1.0 / 6227020800.0;
         union { casadi_real d; long long i; } sc;
         p = p * r + 1.0 / 479001600.0; p = p * r + 1.0 / 39916800.0; p = p * r + 1.0 / 3628800.0;
@@ -11298,10 +11298,10 @@ static int casadi_f29(const casadi_real** arg, casadi_real** res, casadi_int* iw
   for (l = 0; l < 4; ++l) {
     const casadi_real x0 = w32[l], a = -2 * fabs(x0); casadi_real m;
     {
-        const casadi_real x = a >= -708.0 ? a : -708.0;
+        const casadi_real xc = a >= -708.0 ? a : -708.0;
         const casadi_real sh = 6755399441055744.0;                      /* 1.5 2^52 */
-        const casadi_real kd = (x * 1.4426950408889634 + sh) - sh;      /* round(x / ln2) */
-        const casadi_real r = (x - kd * 6.93147180369123816490e-01) - kd * 1.90821492927058770002e-10;
+        const casadi_real kd = (xc * 1.4426950408889634 + sh) - sh;      /* round(x / ln2) */
+        const casadi_real r = (xc - kd * 6.93147180369123816490e-01) - kd * 1.90821492927058770002e-10;
         casadi_real p = 1.0 / 6227020800.0;
         union { casadi_real d; long long i; } sc;
         p = p * r + 1.0 / 479001600.0; p = p * r + 1.0 / 39916800.0; p = p * r + 1.0 / 3628800.0;
@@ -11322,10 +11322,10 @@ static int casadi_f29(const casadi_real** arg, casadi_real** res, casadi_int* iw
   for (l = 0; l < 4; ++l) {
     const casadi_real x0 = w26[l], a = -2 * fabs(x0); casadi_real m;
     {
-        const casadi_real x = a >= -708.0 ? a : -708.0;
+        const casadi_real xc = a >= -708.0 ? a : -708.0;
         const casadi_real sh = 6755399441055744.0;                      /* 1.5 2^52 */
-        const casadi_real kd = (x * 1.4426950408889634 + sh) - sh;      /* round(x / ln2) */
-        const casadi_real r = (x - kd * 6.93147180369123816490e-01) - kd * 1.90821492927058770002e-10;
+        const casadi_real kd = (xc * 1.4426950408889634 + sh) - sh;      /* round(x / ln2) */
+        const casadi_real r = (xc - kd * 6.93147180369123816490e-01) - kd * 1.90821492927058770002e-10;
         casadi_real p = 1.0 / 6227020800.0;
         union { casadi_real d; long long i; } sc;
         p = p * r + 1.0 / 479001600.0; p = p * r + 1.0 / 39916800.0; p = p * r + 1.0 / 3628800.0;
@@ -11348,10 +11348,10 @@ static int casadi_f29(const casadi_real** arg, casadi_real** res, casadi_int* iw
   for (l = 0; l < 4; ++l) {
     const casadi_real x0 = w38[l], a = -2 * fabs(x0); casadi_real m;
     {
-        const casadi_real x = a >= -708.0 ? a : -708.0;
+        const casadi_real xc = a >= -708.0 ? a : -708.0;
         const casadi_real sh = 6755399441055744.0;                      /* 1.5 2^52 */
-        const casadi_real kd = (x * 1.4426950408889634 + sh) - sh;      /* round(x / ln2) */
-        const casadi_real r = (x - kd * 6.93147180369123816490e-01) - kd * 1.90821492927058770002e-10;
+        const casadi_real kd = (xc * 1.4426950408889634 + sh) - sh;      /* round(x / ln2) */
+        const casadi_real r = (xc - kd * 6.93147180369123816490e-01) - kd * 1.90821492927058770002e-10;
         casadi_real p = 1.0 / 6227020800.0;
         union { casadi_real d; long long i; } sc;
         p = p * r + 1.0 / 479001600.0; p = p * r + 1.0 / 39916800.0; p = p * r + 1.0 / 3628800.0;
@@ -11375,10 +11375,10 @@ static int casadi_f29(const casadi_real** arg, casadi_real** res, casadi_int* iw
   for (l = 0; l < 4; ++l) {
     const casadi_real x0 = w3[l], a = -2 * fabs(x0); casadi_real m;
     {
-        const casadi_real x = a >= -708.0 ? a : -708.0;
+        const casadi_real xc = a >= -708.0 ? a : -708.0;
         const casadi_real sh = 6755399441055744.0;                      /* 1.5 2^52 */
-        const casadi_real kd = (x * 1.4426950408889634 + sh) - sh;      /* round(x / ln2) */
-        const casadi_real r = (x - kd * 6.93147180369123816490e-01) - kd * 1.90821492927058770002e-10;
+        const casadi_real kd = (xc * 1.4426950408889634 + sh) - sh;      /* round(x / ln2) */
+        const casadi_real r = (xc - kd * 6.93147180369123816490e-01) - kd * 1.90821492927058770002e-10;
         casadi_real p = 1.0 / 6227020800.0;
         union { casadi_real d; long long i; } sc;
         p = p * r + 1.0 / 479001600.0; p = p * r + 1.0 / 39916800.0; p = p * r + 1.0 / 3628800.0;
@@ -11624,9 +11624,9 @@ static int casadi_f31(const casadi_real** arg, casadi_real** res, casadi_int* iw
         p = p * r + 1.0 / 479001600.0; p = p * r + 1.0 / 39916800.0; p = p * r + 1.0 / 3628800.0;
         p = p * r + 1.0 / 362880.0; p = p * r + 1.0 / 40320.0; p = p * r + 1.0 / 5040.0; p = p * r + 1.0 / 720.0;
         p = p * r + 1.0 / 120.0; p = p * r + 1.0 / 24.0; p = p * r + 1.0 / 6.0; p = p * r + 0.5;
-        p = p * r + 1.0; p = p * r + 1.0;
+        p = p * r + 1.0;
         sc.i = ((long long)kd + 1023) << 52;
-        e = p * sc.d;
+        e = (p * r + 1.0) * sc.d;
     }
 
       phi[i] = x0 >= -708.0 ? e : (x0 == x0 ? 0.0 : x0);

@@ -80,8 +80,9 @@ def ros_transformed() -> dict[str, np.ndarray]:
 # exp(x) for x in [-708, 708] (the caller clamps), in C that vectorizes: x = k ln2 + r with
 # |r| <= ln2 / 2 (Cody-Waite, two-part ln2), e^r by its Taylor polynomial of degree 13 (remainder
 # < 5e-18), times 2^k built in the exponent bits; relative error <= 2 ulp (tests/test_controller.py).
-_EXP_C = """{
-  const casadi_real sh = 6755399441055744.0;                      /* 1.5 2^52 */
+# _EXP_REDUCE leaves k in kd, r, and in p the polynomial but for its last step (e^r = p r + 1),
+# which expm1 (lanes_kernel) needs without the 1.
+_EXP_REDUCE = """  const casadi_real sh = 6755399441055744.0;                      /* 1.5 2^52 */
   const casadi_real kd = (XX * 1.4426950408889634 + sh) - sh;      /* round(x / ln2) */
   const casadi_real r = (XX - kd * 6.93147180369123816490e-01) - kd * 1.90821492927058770002e-10;
   casadi_real p = 1.0 / 6227020800.0;
@@ -89,15 +90,25 @@ _EXP_C = """{
   p = p * r + 1.0 / 479001600.0; p = p * r + 1.0 / 39916800.0; p = p * r + 1.0 / 3628800.0;
   p = p * r + 1.0 / 362880.0; p = p * r + 1.0 / 40320.0; p = p * r + 1.0 / 5040.0; p = p * r + 1.0 / 720.0;
   p = p * r + 1.0 / 120.0; p = p * r + 1.0 / 24.0; p = p * r + 1.0 / 6.0; p = p * r + 0.5;
-  p = p * r + 1.0; p = p * r + 1.0;
-  sc.i = ((long long)kd + 1023) << 52;
-  EE = p * sc.d;
-}
+  p = p * r + 1.0;
 """
 
 
-def _exp_c(x: str, out: str) -> str:
-    return _EXP_C.replace("XX", x).replace("EE", out)
+def _exp_c(x: str, out: str, wide: bool = False) -> str:
+    """C for out = exp(x), x clamped by the caller to [-708, 708], or with ``wide`` to
+    [-708, 709.78] (2^(k-1) 2: k reaches 1024 below the overflow)."""
+    scale = ("  sc.i = ((long long)kd + 1022) << 52;\n  EE = 2.0 * (p * r + 1.0) * sc.d;\n" if wide
+             else "  sc.i = ((long long)kd + 1023) << 52;\n  EE = (p * r + 1.0) * sc.d;\n")
+    return ("{\n" + _EXP_REDUCE + scale + "}\n").replace("XX", x).replace("EE", out)
+
+
+def _expm1_c(x: str, out: str) -> str:
+    """C for out = expm1(x), x <= 0 (clamped here to -708): as _exp_c, and for |x| < ln2 / 2
+    (k = 0) the polynomial without its constant term, r (1 + r/2 + ...), so that tanh
+    (lanes_kernel) keeps its relative accuracy near 0."""
+    return ("{\n  const casadi_real xc = XX >= -708.0 ? XX : -708.0;\n" + _EXP_REDUCE.replace("XX", "xc")
+            + "  sc.i = ((long long)kd + 1023) << 52;\n  EE = kd == 0 ? p * r : (p * r + 1.0) * sc.d - 1.0;\n}\n"
+            ).replace("XX", x).replace("EE", out)
 
 
 _GAUSS_BODY = """/* phi[3 j + k] = exp(-((z_j - c_jk) / w_j)^2), c_jk = lat(j, 0) + k lat(j, 1), w_j = lat(j, 2):
@@ -452,25 +463,6 @@ def shared_reciprocals(f: ca.Function) -> ca.Function:
     return ca.Function(f.name(), syms, res, f.name_in(), f.name_out())
 
 
-# expm1(x) for one lane l of x (x <= 0 here), in C that vectorizes: as _EXP_C, and for
-# |x| < ln2 / 2 (k = 0) the polynomial without its constant term, r (1 + r/2 + ...), so that
-# tanh below keeps its relative accuracy near 0.
-_EXPM1_C = """{
-  const casadi_real x = XX >= -708.0 ? XX : -708.0;
-  const casadi_real sh = 6755399441055744.0;                      /* 1.5 2^52 */
-  const casadi_real kd = (x * 1.4426950408889634 + sh) - sh;      /* round(x / ln2) */
-  const casadi_real r = (x - kd * 6.93147180369123816490e-01) - kd * 1.90821492927058770002e-10;
-  casadi_real p = 1.0 / 6227020800.0;
-  union { casadi_real d; long long i; } sc;
-  p = p * r + 1.0 / 479001600.0; p = p * r + 1.0 / 39916800.0; p = p * r + 1.0 / 3628800.0;
-  p = p * r + 1.0 / 362880.0; p = p * r + 1.0 / 40320.0; p = p * r + 1.0 / 5040.0; p = p * r + 1.0 / 720.0;
-  p = p * r + 1.0 / 120.0; p = p * r + 1.0 / 24.0; p = p * r + 1.0 / 6.0; p = p * r + 0.5;
-  p = p * r + 1.0;
-  sc.i = ((long long)kd + 1023) << 52;
-  EE = kd == 0 ? p * r : (p * r + 1.0) * sc.d - 1.0;
-}
-"""
-
 # the largest x with exp(x) finite (ln of the largest double, rounded down)
 _EXP_MAX = 709.782712893384
 
@@ -516,15 +508,13 @@ def lanes_kernel(f: ca.Function, lanes: int, n_out: int, name: str) -> ca.Functi
         elif op in (ca.OP_EXP, ca.OP_TANH):
             x = w(i[0])
             if op == ca.OP_EXP:
-                # 2^(k-1) 2: k reaches 1024 below the overflow at 709.78
                 body = (f"const casadi_real x0 = {x}; casadi_real e;\n"
-                        + _exp_c(f"(x0 >= -708.0 ? (x0 <= {_EXP_MAX!r} ? x0 : {_EXP_MAX!r}) : -708.0)", "e")
-                        .replace("+ 1023) << 52;", "+ 1022) << 52;").replace("e = p * sc.d;", "e = 2.0 * (p * sc.d);")
+                        + _exp_c(f"(x0 >= -708.0 ? (x0 <= {_EXP_MAX!r} ? x0 : {_EXP_MAX!r}) : -708.0)", "e", wide=True)
                         + f"{w(o[0])} = x0 >= -708.0 ? (x0 <= {_EXP_MAX!r} ? e : (x0 == x0 ? HUGE_VAL : x0)) "
                           f": (x0 == x0 ? 0.0 : x0);")
             else:
                 body = (f"const casadi_real x0 = {x}, a = -2 * fabs(x0); casadi_real m;\n"
-                        + _EXPM1_C.replace("XX", "a").replace("EE", "m")
+                        + _expm1_c("a", "m")
                         + f"{w(o[0])} = x0 == x0 ? copysign(-m / (2 + m), x0) : x0;")
             lines.append("#pragma omp simd\n" + loop + "{\n" + body + "\n}")
         elif op in _LANE_OPS:
@@ -684,12 +674,15 @@ class Generator:
 
         hg = 1 / (h * co["gamma"])
         Up, UW, keep = [], ([], []), []
+        def point(i):
+            """Stage i's plant state xp + sum_j a_ij U_j."""
+            return xp + sum((co["A"][i, j] * Up[j] for j in range(i) if co["A"][i, j] != 0), ca.SX.zeros(N_XP))
+
         for i in range(4):
-            Xp = xp + sum((co["A"][i, j] * Up[j] for j in range(i) if co["A"][i, j] != 0), ca.SX.zeros(N_XP))
             # the later stages' reference values come in (the driver formed them for P)
             ri = r0 if i == 0 else rs[:, i - 1]
             if i > 0:
-                (z1,), kept = tr.flush([self.f["z1"](ri, Xp, pc)], keep)
+                (z1,), kept = tr.flush([self.f["z1"](ri, point(i), pc)], keep)
                 # the stage before's values from here on as leaves (not recomputed)
                 it = iter(kept)
                 Up[-1] = next(it)
@@ -697,7 +690,7 @@ class Generator:
                     UW[n][-1] = [a if _is_zero(a) else next(it) for a in UW[n][-1]]
                 if i == 1:
                     Kinv, g, c, v0 = next(it), (next(it), next(it)), (next(it), next(it)), (next(it), next(it))
-            Xp = xp + sum((co["A"][i, j] * Up[j] for j in range(i) if co["A"][i, j] != 0), ca.SX.zeros(N_XP))
+            Xp = point(i)  # from the leaves
             XW = [_comb([co["A"][i, j] for j in range(i)], UW[n], base=True) for n in range(2)]
             if i == 0:  # stage 0 is at (t, xp) for every attempt: its values come in
                 d1 = 3 * dims[0]
