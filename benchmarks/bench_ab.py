@@ -25,9 +25,11 @@ import numpy as np
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
-from heli_sym import config, simulate  # noqa: E402
+from heli_sym import config  # noqa: E402
 from heli_sym.codegen import cache_dir  # noqa: E402
-from heli_sym.controller import pack  # noqa: E402
+from heli_sym.sim import c_backend  # noqa: E402
+from heli_sym.sim import backend as sim_backend  # noqa: E402
+from heli_sym.sim import run as sim_run  # noqa: E402
 
 
 def main() -> int:
@@ -42,10 +44,10 @@ def main() -> int:
         if not path.exists():
             print(f"bench_ab: no library {name} (neither a path nor in {cache_dir()})", file=sys.stderr)
             return 2
-    cfg = config.load("default")
-    be = simulate.CBackend()
-    x0 = simulate.run(cfg, backend=be, t_final=a.window[0]).x_final.copy()
-    inp, sim, atol = pack(cfg), cfg["simulation"], simulate.tolerances(cfg)
+    cfg = config.load_config("default")
+    be = c_backend.CBackend()
+    x0 = sim_run.run(cfg, backend=be, t_final=a.window[0]).x_final.copy()
+    inp, sim, atol = cfg.packed, cfg.simulation, cfg.tolerances
     libs = {}
     for path in paths:
         lib = ctypes.CDLL(str(path))
@@ -57,9 +59,9 @@ def main() -> int:
     for _ in range(a.repeats):
         for name, lib in libs.items():
             be.lib = lib
-            x, stats, log = x0.copy(), np.zeros(6), simulate.Log()
+            x, stats, log = x0.copy(), np.zeros(6), sim_backend.Log()
             t0 = time.perf_counter()
-            be.advance(a.window[0], a.window[1], x, 1e-3, inp, atol, sim["rtol"], sim["h_max"], sim["h0"], [],
+            be.advance(a.window[0], a.window[1], x, 1e-3, inp, atol, sim.rtol, sim.h_max, sim.h0, [],
                        [1e9, 1e9, 1e9], 10**7, 1.0, log, stats)
             times[name].append(time.perf_counter() - t0)
             attempts[name] = stats[0] + stats[1]

@@ -27,8 +27,10 @@ import numpy as np
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
-from heli_sym import codegen, config, simulate  # noqa: E402
-from heli_sym.controller import pack  # noqa: E402
+from heli_sym import codegen, config  # noqa: E402
+from heli_sym.sim import c_backend  # noqa: E402
+from heli_sym.sim import backend as sim_backend  # noqa: E402
+from heli_sym.sim import run as sim_run  # noqa: E402
 
 # (label, the driver's statement, its timed form with T(id, ...)); id 0 is heli_advance's loop
 TIMED = [
@@ -93,10 +95,10 @@ def main() -> int:
     if platform.machine().lower() not in ("x86_64", "amd64"):
         print("bench_breakdown: needs x86-64 (the time-stamp counter)", file=sys.stderr)
         return 2
-    cfg = config.load("default")
-    be = simulate.CBackend()
-    x0 = simulate.run(cfg, backend=be, t_final=a.window[0]).x_final.copy()
-    inp, sim, atol = pack(cfg), cfg["simulation"], simulate.tolerances(cfg)
+    cfg = config.load_config("default")
+    be = c_backend.CBackend()
+    x0 = sim_run.run(cfg, backend=be, t_final=a.window[0]).x_final.copy()
+    inp, sim, atol = cfg.packed, cfg.simulation, cfg.tolerances
     with tempfile.TemporaryDirectory() as d:
         lib = ctypes.CDLL(str(build(Path(d))))
     lib.heli_advance.restype = ctypes.c_int
@@ -109,8 +111,8 @@ def main() -> int:
             tsc[i] = 0
         x, stats = x0.copy(), np.zeros(6)
         t0 = time.perf_counter()
-        be.advance(a.window[0], a.window[1], x, 1e-3, inp, atol, sim["rtol"], sim["h_max"], sim["h0"], [],
-                   [1e9, 1e9, 1e9], 10**7, 1.0, simulate.Log(), stats)
+        be.advance(a.window[0], a.window[1], x, 1e-3, inp, atol, sim.rtol, sim.h_max, sim.h0, [],
+                   [1e9, 1e9, 1e9], 10**7, 1.0, sim_backend.Log(), stats)
         wall = time.perf_counter() - t0
         if best is None or wall < best[0]:
             best = (wall, [tsc[i] for i in range(len(TIMED) + 1)], stats[0] + stats[1])

@@ -24,8 +24,10 @@ import numpy as np
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
-from heli_sym import config, simulate  # noqa: E402
-from heli_sym.controller import AUX  # noqa: E402
+from heli_sym import config  # noqa: E402
+from heli_sym.control.vectors import AUX  # noqa: E402
+from heli_sym.sim import c_backend  # noqa: E402
+from heli_sym.sim import run as sim_run  # noqa: E402
 
 
 def fresh_build() -> dict:
@@ -35,15 +37,15 @@ def fresh_build() -> dict:
         code = ("import time, json; t = time.perf_counter(); from heli_sym.codegen import build_library; "
                 "lib, info = build_library(); info['total_s'] = time.perf_counter() - t; print(json.dumps(info))")
         first = json.loads(subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True).stdout)
-        code2 = ("import time, json; t = time.perf_counter(); from heli_sym.simulate import CBackend; "
+        code2 = ("import time, json; t = time.perf_counter(); from heli_sym.sim.c_backend import CBackend; "
                  "b = CBackend(); print(json.dumps({'cached': b.info['cached'], 'start_s': time.perf_counter() - t}))")
         starts = [json.loads(subprocess.run([sys.executable, "-c", code2], env=env, capture_output=True, text=True,
                                             check=True).stdout) for _ in range(3)]
-        imp = [float(subprocess.run([sys.executable, "-c", "import time; t = time.perf_counter(); import heli_sym.simulate; "
+        imp = [float(subprocess.run([sys.executable, "-c", "import time; t = time.perf_counter(); import heli_sym.sim.run; "
                                      "print(time.perf_counter() - t)"], env=env, capture_output=True, text=True).stdout)
                for _ in range(3)]
     return {"compile_s": first["compile_s"], "generate_s": first["generate_s"], "first_total_s": first["total_s"],
-            "cached": all(s["cached"] for s in starts), "cached_start_s": statistics.median(s["start_s"] for s in starts),
+            "cached": all(s.cached for s in starts), "cached_start_s": statistics.median(s.start_s for s in starts),
             "import_s": statistics.median(imp)}
 
 
@@ -51,9 +53,8 @@ def rk4_numpy_per_step(cfg, backend, h=2e-4, n=60) -> float:
     """A hand-written script: fixed-step classical RK4 on the NumPy right-hand side.
     The -7100 1/s mode bounds h by 2.8 / 7100 = 3.9e-4 s; RK4 blew up at 3.9e-4 s within 15 ms and
     ran at 3e-4 s (docs/integration.md). h = 2e-4 s keeps the margin a hand-written script would."""
-    from heli_sym.controller import pack
-    inp = pack(cfg)
-    x = simulate.initial_full_state(cfg)
+    inp = cfg.packed
+    x = sim_run.initial_full_state(cfg)
     t = 0.0
     t0 = time.perf_counter()
     for _ in range(n):
@@ -92,10 +93,10 @@ def main() -> None:
     print(f"generate {b['generate_s']:.2f} s, compile {b['compile_s']:.2f} s (first start {b['first_total_s']:.2f} s); "
           f"cached start {b['cached_start_s']:.2f} s (of which import {b['import_s']:.2f} s), recompiled: {not b['cached']}")
 
-    cfg = config.load()
-    cb = simulate.CBackend()
+    cfg = config.load_config()
+    cb = c_backend.CBackend()
     print(f"== {a.t_final:g} s default scenario, C backend")
-    runs = [simulate.run(cfg, cb, t_final=a.t_final, sync_dt=1.0) for _ in range(a.repeats)]
+    runs = [sim_run.run(cfg, cb, t_final=a.t_final, sync_dt=1.0) for _ in range(a.repeats)]
     wall = statistics.median(r.wall_s for r in runs)
     r = runs[0]
     print(f"integration wall {wall:.2f} s (median of {a.repeats}; runs {', '.join(f'{x.wall_s:.2f}' for x in runs)}), "
@@ -103,13 +104,13 @@ def main() -> None:
           f"{1e3 * wall / (r.steps + r.rejected):.3f} ms per step attempt")
 
     print(f"== NumPy peer over [0, {a.peer_window:g}] s, same scheme and tolerances")
-    from heli_sym.numpy_backend import NumpyBackend
+    from heli_sym.sim.numpy_backend import NumpyBackend
     nb = NumpyBackend()
     # both sides repeated, interleaved (a noisy spell slows both), and their medians compared
     rn, rc = [], []
     for _ in range(a.repeats):
-        rn.append(simulate.run(cfg, nb, t_final=a.peer_window, sync_dt=a.peer_window))
-        rc.append(simulate.run(cfg, cb, t_final=a.peer_window, sync_dt=a.peer_window))
+        rn.append(sim_run.run(cfg, nb, t_final=a.peer_window, sync_dt=a.peer_window))
+        rc.append(sim_run.run(cfg, cb, t_final=a.peer_window, sync_dt=a.peer_window))
     wn, wc = statistics.median(x.wall_s for x in rn), statistics.median(x.wall_s for x in rc)
     agree = float(np.max(np.abs(rn[0].x_final - rc[0].x_final)))
     ratio = wn / wc
@@ -128,9 +129,9 @@ def main() -> None:
     print(f"{rss:.0f} MB")
 
     print("== accuracy: default against 10x finer tolerances")
-    s = cfg["simulation"]
-    fine = config.load(sets=[f"simulation.{k}={s[k] / 10!r}" for k in ("rtol", "atol", "atol_dq", "atol_w")])
-    rf = simulate.run(fine, cb, t_final=a.t_final, sync_dt=1.0)
+    s = cfg.simulation
+    fine = config.load_config(sets=[f"simulation.{k}={s[k] / 10!r}" for k in ("rtol", "atol", "atol_dq", "atol_w")])
+    rf = sim_run.run(fine, cb, t_final=a.t_final, sync_dt=1.0)
     aa, xa = at_sync(r, a.t_final)
     af, xf = at_sync(rf, a.t_final)
     acc = {n: float(np.max(np.abs(aa[:, AUX.index(n)] - af[:, AUX.index(n)]))) for n in ("e1", "e2")}

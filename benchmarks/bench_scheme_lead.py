@@ -5,7 +5,7 @@
 ROS34PW2 (the generated step's scheme) against a 4-stage W-method of order 3 with
 ``alpha_2j = 0`` (designed 2026-12-13, docs/integration.md): stage 2 then has the point and time
 of stage 1, so a C step would need one network contraction, one stage evaluation and one rank
-of the weight update less. Prints the tableau's W-order residuals (``heli_sym.tableau``) and
+of the weight update less. Prints the tableau's W-order residuals (``heli_sym.integrator``) and
 stability, then integrates the default scenario's window in the NumPy backend with each tableau
 at tolerances scaled by each of ``--scales``: attempts and the error at the window's end against
 the C backend at 1/100 of the default tolerances. NumPy takes about 2.4 ms an attempt, so the
@@ -23,12 +23,15 @@ import numpy as np
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
-from heli_sym import codegen, config, simulate  # noqa: E402
-from heli_sym.controller import breakpoints, pack  # noqa: E402
-from heli_sym.numpy_backend import NumpyBackend  # noqa: E402
-from heli_sym.tableau import residuals, stability, transformed  # noqa: E402
+from heli_sym import codegen, config  # noqa: E402
+from heli_sym.sim.numpy_backend import NumpyBackend  # noqa: E402
+from heli_sym.integrator import residuals, stability, transformed  # noqa: E402
+from heli_sym.sim import c_backend  # noqa: E402
+from heli_sym import integrator  # noqa: E402
+from heli_sym.sim import backend as sim_backend  # noqa: E402
+from heli_sym.sim import run as sim_run  # noqa: E402
 
-G0 = codegen.ROS_GAMMA  # ROS34PW2's gamma: with R(inf) = 0 it fixes the stability function
+G0 = integrator.ROS_GAMMA  # ROS34PW2's gamma: with R(inf) = 0 it fixes the stability function
 LEAD_ALPHA = np.array([[0, 0, 0, 0], [0, 0, 0, 0],
                        [0.15771710120374563, 0.42553749107267214, 0, 0],
                        [-0.15114327194424104, 0.05325064906816467, 0.8461920255933444, 0]])
@@ -64,19 +67,19 @@ def main() -> int:
     a = ap.parse_args()
     t0, t1 = a.window
     lead_bh = embedded(LEAD_ALPHA, LEAD_GAMMA, a.rho)
-    describe("ROS34PW2", codegen.ROS_A, codegen.ROS_G, codegen.ROS_B, codegen.ROS_BHAT)
+    describe("ROS34PW2", integrator.ROS_A, integrator.ROS_G, integrator.ROS_B, integrator.ROS_BHAT)
     describe("lead    ", LEAD_ALPHA, LEAD_GAMMA, LEAD_B, lead_bh)
 
-    cfg = config.load("default")
-    inp, sim, atol = pack(cfg), cfg["simulation"], simulate.tolerances(cfg)
-    br = [b for b in breakpoints(cfg, t1) if t0 < b < t1]
-    cb = simulate.CBackend()
-    x0 = simulate.run(cfg, backend=cb, t_final=t0).x_final.copy() if t0 > 0 else simulate.initial_full_state(cfg)
+    cfg = config.load_config("default")
+    inp, sim, atol = cfg.packed, cfg.simulation, cfg.tolerances
+    br = [b for b in cfg.breakpoints(t1) if t0 < b < t1]
+    cb = c_backend.CBackend()
+    x0 = sim_run.run(cfg, backend=cb, t_final=t0).x_final.copy() if t0 > 0 else sim_run.initial_full_state(cfg)
 
     def integrate(be, scale):
-        x, stats, log = x0.copy(), np.zeros(6), simulate.Log()
+        x, stats, log = x0.copy(), np.zeros(6), sim_backend.Log()
         w = time.perf_counter()
-        status, _ = be.advance(t0, t1, x, sim["h0"], inp, atol * scale, sim["rtol"] * scale, sim["h_max"], sim["h0"],
+        status, _ = be.advance(t0, t1, x, sim.h0, inp, atol * scale, sim.rtol * scale, sim.h_max, sim.h0,
                                br, [1e9, 1e9, 1e9], 10**7, 1.0, log, stats)
         return x, int(stats[0]), int(stats[1]), time.perf_counter() - w, status
 

@@ -70,7 +70,7 @@ int heli_step_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_
 #define heli_step_SZ_ARG 65
 #define heli_step_SZ_RES 19
 #define heli_step_SZ_IW 0
-#define heli_step_SZ_W 552
+#define heli_step_SZ_W 551
 int heli_rhs(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int heli_rhs_checkout(void);
 void heli_rhs_release(int mem);

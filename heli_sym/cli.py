@@ -31,7 +31,7 @@ def _sets(args) -> list[str]:
     return [s if "." in s.split("=", 1)[0] else f"plant.{s}" for s in args.set]
 
 
-def _load_cfg(args) -> dict:
+def _load_cfg(args):
     from . import config
 
     extra = {}
@@ -41,14 +41,13 @@ def _load_cfg(args) -> dict:
         for k, v in raw.items():
             if k != "plant" and isinstance(v, dict):
                 raise ConfigError(f"parameter file '{args.params}': unknown table [{k}] (use names or [plant])")
-    return config.load(args.config, _sets(args), overrides=extra)
+    return config.load_config(args.config, extra, sets=_sets(args))
 
 
 # --- subcommands --------------------------------------------------------------------------
 def cmd_analyze(args) -> int:
     """Derive, check and report (issue 2)."""
-    from . import analysis
-    from .model import PARAMETERS, plant
+    from .api import analyze
 
     cfg = _load_cfg(args)
     if not math.isfinite(args.dq3_start):
@@ -57,17 +56,12 @@ def cmd_analyze(args) -> int:
         output_dir(args.out)
     if args.json:
         output_file(args.json, "--json")
-    P = plant(cfg["plant"]["d_variant"])
-    pvec = [cfg["plant"][k] for k in PARAMETERS]
-    import numpy as np
-
-    res = analysis.analyze(P, np.array(pvec), dq3_start=args.dq3_start)
-    doc = analysis.summary_json(res)
+    ana = analyze(cfg, dq3_start=args.dq3_start)
+    doc = ana.to_dict()
     if args.out:
-        path = analysis.write_report(res, Path(args.out))
-        print(f"report: {path}")
+        print(f"report: {ana.write_report(args.out)}")
     if args.json:
-        analysis.write_json(res, Path(args.json))
+        ana.write_json(args.json)
         print(f"json: {args.json}")
     eq = doc["equilibrium"]
     print(f"equilibrium q3'* = {eq['dq3']:.6f} rad/s, tau1* = {eq['tau1']:.6g}, residual {eq['residual']:.2g}")
@@ -84,18 +78,16 @@ def cmd_analyze(args) -> int:
 
 def cmd_config_show(args) -> int:
     """Print the effective configuration."""
-    from . import config
-
     cfg = _load_cfg(args)
     if args.json:
-        print(json.dumps(cfg, indent=2))
+        print(json.dumps(cfg.to_dict(), indent=2))
     else:
-        print(config.to_toml(cfg), end="")
-        print(f"# hash {config.config_hash(cfg)}")
+        print(cfg.to_toml(), end="")
+        print(f"# hash {cfg.hash}")
     return 0
 
 
-def _sim_cfg(args) -> dict:
+def _sim_cfg(args):
     sets = list(args.set)
     if getattr(args, "controller", None):
         sets.append(f'controller.kind="{args.controller}"')
@@ -112,22 +104,21 @@ def _num(v, spec: str) -> str:
 
 def cmd_simulate(args) -> int:
     """Run the closed loop and write results.h5 + summary.json (issue 3)."""
-    from . import simulate
+    from .api import simulate
     from .errors import DivergedError
+    from .knowledge import Knowledge
 
     cfg = _sim_cfg(args)
     knowledge = None
-    if cfg["controller"]["kind"] == "learned":
-        from . import knowledge as kn
-
+    if cfg.controller.kind == "learned":
         if not args.knowledge:
             raise ConfigError("--knowledge: required with --controller learned (a file written by heli-sym learn)")
-        knowledge = kn.load(Path(args.knowledge), cfg)
+        knowledge = Knowledge.load(args.knowledge, cfg)
     elif args.knowledge:
         raise ConfigError("--knowledge: only used with --controller learned")
     output_dir(args.out)
-    res = simulate.run(cfg, args.backend, knowledge=knowledge, progress=not args.quiet)
-    doc = simulate.write_results(res, Path(args.out))
+    res = simulate(cfg, backend=args.backend, knowledge=knowledge, progress=not args.quiet)
+    doc = res.save(args.out)
     m = doc["metrics"]
     if not args.quiet:
         print(f"{doc['status']}: {doc['steps']} steps in {doc['wall_s']:.2f} s ({args.backend}), "
@@ -141,25 +132,26 @@ def cmd_simulate(args) -> int:
 
 def cmd_learn(args) -> int:
     """Run the adaptive loop and store W_bar (eq. 56) (issue 4)."""
-    from . import knowledge as kn
+    from .api import learn
+    from .knowledge import parse_window
 
     cfg = _sim_cfg(args)
-    if cfg["controller"]["kind"] != "adaptive":
+    if cfg.controller.kind != "adaptive":
         raise ConfigError("controller.kind: heli-sym learn runs the adaptive controller")
-    windows = kn.parse_window(args.window, cfg["simulation"]["t_final"])
+    window = parse_window(args.window, cfg.simulation.t_final)[0] if args.window else None
     output_file(args.out)
-    W1, W2, res = kn.learn(cfg, windows, args.backend, progress=not args.quiet)
-    kn.save(Path(args.out), W1, W2, cfg, windows)
+    kn = learn(cfg, window, backend=args.backend, progress=not args.quiet)
+    kn.save(args.out)
     if not args.quiet:
-        print(f"stored W1_bar over [{windows[0][0]:.2f}, {windows[0][1]:.2f}] s and W2_bar over "
-              f"[{windows[1][0]:.2f}, {windows[1][1]:.2f}] s (|W1_bar| {abs(W1).max():.3g}, "
-              f"|W2_bar| {abs(W2).max():.3g}) -> {args.out}")
+        (a1, b1), (a2, b2) = kn.windows
+        print(f"stored W1_bar over [{a1:.2f}, {b1:.2f}] s and W2_bar over [{a2:.2f}, {b2:.2f}] s "
+              f"(|W1_bar| {abs(kn.W1).max():.3g}, |W2_bar| {abs(kn.W2).max():.3g}) -> {args.out}")
     return 0
 
 
 def cmd_paper(args) -> int:
     """The reproduction of the paper: DIR/REPORT.md, DIR/claims.json, figures (issue 4)."""
-    from . import paper
+    from .reports import paper
 
     if args.workers < 1:
         raise ConfigError(f"--workers: must be a positive integer, got {args.workers}")
@@ -250,7 +242,7 @@ def build_parser() -> argparse.ArgumentParser:
                     "(not the reproduction)")
     pp.set_defaults(func=cmd_paper)
 
-    from . import sweep
+    from .sweep import core as sweep
 
     sweep.register(sub, _add_config_args)
 

@@ -1,26 +1,35 @@
 """The one validated configuration object: plant, controller, lattices, reference, initial
-state and simulation settings. Loaded from TOML (a named configuration or a file) and
-overridden with ``--set section.field=value``. See docs/configuration.md for every field.
+state and simulation settings.
+
+:func:`load_config` reads a named configuration or a TOML file (merged over ``default``),
+applies overrides and validates everything once into a :class:`Config`: typed, immutable
+sections (``cfg.controller.k1``, ``cfg.simulation.t_final``) and the quantities derived from
+them, computed once here and nowhere else (``packed``, ``lattices``, ``tolerances``,
+``initial_state``, ``breakpoints``). See docs/configuration.md for every field.
 """
 
 from __future__ import annotations
 
 import copy
+import dataclasses
 import hashlib
 import json
 import math
 import tomllib
+from functools import cached_property
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
+from .control.vectors import CTRL, N_STATE, N_XP
 from .errors import ConfigError
-from .model import D_VARIANTS, PARAMETERS, default_parameters, validate_parameters
+from .model.plant import D_VARIANTS, PARAMETERS, default_parameters, validate_parameters
+from .model.reference import BREAKS
+from .model.signals import Z1, Z2
 
 CONFIG_DIR = Path(__file__).parent / "configs"
 NAMED = ("default", "printed")
-
-Z1 = ("q1", "dq1", "dq3", "ddq3", "q1d", "dq1d", "ddq1d")
-Z2 = ("tau1", "q2", "dq2", "dq2d", "ddq2d", "q2d", "q3", "dq3", "ddq3")
 
 # section -> field -> (type, check, description). Types: float, int, str, list.
 _POS = ("positive", lambda v: v > 0)
@@ -28,7 +37,7 @@ _NONNEG = ("non-negative", lambda v: v >= 0)
 SCHEMA: dict[str, dict[str, tuple]] = {
     "controller": {
         "kind": (str, ("one of adaptive, learned, model-based", lambda v: v in ("adaptive", "learned", "model-based")),
-                 "controller: adaptive (eqs. 25, 43), learned (eq. 60), model-based (SPEC 6)"),
+                 "controller: adaptive (eqs. 25, 43), learned (eq. 60), model-based (docs/controller.md)"),
         "k1": (float, _POS, "feedback gain of tau1 (Remark 3: > 1/2)"),
         "k2": (float, _POS, "feedback gain of tau2 (Remark 3: > 1/2)"),
         "gamma1": (float, _POS, "filtered-error slope of s1 (1/s)"),
@@ -201,7 +210,7 @@ def _check_relations(cfg: dict) -> None:
     for i in (1, 2):
         if not c[f"r{i}1"] < c[f"r{i}2"]:
             raise ConfigError(f"controller.r{i}1: must be below controller.r{i}2 "
-                              f"(got {c[f'r{i}1']} >= {c[f'r{i}2']}; the printed '>' is a typo, SPEC 3)")
+                              f"(got {c[f'r{i}1']} >= {c[f'r{i}2']}; the printed '>' is a typo, docs/deviations.md)")
         if c["remark3_strict"] and not c[f"k{i}"] > 0.5:
             raise ConfigError(f"controller.k{i}: Remark 3 needs k{i} > 1/2 (got {c[f'k{i}']}); "
                               "set controller.remark3_strict=false to study lower gains")
@@ -229,23 +238,251 @@ def parse_set(items: list[str]) -> dict:
     return over
 
 
-def load(config: str | None = "default", sets: list[str] | None = None,
-         overrides: dict | None = None) -> dict:
-    """Load a named configuration ('default', 'printed') or a TOML file, then apply
-    ``overrides`` (a nested dict) and ``--set`` items, in that order.
+def _dotted(over: dict) -> dict:
+    """``{"controller.k1": 2.0}`` (dotted keys) or nested tables, as a nested dict."""
+    out: dict[str, Any] = {}
+    for key, val in over.items():
+        if isinstance(key, str) and "." in key:
+            sec, _, field = key.partition(".")
+            if not sec or not field or "." in field:
+                raise ConfigError(f"{key}: expected section.field (for example controller.k1)")
+            out.setdefault(sec, {})[field] = val
+        elif isinstance(val, dict):
+            out[key] = _merge(out.get(key, {}), val)
+        else:
+            out[key] = val
+    return out
 
-    A file is merged over 'default' so that it only needs the fields it changes.
-    """
+
+def _raw_of(name_or_path: str | Path) -> dict:
+    """The unvalidated configuration: a named one, or a file merged over 'default'."""
     base = _load_toml(CONFIG_DIR / "default.toml")
-    name = config or "default"
+    name = str(name_or_path or "default")
     if name in NAMED:
-        raw = _merge(base, _load_toml(CONFIG_DIR / f"{name}.toml")) if name != "default" else base
-    else:
-        given = _load_toml(Path(name))
-        raw = _merge(base, given)
-        raw["name"] = given.get("name", Path(name).stem)  # the file's own name, not default's
-    raw = _merge(raw, overrides or {})
-    return validate(_merge(raw, parse_set(sets or [])))
+        return _merge(base, _load_toml(CONFIG_DIR / f"{name}.toml")) if name != "default" else base
+    given = _load_toml(Path(name))
+    raw = _merge(base, given)
+    raw["name"] = given.get("name", Path(name).stem)  # the file's own name, not default's
+    return raw
+
+
+def load_config(name_or_path: str | Path = "default", overrides: dict | list[str] | None = None, *,
+                sets: list[str] | None = None) -> "Config":
+    """Load, override and validate a configuration.
+
+    Parameters
+    ----------
+    name_or_path : str or Path
+        ``"default"``, ``"printed"``, or a TOML file, merged over ``default`` so that it needs
+        only the fields it changes.
+    overrides : dict or list of str, optional
+        Field values applied after the file: ``{"controller.k1": 2.0}`` (dotted keys), nested
+        tables ``{"controller": {"k1": 2.0}}``, or strings ``["controller.k1=2.0"]`` as on the
+        command line (values in TOML syntax).
+    sets : list of str, optional
+        More ``section.field=value`` strings, applied last (the CLI's ``--set``).
+
+    Returns
+    -------
+    Config
+        The validated, immutable configuration; units as in docs/configuration.md.
+
+    Raises
+    ------
+    ConfigError
+        A missing file, bad TOML, an unknown field or a value out of range (exit status 2);
+        the message names the field.
+
+    Examples
+    --------
+    >>> from heli_sym import load_config
+    >>> cfg = load_config("default", {"controller.k1": 2.0})
+    >>> cfg.controller.k1, cfg.simulation.t_final
+    (2.0, 78.0)
+    """
+    raw = _raw_of(name_or_path)
+    if isinstance(overrides, (list, tuple)):
+        raw = _merge(raw, parse_set(list(overrides)))
+    elif overrides:
+        raw = _merge(raw, _dotted(overrides))
+    return Config.from_dict(_merge(raw, parse_set(sets or [])))
+
+
+# --- the typed, immutable configuration ---------------------------------------------------------
+_PY_TYPE = {float: float, int: int, str: str, bool: bool, list: tuple}
+
+
+def _freeze(v):
+    return tuple(_freeze(x) for x in v) if isinstance(v, list) else v
+
+
+def _thaw(v):
+    return [_thaw(x) for x in v] if isinstance(v, tuple) else v
+
+
+def _section_class(sec: str, fields: dict) -> type:
+    cls = dataclasses.make_dataclass(
+        sec.capitalize() + "Section", [(k, _PY_TYPE[spec[0]]) for k, spec in fields.items()], frozen=True,
+        namespace={"__doc__": f"The validated ``[{sec}]`` table; fields and units in docs/configuration.md."})
+    cls.__module__ = __name__
+    return cls
+
+
+SECTIONS = {sec: _section_class(sec, fields) for sec, fields in SCHEMA.items()}
+PlantSection = _section_class("plant", {k: (float, None, "") for k in PARAMETERS} | {"d_variant": (str, None, "")})
+globals().update({cls.__name__: cls for cls in SECTIONS.values()})
+
+MODEL_ERROR_SIGNS = {"m11": 1, "m22_0": 1, "m23": 1, "m33": 1, "g1": 1, "g3": 1, "h1": 1, "h3": 1,
+                     "c11": -1, "c22": -1, "c31_1": -1, "c31_0": -1}
+
+
+def lattice(ranges, width: float, units: str) -> np.ndarray:
+    """Per-dimension ``[lo, spacing, Gaussian length]`` for 3 centres evenly over each range.
+
+    ``units='lattice'``: the Gaussian ``exp(-((z - c) / (width * spacing))^2)``, i.e. width
+    measured in centre spacings on normalized inputs. ``units='raw'``: ``exp(-((z - c) / width)^2)``
+    as printed (eq. 8 with the paper's width 1 in each input's own units). Units of the inputs.
+    """
+    out = []
+    for lo, hi in ranges:
+        sp_ = (hi - lo) / 2
+        out.append([lo, sp_, width * sp_ if units == "lattice" else width])
+    return np.array(out, dtype=float)
+
+
+def _readonly(a: np.ndarray) -> np.ndarray:
+    a.setflags(write=False)
+    return a
+
+
+@dataclasses.dataclass(frozen=True)
+class Config:
+    """A validated configuration: typed, immutable sections and what is derived from them.
+
+    Built by :func:`load_config` (or :meth:`from_dict`); never edited in place: use
+    :meth:`replace`. Sections: ``plant`` (parameters by name and ``d_variant``), ``controller``,
+    ``network``, ``filter``, ``reference``, ``initial``, ``simulation``; lists are tuples.
+
+    Examples
+    --------
+    >>> from heli_sym import load_config
+    >>> cfg = load_config()
+    >>> cfg.plant.m11, cfg.network.ranges1[2]
+    (7.5, (-135.0, -115.0))
+    >>> cfg.replace({"controller.k1": 2.0}).controller.k1
+    2.0
+    >>> len(cfg.hash)
+    64
+    """
+
+    name: str
+    plant: Any
+    controller: Any
+    network: Any
+    filter: Any
+    reference: Any
+    initial: Any
+    simulation: Any
+
+    @classmethod
+    def from_dict(cls, raw: dict) -> "Config":
+        """Validate a nested dict (as :meth:`to_dict` returns, or a TOML document's tables)."""
+        d = validate(raw)
+        secs = {sec: SECTIONS[sec](**{k: _freeze(v) for k, v in d[sec].items()}) for sec in SCHEMA}
+        return cls(name=d["name"], plant=PlantSection(**d["plant"]), **secs)
+
+    def to_dict(self) -> dict:
+        """The configuration as a plain nested dict (JSON- and TOML-ready; lists, not tuples)."""
+        out: dict[str, Any] = {"name": self.name}
+        for sec in ("plant", *SCHEMA):
+            out[sec] = {f.name: _thaw(getattr(getattr(self, sec), f.name))
+                        for f in dataclasses.fields(getattr(self, sec))}
+        return out
+
+    @cached_property
+    def hash(self) -> str:
+        """SHA-256 (hex) of the canonical configuration, without its display name."""
+        return config_hash(self.to_dict())
+
+    def replace(self, changes: dict | list[str]) -> "Config":
+        """A new validated Config with ``changes`` applied (the forms of ``load_config``'s
+        ``overrides``: ``{"controller.k1": 2.0}``, nested tables or ``"a.b=v"`` strings)."""
+        over = parse_set(list(changes)) if isinstance(changes, (list, tuple)) else _dotted(changes)
+        return Config.from_dict(_merge(self.to_dict(), over))
+
+    def to_toml(self) -> str:
+        """The configuration as TOML (``heli-sym config show``)."""
+        return to_toml(self.to_dict())
+
+    # --- derived quantities, computed once ------------------------------------------------------
+    @property
+    def params(self) -> dict[str, float]:
+        """The true plant's parameters by name (units in heli_sym.model.plant.PARAMETERS)."""
+        return {k: getattr(self.plant, k) for k in PARAMETERS}
+
+    @cached_property
+    def plant_vector(self) -> np.ndarray:
+        """Plant parameters in the order of ``PARAMETERS``."""
+        return _readonly(np.array([getattr(self.plant, k) for k in PARAMETERS], dtype=float))
+
+    @cached_property
+    def lattices(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(lat1, lat2)``: per input of each network ``[lo, centre spacing, Gaussian length]``
+        in the input's units (see :func:`lattice`)."""
+        n = self.network
+        return tuple(_readonly(lattice(r, w, n.width_units)) for r, w in ((n.ranges1, n.width1), (n.ranges2, n.width2)))
+
+    @cached_property
+    def packed(self) -> dict[str, np.ndarray]:
+        """The numeric inputs of the generated functions: ``pp`` (true plant, order PARAMETERS),
+        ``pc`` (controller scalars, order ``control.vectors.CTRL``), ``lat1``, ``lat2`` and ``pm``
+        (the model-based controller's nominal plant). Read-only arrays."""
+        c, ref = self.controller, self.reference
+        pp = self.plant_vector.copy()
+        pm = pp.copy()
+        # The model-based controller's nominal model: inertias and the gravity/friction terms
+        # off by +model_error, the input gains by -model_error (a uniform scaling of all
+        # constants would leave f_i unchanged: f_i is homogeneous of degree 0 in them).
+        for k, sgn in MODEL_ERROR_SIGNS.items():
+            pm[list(PARAMETERS).index(k)] *= 1 + sgn * c.model_error
+        vals = {k: getattr(c, k) for k in CTRL if hasattr(c, k)}
+        vals |= {
+            "wsign": 1.0 if c.weight_law == "stable" else -1.0,
+            "adapt": 1.0 if c.kind == "adaptive" else 0.0,
+            "model_based": 1.0 if c.kind == "model-based" else 0.0,
+            "tau_f": self.filter.tau_f, "q2d_scale": ref.q2d_scale, "q1d_phase": ref.q1d_phase,
+            "smooth": 1.0 if ref.variant == "smoothed" else 0.0, "smooth_width": ref.smooth_width,
+            "phase_freq": 2 * PARAMETERS["m22_k"][0],  # nominal rotor geometry, known to the designer
+            "q3_phase": 1.0 if self.network.q3_input == "phase" else 0.0,
+            "d_printed": 1.0 if self.plant.d_variant == "printed" else 0.0,
+        }
+        lat1, lat2 = self.lattices
+        return {"pp": _readonly(pp), "pc": _readonly(np.array([float(vals[k]) for k in CTRL])),
+                "lat1": lat1, "lat2": lat2, "pm": _readonly(pm)}
+
+    @cached_property
+    def initial_state(self) -> np.ndarray:
+        """Plant state at t = 0: q (m, rad, rad), q' (m/s, rad/s, rad/s), and the filter state at
+        q3'(0) (rad/s), so that the filtered q3''(0) is 0."""
+        q, dq = self.initial.q, self.initial.dq
+        return _readonly(np.array([*q, *dq, dq[2]], dtype=float))
+
+    @cached_property
+    def tolerances(self) -> np.ndarray:
+        """Absolute tolerance per state of ``x = [xp, W1, W2]``: atol on q, q3' and the filter,
+        atol_dq on q1', q2' (the yaw rate carries a 1030 rad/s azimuth ripple whose integral on
+        q2 is below 1e-7 rad), atol_w on the weights."""
+        sim = self.simulation
+        a = np.full(N_STATE, sim.atol_w)
+        a[:N_XP] = sim.atol
+        a[3:5] = sim.atol_dq
+        return _readonly(a)
+
+    def breakpoints(self, t_final: float | None = None) -> list[float]:
+        """Times (s) before ``t_final`` the integrator must land on: the reference's non-smooth
+        points (none for the smoothed reference)."""
+        tf = self.simulation.t_final if t_final is None else t_final
+        return [] if self.reference.variant == "smoothed" else [b for b in BREAKS if b < tf]
 
 
 def canonical_json(cfg: dict) -> str:
@@ -257,11 +494,6 @@ def config_hash(cfg: dict) -> str:
     """SHA-256 of the canonical configuration, without its display name."""
     body = {k: v for k, v in cfg.items() if k != "name"}
     return hashlib.sha256(canonical_json(body).encode()).hexdigest()
-
-
-def plant_vector(cfg: dict) -> list[float]:
-    """Plant parameters of a configuration in the order of model.PARAMETERS."""
-    return [cfg["plant"][k] for k in PARAMETERS]
 
 
 def to_toml(cfg: dict) -> str:
@@ -285,7 +517,7 @@ def to_toml(cfg: dict) -> str:
 
 def schema_markdown() -> str:
     """The field table of docs/configuration.md, generated from SCHEMA and default.toml."""
-    d = load("default")
+    d = load_config("default").to_dict()
     lines = ["| field | default | constraint | meaning |", "|---|---|---|---|"]
     for sec, fields in SCHEMA.items():
         for k, (_typ, (why, _ok), desc) in fields.items():
@@ -297,4 +529,4 @@ def schema_markdown() -> str:
     return "\n".join(lines) + "\n"
 
 
-__all__ = ["load", "validate", "parse_set", "config_hash", "to_toml", "default_parameters", "Z1", "Z2"]
+__all__ = ["Config", "load_config", "load", "validate", "parse_set", "config_hash", "to_toml", "lattice"]

@@ -94,13 +94,3 @@ def atomic_path(path: Path | str, writer) -> Path:
         tmp.unlink(missing_ok=True)
         raise
     return path
-
-
-def savefig_atomic(fig, path: Path | str, dpi: int = 120) -> Path:
-    """Save a matplotlib figure as PNG atomically and close it."""
-    import matplotlib.pyplot as plt
-
-    try:
-        return atomic_path(path, lambda tmp: fig.savefig(tmp, dpi=dpi, format="png", bbox_inches="tight"))
-    finally:
-        plt.close(fig)

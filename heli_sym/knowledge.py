@@ -1,4 +1,4 @@
-"""Deterministic-learning knowledge (paper eqs. 55-60, SPEC section 5).
+"""Deterministic-learning knowledge (paper eqs. 55-60, docs/controller.md).
 
 ``W_bar_i = mean of W_i(t) over [tb_i, tc_i]`` (eq. 56), stored with everything needed to
 reuse it safely. The file is HDF5 (format ``heli-sym knowledge``, version 1):
@@ -22,11 +22,13 @@ from pathlib import Path
 
 import numpy as np
 
+from dataclasses import dataclass
+
 from . import __version__
-from .controller import NODES, pack
-from .errors import ConfigError, DataError
+from .control.vectors import NODES
+from .errors import ConfigError, DataError, DivergedError
 from .io import atomic_path
-from .reference import BREAKS, T_END
+from .model.reference import BREAKS, T_END
 
 FORMAT = "heli-sym knowledge"
 VERSION = 1
@@ -70,13 +72,13 @@ def _digest(W1, W2, lat1, lat2, attrs: dict) -> str:
     return h.hexdigest()
 
 
-def save(path: Path, W1: np.ndarray, W2: np.ndarray, cfg: dict, windows) -> Path:
-    """Write a knowledge file atomically."""
+def save(path: Path, W1: np.ndarray, W2: np.ndarray, cfg, windows) -> Path:
+    """Write a knowledge file atomically (``cfg``: the Config the weights were learned with)."""
     import h5py
 
-    inp = pack(cfg)
-    attrs = {"format": FORMAT, "format_version": VERSION, "config": json.dumps(cfg, sort_keys=True),
-             "q3_input": cfg["network"]["q3_input"], "windows": json.dumps([list(w) for w in windows]),
+    inp = cfg.packed
+    attrs = {"format": FORMAT, "format_version": VERSION, "config": json.dumps(cfg.to_dict(), sort_keys=True),
+             "q3_input": cfg.network.q3_input, "windows": json.dumps([list(w) for w in windows]),
              "heli_sym_version": __version__}
     digest = _digest(W1, W2, inp["lat1"], inp["lat2"], attrs)
 
@@ -93,7 +95,7 @@ def save(path: Path, W1: np.ndarray, W2: np.ndarray, cfg: dict, windows) -> Path
     return atomic_path(path, write)
 
 
-def load(path: Path, cfg: dict | None = None) -> dict:
+def load(path: Path, cfg=None) -> "Knowledge":
     """Read and verify a knowledge file; check it fits the lattice of ``cfg`` if given.
 
     Raises ConfigError (no such file) or DataError (corrupt, truncated, altered, wrong format,
@@ -119,27 +121,43 @@ def load(path: Path, cfg: dict | None = None) -> dict:
     attrs["format_version"] = int(attrs["format_version"])
     if _digest(d["W1_bar"], d["W2_bar"], d["lat1"], d["lat2"], attrs) != stored:
         raise DataError(f"knowledge file '{path}': content hash mismatch (altered or damaged)")
-    if d["W1_bar"].shape != (NODES[0],) or d["W2_bar"].shape != (NODES[1],):
-        raise DataError(f"knowledge file '{path}': lattice sizes {d['W1_bar'].shape}, {d['W2_bar'].shape} "
-                        f"do not match the controller's {NODES}")
+    from .config import Config
+
+    try:
+        learned_with = Config.from_dict(json.loads(attrs["config"]))
+    except (ConfigError, ValueError) as exc:
+        raise DataError(f"knowledge file '{path}': its configuration cannot be read by this heli-sym ({exc})") from None
+    kn = Knowledge(W1=d["W1_bar"], W2=d["W2_bar"], config=learned_with,
+                   windows=[tuple(w) for w in json.loads(attrs["windows"])], path=str(path),
+                   lattices=(d["lat1"], d["lat2"]))
+    if kn.config.network.q3_input != attrs["q3_input"]:
+        raise DataError(f"knowledge file '{path}': its q3_input attribute contradicts its configuration")
     if cfg is not None:
-        inp = pack(cfg)
-        for n in ("lat1", "lat2"):
-            if d[n].shape != inp[n].shape:
-                raise DataError(f"knowledge file '{path}': learned on another lattice (network {n[-1]} has "
-                                f"{d[n].shape[0]} inputs, the controller {inp[n].shape[0]})")
-            bad = ~np.isclose(d[n], inp[n], rtol=1e-12, atol=0)
-            if bad.any():
-                j = int(np.argmax(bad.any(axis=1)))
-                what = "width" if not bad[j, :2].any() else "range"
-                field = f"network.width{n[-1]}" if what == "width" else f"network.ranges{n[-1]}"
-                raise DataError(f"knowledge file '{path}': learned on another lattice (network {n[-1]}, "
-                                f"input {j}: its {what} differs from the controller's {field})")
-        if attrs["q3_input"] != cfg["network"]["q3_input"]:
-            raise DataError(f"knowledge file '{path}': learned with network.q3_input = {attrs['q3_input']!r}, "
-                            f"controller uses {cfg['network']['q3_input']!r}")
-    return {"W1": d["W1_bar"], "W2": d["W2_bar"], "config": json.loads(attrs["config"]),
-            "windows": json.loads(attrs["windows"]), "path": str(path)}
+        check_fits(kn, cfg)
+    return kn
+
+
+def check_fits(kn: "Knowledge", cfg) -> None:
+    """DataError (exit 6) naming the field unless ``kn`` was learned on the lattice of the
+    Config ``cfg``: the same sizes, ranges, widths and q3 input."""
+    where = f"knowledge file '{kn.path}'" if kn.path else "knowledge"
+    if np.shape(kn.W1) != (NODES[0],) or np.shape(kn.W2) != (NODES[1],):
+        raise DataError(f"{where}: lattice sizes {np.shape(kn.W1)}, {np.shape(kn.W2)} "
+                        f"do not match the controller's {NODES}")
+    for n, (mine, theirs) in enumerate(zip(kn.lattices, cfg.lattices), start=1):
+        if mine.shape != theirs.shape:
+            raise DataError(f"{where}: learned on another lattice (network {n} has "
+                            f"{mine.shape[0]} inputs, the controller {theirs.shape[0]})")
+        bad = ~np.isclose(mine, theirs, rtol=1e-12, atol=0)
+        if bad.any():
+            j = int(np.argmax(bad.any(axis=1)))
+            what = "width" if not bad[j, :2].any() else "range"
+            field = f"network.width{n}" if what == "width" else f"network.ranges{n}"
+            raise DataError(f"{where}: learned on another lattice (network {n}, "
+                            f"input {j}: its {what} differs from the controller's {field})")
+    if kn.config.network.q3_input != cfg.network.q3_input:
+        raise DataError(f"{where}: learned with network.q3_input = {kn.config.network.q3_input!r}, "
+                        f"controller uses {cfg.network.q3_input!r}")
 
 
 def window_mean(w_t: np.ndarray, W: np.ndarray, tb: float, tc: float) -> np.ndarray:
@@ -159,21 +177,68 @@ def window_mean(w_t: np.ndarray, W: np.ndarray, tb: float, tc: float) -> np.ndar
     return np.trapezoid(Wm, t, axis=0) / (tc - tb)
 
 
-def learn(cfg: dict, windows, backend="c", progress=False, weight_dt: float = 0.5):
-    """Run the adaptive loop and return (W1_bar, W2_bar, result).
+def learn(cfg, windows=None, backend="c", progress=False, weight_dt: float = 0.5):
+    """Run the adaptive loop of the Config ``cfg`` and average its weights (eq. 56).
 
-    The weights are sampled every ``weight_dt`` s (the integrator lands on those times)."""
-    from .simulate import run
+    ``windows``: ``[(tb, tc), (tb, tc)]`` in s for W1 and W2 (default :func:`default_windows`).
+    The weights are sampled every ``weight_dt`` s (the integrator lands on those times).
+    Returns ``(Knowledge, Result)``; DivergedError (exit 3) if the run diverges."""
+    from .sim.run import run
 
-    if cfg["controller"]["kind"] != "adaptive":
+    if cfg.controller.kind != "adaptive":
         raise ConfigError("controller.kind: learning needs the adaptive controller")
+    windows = default_windows(cfg.simulation.t_final) if windows is None else windows
     res = run(cfg, backend, progress=progress, sync_dt=weight_dt)
     if res.status != "ok":
-        from .errors import DivergedError
         raise DivergedError(f"learning run diverged at t = {res.t_reached:.6g} s ({res.reason})")
     W1 = window_mean(res.w_t, res.W1, *windows[0])
     W2 = window_mean(res.w_t, res.W2, *windows[1])
-    return W1, W2, res
+    return Knowledge(W1=W1, W2=W2, config=cfg, windows=[tuple(w) for w in windows]), res
 
 
-__all__ = ["save", "load", "learn", "default_windows", "parse_window", "window_mean", "T_END"]
+@dataclass
+class Knowledge:
+    """Stored deterministic-learning knowledge: the mean weights ``W1``, ``W2`` (eq. 56, 1) of
+    the configuration ``config`` over ``windows`` (``[(tb, tc)]`` per network, s).
+
+    Reused by ``heli_sym.simulate(cfg.replace({"controller.kind": "learned"}), knowledge=k)``
+    (eq. 60). The file (HDF5) carries the lattices and a content hash (see this module's
+    docstring); :meth:`load` refuses a damaged file or one learned on another lattice.
+
+    Examples
+    --------
+    >>> import numpy as np, tempfile, pathlib
+    >>> from heli_sym import Knowledge, load_config
+    >>> from heli_sym.control.vectors import NODES
+    >>> cfg = load_config()
+    >>> k = Knowledge(np.zeros(NODES[0]), np.ones(NODES[1]), cfg, [(10.0, 78.0), (42.0, 78.0)])
+    >>> path = k.save(pathlib.Path(tempfile.mkdtemp()) / "k.h5")
+    >>> float(Knowledge.load(path, cfg).W2.mean())
+    1.0
+    """
+
+    W1: np.ndarray
+    W2: np.ndarray
+    config: object  # heli_sym.config.Config
+    windows: list
+    path: str | None = None
+    lattices: tuple | None = None  # (lat1, lat2) it was learned on; default the config's
+
+    def __post_init__(self):
+        if self.lattices is None:
+            self.lattices = self.config.lattices
+
+    def save(self, path: Path | str) -> Path:
+        """Write the knowledge file atomically; returns its path."""
+        out = save(Path(path), self.W1, self.W2, self.config, self.windows)
+        self.path = str(out)
+        return out
+
+    @classmethod
+    def load(cls, path: Path | str, config=None) -> "Knowledge":
+        """Read and verify a knowledge file; with ``config``, check that its lattice fits
+        (ConfigError if missing, DataError, exit 6, if corrupt or learned on another lattice)."""
+        return load(Path(path), config)
+
+
+__all__ = ["Knowledge", "check_fits", "save", "load", "learn", "default_windows", "parse_window", "window_mean", "T_END"]

@@ -1,6 +1,6 @@
 """Shared machinery of the parameter studies (studies/study_*.py).
 
-Every study runs a small grid of closed-loop simulations with :func:`heli_sym.simulate.run`
+Every study runs a small grid of closed-loop simulations with :func:`heli_sym.sim.run.run`
 on two worker processes (one compiled C backend per process, reused), reduces each run to a
 few numbers in the worker (the weight histories never leave it), and writes
 ``studies/results/<name>/summary.json``, ``README.md`` and PNG figures.
@@ -39,17 +39,20 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 import numpy as np  # noqa: E402
 
 from heli_sym import config as hconfig  # noqa: E402
-from heli_sym import simulate  # noqa: E402
-from heli_sym.controller import AUX, pack  # noqa: E402
+from heli_sym.control.vectors import AUX  # noqa: E402
 from heli_sym.io import atomic_write_text  # noqa: E402
-from heli_sym.reference import BREAKS
+from heli_sym.model.reference import BREAKS
+from heli_sym.sim import c_backend  # noqa: E402
+from heli_sym.sim import metrics  # noqa: E402
+from heli_sym.sim import results as sim_results  # noqa: E402
+from heli_sym.sim import run as sim_run  # noqa: E402
 
 STUDIES = Path(__file__).resolve().parent
 RESULTS = STUDIES / "results"
-T_STEADY = simulate.STEADY_T
-JUMPS = simulate.JUMPS            # 12, 30, 48, 66 s: q2d value and velocity jumps (docs/deviations.md row 12)
-E_CLEAN_S = simulate.E_CLEAN_S     # e decays as exp(-gamma t): exclude 8 s after a jump
-S_CLEAN_S = simulate.S_CLEAN_S     # s settles in ms: exclude 0.2 s after a jump
+T_STEADY = metrics.STEADY_T
+JUMPS = metrics.JUMPS            # 12, 30, 48, 66 s: q2d value and velocity jumps (docs/deviations.md row 12)
+E_CLEAN_S = metrics.E_CLEAN_S     # e decays as exp(-gamma t): exclude 8 s after a jump
+S_CLEAN_S = metrics.S_CLEAN_S     # s settles in ms: exclude 0.2 s after a jump
 FAR_STARTS = {                     # initial q far outside the networks' domain
     "q2=+3pi": [-0.15, 3 * np.pi, -np.pi],
     "q2=-3pi": [-0.15, -3 * np.pi, -np.pi],
@@ -65,7 +68,7 @@ _FN: dict = {}
 def _init_worker():
     global _BE
     os.environ["OPENBLAS_NUM_THREADS"] = "1"
-    _BE = simulate.CBackend()
+    _BE = c_backend.CBackend()
 
 
 def backend():
@@ -83,7 +86,7 @@ def pool(workers: int = 2) -> ProcessPoolExecutor:
 
 
 def load_cfg(name: str = "default", sets: list[str] | None = None) -> dict:
-    return hconfig.load(name, sets=list(sets or []))
+    return hconfig.load_config(name, sets=list(sets or []))
 
 
 def q_set(q) -> str:
@@ -92,14 +95,14 @@ def q_set(q) -> str:
 
 def run(cfg: dict, t_final: float | None = None, sync_dt: float | None = None):
     t0 = time.perf_counter()
-    res = simulate.run(cfg, backend(), t_final=t_final, sync_dt=sync_dt)
+    res = sim_run.run(cfg, backend(), t_final=t_final, sync_dt=sync_dt)
     res.wall_total = time.perf_counter() - t0
     return res
 
 
 # --- masks and metrics -------------------------------------------------------------------------
-weights_dt = simulate.time_weights      # the package's masks and metrics (heli_sym.simulate)
-rms = simulate.masked_rms
+weights_dt = metrics.time_weights      # the package's masks and metrics (heli_sym.sim.metrics)
+rms = metrics.masked_rms
 
 
 def share(mask_bool, t, within=None) -> float:
@@ -110,7 +113,7 @@ def share(mask_bool, t, within=None) -> float:
     return float(np.sum(w * mask_bool) / w.sum()) if w.sum() > 0 else float("nan")
 
 
-steady_mask = simulate.steady_mask
+steady_mask = metrics.steady_mask
 
 
 def tracking(res, t_from=T_STEADY) -> dict:
@@ -120,7 +123,7 @@ def tracking(res, t_from=T_STEADY) -> dict:
            "wall_s": getattr(res, "wall_total", res.wall_s)}
     if res.status != "ok" or t.size < 3 or t[-1] < t_from + 1:
         return out
-    c = res.cfg["controller"]
+    c = res.cfg.controller
     m = steady_mask(t, t_from)
     me, ms = steady_mask(t, t_from, E_CLEAN_S), steady_mask(t, t_from, S_CLEAN_S)
     for i in (1, 2):
@@ -130,7 +133,7 @@ def tracking(res, t_from=T_STEADY) -> dict:
         zeta = fU * np.tanh(s * fU / om)
         rt = rms(tau, t, ms)
         if i == 1:
-            out["e1_floor"] = rms(e[0] * np.exp(-c["gamma1"] * (t - t[0])), t, m)
+            out["e1_floor"] = rms(e[0] * np.exp(-c.gamma1 * (t - t[0])), t, m)
         out |= {f"e{i}_rms": rms(e, t, m), f"e{i}_max": float(np.max(np.abs(e[m]))),
                 f"e{i}_rms_clean": rms(e, t, me), f"s{i}_rms_clean": rms(s, t, ms),
                 f"share_net{i}": rms(v * y, t, ms) / rt, f"share_fb{i}": rms(k * s, t, ms) / rt,
@@ -142,23 +145,23 @@ def tracking(res, t_from=T_STEADY) -> dict:
 # --- network inputs, outputs and the true unknown functions -------------------------------------
 def z_inputs(res) -> tuple[np.ndarray, np.ndarray]:
     """z1 (N x 7) and z2 (N x 9) from the logged samples, formed by the symbolic controller."""
-    from heli_sym.paper import orbit_inputs
+    from heli_sym.reports.paper import orbit_inputs
     return orbit_inputs(res)
 
 
 def net_output(W: np.ndarray, lat: np.ndarray, Z: np.ndarray, chunk: int = 400) -> np.ndarray:
-    """W^T S(z) for every row z of Z (heli_sym.paper.network_output)."""
-    from heli_sym.paper import network_output
+    """W^T S(z) for every row z of Z (heli_sym.reports.paper.network_output)."""
+    from heli_sym.reports.paper import network_output
     return network_output(W, Z, lat, chunk)
 
 
 def _fn(name):
     if name not in _FN:
         if name == "truth":
-            from heli_sym.controller import ClosedLoop
+            from heli_sym.control.closed_loop import ClosedLoop
             _FN[name] = ClosedLoop().truth_fn
         elif name == "forward":
-            from heli_sym.model import plant
+            from heli_sym.model.plant import plant
             P = plant()
             _FN[name] = (P.forward, P.pvec())
     return _FN[name]
@@ -167,7 +170,7 @@ def _fn(name):
 def true_f(res, xp=None) -> tuple[np.ndarray, np.ndarray]:
     """The true f1(z1), f2(z2) of the plant at every logged sample (symbolic model);
     ``xp`` replaces the logged plant states (same tau1, i.e. same network-1 output)."""
-    inp = pack(res.cfg)
+    inp = res.cfg.packed
     n = res.t.size
     f = _fn("truth").map(n, "serial")
     f1, f2 = f(res.t[None, :], (res.xp if xp is None else xp).T, res.sig("y1")[None, :], inp["pp"], inp["pc"], inp["lat1"], inp["pm"])
@@ -194,7 +197,7 @@ def rel(a, b) -> float:
 
 # --- output ------------------------------------------------------------------------------------
 def finite(obj):
-    return simulate.finite_or_none(_plain(obj))
+    return metrics.finite_or_none(_plain(obj))
 
 
 def _plain(obj):
@@ -296,7 +299,7 @@ def savefig(fig, path: Path):
 
 def header_info() -> dict:
     import platform
-    return {"python": platform.python_version(), "cpus": os.cpu_count(), "git_commit": simulate.git_commit(),
+    return {"python": platform.python_version(), "cpus": os.cpu_count(), "git_commit": sim_results.git_commit(),
             "argv": sys.argv}
 
 

@@ -41,10 +41,9 @@ def work(case):
     out = {"Gamma": G, "sigma": sig} | C.tracking(res)
     if res.status != "ok":
         return out
-    from heli_sym.controller import pack
     from heli_sym.knowledge import default_windows
 
-    inp = pack(cfg)
+    inp = cfg.packed
     wins = default_windows(T_FINAL)
     Wa, Wb = C.window_mean(res, *WIN_A), C.window_mean(res, *WIN_B)
     Wd = (C.window_mean(res, *wins[0])[0], C.window_mean(res, *wins[1])[1])
@@ -59,7 +58,7 @@ def work(case):
         yb = C.net_output(Wbar, lat, z[m])
         fm, yo = f[m], res.sig(f"y{i}")[m]
         tm = res.t[m]
-        if i == 2 and cfg["network"]["q3_input"] == "phase":
+        if i == 2 and cfg.network.q3_input == "phase":
             # f2 = even + odd part in sin(2 m22_k q3): a function of cos(2 m22_k q3) (the
             # network's phase input) can only represent the even part
             xq = res.xp.copy()

@@ -56,9 +56,9 @@ def work(case):
                 key = f"ranges{net}"
                 xs = {}
                 for j, nm in enumerate(names):
-                    if net == 2 and nm == "q3" and cfg["network"]["q3_input"] == "phase":
+                    if net == 2 and nm == "q3" and cfg.network.q3_input == "phase":
                         continue                     # cos(2 m22_k q3) sweeps its whole range
-                    lo, hi = cfg["network"][key][j]
+                    lo, hi = getattr(cfg.network, key)[j]
                     xs[nm] = float(np.max(np.abs(z[m, j] - (lo + hi) / 2)) / ((hi - lo) / 2))
                 top = max(xs, key=xs.get)
                 out[f"x{net}_max_steady"], out[f"x{net}_max_input"] = xs[top], top
@@ -78,7 +78,7 @@ def plots(rows, d):
     ax[0].legend(fontsize=7, ncol=2)
     C.savefig(fig, d / "v_nominal.png")
     # u(x) for each pair
-    from heli_sym.numpy_backend import switching
+    from heli_sym.sim.numpy_backend import switching
     x = np.linspace(0, 3.5, 701)
     fig, ax = C.figure(figsize=(6, 3.5))
     for r1, r2 in PAIRS:

@@ -21,7 +21,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import _common as C  # noqa: E402
 import numpy as np  # noqa: E402
 
-from heli_sym.config import Z1, Z2  # noqa: E402
+from heli_sym.model.signals import Z1, Z2  # noqa: E402
 
 NAME = "ranges"
 T_FINAL = 78.0
@@ -37,7 +37,7 @@ def scaled_sets(scale: float, keys=("ranges1", "ranges2")) -> list[str]:
     out = []
     for key in keys:
         rr = []
-        for j, (lo, hi) in enumerate(cfg["network"][key]):
+        for j, (lo, hi) in enumerate(getattr(cfg.network, key)):
             if key == "ranges2" and j == PHASE_INDEX:
                 rr.append([lo, hi])
                 continue
@@ -59,21 +59,21 @@ def load_variant(name: str) -> dict:
 def work(name):
     cfg = load_variant(name)
     res = C.run(cfg, T_FINAL)
-    out = {"variant": name, "q3_input": cfg["network"]["q3_input"], "width_units": cfg["network"]["width_units"],
-           "ranges1": cfg["network"]["ranges1"], "ranges2": cfg["network"]["ranges2"]} | C.tracking(res)
+    out = {"variant": name, "q3_input": cfg.network.q3_input, "width_units": cfg.network.width_units,
+           "ranges1": cfg.network.ranges1, "ranges2": cfg.network.ranges2} | C.tracking(res)
     if res.t.size < 3:
         return out
     t = res.t
     z1, z2 = C.z_inputs(res)
     steady = t >= C.T_STEADY
     cov = {}
-    for net, z, names, key, r2 in ((1, z1, Z1, "ranges1", cfg["controller"]["r12"]),
-                                   (2, z2, Z2, "ranges2", cfg["controller"]["r22"])):
+    for net, z, names, key, r2 in ((1, z1, Z1, "ranges1", cfg.controller.r12),
+                                   (2, z2, Z2, "ranges2", cfg.controller.r22)):
         for j, nm in enumerate(names):
-            lo, hi = cfg["network"][key][j]
+            lo, hi = getattr(cfg.network, key)[j]
             c, h = (lo + hi) / 2, (hi - lo) / 2
             x = np.abs(z[:, j] - c) / h
-            label = "cos(2 m22_k q3)" if (net == 2 and nm == "q3" and cfg["network"]["q3_input"] == "phase") else nm
+            label = "cos(2 m22_k q3)" if (net == 2 and nm == "q3" and cfg.network.q3_input == "phase") else nm
             cov[f"z{net}.{nm}"] = {"input": label, "range": [lo, hi], "inside": C.share(x <= 1, t),
                                    "inside_steady": C.share(x <= 1, t, steady), "within_r2": C.share(x < r2, t),
                                    "within_r2_steady": C.share(x < r2, t, steady),
@@ -85,10 +85,9 @@ def work(name):
         out |= {f"v{i}_one_share": C.share(v >= 1 - 1e-12, t), f"v{i}_one_share_steady": C.share(v >= 1 - 1e-12, t, steady),
                 f"v{i}_zero_share_steady": C.share(v <= 1e-12, t, steady)}
     # what the networks learned (W_bar over the default windows) against the true f_i on [42, 78]
-    from heli_sym.controller import pack
     from heli_sym.knowledge import default_windows
 
-    inp = pack(cfg)
+    inp = cfg.packed
     wins = default_windows(T_FINAL)
     Wb = (C.window_mean(res, *wins[0])[0], C.window_mean(res, *wins[1])[1])
     f1, f2 = C.true_f(res)

@@ -56,8 +56,8 @@ def _sets(scale, om):
 
 def off_sets():
     cfg = C.load_cfg("default")
-    r1 = [list(p) for p in cfg["network"]["ranges1"]]
-    r2 = [list(p) for p in cfg["network"]["ranges2"]]
+    r1 = [list(p) for p in cfg.network.ranges1]
+    r2 = [list(p) for p in cfg.network.ranges2]
     r1[2] = r2[7] = [-235.0, -215.0]
     fmt = lambda rr: "[" + ", ".join(f"[{a!r}, {b!r}]" for a, b in rr) + "]"  # noqa: E731
     return [f"network.ranges1={fmt(r1)}", f"network.ranges2={fmt(r2)}"]

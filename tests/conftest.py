@@ -8,7 +8,7 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 import numpy as np
 import pytest
 
-from heli_sym.model import plant
+from heli_sym.model.plant import plant
 
 
 @pytest.fixture(scope="session")
@@ -42,5 +42,5 @@ def _cache_dir(tmp_path_factory):
 
 @pytest.fixture(scope="session")
 def cbackend(_cache_dir):
-    from heli_sym.simulate import CBackend
+    from heli_sym.sim.c_backend import CBackend
     return CBackend()

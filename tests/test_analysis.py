@@ -7,7 +7,7 @@ import sys
 import numpy as np
 import pytest
 
-from heli_sym import analysis
+from heli_sym.model import analysis
 
 
 @pytest.fixture(scope="module")
@@ -95,7 +95,7 @@ def test_pole_zero_map_counts_coincident_points():
     hover linearization coincide); points 1e-3 apart stay distinct."""
     import numpy as np
 
-    from heli_sym.analysis import _multiplicities
+    from heli_sym.reports.analysis import _multiplicities
     got = sorted((round(v.real, 3), round(v.imag, 3), n)
                  for v, n in _multiplicities(np.array([0, 0, 1e-12, -2.438, -2.438 + 1e-9, 5j])))
     assert got == [(-2.438, 0.0, 2), (0.0, 0.0, 3), (0.0, 5.0, 1)]

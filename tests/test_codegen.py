@@ -17,7 +17,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def test_committed_generated_code_is_what_the_generator_produces(tmp_path):
-    codegen.generate(tmp_path, scenario=config.load())
+    codegen.generate(tmp_path, scenario=config.load_config())
     build = {"README.md", "heli_sim", "libheli.so", "run.csv"}  # README and what `make` leaves (gitignored)
     committed = sorted(p.name for p in (ROOT / "generated").iterdir()
                        if p.is_file() and p.name not in build and p.suffix != ".o")
@@ -60,18 +60,20 @@ def _portable_library_matches_native(tmp_path, native):
     formed in the update's pass and by retries)."""
     from _helpers import advance
     from heli_sym import config
-    from heli_sym.controller import N_XP, pack
-    from heli_sym.simulate import CBackend, Log, initial_full_state, tolerances
+    from heli_sym.control.vectors import N_XP
+    from heli_sym.sim.c_backend import CBackend
+    from heli_sym.sim.backend import Log
+    from heli_sym.sim.run import initial_full_state
 
     subprocess.run(["make", "-s", "libheli.so"], cwd=tmp_path, check=True, capture_output=True, timeout=300)
     portable = CBackend(tmp_path / "libheli.so")
-    cfg = config.load()
-    sim, inp, atol = cfg["simulation"], pack(cfg), tolerances(cfg)
+    cfg = config.load_config()
+    sim, inp, atol = cfg.simulation, cfg.packed, cfg.tolerances
     x0 = initial_full_state(cfg)
     x0[0], x0[1] = -0.2, 0.02
     x0[N_XP:] = 1e-3 * np.random.default_rng(2).uniform(-1, 1, x0.size - N_XP)
     for t, h in ((0.0, 1e-3), (7.0, 2e-3), (42.5, 5e-4)):
-        (xa, ea, ya), (xb, eb, yb) = (be.step(t, h, x0, inp, atol, sim["rtol"]) for be in (native, portable))
+        (xa, ea, ya), (xb, eb, yb) = (be.step(t, h, x0, inp, atol, sim.rtol) for be in (native, portable))
         np.testing.assert_allclose(xb, xa, rtol=1e-11, atol=1e-16)
         np.testing.assert_allclose(yb, ya, rtol=1e-11)
         assert eb == pytest.approx(ea, rel=1e-6)
@@ -86,7 +88,7 @@ def _portable_library_matches_native(tmp_path, native):
     # fraction of the error control's scale atol + rtol |x| (measured 0.005 of it, in the yaw
     # rate; 1e-7 relative: a fixed relative bound of 1e-7 was too tight for atol_dq = 1e-6),
     # far below what a wrong contraction leaves
-    scale = atol[:N_XP] + sim["rtol"] * np.abs(xa[:N_XP])
+    scale = atol[:N_XP] + sim.rtol * np.abs(xa[:N_XP])
     assert np.all(np.abs(xb[:N_XP] - xa[:N_XP]) <= 0.05 * scale), np.abs(xb[:N_XP] - xa[:N_XP]) / scale
     np.testing.assert_allclose(xb[N_XP:], xa[N_XP:], rtol=0, atol=1e-6 * np.max(np.abs(xa[N_XP:])))
 

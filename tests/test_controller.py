@@ -7,8 +7,10 @@ import numpy as np
 import pytest
 
 from heli_sym import codegen, config
-from heli_sym.controller import ClosedLoop, lattice, pack, switching_u
-from heli_sym.reference import reference_function
+from heli_sym.control.closed_loop import ClosedLoop, switching_u
+from heli_sym.config import lattice
+from heli_sym.model.reference import reference_function
+from heli_sym import integrator  # noqa: E402
 
 
 def test_switching_function_shape():
@@ -38,8 +40,8 @@ def test_kronecker_regressor_and_contraction_match_explicit_centres(m, rng, cbac
     and S by MX outer products (the full right-hand side's path), against the regressor built
     from the explicit lattice centres with NumPy's exp."""
     import ctypes
-    cfg = config.load()
-    ranges = cfg["network"]["ranges1" if m == 7 else "ranges2"]
+    cfg = config.load_config()
+    ranges = getattr(cfg.network, "ranges1" if m == 7 else "ranges2")
     lat = lattice(ranges, 1.0, "lattice")
     n = 0 if m == 7 else 1
     z = np.array([lo + (hi - lo) * rng.uniform() for lo, hi in ranges])
@@ -88,17 +90,18 @@ def test_step_error_gram_is_the_gram_of_its_factors(rng, cbackend):
     1..3 from the step's Gaussians), for both networks (a wrongly wired stage or a scaled Gram
     leaves the run unchanged while the bounds no longer bound)."""
     import ctypes
-    from heli_sym.simulate import CBackend, run, tolerances
+    from heli_sym.sim.c_backend import CBackend
+    from heli_sym.sim.run import run
 
-    cfg = config.load()
-    inp = pack(cfg)
+    cfg = config.load_config()
+    inp = cfg.packed
     fn = cbackend.lib.heli_attempt_gram_check
     fn.restype = ctypes.c_double
     fn.argtypes = [ctypes.c_double, ctypes.c_double] + [ctypes.POINTER(ctypes.c_double)] * 7 + [ctypes.c_double]
     for t, h in ((0.3, 1e-3), (7.0, 2e-3)):
         x = run(cfg, cbackend, t_final=t).x_final
-        args = [np.ascontiguousarray(a) for a in (x, *CBackend._inputs(inp), tolerances(cfg))]
-        d = fn(t, h, *(_ptr(a) for a in args), cfg["simulation"]["rtol"])
+        args = [np.ascontiguousarray(a) for a in (x, *CBackend._inputs(inp), cfg.tolerances)]
+        d = fn(t, h, *(_ptr(a) for a in args), cfg.simulation.rtol)
         assert 0 <= d < 1e-13, d
 
 
@@ -129,8 +132,8 @@ def test_switching_kernel_against_the_symbolic_switching_function(m, rng, cbacke
     """The generated C switching kernel (the step's) against ClosedLoop._v (the SX expression
     the Jacobian differentiates): inputs inside r1, between the radii, beyond r2, at the radii."""
     import ctypes
-    cfg = config.load()
-    lat = lattice(cfg["network"]["ranges1" if m == 7 else "ranges2"], 1.0, "lattice")
+    cfg = config.load_config()
+    lat = lattice(getattr(cfg.network, "ranges1" if m == 7 else "ranges2"), 1.0, "lattice")
     zs, ls, r1, r2 = ca.SX.sym("z", m), ca.SX.sym("lat", m, 3), ca.SX.sym("r1"), ca.SX.sym("r2")
     f = ca.Function("v", [zs, ls, r1, r2], [ClosedLoop._v(zs, ls, r1, r2)])
     fn = cbackend.lib.heli_switch_net
@@ -151,9 +154,9 @@ def test_switching_kernel_against_the_symbolic_switching_function(m, rng, cbacke
 
 
 def test_printed_lattice_in_raw_units_is_degenerate():
-    cfg = config.load("printed")
-    lat = lattice(cfg["network"]["ranges2"], 1.0, "raw")
-    z = np.array([(lo + hi) / 2 + 0.3 * (hi - lo) / 2 for lo, hi in cfg["network"]["ranges2"]])
+    cfg = config.load_config("printed")
+    lat = lattice(cfg.network.ranges2, 1.0, "raw")
+    z = np.array([(lo + hi) / 2 + 0.3 * (hi - lo) / 2 for lo, hi in cfg.network.ranges2])
     S = _explicit_regressor(z, lat)
     # the q2' range [-40000, 0] with raw width 1: every node but a vanishing few is zero
     assert S.max() < 1e-100
@@ -177,12 +180,12 @@ def test_stage_reference_lane_kernel_matches_the_symbolic_reference(variant, rng
     kernel for the three times, its own exp and tanh) against the symbolic reference evaluated
     by CasADi (libm), near the breakpoints too, where tanh's argument is small."""
     import ctypes
-    from heli_sym.reference import BREAKS
+    from heli_sym.model.reference import BREAKS
 
-    cfg = config.load(sets=[f'reference.variant="{variant}"'])
-    inp = pack(cfg)
+    cfg = config.load_config(sets=[f'reference.variant="{variant}"'])
+    inp = cfg.packed
     ref = ClosedLoop().ref_fn
-    alpha = codegen.ros_transformed()["alpha"][1:]
+    alpha = integrator.ros_transformed()["alpha"][1:]
     fn = cbackend.lib.heli_stage_refs_net
     fn.argtypes = [ctypes.c_double, ctypes.c_double] + [ctypes.POINTER(ctypes.c_double)] * 4
     ts = list(rng.uniform(0, 78, 20)) + [b + d for b in BREAKS for d in (-1e-3, -3e-9, 2e-9, 4e-4)]
@@ -211,13 +214,13 @@ def test_structured_step_equals_full_vector_rosenbrock_step(rng, cbackend, sets)
     """The generated step (coefficients over span{W, S_i}) against a plain full-vector
     ROS34PW2 step built from the full right-hand side. With fast weight decay the error's
     W term is no longer negligible and the driver must read W for it (its other branch)."""
-    cfg = config.load(sets=sets)
-    inp = pack(cfg)
-    from heli_sym.simulate import run, tolerances
+    cfg = config.load_config(sets=sets)
+    inp = cfg.packed
+    from heli_sym.sim.run import run
     cl = ClosedLoop()
     P = (inp["pp"], inp["pc"], inp["lat1"], inp["lat2"], inp["pm"])
-    co = codegen.ros_transformed()
-    atol = tolerances(cfg)
+    co = integrator.ros_transformed()
+    atol = cfg.tolerances
     for t, h in ((0.3, 1e-3), (7.0, 1e-2)):
         # a state on the trajectory (both networks active at 7 s), weights perturbed
         x = run(cfg, cbackend, t_final=t).x_final
@@ -230,7 +233,7 @@ def test_structured_step_equals_full_vector_rosenbrock_step(rng, cbackend, sets)
         z1 = np.asarray(cl.z1_fn(t, xp, inp["pc"])).ravel()
         z2 = np.asarray(cl.z2_fn(t, xp, y[0], inp["pc"], inp["lat1"], inp["pm"])).ravel()
         S1, S2 = _explicit_regressor(z1, inp["lat1"]), _explicit_regressor(z2, inp["lat2"])
-        pc = dict(zip(__import__("heli_sym.controller", fromlist=["CTRL"]).CTRL, inp["pc"]))
+        pc = dict(zip(__import__("heli_sym.control.vectors", fromlist=["CTRL"]).CTRL, inp["pc"]))
         k1, k2 = pc["Gamma1"], pc["Gamma2"]
         hg = 1 / (h * co["gamma"])
         n1 = S1.size
@@ -271,7 +274,7 @@ def test_structured_step_equals_full_vector_rosenbrock_step(rng, cbackend, sets)
 
 def test_ros34pw2_is_third_order_on_a_scalar_problem():
     """The tableau integrates y' = -y + sin(t) with global error ~ h^3 (exact Jacobian)."""
-    co = codegen.ros_transformed()
+    co = integrator.ros_transformed()
 
     def run(n):
         h, y, t = 1.0 / n, 1.0, 0.0

@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 import scipy.optimize as so
 
-from heli_sym import derivations as d
-from heli_sym.model import PARAMETERS, plant
+from heli_sym.model import derivations as d
+from heli_sym.model.plant import PARAMETERS, plant
 
 
 def test_properties_hold_symbolically_and_numerically(P, pvec):

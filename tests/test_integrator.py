@@ -4,7 +4,7 @@ The generated step relies on that (docs/integration.md): its Jacobian leaves out
 dependence on the plant state (W^T dS/dx) and the time derivative of the right-hand side. Two
 independent checks of the tableau in ``codegen``: the W-method order conditions over
 Steihaug-Wolfbrandt trees (f vertices, and T vertices with one child for the Jacobian
-approximation; ``heli_sym.tableau`` enumerates them, the counts are checked here against a count
+approximation; ``heli_sym.integrator`` enumerates them, the counts are checked here against a count
 by hand), and the observed order on a small problem with a deliberately wrong Jacobian, which
 does not use the trees.
 RODAS3 (Sandu et al. 1997), a classical Rosenbrock method of order 3 that needs the exact
@@ -15,7 +15,8 @@ import numpy as np
 import pytest
 
 from heli_sym import codegen
-from heli_sym.tableau import has_T, residuals, stability, transformed, trees
+from heli_sym.integrator import has_T, residuals, stability, transformed, trees
+from heli_sym import integrator  # noqa: E402
 
 # RODAS3 in the same (Hairer-Wanner) form: alpha, Gamma with diagonal gamma, b
 RODAS3 = (np.array([[0, 0, 0, 0], [0, 0, 0, 0], [1.0, 0, 0, 0], [0.75, -0.25, 0.5, 0]]),
@@ -36,10 +37,10 @@ def test_tree_count_and_classical_conditions():
 def test_tableau_satisfies_the_w_method_conditions():
     """ROS34PW2: all 8 conditions of W-order 3, the embedded solution those of W-order 2;
     RODAS3 fails the conditions with a T vertex (it is not a W-method)."""
-    al, G = codegen.ROS_A, codegen.ROS_G
-    assert np.max(np.abs(residuals(codegen.ROS_B, al, G, 3))) < 1e-14
-    assert np.max(np.abs(residuals(codegen.ROS_BHAT, al, G, 2))) < 1e-14
-    assert np.max(np.abs(residuals(codegen.ROS_BHAT, al, G, 3))) > 0.05  # the estimate is of order 2
+    al, G = integrator.ROS_A, integrator.ROS_G
+    assert np.max(np.abs(residuals(integrator.ROS_B, al, G, 3))) < 1e-14
+    assert np.max(np.abs(residuals(integrator.ROS_BHAT, al, G, 2))) < 1e-14
+    assert np.max(np.abs(residuals(integrator.ROS_BHAT, al, G, 3))) > 0.05  # the estimate is of order 2
     r = residuals(RODAS3[2], RODAS3[0], RODAS3[1], 3)
     assert np.max(np.abs(r)) == pytest.approx(1 / 6)
 
@@ -48,7 +49,7 @@ def test_stability_function_is_l_stable():
     """R(z) = 1 + z b^T (I - z (alpha + Gamma))^-1 1: |R| <= 1 on the imaginary axis, R(-inf) = 0,
     and the damping at the fast mode of the closed loop (h lambda ~ -7 at h = 1 ms)."""
     def R(z):
-        return stability(codegen.ROS_A, codegen.ROS_G, codegen.ROS_B, z)
+        return stability(integrator.ROS_A, integrator.ROS_G, integrator.ROS_B, z)
 
     assert max(abs(R(1j * y)) for y in np.logspace(-3, 5, 400)) <= 1 + 1e-12
     assert abs(R(-1e12)) < 1e-9
@@ -86,7 +87,7 @@ def _slopes(co, wrong: bool, forced: bool) -> np.ndarray:
             t += h
         return y
 
-    ref = run(codegen.ros_transformed(), 4096, False)
+    ref = run(integrator.ros_transformed(), 4096, False)
     e = np.array([np.max(np.abs(run(co, n, wrong) - ref)) for n in (64, 128, 256)])
     return np.log2(e[:-1] / e[1:])
 
@@ -95,7 +96,7 @@ def test_order_3_survives_a_wrong_jacobian():
     """ROS34PW2 converges at order 3 with an O(1) error in the Jacobian, also without the f_t
     term on a forced problem; RODAS3 converges at order 3 with the exact Jacobian and drops to
     order 1 with the wrong one, which shows the check can fail."""
-    ros, rodas = codegen.ros_transformed(), transformed(*RODAS3, RODAS3[2])
+    ros, rodas = integrator.ros_transformed(), transformed(*RODAS3, RODAS3[2])
     for co, wrong, forced, lo, hi in ((ros, True, False, 2.6, 3.5), (ros, True, True, 2.6, 3.5),
                                       (rodas, False, False, 2.7, 3.5), (rodas, True, False, 0.5, 2.0)):
         s = _slopes(co, wrong, forced)

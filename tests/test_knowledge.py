@@ -8,13 +8,13 @@ import numpy as np
 import pytest
 
 from heli_sym import config, knowledge
-from heli_sym.controller import NODES
+from heli_sym.control.vectors import NODES
 from heli_sym.errors import ConfigError, DataError
 
 
 @pytest.fixture
 def kfile(tmp_path, rng):
-    cfg = config.load()
+    cfg = config.load_config()
     W1, W2 = rng.normal(size=NODES[0]) * 1e-5, rng.normal(size=NODES[1]) * 1e-5
     p = knowledge.save(tmp_path / "k.h5", W1, W2, cfg, knowledge.default_windows(78.0))
     return p, W1, W2, cfg
@@ -23,10 +23,10 @@ def kfile(tmp_path, rng):
 def test_roundtrip(kfile):
     p, W1, W2, cfg = kfile
     k = knowledge.load(p, cfg)
-    np.testing.assert_array_equal(k["W1"], W1)
-    np.testing.assert_array_equal(k["W2"], W2)
-    assert k["config"]["plant"]["m11"] == 7.5
-    assert k["windows"][1] == [42.0, 78.0]
+    np.testing.assert_array_equal(k.W1, W1)
+    np.testing.assert_array_equal(k.W2, W2)
+    assert k.config.plant.m11 == 7.5
+    assert k.windows[1] == (42.0, 78.0)
 
 
 def test_altered_file_is_detected(kfile):
@@ -47,15 +47,15 @@ def test_truncated_file_is_detected(kfile):
 
 def test_other_lattice_is_refused(kfile):
     p, _, _, _ = kfile
-    other = config.load(sets=["network.ranges1=[[-0.5, -0.1], [-0.1, 0.1], [-135.0, -115.0], [-30.0, 30.0], "
+    other = config.load_config(sets=["network.ranges1=[[-0.5, -0.1], [-0.1, 0.1], [-135.0, -115.0], [-30.0, 30.0], "
                               "[-0.45, -0.15], [-0.015, 0.015], [-0.0015, 0.0015]]"])
     # a mismatched file: exit status 6 (docs/exit-status.md), naming what differs
     with pytest.raises(DataError, match="another lattice.*network 1, input 0: its range differs.*ranges1"):
         knowledge.load(p, other)
     with pytest.raises(DataError, match="another lattice.*network 1, input 0: its width differs.*width1"):
-        knowledge.load(p, config.load(sets=["network.width1=2.0"]))
+        knowledge.load(p, config.load_config(sets=["network.width1=2.0"]))
     with pytest.raises(DataError, match="q3_input"):
-        knowledge.load(p, config.load(sets=['network.q3_input="raw"']))
+        knowledge.load(p, config.load_config(sets=['network.q3_input="raw"']))
 
 
 def test_window_mean_is_the_time_average():
@@ -73,12 +73,12 @@ def test_learn_and_reuse_cli(tmp_path):
     run = lambda *a: subprocess.run([sys.executable, "-m", "heli_sym.cli", *a], capture_output=True, text=True)  # noqa: E731
     out = run("learn", "--t-final", "1.0", "--window", "0.5:1.0", "--out", str(k), "--quiet")
     assert out.returncode == 0, out.stderr
-    kn = knowledge.load(k, config.load())
-    assert np.abs(kn["W1"]).max() > 0
+    kn = knowledge.load(k, config.load_config())
+    assert np.abs(kn.W1).max() > 0
     out = run("simulate", "--t-final", "0.2", "--controller", "learned", "--knowledge", str(k), "--out", str(tmp_path / "s"), "--quiet")
     assert out.returncode == 0, out.stderr
     with h5py.File(tmp_path / "s" / "results.h5") as f:
-        np.testing.assert_array_equal(f["weights/W1"][-1], kn["W1"])  # constant weights, no adaptation
+        np.testing.assert_array_equal(f["weights/W1"][-1], kn.W1)  # constant weights, no adaptation
     bad = tmp_path / "bad.h5"
     bad.write_bytes(b"not hdf5")
     out = run("simulate", "--t-final", "0.2", "--controller", "learned", "--knowledge", str(bad), "--out", str(tmp_path / "s2"), "--quiet")

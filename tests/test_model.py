@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from heli_sym.errors import ConfigError
-from heli_sym.model import PARAMETERS, plant, validate_parameters
+from heli_sym.model.plant import PARAMETERS, plant, validate_parameters
 
 
 def _m22(q3, p):

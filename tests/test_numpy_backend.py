@@ -4,9 +4,11 @@ import numpy as np
 import pytest
 
 from heli_sym import config
-from heli_sym.controller import N_XP, NODES, initial_state, pack
-from heli_sym.numpy_backend import NumpyBackend, f1_model, f2_model, reference
-from heli_sym.simulate import N_STATE, Log, initial_full_state, run, tolerances
+from heli_sym.control.vectors import N_XP, NODES
+from heli_sym.sim.numpy_backend import NumpyBackend, f1_model, f2_model, reference
+from heli_sym.control.vectors import N_STATE
+from heli_sym.sim.backend import Log
+from heli_sym.sim.run import initial_full_state, run
 
 from _helpers import advance as _advance
 
@@ -19,7 +21,7 @@ SOFT = ["controller.f1U=2e-4", "controller.f2U=1e-4", "controller.omega1=1e-6", 
 
 @pytest.fixture(scope="module")
 def cb():
-    from heli_sym.simulate import CBackend
+    from heli_sym.sim.c_backend import CBackend
 
     return CBackend()
 
@@ -34,7 +36,7 @@ def nb():
 # --- reference -------------------------------------------------------------------------------
 @pytest.mark.parametrize("smooth", [0.0, 1.0])
 def test_reference_matches_symbolic(smooth):
-    from heli_sym.reference import BREAKS, reference_function
+    from heli_sym.model.reference import BREAKS, reference_function
 
     f = reference_function()
     rng = np.random.default_rng(3)
@@ -60,12 +62,12 @@ CASES = {
 
 def _states(cfg, rng, n=10):
     """Random (t, x): half near the operating point (networks active), half broadly scattered."""
-    tau_f = cfg["filter"]["tau_f"]
-    c = cfg["reference"]
+    tau_f = cfg.filter.tau_f
+    c = cfg.reference
     out = []
     for k in range(n):
         t = rng.uniform(6.5, 75)
-        r = reference(t, c["q2d_scale"], c["q1d_phase"], 1.0 if c["variant"] == "smoothed" else 0.0, c["smooth_width"])
+        r = reference(t, c.q2d_scale, c.q1d_phase, 1.0 if c.variant == "smoothed" else 0.0, c.smooth_width)
         x = np.zeros(N_STATE)
         if k % 2 == 0:
             dq3, ddq3 = rng.uniform(-130, -120), rng.uniform(-20, 20)
@@ -73,7 +75,7 @@ def _states(cfg, rng, n=10):
                         r[1] + 1e-4 * rng.normal(), r[4] + 0.05 * rng.normal(), dq3, dq3 - tau_f * ddq3]
         else:
             t = rng.uniform(0, 78)
-            x[:N_XP] = initial_state(cfg) + rng.normal(size=N_XP) * [0.05, 0.3, 1, 0.05, 0.1, 3, 3]
+            x[:N_XP] = cfg.initial_state + rng.normal(size=N_XP) * [0.05, 0.3, 1, 0.05, 0.1, 3, 3]
         x[N_XP:] = 1e-4 * rng.normal(size=N_STATE - N_XP)
         out.append((t, x))
     return out
@@ -82,8 +84,8 @@ def _states(cfg, rng, n=10):
 @pytest.mark.parametrize("case", list(CASES))
 def test_rhs_matches_c(cb, nb, case):
     name, sets = CASES[case]
-    cfg = config.load(name, sets)
-    inp = pack(cfg)
+    cfg = config.load_config(name, sets)
+    inp = cfg.packed
     rng = np.random.default_rng(7)
     active = 0
     for t, x in _states(cfg, rng):
@@ -102,8 +104,8 @@ def test_rhs_matches_c(cb, nb, case):
 
 # --- model-based terms against the symbolic derivations --------------------------------------
 def test_f_model_matches_derivations():
-    from heli_sym.derivations import UnknownFunctions
-    from heli_sym.model import plant
+    from heli_sym.model.derivations import UnknownFunctions
+    from heli_sym.model.plant import plant
 
     P = plant()
     uf = UnknownFunctions(P)
@@ -128,8 +130,8 @@ def test_step_matches_c(cb, nb, case):
     if not hasattr(cb, "step"):
         pytest.skip("this C backend exposes no single step")
     name, sets = CASES[case]
-    cfg = config.load(name, sets)
-    inp, atol, rtol = pack(cfg), tolerances(cfg), cfg["simulation"]["rtol"]
+    cfg = config.load_config(name, sets)
+    inp, atol, rtol = cfg.packed, cfg.tolerances, cfg.simulation.rtol
     rng = np.random.default_rng(17)
     for k, (t, x) in enumerate(_states(cfg, rng, 4)):
         h = (1e-5, 1e-4, 1e-3, 3e-5)[k]
@@ -148,7 +150,7 @@ def test_step_matches_c(cb, nb, case):
 # --- integration -----------------------------------------------------------------------------
 def test_run_matches_c(cb, nb):
     """Tight-tolerance run over the initial transient: same steps, same end state, same log."""
-    cfg = config.load("default", TIGHT + SOFT)
+    cfg = config.load_config("default", TIGHT + SOFT)
     rc = run(cfg, cb, t_final=0.01)
     rn = run(cfg, nb, t_final=0.01)
     assert rc.status == rn.status == "ok"
@@ -167,7 +169,7 @@ def test_moving_reference_with_retries_matches_c(cb, nb):
     """Where the reference moves fast (q2d rising after t = 6 s, the stage times matter to the
     contractions the C driver forms in advance) and steps are rejected (retries form their
     own): the same steps and the same state as the NumPy backend."""
-    cfg = config.load("default", SOFT)
+    cfg = config.load_config("default", SOFT)
     x0 = initial_full_state(cfg)
     x0[0], x0[1] = -0.2, 0.02
     x0[N_XP:] = 1e-4 * np.random.default_rng(1).normal(size=N_STATE - N_XP)
@@ -190,7 +192,7 @@ def test_weight_error_with_decay_term_matches_c(cb, nb):
     checked directly in test_controller.py: here the W term stays too small to move a step.)"""
     import ctypes
 
-    cfg = config.load("default", ["controller.sigma1=1", "controller.sigma2=1"])
+    cfg = config.load_config("default", ["controller.sigma1=1", "controller.sigma2=1"])
     x0 = initial_full_state(cfg)
     x0[N_XP:] = 1e-2 * np.random.default_rng(2).normal(size=N_STATE - N_XP)
     c0, c1 = np.zeros(3, dtype=np.int64), np.zeros(3, dtype=np.int64)
@@ -218,7 +220,7 @@ def test_driver_forms_contractions_and_reference_once(cb):
     and for each retry, heli_ref only at the start and after landings on a breakpoint."""
     import ctypes
 
-    cfg = config.load("default")
+    cfg = config.load_config("default")
     before, after = np.zeros(3, dtype=np.int64), np.zeros(3, dtype=np.int64)
     ptr = lambda a: a.ctypes.data_as(ctypes.POINTER(ctypes.c_longlong))  # noqa: E731
     x, stats, log = initial_full_state(cfg), np.zeros(6), Log()
@@ -233,7 +235,7 @@ def test_driver_forms_contractions_and_reference_once(cb):
 
 def test_breakpoint_landing_matches_c(cb, nb):
     """Land on t = 6, restart there (also when a chunk starts on it), as the C driver does."""
-    cfg = config.load("default")
+    cfg = config.load_config("default")
     x0 = initial_full_state(cfg)
     x0[0], x0[1] = -0.2, 0.0
     x0[N_XP:] = 1e-4 * np.random.default_rng(0).normal(size=N_STATE - N_XP)
@@ -263,9 +265,9 @@ def test_integrator_matches_scipy(nb):
     """The ROS34PW2 loop against SciPy's BDF on the plant (learned kind: weights constant)."""
     from scipy.integrate import solve_ivp
 
-    cfg = config.load("default", SOFT + ["simulation.rtol=1e-9", "simulation.atol=1e-11", "simulation.atol_dq=1e-9",
+    cfg = config.load_config("default", SOFT + ["simulation.rtol=1e-9", "simulation.atol=1e-11", "simulation.atol_dq=1e-9",
                                   "controller.kind='learned'"])
-    inp = pack(cfg)
+    inp = cfg.packed
     x0 = initial_full_state(cfg)
     x0[N_XP:] = 1e-3 * np.random.default_rng(5).normal(size=N_STATE - N_XP)
     W = x0[N_XP:].copy()
@@ -277,7 +279,7 @@ def test_integrator_matches_scipy(nb):
     ref = solve_ivp(f, (0, T), x0[:N_XP], method="BDF", rtol=1e-12, atol=1e-14)
     assert ref.success
     x, stats = x0.copy(), np.zeros(6)
-    st, _ = _advance(nb, cfg, 0.0, T, x, cfg["simulation"]["h0"], Log(), stats)
+    st, _ = _advance(nb, cfg, 0.0, T, x, cfg.simulation.h0, Log(), stats)
     assert st == 0 and stats[4] == T and stats[0] > 100
     assert np.array_equal(x[N_XP:], W)  # no adaptation
     xr = ref.y[:, -1]
@@ -286,11 +288,11 @@ def test_integrator_matches_scipy(nb):
 
 # --- divergence and budget -------------------------------------------------------------------
 def test_divergence_bound_returns_1(cb, nb):
-    cfg = config.load("default", ["simulation.max_abs_q1=0.1505"])  # the initial transient leaves it
+    cfg = config.load_config("default", ["simulation.max_abs_q1=0.1505"])  # the initial transient leaves it
     got = {}
     for be in (cb, nb):
         x, stats, log = initial_full_state(cfg), np.zeros(6), Log()
-        st, _ = _advance(be, cfg, 0.0, 0.5, x, cfg["simulation"]["h0"], log, stats)
+        st, _ = _advance(be, cfg, 0.0, 0.5, x, cfg.simulation.h0, log, stats)
         assert st == 1
         assert abs(x[0]) > 0.1505 and stats[4] < 0.5
         got[be.name] = stats.copy()
@@ -302,7 +304,7 @@ def test_divergence_bound_returns_1(cb, nb):
 
 
 def test_nan_state_returns_1(nb):
-    cfg = config.load("default")
+    cfg = config.load_config("default")
     x, stats = initial_full_state(cfg), np.zeros(6)
     x[N_XP + 5] = np.nan
     st, h = _advance(nb, cfg, 0.0, 0.1, x, 1e-6, Log(), stats)
@@ -310,7 +312,7 @@ def test_nan_state_returns_1(nb):
 
 
 def test_step_budget_returns_2(nb):
-    cfg = config.load("default", ["simulation.max_steps=15"])
+    cfg = config.load_config("default", ["simulation.max_steps=15"])
     res = run(cfg, nb, t_final=0.5)
     assert res.status == "diverged" and res.steps == 15 and "budget" in res.reason
     x, stats = initial_full_state(cfg), np.zeros(6)

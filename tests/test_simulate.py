@@ -11,8 +11,10 @@ import h5py
 import numpy as np
 import pytest
 
-from heli_sym import config, simulate
-from heli_sym.controller import AUX, pack
+from heli_sym import config
+from heli_sym.control.vectors import AUX
+from heli_sym.sim import metrics  # noqa: E402
+from heli_sym.sim import run as sim_run  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -23,9 +25,9 @@ def _cli(*args, **kw):
 
 @pytest.fixture(scope="module")
 def short_runs(cbackend):
-    cfg = config.load()
-    fine = config.load(sets=[f"simulation.{k}={cfg['simulation'][k] / 10!r}" for k in ("rtol", "atol", "atol_dq", "atol_w")])
-    return (simulate.run(cfg, cbackend, t_final=2.0, sync_dt=0.5), simulate.run(fine, cbackend, t_final=2.0, sync_dt=0.5))
+    cfg = config.load_config()
+    fine = config.load_config(sets=[f"simulation.{k}={getattr(cfg.simulation, k) / 10!r}" for k in ("rtol", "atol", "atol_dq", "atol_w")])
+    return (sim_run.run(cfg, cbackend, t_final=2.0, sync_dt=0.5), sim_run.run(fine, cbackend, t_final=2.0, sync_dt=0.5))
 
 
 def test_default_tolerance_within_1e6_of_10x_finer(short_runs):
@@ -44,7 +46,7 @@ def test_logged_signals_in_c_equal_the_symbolic_map(short_runs, cbackend):
     """The run's aux signals come from the generated C (heli_aux_series); the CasADi map of the
     same symbolic function is the reference."""
     r = short_runs[0]
-    ref = simulate.aux_signals(r.t, r.xp, r.y, pack(r.cfg))
+    ref = sim_run.aux_signals(r.t, r.xp, r.y, r.cfg.packed)
     np.testing.assert_allclose(r.aux, ref, rtol=1e-12, atol=1e-15)
     assert r.aux.shape == (r.t.size, len(AUX)) and r.t.size > 100
 
@@ -143,12 +145,12 @@ def test_clean_metrics_leave_out_the_jumps():
     0.2 s after the jumps has clean RMS 0; a constant has RMS 1 whatever the mask."""
     t = np.linspace(0.0, 78.0, 78_001)
     jump = np.zeros_like(t)
-    for b in simulate.JUMPS:
+    for b in metrics.JUMPS:
         jump[(t >= b) & (t < b + 0.1)] = 1.0
-    m = simulate.steady_mask(t, 10.0, simulate.S_CLEAN_S)
-    assert simulate.masked_rms(jump, t, m) == 0.0
-    assert simulate.masked_rms(jump, t, simulate.steady_mask(t, 10.0)) > 0.0
-    assert simulate.masked_rms(np.ones_like(t), t, m) == pytest.approx(1.0, rel=1e-12)
+    m = metrics.steady_mask(t, 10.0, metrics.S_CLEAN_S)
+    assert metrics.masked_rms(jump, t, m) == 0.0
+    assert metrics.masked_rms(jump, t, metrics.steady_mask(t, 10.0)) > 0.0
+    assert metrics.masked_rms(np.ones_like(t), t, m) == pytest.approx(1.0, rel=1e-12)
     assert not m[t < 10.0].any() and m[(t > 20.0) & (t < 29.0)].all()
 
 
@@ -188,7 +190,7 @@ def test_config_show_prints_effective_configuration():
 
 
 def test_model_based_and_printed_sign_run(cbackend):
-    mb = simulate.run(config.load(sets=['controller.kind="model-based"']), cbackend, t_final=0.3)
+    mb = sim_run.run(config.load_config(sets=['controller.kind="model-based"']), cbackend, t_final=0.3)
     assert mb.status == "ok"
     assert np.all(mb.W2 == 0)  # no adaptation
 

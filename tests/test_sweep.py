@@ -11,6 +11,7 @@ import re
 import subprocess
 import sys
 import time
+import types
 from pathlib import Path
 
 import numpy as np
@@ -51,16 +52,16 @@ def test_shipped_sweeps_have_the_promised_size():
     s = sweep.load_sweep(SMOKE)
     runs = sweep.plan(s)
     assert len(runs) == 8 and s.t_final == 5.0
-    assert {r.cfg["controller"]["kind"] for r in runs} == {"adaptive", "model-based"}
+    assert {r.cfg.controller.kind for r in runs} == {"adaptive", "model-based"}
     r = sweep.load_sweep(ROBUST)
     runs = sweep.plan(r)
     assert len(runs) == 64 and r.t_final == 78.0 and r.mode == "monte-carlo"
-    assert all(x.cfg["simulation"]["t_final"] == 78.0 for x in runs)
-    assert {x.cfg["controller"]["kind"] for x in runs} == {"adaptive", "model-based"}
+    assert all(x.cfg.simulation.t_final == 78.0 for x in runs)
+    assert {x.cfg.controller.kind for x in runs} == {"adaptive", "model-based"}
     errs = [x.plant_error for x in runs]
     assert 0 <= min(errs) < 0.05 and 0.15 < max(errs) <= 0.2  # sizes spread over 0..20 %
     # paired: both controllers see the same plant in each sample
-    assert runs[0].cfg["plant"] == runs[1].cfg["plant"] and runs[0].key != runs[1].key
+    assert runs[0].cfg.plant == runs[1].cfg.plant and runs[0].key != runs[1].key
 
 
 # --- the plan ---------------------------------------------------------------------------
@@ -89,14 +90,14 @@ num = 2
     assert len(runs) == 3 * 2 * 2 * 2
     assert [r.inputs["controller.k1"] for r in runs[::8]] == pytest.approx([0.6, 1.0, 1.4])
     r = runs[0]
-    assert r.cfg["initial"]["q"][1] == -3.0 and r.cfg["initial"]["q"][0] == s.base["initial"]["q"][0]
-    assert r.cfg["plant"]["m11"] == pytest.approx(7.5 * 0.9) and r.cfg["plant"]["m33"] == pytest.approx(0.4993 * 0.9)
+    assert r.cfg.initial.q[1] == -3.0 and r.cfg.initial.q[0] == s.base["initial"]["q"][0]
+    assert r.cfg.plant.m11 == pytest.approx(7.5 * 0.9) and r.cfg.plant.m33 == pytest.approx(0.4993 * 0.9)
     assert r.relative == {"plant.m11": pytest.approx(-0.1), "plant.m33": pytest.approx(-0.1),
                           "simulation.max_steps": 0.0}
     assert r.plant_error == pytest.approx(0.1)
-    assert all(isinstance(x.cfg["simulation"]["max_steps"], int) for x in runs)
+    assert all(isinstance(x.cfg.simulation.max_steps, int) for x in runs)
     assert len({x.key for x in runs}) == len(runs)
-    assert all(x.cfg["simulation"]["t_final"] == 1.0 for x in runs)
+    assert all(x.cfg.simulation.t_final == 1.0 for x in runs)
 
 
 MC = """
@@ -204,12 +205,12 @@ def test_unreachable_scheduler_fails_fast(tmp_path, capsys):
 def test_a_run_that_raises_is_a_failed_record(cbackend):
     from heli_sym import config
 
-    sweep._BACKEND = cbackend
-    cfg = config.load("default", overrides={"simulation": {"t_final": 0.1}, "controller": {"kind": "learned"}})
-    rec = sweep.run_task({"key": "k", "cfg": cfg, "knowledge": {"W1": np.zeros(3), "W2": np.zeros(3)},
+    sweep.core._BACKEND = cbackend
+    cfg = config.load_config("default", overrides={"simulation": {"t_final": 0.1}, "controller": {"kind": "learned"}})
+    rec = sweep.run_task({"key": "k", "cfg": cfg, "knowledge": types.SimpleNamespace(W1=np.zeros(3), W2=np.zeros(3)),
                           "steady_from": 10.0})
     assert rec["status"] == "failed" and "ValueError" in rec["reason"] and "\n" not in rec["reason"]
-    ok = sweep.run_task({"key": "k", "cfg": cfg, "knowledge": {"W1": np.zeros(2187), "W2": np.zeros(19683)},
+    ok = sweep.run_task({"key": "k", "cfg": cfg, "knowledge": types.SimpleNamespace(W1=np.zeros(2187), W2=np.zeros(19683)),
                          "steady_from": 10.0})
     assert ok["status"] == "ok" and ok["steady"]["from"] == pytest.approx(0.05) and ok["run_wall_s"] > 0
 
@@ -222,7 +223,7 @@ def test_learned_runs_use_the_knowledge_file(tmp_path, monkeypatch):
 
     calls = []
     fake = types.ModuleType("heli_sym.knowledge")
-    fake.load = lambda path, cfg: calls.append(Path(path)) or {"W1": np.zeros(2187), "W2": np.zeros(19683)}
+    fake.load = lambda path, cfg: calls.append(Path(path)) or types.SimpleNamespace(W1=np.zeros(2187), W2=np.zeros(19683))
     monkeypatch.setitem(sys.modules, "heli_sym.knowledge", fake)
     monkeypatch.setattr(heli_sym, "knowledge", fake, raising=False)
     kfile = tmp_path / "k.h5"
@@ -230,12 +231,12 @@ def test_learned_runs_use_the_knowledge_file(tmp_path, monkeypatch):
     body = ('knowledge = "k.h5"\n[[param]]\nfield = "controller.kind"\nvalues = ["adaptive", "learned"]\n'
             '[[param]]\nfield = "plant.m11"\nvalues = [7.0, 8.0]\n')
     runs = sweep.plan(sweep.load_sweep(_write(tmp_path, body)))
-    learned = [r for r in runs if r.cfg["controller"]["kind"] == "learned"]
+    learned = [r for r in runs if r.cfg.controller.kind == "learned"]
     assert len(learned) == 2 and calls == [kfile, kfile]   # checked against each run's configuration
-    assert learned[0].knowledge_data is learned[1].knowledge_data and learned[0].knowledge_data["W1"].size == 2187
+    assert learned[0].knowledge_data is learned[1].knowledge_data and learned[0].knowledge_data.W1.size == 2187
     from heli_sym.config import config_hash
 
-    assert all(r.key != config_hash(r.cfg) for r in learned)  # the stored weights are part of the key
+    assert all(r.key != r.cfg.hash for r in learned)  # the stored weights are part of the key
     kfile.write_bytes(b"other weights")
     again = sweep.plan(sweep.load_sweep(_write(tmp_path, body)))
     assert {r.key for r in again if r.knowledge} != {r.key for r in learned}
@@ -338,7 +339,7 @@ def test_learned_sweep_on_the_cluster(tmp_path, monkeypatch):
     import heli_sym
 
     fake = types.ModuleType("heli_sym.knowledge")
-    fake.load = lambda path, cfg: {"W1": np.full(2187, 1e-3), "W2": np.zeros(19683)}
+    fake.load = lambda path, cfg: types.SimpleNamespace(W1=np.full(2187, 1e-3), W2=np.zeros(19683))
     monkeypatch.setitem(sys.modules, "heli_sym.knowledge", fake)
     monkeypatch.setattr(heli_sym, "knowledge", fake, raising=False)
     (tmp_path / "k.h5").write_bytes(b"weights")

@@ -28,12 +28,10 @@ import math
 
 import numpy as np
 
-from .codegen import ros_transformed
-from .controller import CTRL, DIMS, N_XP, NODES
-from .errors import ConfigError
-from .model import PARAMETERS
-
-N_STATE = N_XP + NODES[0] + NODES[1]
+from ..control.vectors import CTRL, DIMS, N_STATE, N_XP, NODES
+from ..errors import ConfigError
+from ..integrator import ros_transformed
+from ..model.plant import PARAMETERS
 _PI = {k: i for i, k in enumerate(PARAMETERS)}
 _CI = {k: i for i, k in enumerate(CTRL)}
 _CS_H = 1e-30  # complex-step increment (relative derivatives exact to rounding)

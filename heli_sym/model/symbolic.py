@@ -57,3 +57,23 @@ def is_identically_zero(expr: ca.SX, symbols: list[ca.SX]) -> bool:
     """Symbolic proof that every entry of ``expr`` vanishes for all values of ``symbols``."""
     m, _ = to_sympy(expr, symbols)
     return all(sp.simplify(sp.expand_trig(sp.expand(e))) == 0 for e in m)
+
+
+# --- readable equations -------------------------------------------------------------------
+def _pretty_names(names: dict[str, sp.Symbol]) -> dict:
+    ren = {}
+    for n, s in names.items():
+        if n.startswith(("q_", "dq_", "tau_")):
+            base, idx = n.split("_")
+            sym = {"q": "q_{%d}", "dq": r"\dot q_{%d}", "tau": r"\tau_{%d}"}[base] % (int(idx) + 1)
+            ren[s] = sp.Symbol(sym, real=True)
+    return ren
+
+
+def latex_of(expr: ca.SX, plant, extra: list[ca.SX] = (), simplify: bool = True) -> str:
+    """LaTeX of a model expression, with q_1.. numbered as in the paper (``plant``: the
+    PlantModel whose symbols it uses; ``extra``: more symbols it may contain)."""
+    m, names = to_sympy(expr, [plant.q, plant.dq, plant.tau, plant.p, *extra])
+    e = m[0] if m.shape == (1, 1) else m
+    e = e.subs(_pretty_names(names))
+    return sp.latex(sp.simplify(e) if simplify else e)

@@ -12,12 +12,13 @@ from functools import cached_property
 import casadi as ca
 import numpy as np
 
-from .errors import ConvergenceError
-from .model import Plant
-from .sympy_bridge import is_identically_zero
+from ..errors import ConvergenceError
+from .plant import PlantModel
+from .signals import Z1, Z2
+from .symbolic import is_identically_zero
 
 
-def time_derivative(expr: ca.SX, plant: Plant, ddq: ca.SX | None = None) -> ca.SX:
+def time_derivative(expr: ca.SX, plant: PlantModel, ddq: ca.SX | None = None) -> ca.SX:
     """d/dt of an expression of (q, dq): chain rule along q' (and q'' if given)."""
     out = ca.jtimes(expr, plant.q, plant.dq)
     if ddq is not None:
@@ -28,12 +29,12 @@ def time_derivative(expr: ca.SX, plant: Plant, ddq: ca.SX | None = None) -> ca.S
 
 
 # --- Properties 1 and 2 ------------------------------------------------------------------
-def skew_matrix(plant: Plant) -> ca.SX:
+def skew_matrix(plant: PlantModel) -> ca.SX:
     """N = M' - 2D; Property 1 says N + N^T = 0."""
     return time_derivative(plant.M, plant) - 2 * plant.D
 
 
-def property_expressions(plant: Plant) -> dict[str, ca.SX]:
+def property_expressions(plant: PlantModel) -> dict[str, ca.SX]:
     """Expressions that Properties 1 and 2 claim to vanish identically."""
     N = skew_matrix(plant)
     return {
@@ -42,7 +43,7 @@ def property_expressions(plant: Plant) -> dict[str, ca.SX]:
     }
 
 
-def property_check(plant: Plant, pvec: np.ndarray, n: int = 500, seed: int = 0) -> dict:
+def property_check(plant: PlantModel, pvec: np.ndarray, n: int = 500, seed: int = 0) -> dict:
     """Check Properties 1, 2: symbolically, and numerically at ``n`` random states.
 
     Returns the symbolic verdicts and the largest absolute value found numerically.
@@ -78,7 +79,7 @@ class Decomposition:
     (q2 <-> q3); q1 is already decoupled. ``ddq_i`` symbols stand for the accelerations.
     """
 
-    def __init__(self, plant: Plant):
+    def __init__(self, plant: PlantModel):
         self.plant = plant
         self.acc = ca.SX.sym("ddq", 3)
         P = plant
@@ -143,10 +144,6 @@ class Decomposition:
 
 
 # --- Unknown functions f1, f2 (eqs. 20, 39) ----------------------------------------------
-Z1_NAMES = ("q1", "dq1", "dq3", "ddq3", "q1d", "dq1d", "ddq1d")
-Z2_NAMES = ("tau1", "q2", "dq2", "dq2d", "ddq2d", "q2d", "q3", "dq3", "ddq3")
-
-
 class UnknownFunctions:
     """f1(z1) and f2(z2) of the true plant, derived from the decomposition.
 
@@ -161,7 +158,7 @@ class UnknownFunctions:
     ``gamma`` (1/s) enters through the reference velocity ``q_ir' = q_id' - gamma e_i``.
     """
 
-    def __init__(self, plant: Plant):
+    def __init__(self, plant: PlantModel):
         self.plant = plant
         self.dec = Decomposition(plant)
         self.gamma = ca.SX.sym("gamma")
@@ -198,12 +195,12 @@ class UnknownFunctions:
     @cached_property
     def f1(self) -> ca.Function:
         """f1(z1, gamma, p) with z1 = [q1, q1', q3', q3'', q1d, q1d', q1d'']."""
-        return self._as_function(0, Z1_NAMES)
+        return self._as_function(0, Z1)
 
     @cached_property
     def f2(self) -> ca.Function:
         """f2(z2, gamma, p) with z2 = [tau1, q2, q2', q2d', q2d'', q2d, q3, q3', q3'']."""
-        return self._as_function(1, Z2_NAMES)
+        return self._as_function(1, Z2)
 
 
 # --- Zero dynamics (eq. 64) and the hover equilibrium ------------------------------------
@@ -214,7 +211,7 @@ class ZeroDynamics:
     it gives ``q3'' = phi(q3, q3')`` (eq. 64 as derived) and the inputs that hold the outputs.
     """
 
-    def __init__(self, plant: Plant):
+    def __init__(self, plant: PlantModel):
         P = self.plant = plant
         acc = ca.vertcat(0, 0, ca.SX.sym("a3"))
         unknowns = ca.vertcat(acc[2], P.tau)
@@ -262,3 +259,106 @@ class ZeroDynamics:
         P = self.plant
         J = ca.Function("J", [P.q, P.dq, P.p], [ca.jacobian(self.phi(P.q, P.dq, P.p), P.dq[2])])
         return float(J([0, 0, 0], [0, 0, dq3], pvec))
+
+
+# --- everything at once, for a numeric plant ------------------------------------------------
+class Derivations:
+    """Every derivation of one plant, as CasADi SX expressions with its numbers filled in.
+
+    Built by :func:`derive`. ``decomposition``: the three subsystems ``a_i q_i'' + n_i = b_i tau_i``
+    (eqs. 4-6, :class:`Subsystem`); ``f1``, ``f2``: the unknown functions of eqs. 20 and 39 in the
+    symbols ``z1``, ``z2`` (the networks' inputs, named in ``heli_sym.model.signals``) and
+    ``gamma`` (1/s); ``zero_dynamics``: ``q3'' = phi(q3, q3')`` with both outputs at rest (eq. 64),
+    in the plant's ``q``, ``dq``. See docs/model.md for each.
+    """
+
+    def __init__(self, plant):
+        self.plant = plant
+        self._model, self._pvec = plant.model, plant.pvec
+        self._dec = Decomposition(self._model)
+        self._uf = UnknownFunctions(self._model)
+        self._zd = ZeroDynamics(self._model)
+        self.z1 = ca.SX.sym("z1", len(Z1))
+        self.z2 = ca.SX.sym("z2", len(Z2))
+        self.gamma = ca.SX.sym("gamma")
+        self._eq = None
+
+    def _num(self, e: ca.SX) -> ca.SX:
+        return ca.substitute(e, self._model.p, ca.DM(self._pvec))
+
+    @cached_property
+    def decomposition(self) -> list[Subsystem]:
+        """The q1, q2, q3 subsystems; ``residual`` is in the accelerations ``acc`` (SX 3 x 1)."""
+        return [Subsystem(s.index, *(self._num(e) for e in (s.a, s.n, s.b, s.residual)))
+                for s in self._dec.subsystems]
+
+    @property
+    def acc(self) -> ca.SX:
+        """The acceleration symbols of the decomposition's residuals."""
+        return self._dec.acc
+
+    @cached_property
+    def f1(self) -> ca.SX:
+        """``f1(z1)`` (eq. 20), z1 = [q1, q1', q3', q3'', q1d, q1d', q1d'']; units of tau1."""
+        return self._uf.f1(self.z1, self.gamma, self._pvec)
+
+    @cached_property
+    def f2(self) -> ca.SX:
+        """``f2(z2)`` (eq. 39), z2 = [tau1, q2, q2', q2d', q2d'', q2d, q3, q3', q3'']; units of tau2."""
+        return self._uf.f2(self.z2, self.gamma, self._pvec)
+
+    @cached_property
+    def zero_dynamics(self) -> ca.SX:
+        """``phi(q3, q3')`` (rad/s^2) of the zero dynamics ``q3'' = phi`` (eq. 64)."""
+        return self._zd.phi(self._model.q, self._model.dq, self._pvec)
+
+    def equilibrium(self, dq3_start: float = -120.0) -> dict:
+        """The hover equilibrium: ``dq3`` (rad/s), the collectives ``tau1``, ``tau2`` that hold it,
+        and the ``residual`` (rad/s^2) of ``q'' = 0`` there. ConvergenceError (exit 4) if the Newton
+        rootfinder started at ``dq3_start`` (rad/s) does not converge."""
+        if self._eq is None or self._eq["start"]["dq3"] != dq3_start:
+            self._eq = self._zd.equilibrium(self._pvec, dq3_start)
+        return {k: self._eq[k] for k in ("dq3", "tau1", "tau2", "residual")}
+
+    def eigenvalue(self, dq3_start: float = -120.0) -> float:
+        """``d phi / d q3'`` at the equilibrium (1/s): negative means the zero dynamics is stable."""
+        return self._zd.eigenvalue(self._pvec, self.equilibrium(dq3_start)["dq3"])
+
+    def latex(self) -> dict[str, str]:
+        """LaTeX (through SymPy) of ``M``, ``D``, ``G``, ``H``, ``C``, the subsystems' inertias
+        ``a1``..``a3``, ``f1``, ``f2`` and ``zero_dynamics``, with the paper's ``q_1``, ``\\dot q_1``, ..."""
+        from .symbolic import latex_of
+
+        P, m = self.plant, self._model
+        out = {k: latex_of(getattr(P, k), m) for k in ("M", "D", "G", "H", "C")}
+        out |= {f"a{s.index + 1}": latex_of(s.a, m) for s in self.decomposition}
+        zsym = ca.vertcat(*(ca.SX.sym(n) for n in Z1)), ca.vertcat(*(ca.SX.sym(n) for n in Z2))
+        out["f1"] = latex_of(self._uf.f1(zsym[0], self.gamma, self._pvec), m, [zsym[0], self.gamma], simplify=False)
+        out["f2"] = latex_of(self._uf.f2(zsym[1], self.gamma, self._pvec), m, [zsym[1], self.gamma], simplify=False)
+        out["zero_dynamics"] = latex_of(self.zero_dynamics, m, simplify=False)
+        return out
+
+
+def derive(plant) -> Derivations:
+    """Derive the decomposition, ``f1``, ``f2`` and the zero dynamics of a :class:`heli_sym.Plant`.
+
+    Parameters
+    ----------
+    plant : heli_sym.Plant
+        The plant, with its numeric parameters.
+
+    Returns
+    -------
+    Derivations
+        SX expressions and the hover equilibrium; see :class:`Derivations`.
+
+    Examples
+    --------
+    >>> from heli_sym import Plant, derive
+    >>> d = derive(Plant())
+    >>> round(d.equilibrium()["dq3"], 3), d.eigenvalue() < 0
+    (-124.711, True)
+    >>> d.f1.shape, d.z1.shape
+    ((1, 1), (7, 1))
+    """
+    return Derivations(plant)

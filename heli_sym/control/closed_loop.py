@@ -20,20 +20,10 @@ from functools import cached_property
 import casadi as ca
 import numpy as np
 
-from .config import Z1, Z2
-from .derivations import UnknownFunctions
-from .model import PARAMETERS, plant
-from .reference import BREAKS, reference
-
-N_XP = 7  # q (3), dq (3), filter state
-CTRL = ("k1", "k2", "gamma1", "gamma2", "Gamma1", "Gamma2", "sigma1", "sigma2", "f1U", "f2U",
-        "omega1", "omega2", "r11", "r12", "r21", "r22", "wsign", "adapt", "model_based",
-        "tau_f", "q2d_scale", "q1d_phase", "smooth", "smooth_width", "phase_freq", "q3_phase",
-        "d_printed")
-DIMS = (len(Z1), len(Z2))
-NODES = (3 ** DIMS[0], 3 ** DIMS[1])
-AUX = ("q1d", "dq1d", "ddq1d", "q2d", "dq2d", "ddq2d", "e1", "e2", "s1", "s2", "tau1", "tau2",
-       "v1", "v2", "y1", "y2", "ddq3_hat")
+from ..model.derivations import UnknownFunctions
+from ..model.plant import PARAMETERS, plant
+from ..model.reference import reference
+from .vectors import AUX, CTRL, DIMS, N_XP, REF
 
 
 def switching_u(x: ca.SX, r1: ca.SX, r2: ca.SX) -> ca.SX:
@@ -64,9 +54,6 @@ class Symbols:
     r: ca.SX    # the reference values REF at t (the only way t enters)
     sw1: ca.SX  # the switching values v1(z1), v2(z2) as inputs (see ClosedLoop.staged)
     sw2: ca.SX
-
-
-REF = ("q1d", "dq1d", "ddq1d", "q2d", "dq2d", "ddq2d")
 
 
 class ClosedLoop:
@@ -264,63 +251,4 @@ class ClosedLoop:
         return self._timed("truth")
 
 
-# --- numeric parameters from a configuration ------------------------------------------------
-def lattice(ranges: list[list[float]], width: float, units: str) -> np.ndarray:
-    """Per-dimension [lo, spacing, Gaussian length] for 3 centres evenly over each range.
-
-    ``units='lattice'``: the Gaussian ``exp(-((z - c) / (width * spacing))^2)``, i.e. width
-    measured in centre spacings on normalized inputs. ``units='raw'``: ``exp(-((z - c) / width)^2)``
-    as printed (eq. 8 with the paper's width 1 in each input's own units).
-    """
-    out = []
-    for lo, hi in ranges:
-        sp_ = (hi - lo) / 2
-        out.append([lo, sp_, width * sp_ if units == "lattice" else width])
-    return np.array(out, dtype=float)
-
-
-MODEL_ERROR_SIGNS = {"m11": 1, "m22_0": 1, "m23": 1, "m33": 1, "g1": 1, "g3": 1, "h1": 1, "h3": 1,
-                     "c11": -1, "c22": -1, "c31_1": -1, "c31_0": -1}
-
-
-def pack(cfg: dict) -> dict[str, np.ndarray]:
-    """Numeric inputs of the generated functions for a validated configuration."""
-    c, n, ref = cfg["controller"], cfg["network"], cfg["reference"]
-    pp = np.array([cfg["plant"][k] for k in PARAMETERS])
-    pm = pp.copy()
-    # The model-based controller's nominal model: inertias and the gravity/friction terms
-    # off by +model_error, the input gains by -model_error (a uniform scaling of all
-    # constants would leave f_i unchanged: f_i is homogeneous of degree 0 in them).
-    for k, sgn in MODEL_ERROR_SIGNS.items():
-        pm[list(PARAMETERS).index(k)] *= 1 + sgn * c["model_error"]
-    vals = {k: c[k] for k in CTRL if k in c}
-    vals |= {
-        "wsign": 1.0 if c["weight_law"] == "stable" else -1.0,
-        "adapt": 1.0 if c["kind"] == "adaptive" else 0.0,
-        "model_based": 1.0 if c["kind"] == "model-based" else 0.0,
-        "tau_f": cfg["filter"]["tau_f"], "q2d_scale": ref["q2d_scale"], "q1d_phase": ref["q1d_phase"],
-        "smooth": 1.0 if ref["variant"] == "smoothed" else 0.0, "smooth_width": ref["smooth_width"],
-        "phase_freq": 2 * PARAMETERS["m22_k"][0],  # nominal rotor geometry, known to the designer
-        "q3_phase": 1.0 if n["q3_input"] == "phase" else 0.0,
-        "d_printed": 1.0 if cfg["plant"]["d_variant"] == "printed" else 0.0,
-    }
-    return {"pp": pp, "pc": np.array([float(vals[k]) for k in CTRL]),
-            "lat1": lattice(n["ranges1"], n["width1"], n["width_units"]),
-            "lat2": lattice(n["ranges2"], n["width2"], n["width_units"]), "pm": pm}
-
-
-def initial_state(cfg: dict) -> np.ndarray:
-    """Plant state at t = 0: q, q', and the filter state at q3'(0) (so q3''_hat(0) = 0)."""
-    q, dq = cfg["initial"]["q"], cfg["initial"]["dq"]
-    return np.array([*q, *dq, dq[2]], dtype=float)
-
-
-def breakpoints(cfg: dict, t_final: float) -> list[float]:
-    """Times the integrator must land on: the reference's non-smooth points."""
-    if cfg["reference"]["variant"] == "smoothed":
-        return []
-    return [b for b in BREAKS if b < t_final]
-
-
-__all__ = ["ClosedLoop", "pack", "initial_state", "breakpoints", "lattice", "CTRL", "AUX", "NODES",
-           "DIMS", "N_XP", "switching_u"]
+__all__ = ["ClosedLoop", "switching_u"]

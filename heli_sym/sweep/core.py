@@ -42,7 +42,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
 
-from .errors import ConfigError, HeliSymError
+from ..errors import ConfigError, HeliSymError
 
 FORMAT = "heli-sym sweep run"
 FORMAT_VERSION = 1
@@ -124,7 +124,7 @@ class Sweep:
 class PlannedRun:
     index: int                       # position in the plan (0-based)
     key: str                         # file name of its result: the configuration hash
-    cfg: dict
+    cfg: Any                         # its validated heli_sym.config.Config
     inputs: dict[str, Any]           # swept field label -> value
     relative: dict[str, float]       # field label -> relative deviation (fields swept relatively)
     plant_error: float               # max |p / p_base - 1| over the plant constants
@@ -175,7 +175,7 @@ def _flat(d: dict, prefix: str = "") -> dict[str, Any]:
 
 
 def _resolve_config(name: str, sweep_dir: Path) -> str:
-    from .config import NAMED
+    from ..config import NAMED
 
     if name in NAMED:
         return name
@@ -191,7 +191,7 @@ def _known_fields(base: dict, section: str) -> list[str]:
 
 def _targets(path: Path, number: int, spec: Any, exclude: list, base: dict) -> list[Target]:
     """Parse a field spec ("plant.m11", "initial.q[0]", "plant.*") against the base configuration."""
-    from .model import PARAMETERS
+    from ..model.plant import PARAMETERS
 
     where = f"[[param]] {number}"
     if not isinstance(spec, str):
@@ -341,7 +341,7 @@ def load_sweep(path: Path | str, config: str | None = None, sets: list[str] | No
                t_final: float | None = None) -> Sweep:
     """Read and check a sweep file; ``config``, ``sets`` and ``t_final`` (the command-line
     options) take precedence over the file's base configuration and ``t_final``."""
-    from . import config as cfgmod
+    from ..config import load_config
 
     path = Path(path)
     try:
@@ -395,7 +395,7 @@ def load_sweep(path: Path | str, config: str | None = None, sets: list[str] | No
     overrides = _merge(fixed, {"simulation": {"t_final": t_final}} if t_final is not None else {})
     sets = _bare_sets(sets)
     try:
-        base = cfgmod.load(base_name, sets, overrides=overrides)
+        base = load_config(base_name, overrides, sets=sets).to_dict()
     except ConfigError as exc:
         raise ConfigError(_where(path, f"base configuration: {exc}")) from None
     steady_from = _number(path, "steady_from", raw.get("steady_from", DEFAULT_STEADY_FROM))
@@ -532,10 +532,10 @@ def _overrides(base: dict, assign: list[Assignment]) -> dict:
     return over
 
 
-def _plant_error(cfg: dict, base: dict) -> float:
+def _plant_error(cfg, base: dict) -> float:
     err = 0.0
     for k, v0 in base["plant"].items():
-        v = cfg["plant"][k]
+        v = getattr(cfg.plant, k)
         if isinstance(v0, (int, float)) and not isinstance(v0, bool) and v0 != 0:
             err = max(err, abs(v / v0 - 1))
     return err
@@ -545,13 +545,11 @@ def _sha256_file(path: Path) -> str:
     return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
-def run_key(cfg: dict, knowledge_sha: str | None = None) -> str:
-    """The key of a run: its configuration hash, mixed with the knowledge file's SHA-256 for
-    the learned controller (whose result also depends on the stored weights)."""
-    from .config import config_hash
-
-    h = config_hash(cfg)
-    if cfg["controller"]["kind"] == "learned" and knowledge_sha:
+def run_key(cfg, knowledge_sha: str | None = None) -> str:
+    """The key of a run: its configuration hash (``Config.hash``), mixed with the knowledge
+    file's SHA-256 for the learned controller (whose result also depends on the stored weights)."""
+    h = cfg.hash
+    if cfg.controller.kind == "learned" and knowledge_sha:
         h = hashlib.sha256(f"{h}+knowledge:{knowledge_sha}".encode()).hexdigest()
     return h
 
@@ -559,7 +557,9 @@ def run_key(cfg: dict, knowledge_sha: str | None = None) -> str:
 def plan(sweep: Sweep, load_knowledge: bool = True) -> list[PlannedRun]:
     """Every run of the sweep with its validated configuration (ConfigError naming the field
     and the run if one is invalid). Runs with the same configuration appear once."""
-    from . import config as cfgmod
+    import dataclasses
+
+    from ..config import load_config
 
     ksha = _sha256_file(sweep.knowledge) if sweep.knowledge else None
     runs: list[PlannedRun] = []
@@ -568,12 +568,12 @@ def plan(sweep: Sweep, load_knowledge: bool = True) -> list[PlannedRun]:
     for i, assign in enumerate(assignments(sweep)):
         over = _merge(raw_over_base, _overrides(sweep.base, assign))
         try:
-            cfg = cfgmod.load(sweep.config, sweep.sets, overrides=over)
+            cfg = load_config(sweep.config, over, sets=sweep.sets)
         except ConfigError as exc:
             desc = _short({t.label: v for t, v, _ in assign})
             raise ConfigError(_where(sweep.path, f"run {i + 1} ({desc}): {exc}")) from None
-        cfg["name"] = f"{sweep.name}-{i}"
-        learned = cfg["controller"]["kind"] == "learned"
+        cfg = dataclasses.replace(cfg, name=f"{sweep.name}-{i}")
+        learned = cfg.controller.kind == "learned"
         if learned and sweep.knowledge is None:
             raise ConfigError(_where(sweep.path, "knowledge: required by controller.kind = 'learned' "
                                                  "(a knowledge file written by heli-sym learn)"))
@@ -601,7 +601,7 @@ def _attach_knowledge(runs: list[PlannedRun]) -> None:
     if not learned:
         return
     try:
-        from . import knowledge as kn
+        from .. import knowledge as kn
     except ImportError:
         raise ConfigError("knowledge: this heli-sym has no learned controller yet "
                           "(heli_sym.knowledge is missing)") from None
@@ -612,7 +612,7 @@ def _attach_knowledge(runs: list[PlannedRun]) -> None:
             data = kn.load(Path(r.knowledge), r.cfg)
         except HeliSymError as exc:   # name the run; keep the class (and so the exit status)
             raise type(exc)(f"run {r.index + 1} ({_short(r.inputs)}): {exc}") from None
-        r.knowledge_data = cache.setdefault(json.dumps(r.cfg["network"], sort_keys=True), data)
+        r.knowledge_data = cache.setdefault(json.dumps(r.cfg.to_dict()["network"], sort_keys=True), data)
 
 
 # --- a run, on a worker ------------------------------------------------------------------
@@ -622,8 +622,8 @@ _BACKEND = None     # one CBackend per worker process, reused for all its runs
 def _worker_backend():
     global _BACKEND
     if _BACKEND is None:
-        from .errors import BuildError
-        from .simulate import CBackend
+        from ..errors import BuildError
+        from ..sim.c_backend import CBackend
 
         try:
             _BACKEND = CBackend()
@@ -642,26 +642,26 @@ def _one_line(exc: BaseException) -> str:
 
 def run_task(task: dict) -> dict:
     """Run one closed loop and return its record (never raises for a failing run)."""
-    from . import __version__
+    from .. import __version__
+    from ..sim.metrics import error_metrics, finite_or_none
+    from ..sim.run import run
 
     t0 = time.perf_counter()
     rec: dict[str, Any] = {"key": task["key"], "status": "failed", "reason": "", "summary": None, "steady": None,
                            "run_wall_s": None, "worker": f"{socket.gethostname()}:{os.getpid()}",
                            "heli_sym_version": __version__}
-    from . import simulate
-
     be = _worker_backend()   # a missing compiler or a corrupt library is the worker's fault: raise
     cpu0 = time.process_time()
     try:
-        res = simulate.run(task["cfg"], be, knowledge=task.get("knowledge"))
-        doc = simulate.summary(res)
-        tf = float(task["cfg"]["simulation"]["t_final"])
+        res = run(task["cfg"], be, knowledge=task.get("knowledge"))
+        doc = res.summary
+        tf = float(task["cfg"].simulation.t_final)
         t_from = task["steady_from"] if task["steady_from"] < tf else 0.5 * tf
         steady = {"from": t_from}
         for e in ("e1", "e2"):
-            steady[e] = simulate.error_metrics(res.t, res.sig(e), t_from)
-        rec.update(status=res.status, reason=res.reason, summary=simulate.finite_or_none(doc),
-                   steady=simulate.finite_or_none(steady), run_wall_s=res.wall_s, library=res.build.get("key"))
+            steady[e] = error_metrics(res.t, res.sig(e), t_from)
+        rec.update(status=res.status, reason=res.reason, summary=doc,
+                   steady=finite_or_none(steady), run_wall_s=res.wall_s, library=res.build.get("key"))
     except Exception as exc:  # a run that raises is a recorded result, not a crash of the sweep
         rec.update(status="failed", reason=_one_line(exc), traceback=traceback.format_exc(limit=8))
     rec["task_wall_s"] = time.perf_counter() - t0
@@ -675,15 +675,15 @@ def run_path(out: Path, key: str) -> Path:
 
 
 def _record_doc(run: PlannedRun, sweep: Sweep, rec: dict) -> dict:
-    from .simulate import finite_or_none
+    from ..sim.metrics import finite_or_none
 
     doc = {"format": FORMAT, "format_version": FORMAT_VERSION, "key": run.key, "sweep": sweep.name,
            "index": run.index, "inputs": run.inputs, "relative": run.relative, "plant_error": run.plant_error,
-           "controller": run.cfg["controller"]["kind"],
+           "controller": run.cfg.controller.kind,
            "knowledge": str(run.knowledge) if run.knowledge else None} | rec
     doc["key"] = run.key
     doc["finished"] = time.strftime("%Y-%m-%dT%H:%M:%S%z")
-    doc["config"] = run.cfg
+    doc["config"] = run.cfg.to_dict()
     return finite_or_none(doc)
 
 
@@ -699,7 +699,7 @@ def read_run(path: Path) -> dict | None:
 
 
 def write_run(out: Path, doc: dict) -> Path:
-    from .io import atomic_write_text
+    from ..io import atomic_write_text
 
     return atomic_write_text(run_path(out, doc["key"]), json.dumps(doc, indent=1, sort_keys=True) + "\n")
 
@@ -737,9 +737,9 @@ def index_rows(runs: list[PlannedRun], docs: dict[str, dict], sweep: Sweep) -> t
             continue
         s, st = d.get("summary") or {}, d.get("steady") or {}
         row = {"index": r.index, "key": r.key, "status": d["status"], "converged": converged(d, sweep.converged),
-               "reason": d.get("reason", ""), "controller": r.cfg["controller"]["kind"],
-               "plant_error": r.plant_error, "model_error": r.cfg["controller"]["model_error"],
-               "t_final": r.cfg["simulation"]["t_final"], "t_reached": s.get("t_reached"), "steps": s.get("steps"),
+               "reason": d.get("reason", ""), "controller": r.cfg.controller.kind,
+               "plant_error": r.plant_error, "model_error": r.cfg.controller.model_error,
+               "t_final": r.cfg.simulation.t_final, "t_reached": s.get("t_reached"), "steps": s.get("steps"),
                "steady_from": st.get("from"), "final_dq3": (s.get("final") or {}).get("dq3"),
                "run_wall_s": d.get("run_wall_s"), "task_wall_s": d.get("task_wall_s"), "worker": d.get("worker")}
         for e in ("e1", "e2"):
@@ -754,7 +754,7 @@ def index_rows(runs: list[PlannedRun], docs: dict[str, dict], sweep: Sweep) -> t
 
 def write_index(out: Path, runs: list[PlannedRun], docs: dict[str, dict], sweep: Sweep) -> Path:
     """DIR/index.csv (csv module: no extra dependency), written atomically."""
-    from .io import atomic_write_text
+    from ..io import atomic_write_text
 
     cols, rows = index_rows(runs, docs, sweep)
     buf = io.StringIO()
@@ -778,7 +778,7 @@ def _plan_doc(sweep: Sweep, runs: list[PlannedRun]) -> dict:
 # --- the cluster -------------------------------------------------------------------------
 def worker_env() -> dict[str, str]:
     """Environment of LocalCluster workers: one BLAS/OpenMP thread, the parent's cache."""
-    from .codegen import cache_dir
+    from ..codegen import cache_dir
 
     return {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1",
             "HELI_SYM_CACHE": str(cache_dir()), "MPLBACKEND": "Agg"}
@@ -955,7 +955,7 @@ def execute(sweep: Sweep, out: Path, scheduler: str | None = None, workers: int 
             task_fn: Callable[[dict], dict] = run_task, report: bool = True, log=print) -> Outcome:
     """Run every planned run of ``sweep`` that has no result in ``out`` yet; write the index
     and the report. ``limit`` keeps only the first runs of the plan (benchmarks)."""
-    from .io import atomic_write_text
+    from ..io import atomic_write_text
 
     t_start = time.perf_counter()
     if scheduler:
@@ -981,7 +981,7 @@ def execute(sweep: Sweep, out: Path, scheduler: str | None = None, workers: int 
         where = f"scheduler {scheduler}" if scheduler else f"{workers} local worker{'s' * (workers != 1)}"
         say(f"sweep '{sweep.name}': {len(runs)} runs, {skipped} done, {len(todo)} to run on {where}")
         if not scheduler:
-            from .codegen import build_library
+            from ..codegen import build_library
 
             build_library()   # once, before the workers start; they find it in the shared cache
         progress = _Progress(len(todo), f"sweep {sweep.name}", not quiet)
@@ -1020,10 +1020,10 @@ def execute(sweep: Sweep, out: Path, scheduler: str | None = None, workers: int 
                    wall_s=wall, workers=n_w, index=index, report=rep, docs=docs, phases=phases)
 
 
-def expected_cost(cfg: dict) -> float:
+def expected_cost(cfg) -> float:
     """Rough relative cost of a run: its length, times ~10 for the adaptive controller, whose
     21,870 weights evolve (learned and model-based keep them constant)."""
-    return float(cfg["simulation"]["t_final"]) * (1.0 if cfg["controller"]["kind"] == "adaptive" else 0.1)
+    return float(cfg.simulation.t_final) * (1.0 if cfg.controller.kind == "adaptive" else 0.1)
 
 
 def _submit_and_collect(client, sweep, out, runs, todo, docs, progress, task_fn) -> None:
@@ -1138,7 +1138,7 @@ def write_report(out: Path, sweep: Sweep, runs: list[PlannedRun], docs: dict[str
     matplotlib.use("Agg", force=False)
     import numpy as np
 
-    from .io import atomic_write_text
+    from ..io import atomic_write_text
 
     thr = sweep.converged
     rows = []
@@ -1147,9 +1147,9 @@ def write_report(out: Path, sweep: Sweep, runs: list[PlannedRun], docs: dict[str
         if d is None:
             continue
         st = d.get("steady") or {}
-        rows.append({"run": r, "doc": d, "kind": r.cfg["controller"]["kind"], "status": d["status"],
+        rows.append({"run": r, "doc": d, "kind": r.cfg.controller.kind, "status": d["status"],
                      "conv": converged(d, thr), "perr": r.plant_error,
-                     "merr": abs(r.cfg["controller"]["model_error"]),
+                     "merr": abs(r.cfg.controller.model_error),
                      "e1": _nan((st.get("e1") or {}).get("max_abs_steady")),
                      "e2": _nan((st.get("e2") or {}).get("max_abs_steady")),
                      "e1rms": _nan((st.get("e1") or {}).get("rms")), "e2rms": _nan((st.get("e2") or {}).get("rms")),
@@ -1282,7 +1282,7 @@ def _plot_convergence(path: Path, rows: list[dict], kinds: list[str]):
     import matplotlib.pyplot as plt
     import numpy as np
 
-    from .io import savefig_atomic
+    from ..reports.figures import savefig_atomic
 
     col = _colors(kinds)
     merr = [x["merr"] for x in rows if x["kind"] == "model-based"]
@@ -1349,7 +1349,7 @@ def _plot_steady(path: Path, rows: list[dict], kinds: list[str], thr: dict):
     import matplotlib.pyplot as plt
     import numpy as np
 
-    from .io import savefig_atomic
+    from ..reports.figures import savefig_atomic
 
     col = _colors(kinds)
     fig, axes = plt.subplots(2, 2, figsize=(11, 7.0))
@@ -1384,7 +1384,7 @@ def _plot_steady(path: Path, rows: list[dict], kinds: list[str], thr: dict):
 def _plot_kinds(path: Path, rows: list[dict], kinds: list[str], thr: dict):
     import matplotlib.pyplot as plt
 
-    from .io import savefig_atomic
+    from ..reports.figures import savefig_atomic
 
     col = _colors(kinds)
     fig, axes = plt.subplots(1, 4, figsize=(17, 4.0))
@@ -1496,7 +1496,7 @@ def cmd_sweep(args) -> int:
     sweep = load_sweep(args.sweep_file, config=args.config, sets=args.set, t_final=t_final)
     out = Path(args.out) if args.out else default_out(args.sweep_file)
     if not args.dry_run:
-        from .io import output_dir
+        from ..io import output_dir
 
         output_dir(out)
     if args.dry_run:
@@ -1514,7 +1514,7 @@ def cmd_sweep(args) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     """``heli-sym sweep ARGS`` (argv without the word 'sweep'); returns the exit status."""
-    from .cli import main as cli_main
+    from ..cli import main as cli_main
 
     return cli_main(["sweep", *(sys.argv[1:] if argv is None else argv)])
 

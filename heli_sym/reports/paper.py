@@ -17,12 +17,15 @@ from pathlib import Path
 
 import numpy as np
 
-from . import __version__
-from .config import load
-from .controller import NODES, ClosedLoop, pack
-from .io import atomic_write_text, savefig_atomic
-from .knowledge import default_windows, window_mean
-from .simulate import E_CLEAN_S, S_CLEAN_S, masked_rms, steady_mask, time_weights
+from .. import __version__
+from ..config import load_config
+from ..control.closed_loop import ClosedLoop
+from ..control.vectors import NODES
+from ..io import atomic_write_text
+from ..knowledge import Knowledge, default_windows, window_mean
+from ..model.signals import INPUTS, labels
+from ..sim.metrics import E_CLEAN_S, S_CLEAN_S, error_metrics, finite_or_none, masked_rms, steady_mask, time_weights
+from .figures import savefig_atomic
 
 # Runs that isolate the network: start on the reference (no initial transient) and use the
 # smoothed reference (the printed one jumps by 0.0032 rad, which dominates e2 for every controller).
@@ -45,7 +48,7 @@ _BACKEND = None
 def _backend():
     global _BACKEND
     if _BACKEND is None:
-        from .simulate import CBackend
+        from ..sim.c_backend import CBackend
         _BACKEND = CBackend()
     return _BACKEND
 
@@ -56,14 +59,13 @@ def _gain_sets(k: float) -> list[str]:
 
 # --- one run in a worker --------------------------------------------------------------------
 def _rms(t, e, t0=STEADY):
-    from .simulate import error_metrics
     return error_metrics(t, e, t0)
 
 
 def orbit_inputs(res) -> tuple[np.ndarray, np.ndarray]:
     """z1 (N x 7) and z2 (N x 9) at the logged samples of a run, from the symbolic controller."""
     cl = ClosedLoop()
-    inp = pack(res.cfg)
+    inp = res.cfg.packed
     n = res.t.size
     z1 = np.asarray(cl.z1_fn.map(n)(res.t[None, :], res.xp.T, inp["pc"])).T
     z2 = np.asarray(cl.z2_fn.map(n)(res.t[None, :], res.xp.T, res.y[:, 0][None, :], inp["pc"], inp["lat1"], inp["pm"])).T
@@ -73,7 +75,7 @@ def orbit_inputs(res) -> tuple[np.ndarray, np.ndarray]:
 def _orbit_outputs(res, W1, W2):
     """W^T S(z) and the true f_i along the logged samples of a run (chunked NumPy)."""
     cl = ClosedLoop()
-    inp = pack(res.cfg)
+    inp = res.cfg.packed
     n = res.t.size
     z1, z2 = orbit_inputs(res)
     f = cl.truth_fn.map(n)(res.t[None, :], res.xp.T, res.y[:, 0][None, :], inp["pp"], inp["pc"], inp["lat1"], inp["pm"])
@@ -96,14 +98,13 @@ def network_output(W: np.ndarray, Z: np.ndarray, lat: np.ndarray, chunk: int = 4
     return out
 
 
-Z_NAMES = (("q1", "q1'", "q3'", "q3''", "q1d", "q1d'", "q1d''"),
-           ("tau1", "q2", "q2'", "q2d'", "q2d''", "q2d", "q3 input", "q3'", "q3''"))
+Z_NAMES = tuple(labels(z) for z in INPUTS)
 
 
 def coverage(res) -> dict:
     """Share of time (t >= 10 s) each network input spends inside its lattice range (SPEC 3),
     {"z1": {name: share}, "z2": {...}}; the q3 input is the phase or raw q3 as configured."""
-    inp = pack(res.cfg)
+    inp = res.cfg.packed
     z = orbit_inputs(res)
     m = steady_mask(res.t, STEADY)
     w = time_weights(res.t) * m
@@ -119,15 +120,15 @@ def coverage(res) -> dict:
 
 def job(spec: dict) -> dict:
     """Run one closed loop and reduce it to what the report needs (runs in a worker)."""
-    from .simulate import run
-    cfg = load(spec.get("config", "default"), spec.get("sets", []))
+    from ..sim.run import run
+    cfg = load_config(spec.get("config", "default"), spec.get("sets", []))
     kn = spec.get("knowledge")
     if kn is not None:
-        kn = {"W1": np.asarray(kn["W1"]), "W2": np.asarray(kn["W2"])}
+        kn = Knowledge(np.asarray(kn["W1"]), np.asarray(kn["W2"]), cfg, kn.get("windows", []))
     t0 = time.perf_counter()
     res = run(cfg, _backend(), t_final=spec.get("t_final"), knowledge=kn, sync_dt=spec.get("sync", 1.0))
     out = {"name": spec["name"], "status": res.status, "reason": res.reason, "t_reached": res.t_reached, "steps": res.steps,
-           "wall_s": res.wall_s, "job_s": 0.0, "kind": cfg["controller"]["kind"]}
+           "wall_s": res.wall_s, "job_s": 0.0, "kind": cfg.controller.kind}
     t, e1, e2 = res.t, res.sig("e1"), res.sig("e2")
     tau1, tau2 = res.sig("tau1"), res.sig("tau2")
     nn1 = res.sig("v1") * res.sig("y1")
@@ -135,7 +136,7 @@ def job(spec: dict) -> dict:
     m = t >= STEADY
     share = lambda a, b: float(np.sqrt(np.mean(a[m] ** 2)) / max(np.sqrt(np.mean(b[m] ** 2)), 1e-300)) if m.sum() > 2 else float("nan")  # noqa: E731
     ms_, me_, m0_ = (steady_mask(t, STEADY, S_CLEAN_S), steady_mask(t, STEADY, E_CLEAN_S), steady_mask(t, STEADY))
-    g1 = cfg["controller"]["gamma1"]
+    g1 = cfg.controller.gamma1
     out["metrics"] = {"e1": _rms(t, e1), "e2": _rms(t, e2), "e1_all": _rms(t, e1, 0.0), "e2_all": _rms(t, e2, 0.0),
                       "s1_clean": masked_rms(res.sig("s1"), t, ms_), "s2_clean": masked_rms(res.sig("s2"), t, ms_),
                       "e2_clean": masked_rms(e2, t, me_),
@@ -252,7 +253,7 @@ def reproduce(out_dir: Path, workers: int = 2, progress: bool = True, quick: boo
 
     ``quick`` runs the same plan on 14 s horizons with two gains: a smoke check of the
     pipeline, not the reproduction."""
-    from .codegen import build_library
+    from ..codegen import build_library
 
     out_dir.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
@@ -274,25 +275,23 @@ def reproduce(out_dir: Path, workers: int = 2, progress: bool = True, quick: boo
     with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
         r1 = _run_all(j1, pool, bar)
         if r1.get("adaptive", {}).get("status") != "ok" or "knowledge" not in r1["adaptive"]:
-            from .errors import DivergedError
+            from ..errors import DivergedError
             raise DivergedError(f"the adaptive run of the reproduction did not finish: {r1.get('adaptive', {}).get('reason', r1.get('adaptive', {}).get('status'))}")
         r2 = _run_all(phase2(r1, tf, gains, gain_tf), pool, bar)
     if bar is not None:
         bar.close()
     runs = r1 | r2
-    from .analysis import analyze
-    from .model import plant
+    from ..model.analysis import analyze
+    from ..model.plant import plant
 
     P = plant()
     ana = analyze(P, P.pvec())
     claims = build_claims(runs, ana, gains)
     claims["quick"] = quick
     claims["wall_s"] = time.perf_counter() - t0
-    from .knowledge import save
     kn = runs["adaptive"]["knowledge"]
-    save(out_dir / "knowledge.h5", kn["W1"], kn["W2"], load(), kn["windows"])
+    Knowledge(kn["W1"], kn["W2"], load_config(), kn["windows"]).save(out_dir / "knowledge.h5")
     figures(runs, out_dir, claims)
-    from .simulate import finite_or_none
     atomic_write_text(out_dir / "claims.json", json.dumps(finite_or_none(claims), indent=2) + "\n")
     atomic_write_text(out_dir / "REPORT.md", report(runs, claims, ana))
     return claims

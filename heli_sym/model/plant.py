@@ -16,7 +16,7 @@ from functools import cached_property
 import casadi as ca
 import numpy as np
 
-from .errors import ConfigError
+from ..errors import ConfigError
 
 # name: (default, unit, meaning). The printed Vario values of paper eq. 62.
 PARAMETERS: dict[str, tuple[float, str, str]] = {
@@ -79,8 +79,9 @@ def validate_parameters(values: dict[str, float], where: str = "parameter ") -> 
 
 
 @dataclass(frozen=True)
-class Plant:
-    """Symbolic plant. ``q``, ``dq``, ``tau`` and ``p`` are CasADi SX symbols.
+class PlantModel:
+    """Symbolic plant, parametric: ``q``, ``dq``, ``tau`` and ``p`` (the parameters in the order
+    of PARAMETERS) are CasADi SX symbols. :class:`Plant` is the same with numbers filled in.
 
     ``d_variant`` is 'christoffel' (D derived from M, the default) or 'printed'
     (the paper's rounded coefficients d_amp, d_freq).
@@ -210,6 +211,114 @@ class Plant:
         return ca.substitute(expr, self.p, ca.DM(self.pvec(values)))
 
 
-def plant(d_variant: str = "christoffel") -> Plant:
-    """Build the symbolic plant with D derived from M (default) or as printed."""
-    return Plant(d_variant)
+def plant(d_variant: str = "christoffel") -> PlantModel:
+    """Build the parametric symbolic plant with D derived from M (default) or as printed."""
+    return PlantModel(d_variant)
+
+
+class Plant:
+    """The VARIO helicopter on its test stand with numeric parameters, symbolically.
+
+    ``M(q) q'' + D(q, q') q' + G(q) + H(q') = C(q') tau``. The expressions are CasADi SX in
+    the symbols ``q`` (m, rad, rad: altitude, yaw, rotor azimuth), ``dq`` (their rates) and
+    ``tau`` (the two collectives), with ``q[0]`` the paper's ``q1``. ``model`` is the parametric
+    :class:`PlantModel` they come from (every constant a symbol, see docs/model.md).
+
+    Parameters
+    ----------
+    params : dict, optional
+        Plant constants by name (``heli_sym.model.plant.PARAMETERS``: name, default, unit);
+        missing ones take the printed Vario values.
+    d_variant : {"christoffel", "printed"}
+        ``D`` derived from ``M`` (default) or the paper's printed coefficients.
+
+    Raises
+    ------
+    ConfigError
+        An unknown name, a non-finite value, or constants that make ``M`` not positive definite.
+
+    Examples
+    --------
+    >>> import casadi as ca
+    >>> from heli_sym import Plant
+    >>> p = Plant({"m11": 7.2})
+    >>> p.params["m11"], p.M.shape
+    (7.2, (3, 3))
+    >>> ca.Function("G", [p.q], [p.G])([0, 0, 0]).full().ravel().tolist()
+    [-77.259, 0.0, -2.642]
+    """
+
+    def __init__(self, params: dict[str, float] | None = None, d_variant: str = "christoffel"):
+        self.model = plant(d_variant)
+        self.params = validate_parameters(dict(params or {}))
+        self.pvec = np.array([self.params[k] for k in PARAMETERS])
+
+    def _num(self, expr: ca.SX) -> ca.SX:
+        return ca.substitute(expr, self.model.p, ca.DM(self.pvec))
+
+    @property
+    def d_variant(self) -> str:
+        """``'christoffel'`` or ``'printed'``."""
+        return self.model.d_variant
+
+    @property
+    def q(self) -> ca.SX:
+        """Generalized coordinates ``[q1 (m), q2 (rad), q3 (rad)]`` (SX, 3 x 1)."""
+        return self.model.q
+
+    @property
+    def dq(self) -> ca.SX:
+        """Their rates ``[q1' (m/s), q2' (rad/s), q3' (rad/s)]`` (SX, 3 x 1)."""
+        return self.model.dq
+
+    @property
+    def tau(self) -> ca.SX:
+        """Inputs ``[tau1 main collective, tau2 tail collective]`` (SX, 2 x 1, dimensionless)."""
+        return self.model.tau
+
+    @cached_property
+    def M(self) -> ca.SX:
+        """Inertia matrix ``M(q)`` (kg, kg m^2), 3 x 3."""
+        return self._num(self.model.M)
+
+    @cached_property
+    def D(self) -> ca.SX:
+        """Coriolis matrix ``D(q, q')``, 3 x 3."""
+        return self._num(self.model.D)
+
+    @cached_property
+    def G(self) -> ca.SX:
+        """Gravity and rotor-torque terms ``G`` (N, N m), 3 x 1."""
+        return self._num(self.model.G)
+
+    @cached_property
+    def H(self) -> ca.SX:
+        """Friction terms ``H(q')`` (N, N m), 3 x 1."""
+        return self._num(self.model.H)
+
+    @cached_property
+    def C(self) -> ca.SX:
+        """Input matrix ``C(q')`` (N, N m per unit collective), 3 x 2."""
+        return self._num(self.model.C)
+
+    @cached_property
+    def ddq(self) -> ca.SX:
+        """Forward dynamics ``q'' = M^-1 (C tau - D q' - G - H)`` (m/s^2, rad/s^2), SX in q, dq, tau."""
+        return self._num(self.model.ddq)
+
+    @cached_property
+    def forward_dynamics(self) -> ca.Function:
+        """CasADi Function ``(q, dq, tau) -> ddq`` (units as :attr:`ddq`)."""
+        return ca.Function("forward_dynamics", [self.q, self.dq, self.tau], [self.ddq],
+                           ["q", "dq", "tau"], ["ddq"])
+
+    def nlsys(self):
+        """The plant as a python-control ``NonlinearIOSystem``: states ``q1 q2 q3 dq1 dq2 dq3``,
+        inputs ``tau1 tau2``, outputs ``q1 q2``; time in s."""
+        from .analysis import nonlinear_system
+
+        return nonlinear_system(self.model, self.pvec)
+
+    def __repr__(self) -> str:
+        changed = {k: v for k, v in self.params.items() if v != PARAMETERS[k][0]}
+        return f"Plant({changed or ''}{', ' if changed else ''}d_variant={self.d_variant!r})"

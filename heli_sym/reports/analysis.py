@@ -1,149 +1,21 @@
-"""Stability analysis of the plant: python-control linearization, poles, transmission zeros,
-the minimum-phase verdict and the report of ``heli-sym analyze`` (SPEC section 2)."""
+"""The stability report of ``heli-sym analyze``: equations in LaTeX, numbers, verdicts and two
+pictures, from the results of :func:`heli_sym.model.analysis.analyze`."""
 
 from __future__ import annotations
 
 import json
 from pathlib import Path
 
-import casadi as ca
-import control
 import numpy as np
-import sympy as sp
 
-from . import __version__
-from .derivations import Z1_NAMES, Decomposition, UnknownFunctions, ZeroDynamics, property_check
-from .io import atomic_write_text, savefig_atomic
-from .model import PARAMETERS, Plant
-from .sympy_bridge import to_sympy
-
-OUTPUTS = ("q1", "q2")
-STATES = ("q1", "q2", "q3", "dq1", "dq2", "dq3")
-
-
-def nonlinear_system(plant: Plant, pvec: np.ndarray) -> control.NonlinearIOSystem:
-    """The plant as ``control.nlsys``: states [q, q'], inputs tau, outputs [q1, q2]."""
-    fwd = plant.forward
-
-    def upd(t, x, u, params):
-        return np.concatenate([x[3:], np.asarray(fwd(x[:3], x[3:], u, pvec)).ravel()])
-
-    def out(t, x, u, params):
-        return x[:2]
-
-    return control.nlsys(upd, out, states=list(STATES), inputs=["tau1", "tau2"],
-                         outputs=list(OUTPUTS), name="vario")
-
-
-def casadi_linearization(plant: Plant, pvec: np.ndarray, x0: np.ndarray, u0: np.ndarray):
-    """A, B, C, D at (x0, u0) from CasADi Jacobians of the symbolic model."""
-    x = ca.vertcat(plant.q, plant.dq)
-    f = ca.vertcat(plant.dq, plant.ddq)
-    jac = ca.Function("lin", [x, plant.tau, plant.p], [ca.jacobian(f, x), ca.jacobian(f, plant.tau)])
-    A, B = (np.asarray(m) for m in jac(x0, u0, pvec))
-    C = np.zeros((2, 6))
-    C[0, 0] = C[1, 1] = 1.0
-    return A, B, C, np.zeros((2, 2))
-
-
-def _classify_zeros(zeros: np.ndarray, tol: float = 1e-6) -> dict:
-    finite = zeros[np.isfinite(zeros)]
-    at_origin = finite[np.abs(finite) < tol]
-    other = finite[np.abs(finite) >= tol]
-    return {"finite": finite, "origin": at_origin, "other": other,
-            "minimum_phase": bool(np.all(other.real < 0))}
-
-
-def linearization_report(plant: Plant, pvec: np.ndarray, eq: dict, q3: float = 0.0) -> dict:
-    """Linearize at the hover equilibrium and compare CasADi with control.linearize.
-
-    ``q3`` (rad) fixes the rotor azimuth: the model depends on it only through m22(q3),
-    so the LTI model is the frozen-azimuth linearization; the spread of the poles over a
-    rotor revolution is reported too.
-    """
-    x0 = np.array([0.0, 0.0, q3, 0.0, 0.0, eq["dq3"]])
-    u0 = np.array([eq["tau1"], eq["tau2"]])
-    A, B, C, D = casadi_linearization(plant, pvec, x0, u0)
-    lin = control.linearize(nonlinear_system(plant, pvec), x0, u0)
-    scale = max(np.max(np.abs(A)), 1.0), max(np.max(np.abs(B)), 1.0)
-    diff = {"A_max_rel": float(np.max(np.abs(lin.A - A)) / scale[0]),
-            "B_max_rel": float(np.max(np.abs(lin.B - B)) / scale[1])}
-    sys = control.ss(A, B, C, D)
-    poles = np.sort_complex(sys.poles())
-    zeros = np.sort_complex(sys.zeros())
-    cls = _classify_zeros(zeros)
-    # Independent check of each zero: the Rosenbrock system matrix loses rank there.
-    R = lambda s: np.block([[s * np.eye(6) - A, -B], [C, D]])  # noqa: E731
-    rank_drop = [float(np.linalg.svd(R(z), compute_uv=False)[-1]) for z in cls["finite"]]
-    spread = []
-    for q3s in np.linspace(0, np.pi / pvec[list(PARAMETERS).index("m22_k")], 9):
-        Ai = casadi_linearization(plant, pvec, np.r_[x0[:2], q3s, x0[3:]], u0)[0]
-        spread.append(np.linalg.eigvals(Ai))
-    spread = np.array(spread)
-    return {
-        "x0": x0, "u0": u0, "A": A, "B": B, "C": C, "poles": poles, "zeros": zeros,
-        "finite_zeros": cls["finite"], "zero_at_origin": cls["origin"], "other_zeros": cls["other"],
-        "minimum_phase": cls["minimum_phase"], "casadi_vs_control": diff,
-        "zero_min_singular_value": rank_drop,
-        "pole_spread_over_azimuth": {"max_real": float(spread.real.max()), "min_real": float(spread.real.min())},
-    }
-
-
-def analyze(plant: Plant, pvec: np.ndarray, dq3_start: float = -120.0) -> dict:
-    """Every derivation and check of SPEC section 2, as numbers (raises ConvergenceError)."""
-    props = property_check(plant, pvec)
-    dec = Decomposition(plant)
-    dcheck = dec.check(pvec)
-    zd = ZeroDynamics(plant)
-    eq = zd.equilibrium(pvec, dq3_start)
-    lam = zd.eigenvalue(pvec, eq["dq3"])
-    lin = linearization_report(plant, pvec, eq)
-    other = lin["other_zeros"]
-    nearest = other[np.argmin(np.abs(other - lam))] if other.size else complex("nan")
-    return {"plant": plant, "pvec": pvec, "props": props, "decomposition": dcheck, "dec": dec,
-            "equilibrium": eq, "eigenvalue": lam, "lin": lin, "zd": zd,
-            "zd_vs_zero": {"zero": nearest, "abs_diff": float(abs(nearest - lam))}}
-
-
-def summary_json(res: dict) -> dict:
-    """The JSON document of ``heli-sym analyze --json`` (fields fixed by issue 2)."""
-    lin, eq = res["lin"], res["equilibrium"]
-    pair = lambda zs: [[float(z.real), float(z.imag)] for z in zs]  # noqa: E731
-    return {
-        "equilibrium": {k: eq[k] for k in ("dq3", "tau1", "tau2", "residual")} | {"start": eq["start"]},
-        "zero_dynamics": {"eigenvalue": res["eigenvalue"],
-                          "nearest_transmission_zero": res["zd_vs_zero"]["zero"].real,
-                          "abs_diff_to_transmission_zero": res["zd_vs_zero"]["abs_diff"]},
-        "linearization": {"poles": pair(lin["poles"]), "transmission_zeros": pair(lin["finite_zeros"]),
-                          "minimum_phase": lin["minimum_phase"],
-                          "zero_at_origin": bool(lin["zero_at_origin"].size > 0),
-                          "casadi_vs_control_linearize": lin["casadi_vs_control"]},
-        "properties": {"skew_symmetry_max_abs": res["props"]["skew_symmetry"]["max_abs"],
-                       "m22dot_minus_2d22_max_abs": res["props"]["m22dot_minus_2d22"]["max_abs"],
-                       "skew_symmetry_symbolic": res["props"]["skew_symmetry"]["symbolic_zero"],
-                       "m22dot_minus_2d22_symbolic": res["props"]["m22dot_minus_2d22"]["symbolic_zero"]},
-        "decomposition": {"max_abs_residual": res["decomposition"]["max_abs_residual"]},
-        "d_variant": res["plant"].d_variant,
-        "version": __version__,
-    }
-
-
-# --- readable equations -------------------------------------------------------------------
-def _pretty_names(names: dict[str, sp.Symbol]) -> dict:
-    ren = {}
-    for n, s in names.items():
-        if n.startswith(("q_", "dq_", "tau_")):
-            base, idx = n.split("_")
-            sym = {"q": "q_{%d}", "dq": r"\dot q_{%d}", "tau": r"\tau_{%d}"}[base] % (int(idx) + 1)
-            ren[s] = sp.Symbol(sym, real=True)
-    return ren
-
-
-def latex_of(expr: ca.SX, plant: Plant, extra: list[ca.SX] = ()) -> str:
-    """LaTeX of a model expression, with q_1.. numbered as in the paper."""
-    m, names = to_sympy(expr, [plant.q, plant.dq, plant.tau, plant.p, *extra])
-    e = m[0] if m.shape == (1, 1) else m
-    return sp.latex(sp.simplify(e.subs(_pretty_names(names))))
+from .. import __version__
+from ..io import atomic_write_text
+from ..model.analysis import STATES, summary_json
+from ..model.derivations import UnknownFunctions
+from ..model.plant import PARAMETERS
+from ..model.signals import Z1
+from ..model.symbolic import latex_of
+from .figures import savefig_atomic
 
 
 # --- pictures -----------------------------------------------------------------------------
@@ -249,8 +121,8 @@ def write_report(res: dict, out: Path) -> Path:
         "The printed eq. 6 lists the coupling term twice (once with $m_{23}$, once with "
         "$m_{23}/m_{22}$); the derivation keeps only the $m_{23}/m_{22}$ term.", "",
         "## Unknown functions", "",
-        f"$f_1(z_1)$ (eq. 20, sign of the $\\bar c_{{11}}$ term corrected), $z_1$ = [{', '.join(Z1_NAMES)}]: "
-        "evaluable as `heli_sym.derivations.UnknownFunctions(plant).f1`. At hover "
+        f"$f_1(z_1)$ (eq. 20, sign of the $\\bar c_{{11}}$ term corrected), $z_1$ = [{', '.join(Z1)}]: "
+        "evaluable as `heli_sym.derive(heli_sym.Plant()).f1`. At hover "
         f"(q1 = q1d = -0.2, rest at zero, q3' at the equilibrium) f1 = "
         f"{float(uf.f1([-0.2, 0, eq['dq3'], 0, -0.2, 0, 0], 1.0, res['pvec'])):.6g}, i.e. minus the hover collective "
         f"{eq['tau1']:.6g}.", "",

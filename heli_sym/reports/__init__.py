@@ -1,0 +1,2 @@
+"""Reports for a reviewer: the stability report of ``analyze``, the paper reproduction, and the
+figure helper they (and the sweep report) share."""

@@ -1,0 +1,73 @@
+"""Error metrics of logged runs: time-weighted RMS, steady-stage masks, and the summary's metrics."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..model.reference import BREAKS
+
+STEADY_T = 10.0
+
+
+def _trapz(y, t):
+    return float(np.sum(0.5 * (y[1:] + y[:-1]) * np.diff(t))) if t.size > 1 else 0.0
+
+
+# The reference's q2d jumps (value 0.0032 rad, velocity 0.117 rad/s) at 12, 30, 48, 66 s decay
+# in e2 as exp(-gamma2 t) whatever the controller does (docs/deviations.md row 12): "clean"
+# metrics leave out E_CLEAN_S after each jump for e (e^-8 of the jump left), S_CLEAN_S for s
+# (the loop settles s within milliseconds).
+JUMPS = BREAKS[1::2]
+E_CLEAN_S = 8.0
+S_CLEAN_S = 0.2
+
+
+def time_weights(t: np.ndarray) -> np.ndarray:
+    """Trapezoidal time weight (s) of each sample."""
+    if t.size < 2:
+        return np.ones_like(t)
+    d = np.diff(t)
+    return np.r_[d[0] / 2, (d[:-1] + d[1:]) / 2, d[-1] / 2]
+
+
+def masked_rms(x, t: np.ndarray, mask=None) -> float:
+    """Time-weighted RMS of x over the samples in ``mask`` (NaN if none), in x's units."""
+    w = time_weights(t)
+    if mask is not None:
+        w = w * mask
+    if w.sum() <= 0:
+        return float("nan")
+    return float(np.sqrt(np.sum(w * np.asarray(x) ** 2) / w.sum()))
+
+
+def steady_mask(t: np.ndarray, t_from: float = STEADY_T, clean: float = 0.0, t_to: float | None = None) -> np.ndarray:
+    """Samples with t >= t_from (s) (and <= t_to), without the ``clean`` seconds after each jump."""
+    m = t >= t_from
+    if t_to is not None:
+        m &= t <= t_to
+    for b in JUMPS:
+        if clean > 0:
+            m &= ~((t >= b - 1e-9) & (t < b + clean))
+    return m
+
+
+def error_metrics(t: np.ndarray, e: np.ndarray, t_from: float = STEADY_T) -> dict:
+    """RMS, integral absolute error and max |e| over t >= t_from (time-weighted)."""
+    m = t >= t_from
+    if m.sum() < 2:
+        return {"rms": float("nan"), "max_abs_steady": float("nan"), "iae": float("nan")}
+    tt, ee = t[m], e[m]
+    span = tt[-1] - tt[0]
+    return {"rms": float(np.sqrt(_trapz(ee**2, tt) / span)), "max_abs_steady": float(np.max(np.abs(ee))),
+            "iae": _trapz(np.abs(ee), tt)}
+
+
+def finite_or_none(obj):
+    """Replace NaN/inf by None (null) so the JSON is standard."""
+    if isinstance(obj, dict):
+        return {k: finite_or_none(v) for k, v in obj.items()}
+    if isinstance(obj, list):
+        return [finite_or_none(v) for v in obj]
+    if isinstance(obj, float) and not np.isfinite(obj):
+        return None
+    return obj
