@@ -23,7 +23,7 @@ import numpy as np
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
-from heli_sym import codegen, config  # noqa: E402
+from heli_sym import config  # noqa: E402
 from heli_sym.sim.numpy_backend import NumpyBackend  # noqa: E402
 from heli_sym.integrator import residuals, stability, transformed  # noqa: E402
 from heli_sym.sim import c_backend  # noqa: E402

@@ -6,7 +6,8 @@ overhead of the sweep machinery.
 
 Each worker count runs the whole sweep from scratch (fresh output directory, a LocalCluster of
 that many single-threaded processes, the C library already in the cache) through
-``heli_sym.sweep.execute``, end to end: plan, cluster start, runs, index, report.
+``heli_sym.sweep.execute`` and ``heli_sym.reports.sweep.write_report``, end to end: plan,
+cluster start, runs, index, report.
 
 Prints, per worker count: wall time, the sum of the runs' own integration wall times
 (``run_wall_s`` of every run file), and the overhead of the machinery per run,
@@ -35,6 +36,7 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 from heli_sym import sweep  # noqa: E402
 from heli_sym.codegen import build_library  # noqa: E402
+from heli_sym.reports.sweep import write_report  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -43,6 +45,7 @@ def measure(sw, workers: int, runs: int | None) -> dict:
     with tempfile.TemporaryDirectory(prefix="bench-sweep-") as d:
         t0 = time.perf_counter()
         res = sweep.execute(sw, Path(d), workers=workers, quiet=True, limit=runs)
+        res.finish(write_report(Path(d), sw, res.runs, res.docs))
         wall = time.perf_counter() - t0
         docs = list(res.docs.values())
     n = len(docs)

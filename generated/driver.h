@@ -1,5 +1,5 @@
 /* heli-sym closed-loop driver: adaptive ROS34PW2 integration of the generated closed loop.
-   Part of the generated sources; see heli_sym/codegen.py. */
+   Part of the generated sources; see heli_sym/codegen/ and docs/integration.md. */
 #ifndef HELI_DRIVER_H
 #define HELI_DRIVER_H
 

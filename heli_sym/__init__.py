@@ -10,15 +10,28 @@ The public API (docs/architecture.md shows where each piece lives):
 -124.71
 """
 
-__version__ = "0.1.0"
+from importlib import import_module
 
-from .api import Analysis, analyze, learn, simulate  # noqa: E402
-from .config import Config, load_config  # noqa: E402
-from .knowledge import Knowledge  # noqa: E402
-from .model.analysis import linearize  # noqa: E402
-from .model.derivations import Derivations, derive  # noqa: E402
-from .model.plant import Plant  # noqa: E402
-from .sim.results import Result  # noqa: E402
+from .version import __version__
 
+# name -> module that defines it. Imported on first use, so that `import heli_sym` (and the
+# command line's start) does not pay for CasADi, python-control and SciPy until they are needed.
+_API = {
+    "load_config": ".config", "Config": ".config", "Plant": ".model.plant", "derive": ".model.derivations",
+    "Derivations": ".model.derivations", "linearize": ".model.analysis", "simulate": ".api", "Result": ".sim.results",
+    "learn": ".api", "Knowledge": ".knowledge", "analyze": ".api", "Analysis": ".api",
+}
 __all__ = ["load_config", "Config", "Plant", "derive", "Derivations", "linearize", "simulate", "Result",
            "learn", "Knowledge", "analyze", "Analysis", "__version__"]
+
+
+def __getattr__(name: str):
+    if name in _API:
+        value = getattr(import_module(_API[name], __name__), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module 'heli_sym' has no attribute {name!r}")
+
+
+def __dir__():
+    return sorted(set(globals()) | set(__all__))

@@ -54,14 +54,13 @@ def simulate(config, t_final: float | None = None, backend: str = "c", knowledge
     --------
     >>> import heli_sym
     >>> res = heli_sym.simulate(heli_sym.load_config(), t_final=0.05, backend="numpy")
-    >>> res.status, res.t[-1]
+    >>> res.status, float(res.t[-1])
     ('ok', 0.05)
     >>> round(float(res.signals["q"][0, 0]), 2)
     -0.15
     """
     from .knowledge import check_fits
-    from .sim.backend import make_backend
-    from .sim.run import run
+    from .sim.run import make_backend, run
 
     cfg = _config(config)
     if t_final is not None and not (np.isfinite(t_final) and t_final > 0):
@@ -128,6 +127,23 @@ class Analysis:
     Built by :func:`analyze`. ``to_dict()`` is the JSON document of ``analyze --json``;
     ``write_report(dir)`` writes ``DIR/report.md`` with its two figures. ``details`` holds the
     raw results (the equilibrium, the eigenvalue, the linearization's poles and zeros).
+
+    Parameters
+    ----------
+    plant : Plant
+        The analysed plant.
+    details : dict
+        What :func:`heli_sym.model.analysis.analyze` returned for it.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> import heli_sym
+    >>> ana = heli_sym.analyze(heli_sym.Plant({"m23": 0.11}))
+    >>> sorted(ana.to_dict())[:3]
+    ['d_variant', 'decomposition', 'equilibrium']
+    >>> ana.write_report(tempfile.mkdtemp()).name
+    'report.md'
     """
 
     def __init__(self, plant: Plant, details: dict):
@@ -183,6 +199,5 @@ def analyze(config_or_plant=None, dq3_start: float = -120.0) -> Analysis:
     if isinstance(config_or_plant, Plant):
         plant = config_or_plant
     else:
-        cfg = _config(config_or_plant if config_or_plant is not None else "default")
-        plant = Plant(cfg.params, d_variant=cfg.plant.d_variant)
+        plant = Plant.from_config(_config(config_or_plant if config_or_plant is not None else "default"))
     return Analysis(plant, analyze_model(plant.model, plant.pvec, dq3_start=dq3_start))

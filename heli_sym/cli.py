@@ -11,7 +11,7 @@ import math
 import sys
 from pathlib import Path
 
-from . import __version__
+from .version import __version__
 from .errors import ConfigError, HeliSymError
 from .io import output_dir, output_file
 
@@ -164,6 +164,104 @@ def cmd_paper(args) -> int:
     return 0
 
 
+_SWEEP_HELP = "run a grid or seeded Monte Carlo sweep of closed-loop runs on dask; write DIR/runs, index.csv, report.md"
+_SWEEP_DESCRIPTION = """Expand SWEEP.toml (a grid or a seeded Monte Carlo over any configuration fields: plant
+constants, initial state, gains, controller kind; format in docs/sweep.md) into closed-loop
+runs and run the ones not done yet on dask.distributed: a LocalCluster of --workers
+single-threaded processes, or the cluster of --scheduler. Every finished run is written at
+once to DIR/runs/<config hash>.json; the same command again skips them, so an interrupted
+sweep resumes. Writes DIR/index.csv (one row per run) and DIR/report.md with plots."""
+
+
+def _positive_int(name: str, v: str | None) -> int | None:
+    if v is None:
+        return None
+    try:
+        n = int(v)
+    except ValueError:
+        raise ConfigError(f"{name}: must be a positive integer, got {v!r}") from None
+    if n < 1:
+        raise ConfigError(f"{name}: must be a positive integer, got {v!r}")
+    return n
+
+
+def _sweep_t_final(v: str | None) -> float | None:
+    """``--t-final`` as a float (load_sweep checks that it is positive)."""
+    if v is None:
+        return None
+    try:
+        return float(v)
+    except ValueError:
+        raise ConfigError(f"--t-final: must be a positive number of seconds, got {v!r}") from None
+
+
+def _print_sweep_plan(sweep, out: Path) -> None:
+    """``--dry-run``: the number of runs, how many are done, and the first 20."""
+    from .sweep import describe_inputs, plan, read_run, run_path
+
+    runs = plan(sweep, load_knowledge=True)
+    done = sum(1 for r in runs if read_run(run_path(out, r.key)) is not None)
+    print(f"sweep '{sweep.name}': {len(runs)} runs ({sweep.mode}), {done} already done in {out}")
+    for r in runs[:20]:
+        print(f"  {r.index:4d} {r.key[:12]}  {describe_inputs(r.inputs, r.relative, sweep.params)}")
+    if len(runs) > 20:
+        print(f"  ... {len(runs) - 20} more")
+
+
+def cmd_sweep(args) -> int:
+    """Run a sweep on dask; write DIR/runs, DIR/index.csv and DIR/report.md (issue 5)."""
+    from .reports.sweep import write_report
+    from .sweep import SweepError, execute, load_sweep
+
+    workers = _positive_int("--workers", args.workers)
+    if not args.dry_run:
+        try:
+            import distributed  # noqa: F401
+        except ImportError:
+            raise SweepError("heli-sym sweep needs dask.distributed (a dependency of heli-sym): "
+                             "reinstall with pip install .") from None
+    if workers is not None and args.scheduler:
+        raise ConfigError("--workers: only for a LocalCluster (the cluster of --scheduler has its own workers)")
+    sweep = load_sweep(args.sweep_file, config=args.config, sets=args.set, t_final=_sweep_t_final(args.t_final))
+    out = Path(args.out) if args.out else Path("sweep-results") / Path(args.sweep_file).stem
+    if args.dry_run:
+        _print_sweep_plan(sweep, out)
+        return 0
+    output_dir(out)
+    res = execute(sweep, out, scheduler=args.scheduler, workers=workers, quiet=args.quiet,
+                  retry_failed=args.retry_failed)
+    res.finish(write_report(out, sweep, res.runs, res.docs))
+    if not args.quiet:
+        print(res.summary)
+    return 0
+
+
+def _add_sweep_parser(sub) -> None:
+    p = sub.add_parser("sweep", help=_SWEEP_HELP, description=_SWEEP_DESCRIPTION,
+                       epilog="Exit status: 0 every run has a result (diverged and failed runs included), "
+                              "2 bad sweep file, option or unreachable scheduler, 5 C toolchain, "
+                              "6 bad knowledge file, 130 interrupted (finished runs are kept).")
+    p.add_argument("sweep_file", metavar="SWEEP.toml", help="the sweep file (docs/sweep.md)")
+    p.add_argument("--out", metavar="DIR", help="output directory (default sweep-results/<sweep file name>)")
+    p.add_argument("--scheduler", metavar="ADDRESS",
+                   help="address of an existing dask scheduler (tcp://host:8786); default: a new LocalCluster")
+    p.add_argument("--workers", metavar="N",
+                   help="worker processes of the LocalCluster (default: the number of cores)")
+    _add_config_args(p)
+    p.set_defaults(config=None)  # None: the base configuration named in the sweep file
+    for action in p._actions:
+        if action.dest == "config":
+            action.help = "base configuration of every run, instead of the sweep file's 'config'"
+        elif action.dest == "set":
+            action.help = ("set one field in every run, e.g. --set simulation.rtol=1e-6 (repeatable; a bare "
+                           "name such as m11=7.2 means plant.m11; not a field the sweep varies)")
+    p.add_argument("--t-final", metavar="T", help="end time of every run in s (default: the sweep file's t_final)")
+    p.add_argument("--retry-failed", action="store_true", help="run again the runs recorded as failed")
+    p.add_argument("--dry-run", action="store_true", help="check the sweep file and print the plan; run nothing")
+    p.add_argument("--quiet", action="store_true", help="no progress bar and no summary line")
+    p.set_defaults(func=cmd_sweep)
+
+
 def cmd_generate(args) -> int:
     """Write the generated C sources, driver, main and Makefile for a configuration."""
     from . import codegen
@@ -242,9 +340,7 @@ def build_parser() -> argparse.ArgumentParser:
                     "(not the reproduction)")
     pp.set_defaults(func=cmd_paper)
 
-    from .sweep import core as sweep
-
-    sweep.register(sub, _add_config_args)
+    _add_sweep_parser(sub)
 
     g = sub.add_parser("generate", help="write the generated C closed loop, driver, main.c and Makefile",
                        description="Generate the self-contained C sources of the closed loop and a "

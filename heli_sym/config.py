@@ -24,7 +24,7 @@ import numpy as np
 
 from .control.vectors import CTRL, N_STATE, N_XP
 from .errors import ConfigError
-from .model.plant import D_VARIANTS, PARAMETERS, default_parameters, validate_parameters
+from .model.plant import D_VARIANTS, PARAMETERS, validate_parameters
 from .model.reference import BREAKS
 from .model.signals import Z1, Z2
 
@@ -368,7 +368,7 @@ class Config:
     >>> from heli_sym import load_config
     >>> cfg = load_config()
     >>> cfg.plant.m11, cfg.network.ranges1[2]
-    (7.5, (-135.0, -115.0))
+    (7.5, (-165.0, -85.0))
     >>> cfg.replace({"controller.k1": 2.0}).controller.k1
     2.0
     >>> len(cfg.hash)

@@ -24,7 +24,7 @@ import numpy as np
 
 from dataclasses import dataclass
 
-from . import __version__
+from .version import __version__
 from .control.vectors import NODES
 from .errors import ConfigError, DataError, DivergedError
 from .io import atomic_path

@@ -230,7 +230,7 @@ def conclusion(by) -> str:
         f"{g(W2.get('s2_rms_clean'))} rad/s; W2_bar reproduces f2 no better than zero in every variant, "
         f"{g(min(x.get('approx2_rel_rms', 9) for x in (D, W2, E)))} to {g(max(x.get('approx2_rel_rms', 0) for x in (D, W2, E)))} "
         "of RMS f2, see the adaptation study).",
-        "- **Chosen: the current default ranges** (they satisfy the coverage requirement of SPEC 3; after 10 s the orbit "
+        "- **Chosen: the current default ranges** (they satisfy the coverage requirement of docs/controller.md#lattices; after 10 s the orbit "
         f"keeps at least {g(100 * margin)} % of a range's width from either edge, {margin_in}). Widening further buys "
         f"{g(100 * (1 - r(W2, D, 'e1_rms')))} % of e1 RMS and a better stored W1_bar; that would change the knowledge files "
         "again and is left to the maintainer.",

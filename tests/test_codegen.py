@@ -12,6 +12,8 @@ import numpy as np
 import pytest
 
 from heli_sym import codegen, config
+from heli_sym.codegen.build import _sha256_file
+from heli_sym.codegen.layout import _closed_loop
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -103,7 +105,7 @@ def test_second_build_is_cached_and_corruption_is_rebuilt(tmp_path, monkeypatch)
     lib3, info3 = codegen.build_library()
     assert not info3["cached"] and lib3.stat().st_size > 0
     meta = json.loads(lib3.with_suffix(".json").read_text())
-    assert meta["sha256"] == codegen._sha256_file(lib3)
+    assert meta["sha256"] == _sha256_file(lib3)
 
 
 def test_missing_compiler_is_a_clear_error(tmp_path):
@@ -163,7 +165,7 @@ def test_shared_reciprocals_keep_the_values_and_remove_divisions(rng):
     inv, inv_r = codegen.inverse_7(), codegen.shared_reciprocals(codegen.inverse_7())
     assert divisions(inv_r) == 7 < divisions(inv)
     np.testing.assert_allclose(np.array(inv_r(K)), np.linalg.inv(K), rtol=1e-12, atol=1e-14)
-    jac = codegen._closed_loop().staged("jac")
+    jac = _closed_loop().staged("jac")
     jac_r = codegen.shared_reciprocals(jac)
     assert divisions(jac_r) < divisions(jac) / 2
     args = [rng.uniform(0.5, 1.5, jac.sparsity_in(i).shape) for i in range(jac.n_in())]

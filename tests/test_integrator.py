@@ -2,7 +2,7 @@
 
 The generated step relies on that (docs/integration.md): its Jacobian leaves out the networks'
 dependence on the plant state (W^T dS/dx) and the time derivative of the right-hand side. Two
-independent checks of the tableau in ``codegen``: the W-method order conditions over
+independent checks of the tableau in ``heli_sym.integrator``: the W-method order conditions over
 Steihaug-Wolfbrandt trees (f vertices, and T vertices with one child for the Jacobian
 approximation; ``heli_sym.integrator`` enumerates them, the counts are checked here against a count
 by hand), and the observed order on a small problem with a deliberately wrong Jacobian, which
@@ -14,7 +14,6 @@ Jacobian, is the counter-example both checks must reject.
 import numpy as np
 import pytest
 
-from heli_sym import codegen
 from heli_sym.integrator import has_T, residuals, stability, transformed, trees
 from heli_sym import integrator  # noqa: E402
 

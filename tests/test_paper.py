@@ -27,8 +27,8 @@ def test_paper_quick_writes_report_claims_and_figures(tmp_path):
         assert (tmp_path / f"{png}.png").read_bytes()[:4] == b"\x89PNG", png
         assert f"{png}.png" in report
     assert (tmp_path / "knowledge.h5").exists()
-    # SPEC 3's coverage diagnostic: the default ranges cover the orbit; the printed q3' range
-    # [-100, -50] rad/s misses the rotor speed (-124.7 rad/s) all the time
+    # the coverage diagnostic (docs/controller.md#lattices): the default ranges cover the orbit;
+    # the printed q3' range [-100, -50] rad/s misses the rotor speed (-124.7 rad/s) all the time
     cov = c["coverage"]
     assert min(min(cov["default"][z].values()) for z in ("z1", "z2")) > 0.99
     assert cov["printed"]["z1"]["q3'"] == 0.0 and cov["printed"]["z2"]["q3'"] == 0.0

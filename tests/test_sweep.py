@@ -20,6 +20,7 @@ import pytest
 pytest.importorskip("distributed")
 
 from heli_sym import sweep  # noqa: E402
+from heli_sym.cli import main as cli_main  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 SMOKE = ROOT / "studies" / "sweeps" / "smoke.toml"
@@ -39,6 +40,11 @@ def _short_smoke(tmp: Path) -> Path:
 def _index(out: Path) -> list[dict]:
     with open(out / "index.csv", newline="") as fh:
         return list(csv.DictReader(fh))
+
+
+def _sweep_cli(argv: list[str]) -> int:
+    """``heli-sym sweep ARGV`` in this process; its exit status."""
+    return cli_main(["sweep", *argv])
 
 
 def _write(tmp: Path, body: str, name: str = "s.toml") -> Path:
@@ -168,7 +174,7 @@ BAD = [
 @pytest.mark.parametrize("body,needle", BAD, ids=[n for _, n in BAD])
 def test_bad_sweep_file_exits_2_with_one_line(tmp_path, capsys, body, needle):
     p = _write(tmp_path, body)
-    assert sweep.main([str(p), "--out", str(tmp_path / "out"), "--dry-run"]) == 2
+    assert _sweep_cli([str(p), "--out", str(tmp_path / "out"), "--dry-run"]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and err.startswith("heli-sym: error: ") and needle in err, err
     assert not (tmp_path / "out" / "runs").exists()
@@ -177,7 +183,7 @@ def test_bad_sweep_file_exits_2_with_one_line(tmp_path, capsys, body, needle):
 @pytest.mark.parametrize("argv,needle", [(["--workers", "0"], "--workers"), (["--workers", "two"], "--workers"),
                                          (["--t-final", "x"], "--t-final"), (["--set", "plant.m99=1"], "plant.m99")])
 def test_bad_options_exit_2(tmp_path, capsys, argv, needle):
-    assert sweep.main([str(SMOKE), "--out", str(tmp_path / "o"), *argv]) == 2
+    assert _sweep_cli([str(SMOKE), "--out", str(tmp_path / "o"), *argv]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and needle in err, err
 
@@ -192,7 +198,7 @@ def test_missing_sweep_file_and_command_line(tmp_path):
 
 def test_unreachable_scheduler_fails_fast(tmp_path, capsys):
     t0 = time.monotonic()
-    code = sweep.main([str(_short_smoke(tmp_path)), "--out", str(tmp_path / "o"), "--scheduler", "tcp://127.0.0.1:9",
+    code = _sweep_cli([str(_short_smoke(tmp_path)), "--out", str(tmp_path / "o"), "--scheduler", "tcp://127.0.0.1:9",
                        "--quiet"])
     dt = time.monotonic() - t0
     err = capsys.readouterr().err
@@ -204,8 +210,9 @@ def test_unreachable_scheduler_fails_fast(tmp_path, capsys):
 # --- a run on a worker ------------------------------------------------------------------
 def test_a_run_that_raises_is_a_failed_record(cbackend):
     from heli_sym import config
+    from heli_sym.sweep import task
 
-    sweep.core._BACKEND = cbackend
+    task._BACKEND = cbackend   # the worker process's backend: here the session's
     cfg = config.load_config("default", overrides={"simulation": {"t_final": 0.1}, "controller": {"kind": "learned"}})
     rec = sweep.run_task({"key": "k", "cfg": cfg, "knowledge": types.SimpleNamespace(W1=np.zeros(3), W2=np.zeros(3)),
                           "steady_from": 10.0})
@@ -234,8 +241,6 @@ def test_learned_runs_use_the_knowledge_file(tmp_path, monkeypatch):
     learned = [r for r in runs if r.cfg.controller.kind == "learned"]
     assert len(learned) == 2 and calls == [kfile, kfile]   # checked against each run's configuration
     assert learned[0].knowledge_data is learned[1].knowledge_data and learned[0].knowledge_data.W1.size == 2187
-    from heli_sym.config import config_hash
-
     assert all(r.key != r.cfg.hash for r in learned)  # the stored weights are part of the key
     kfile.write_bytes(b"other weights")
     again = sweep.plan(sweep.load_sweep(_write(tmp_path, body)))
@@ -249,7 +254,7 @@ def smoke_done(tmp_path_factory, _cache_dir):
     tmp = tmp_path_factory.mktemp("sweep")
     path, out = _short_smoke(tmp), tmp / "out"
     t0 = time.monotonic()
-    code = sweep.main([str(path), "--out", str(out), "--workers", "2", "--quiet"])
+    code = _sweep_cli([str(path), "--out", str(out), "--workers", "2", "--quiet"])
     return {"code": code, "path": path, "out": out, "wall": time.monotonic() - t0}
 
 
@@ -316,7 +321,7 @@ def test_interrupted_sweep_resumes_with_retries(smoke_done, tmp_path, monkeypatc
     (tmp_path / "raise").write_text(gone[1].stem)
     monkeypatch.setenv("HELI_SWEEP_TEST_DIR", str(tmp_path))   # inherited by the worker processes
     s = sweep.load_sweep(smoke_done["path"])
-    res = sweep.execute(s, out, workers=2, quiet=True, task_fn=_die_or_raise, report=False)
+    res = sweep.execute(s, out, workers=2, quiet=True, task_fn=_die_or_raise)
     assert res.ran == 3 and res.skipped == 5 and (tmp_path / "died").exists()
     assert sorted(f.name for f in (out / "runs").glob("*.json")) == sorted(f.name for f in files)
     rows = {r["key"]: r for r in _index(out)}
@@ -326,8 +331,8 @@ def test_interrupted_sweep_resumes_with_retries(smoke_done, tmp_path, monkeypatc
     assert rows[gone[2].stem]["status"] == "ok"
     assert not list((out / "runs").glob(".*"))              # no temporary files left
     # a failed run is a result: skipped again, unless asked to retry it
-    assert sweep.execute(s, out, quiet=True, report=False).ran == 0
-    again = sweep.execute(s, out, workers=1, quiet=True, retry_failed=True, report=False)
+    assert sweep.execute(s, out, quiet=True).ran == 0
+    again = sweep.execute(s, out, workers=1, quiet=True, retry_failed=True)
     assert again.ran == 1 and {r["status"] for r in _index(out)} == {"ok"}
 
 
@@ -345,7 +350,7 @@ def test_learned_sweep_on_the_cluster(tmp_path, monkeypatch):
     (tmp_path / "k.h5").write_bytes(b"weights")
     p = _write(tmp_path, 'knowledge = "k.h5"\nt_final = 0.1\n[[param]]\nfield = "controller.kind"\n'
                          'values = ["adaptive", "learned"]\n')
-    res = sweep.execute(sweep.load_sweep(p), tmp_path / "out", workers=1, quiet=True, report=False)
+    res = sweep.execute(sweep.load_sweep(p), tmp_path / "out", workers=1, quiet=True)
     assert res.ran == 2 and res.counts["ok"] == 2
     docs = {d["controller"]: d for d in res.docs.values()}
     assert docs["learned"]["knowledge"].endswith("k.h5") and docs["adaptive"]["knowledge"] is None

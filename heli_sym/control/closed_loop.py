@@ -1,4 +1,4 @@
-"""The global adaptive RBF neural controller closed around the plant (SPEC section 3).
+"""The global adaptive RBF neural controller closed around the plant (docs/controller.md).
 
 Split for speed: everything except the two networks is a small CasADi SX function of the
 plant state ``xp = [q (3), q' (3), xf]`` (``xf`` is the state of the q3'' derivative
@@ -8,8 +8,9 @@ loops. All configuration enters as numeric parameters, so one generated library 
 every configuration with the same lattice sizes.
 
 Controller kinds (runtime flags): adaptive (eqs. 25, 27, 43, 45 with the stable sign),
-learned (eq. 60: the same law, constant weights) and model-based (SPEC 6: the same
-feedback plus the derived f_i of a nominal model with a relative parameter error).
+learned (eq. 60: the same law, constant weights) and model-based (the same feedback plus
+the derived f_i of a nominal model with a relative parameter error,
+docs/controller.md#comparison-controller).
 """
 
 from __future__ import annotations
@@ -18,7 +19,6 @@ from dataclasses import dataclass
 from functools import cached_property
 
 import casadi as ca
-import numpy as np
 
 from ..model.derivations import UnknownFunctions
 from ..model.plant import PARAMETERS, plant

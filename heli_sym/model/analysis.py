@@ -8,26 +8,10 @@ import casadi as ca
 import control
 import numpy as np
 
-from .. import __version__
+from ..version import __version__
 from .derivations import Decomposition, ZeroDynamics, property_check
-from .plant import PARAMETERS, PlantModel
+from .plant import OUTPUTS, PARAMETERS, STATES, PlantModel, nonlinear_system
 
-OUTPUTS = ("q1", "q2")
-STATES = ("q1", "q2", "q3", "dq1", "dq2", "dq3")
-
-
-def nonlinear_system(plant: PlantModel, pvec: np.ndarray) -> control.NonlinearIOSystem:
-    """The plant as ``control.nlsys``: states [q, q'], inputs tau, outputs [q1, q2]."""
-    fwd = plant.forward
-
-    def upd(t, x, u, params):
-        return np.concatenate([x[3:], np.asarray(fwd(x[:3], x[3:], u, pvec)).ravel()])
-
-    def out(t, x, u, params):
-        return x[:2]
-
-    return control.nlsys(upd, out, states=list(STATES), inputs=["tau1", "tau2"],
-                         outputs=list(OUTPUTS), name="vario")
 
 
 def casadi_linearization(plant: PlantModel, pvec: np.ndarray, x0: np.ndarray, u0: np.ndarray):
@@ -85,7 +69,7 @@ def linearization_report(plant: PlantModel, pvec: np.ndarray, eq: dict, q3: floa
 
 
 def analyze(plant: PlantModel, pvec: np.ndarray, dq3_start: float = -120.0) -> dict:
-    """Every derivation and check of SPEC section 2, as numbers (raises ConvergenceError)."""
+    """Every derivation and check of docs/model.md, as numbers (raises ConvergenceError)."""
     props = property_check(plant, pvec)
     dec = Decomposition(plant)
     dcheck = dec.check(pvec)

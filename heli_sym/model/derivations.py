@@ -1,4 +1,4 @@
-"""Derivations taken automatically from the symbolic plant (SPEC section 2).
+"""Derivations taken automatically from the symbolic plant (docs/model.md).
 
 Everything here is computed from :mod:`heli_sym.model`; nothing is retyped from the paper.
 Each derivation has a check in ``tests/`` that compares it with an independent computation.
@@ -270,6 +270,22 @@ class Derivations:
     symbols ``z1``, ``z2`` (the networks' inputs, named in ``heli_sym.model.signals``) and
     ``gamma`` (1/s); ``zero_dynamics``: ``q3'' = phi(q3, q3')`` with both outputs at rest (eq. 64),
     in the plant's ``q``, ``dq``. See docs/model.md for each.
+
+    Parameters
+    ----------
+    plant : heli_sym.Plant
+        The plant whose numbers fill the expressions.
+
+    Examples
+    --------
+    >>> import casadi as ca
+    >>> from heli_sym import Plant, derive
+    >>> d = derive(Plant())
+    >>> [float(s.a) if s.a.is_constant() else "depends on q3" for s in d.decomposition]
+    [7.5, 'depends on q3', 'depends on q3']
+    >>> phi = ca.Function("phi", [d.plant.dq], [d.zero_dynamics])
+    >>> abs(float(phi([0, 0, d.equilibrium()["dq3"]]))) < 1e-9
+    True
     """
 
     def __init__(self, plant):
@@ -332,9 +348,10 @@ class Derivations:
         P, m = self.plant, self._model
         out = {k: latex_of(getattr(P, k), m) for k in ("M", "D", "G", "H", "C")}
         out |= {f"a{s.index + 1}": latex_of(s.a, m) for s in self.decomposition}
-        zsym = ca.vertcat(*(ca.SX.sym(n) for n in Z1)), ca.vertcat(*(ca.SX.sym(n) for n in Z2))
-        out["f1"] = latex_of(self._uf.f1(zsym[0], self.gamma, self._pvec), m, [zsym[0], self.gamma], simplify=False)
-        out["f2"] = latex_of(self._uf.f2(zsym[1], self.gamma, self._pvec), m, [zsym[1], self.gamma], simplify=False)
+        z1 = ca.vertcat(*(ca.SX.sym("sig_" + n) for n in Z1))
+        z2 = ca.vertcat(*(ca.SX.sym("sig_" + n) for n in Z2))
+        out["f1"] = latex_of(self._uf.f1(z1, self.gamma, self._pvec), m, [z1, self.gamma], simplify=False)
+        out["f2"] = latex_of(self._uf.f2(z2, self.gamma, self._pvec), m, [z2, self.gamma], simplify=False)
         out["zero_dynamics"] = latex_of(self.zero_dynamics, m, simplify=False)
         return out
 

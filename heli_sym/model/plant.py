@@ -1,4 +1,4 @@
-"""The VARIO helicopter on its test stand, symbolically (SPEC section 1, paper eqs. 1-2, 61-62).
+"""The VARIO helicopter on its test stand, symbolically (docs/model.md#plant, paper eqs. 1-2, 61-62).
 
 ``M(q) q'' + D(q, q') q' + G(q) + H(q') = C(q') tau`` with ``q = [q1 altitude (m), q2 yaw
 (rad), q3 main-rotor azimuth (rad)]`` and ``tau = [tau1 main collective, tau2 tail
@@ -216,6 +216,27 @@ def plant(d_variant: str = "christoffel") -> PlantModel:
     return PlantModel(d_variant)
 
 
+OUTPUTS = ("q1", "q2")
+STATES = ("q1", "q2", "q3", "dq1", "dq2", "dq3")
+
+
+def nonlinear_system(plant: PlantModel, pvec: np.ndarray):
+    """The plant as ``control.nlsys``: states [q, q'], inputs tau, outputs [q1, q2]; ``pvec``
+    the parameters in the order of PARAMETERS."""
+    import control
+
+    fwd = plant.forward
+
+    def upd(t, x, u, params):
+        return np.concatenate([x[3:], np.asarray(fwd(x[:3], x[3:], u, pvec)).ravel()])
+
+    def out(t, x, u, params):
+        return x[:2]
+
+    return control.nlsys(upd, out, states=list(STATES), inputs=["tau1", "tau2"],
+                         outputs=list(OUTPUTS), name="vario")
+
+
 class Plant:
     """The VARIO helicopter on its test stand with numeric parameters, symbolically.
 
@@ -252,6 +273,18 @@ class Plant:
         self.model = plant(d_variant)
         self.params = validate_parameters(dict(params or {}))
         self.pvec = np.array([self.params[k] for k in PARAMETERS])
+
+    @classmethod
+    def from_config(cls, config) -> "Plant":
+        """The true plant of a :class:`heli_sym.Config`: its ``plant`` constants and its ``d_variant``.
+
+        >>> import heli_sym
+        >>> heli_sym.Plant.from_config(heli_sym.load_config(overrides={"plant.m11": 7.2})).params["m11"]
+        7.2
+        """
+        if not (hasattr(config, "params") and hasattr(config, "plant")):  # the model sits below config
+            raise TypeError(f"Plant.from_config: expected a heli_sym.Config, got {type(config).__name__}")
+        return cls(config.params, d_variant=config.plant.d_variant)
 
     def _num(self, expr: ca.SX) -> ca.SX:
         return ca.substitute(expr, self.model.p, ca.DM(self.pvec))
@@ -315,8 +348,6 @@ class Plant:
     def nlsys(self):
         """The plant as a python-control ``NonlinearIOSystem``: states ``q1 q2 q3 dq1 dq2 dq3``,
         inputs ``tau1 tau2``, outputs ``q1 q2``; time in s."""
-        from .analysis import nonlinear_system
-
         return nonlinear_system(self.model, self.pvec)
 
     def __repr__(self) -> str:

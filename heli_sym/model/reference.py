@@ -1,4 +1,4 @@
-"""Reference trajectory of paper eq. 63 (SPEC section 4), symbolic in t with symbolic
+"""Reference trajectory of paper eq. 63 (docs/model.md#reference-trajectory), symbolic in t with symbolic
 derivatives. The printed q2d is not C^3 (Assumption 1): its velocity jumps by about
 0.117 rad/s and its value by about 0.0032 rad at t = 12, 30, 48, 66 s. The 'smoothed'
 variant blends the segments with a C-infinity partition of unity of width ``smooth_width``.

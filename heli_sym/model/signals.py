@@ -39,3 +39,13 @@ def labels(names: tuple[str, ...]) -> tuple[str, ...]:
 def unit(name: str) -> str:
     """The unit of a signal, e.g. ``'rad/s'`` for ``'dq3'``."""
     return SIGNALS[name][1]
+
+
+def latex(name: str) -> str:
+    """LaTeX of a signal name: ``dq1`` -> ``\\dot q_{1}``, ``ddq2d`` -> ``\\ddot q_{2d}``, ``tau1`` -> ``\\tau_{1}``."""
+    if name.startswith("tau"):
+        return rf"\tau_{{{name[3:]}}}"
+    dots = len(name) - len(name.lstrip("d"))
+    body = name[dots:]  # q1, q1d
+    acc = {0: "", 1: r"\dot ", 2: r"\ddot "}[dots]
+    return rf"{acc}q_{{{body[1:]}}}"

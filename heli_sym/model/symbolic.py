@@ -61,8 +61,13 @@ def is_identically_zero(expr: ca.SX, symbols: list[ca.SX]) -> bool:
 
 # --- readable equations -------------------------------------------------------------------
 def _pretty_names(names: dict[str, sp.Symbol]) -> dict:
+    from .signals import latex as signal_latex
+
     ren = {}
     for n, s in names.items():
+        if n.startswith("sig_"):  # a network input named by its signal (heli_sym.model.signals)
+            ren[s] = sp.Symbol(signal_latex(n[4:]), real=True)
+            continue
         if n.startswith(("q_", "dq_", "tau_")):
             base, idx = n.split("_")
             sym = {"q": "q_{%d}", "dq": r"\dot q_{%d}", "tau": r"\tau_{%d}"}[base] % (int(idx) + 1)
@@ -76,4 +81,7 @@ def latex_of(expr: ca.SX, plant, extra: list[ca.SX] = (), simplify: bool = True)
     m, names = to_sympy(expr, [plant.q, plant.dq, plant.tau, plant.p, *extra])
     e = m[0] if m.shape == (1, 1) else m
     e = e.subs(_pretty_names(names))
-    return sp.latex(sp.simplify(e) if simplify else e)
+    e = sp.simplify(e) if simplify else e
+    # decimals, not the exact rationals of the proofs: 0.0003, not 3/10000 (6 significant digits)
+    e = e.xreplace({r: sp.Float(r, 6) for r in e.atoms(sp.Rational) if r.q != 1 or abs(r.p) > 10**6})
+    return sp.latex(e)

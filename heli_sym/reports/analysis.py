@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .. import __version__
+from ..version import __version__
 from ..io import atomic_write_text
 from ..model.analysis import STATES, summary_json
 from ..model.derivations import UnknownFunctions

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .. import __version__
+from ..version import __version__
 from ..config import load_config
 from ..control.closed_loop import ClosedLoop
 from ..control.vectors import NODES
@@ -102,8 +102,9 @@ Z_NAMES = tuple(labels(z) for z in INPUTS)
 
 
 def coverage(res) -> dict:
-    """Share of time (t >= 10 s) each network input spends inside its lattice range (SPEC 3),
-    {"z1": {name: share}, "z2": {...}}; the q3 input is the phase or raw q3 as configured."""
+    """Share of time (t >= 10 s) each network input spends inside its lattice range
+    (docs/controller.md#lattices), {"z1": {name: share}, "z2": {...}}; the q3 input is the
+    phase or raw q3 as configured."""
     inp = res.cfg.packed
     z = orbit_inputs(res)
     m = steady_mask(res.t, STEADY)
@@ -468,7 +469,7 @@ def figures(runs: dict, out: Path, claims: dict) -> None:
         sel = t <= tp[-1]
         f, axs = plt.subplots(2, 1, figsize=(7, 5), sharex=True)
         for ax, k, lab in ((axs[0], "e1", "|e1| (m)"), (axs[1], "y1", "|W1^T S1| (collective, 1)")):
-            ax.semilogy(t[sel], np.abs(np.array(ad[k])[sel]) + 1e-14, "C0-", lw=1, label="stable sign (ours, SPEC 3)")
+            ax.semilogy(t[sel], np.abs(np.array(ad[k])[sel]) + 1e-14, "C0-", lw=1, label="stable sign (ours, docs/controller.md#weight-law)")
             ax.semilogy(tp, np.abs(np.array(ps_[k])) + 1e-14, "C3-", lw=1, label="printed sign (eq. 27)")
             ax.set_ylabel(lab)
             ax.grid(alpha=0.3)
@@ -609,7 +610,7 @@ def report(runs: dict, c: dict, ana: dict) -> str:
     L.append(f"| 10 | the printed weight law (eq. 27) is stable | printed sign: {ws['status']}, stopped at t = "
              f"{_f(ws['t_reached'], '.4g')} s (at the end of the first 2 s chunk: {ws.get('reason') or 'no reason recorded'}); until then max abs e1 {_f(ws.get('max_abs_e1'))} m, max abs W1^T S1 "
              f"{_f(ws.get('max_abs_y1'))} (the hover collective is 4.6e-5) | "
-             f"{'does not hold: the printed sign drives the weights away from the error (SPEC 3)' if ws['status'] != 'ok' else 'ran 78 s; see the numbers'} |")
+             f"{'does not hold: the printed sign drives the weights away from the error (docs/controller.md#weight-law)' if ws['status'] != 'ok' else 'ran 78 s; see the numbers'} |")
     cov = c.get("coverage") or {}
     cp = cov.get("printed") or {}
     outside = [f"{z} {n} {_f(v, '.0%')}" for z in ("z1", "z2") for n, v in (cp.get(z) or {}).items() if v < 0.99]
@@ -638,7 +639,7 @@ def report(runs: dict, c: dict, ana: dict) -> str:
           "over the whole orbit with 3 centres per dimension; network 2 does not follow f2 either way.", "",
           "![approximation](approximation.png)", "",
           "### Coverage of the lattice ranges", "",
-          "Share of t >= 10 s each network input spends inside its lattice range (SPEC 3), default and printed "
+          "Share of t >= 10 s each network input spends inside its lattice range (docs/controller.md#lattices), default and printed "
           "configurations (the printed one enters q3 raw, the default its phase cos(2 m22_k q3)).", "",
           "| network | input | default | printed |", "|---|---|---|---|"]
     for z in ("z1", "z2"):
@@ -670,7 +671,7 @@ def report(runs: dict, c: dict, ana: dict) -> str:
           "### Global stability", "", "Initial states far outside the networks' domain; the switching functions v1, v2 hand "
           "control to the robust term and back.", "", "![global](global.png)", "",
           *(["### The printed weight-law sign", "", "Claim 10: the weight law as printed (eq. 27) against the stable "
-             "sign of SPEC 3, default configuration otherwise, until the printed one stopped.", "",
+             "sign (docs/controller.md#weight-law), default configuration otherwise, until the printed one stopped.", "",
              "![weight sign](weight_sign.png)", ""] if _has_series(runs, "printed-sign") else []),
           "## Deviations from the paper", "",
           "All corrections and our choices are listed with their reasons in `docs/deviations.md` (weight-law sign, "

@@ -16,7 +16,6 @@ from typing import Protocol
 import numpy as np
 
 from ..control.vectors import N_XP
-from ..errors import ConfigError
 
 
 @dataclass
@@ -55,16 +54,3 @@ class Backend(Protocol):
         ``log``; return ``(status, next step size)``: status 0 ok, 1 a state NaN or outside
         ``bounds``, 2 step-size underflow or step budget exhausted. ``stats`` accumulates
         ``[steps, rejected, ..., t reached (index 4), ...]``."""
-
-
-def make_backend(name: str):
-    """'c' (generated, compiled) or 'numpy' (independent oracle)."""
-    if name == "c":
-        from .c_backend import CBackend
-
-        return CBackend()
-    if name == "numpy":
-        from .numpy_backend import NumpyBackend
-
-        return NumpyBackend()
-    raise ConfigError(f"--backend: must be 'c' or 'numpy', got {name!r}")

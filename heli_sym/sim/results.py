@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .. import __version__
+from ..version import __version__
 from ..control.vectors import AUX, N_XP
 from ..errors import DataError
 from ..io import atomic_path, atomic_write_text

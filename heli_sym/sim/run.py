@@ -10,7 +10,8 @@ import numpy as np
 
 from ..control.closed_loop import ClosedLoop
 from ..control.vectors import AUX, N_STATE, N_XP, NODES
-from .backend import Log, make_backend
+from ..errors import ConfigError
+from .backend import Log
 from .results import Result
 
 STATUS = {0: "ok", 1: "diverged", 2: "diverged"}
@@ -24,6 +25,19 @@ def initial_full_state(cfg, knowledge=None) -> np.ndarray:
         x[N_XP:N_XP + NODES[0]] = knowledge.W1
         x[N_XP + NODES[0]:] = knowledge.W2
     return x
+
+
+def make_backend(name: str):
+    """'c' (generated, compiled) or 'numpy' (independent oracle)."""
+    if name == "c":
+        from .c_backend import CBackend
+
+        return CBackend()
+    if name == "numpy":
+        from .numpy_backend import NumpyBackend
+
+        return NumpyBackend()
+    raise ConfigError(f"--backend: must be 'c' or 'numpy', got {name!r}")
 
 
 def run(cfg, backend="c", t_final: float | None = None, knowledge=None,

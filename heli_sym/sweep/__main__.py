@@ -2,6 +2,6 @@
 
 import sys
 
-from .core import main
+from ..cli import main
 
-sys.exit(main())
+sys.exit(main(["sweep", *sys.argv[1:]]))

@@ -1,0 +1,116 @@
+"""Writing the generated sources: closed_loop.c/.h from the step's functions, the driver, main.c
+and the Makefile copied from ``templates/``, and scenario.h for one configuration.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import shutil
+from pathlib import Path
+
+import casadi as ca
+
+from ..control.vectors import AUX, CTRL, DIMS, N_XP, N_STATE, NODES, REF
+from ..model.plant import PARAMETERS
+from .ctext import TEMPLATES
+from .kernels import contraction, factors_kernel, gauss_kernel, switch_kernel
+from .layout import layout
+from .step import functions
+
+
+def _header_defines() -> str:
+    """The sizes the driver is compiled with, as #defines at the top of closed_loop.h."""
+    lines = [f"#define HELI_N_STATE {N_STATE}", f"#define HELI_N_XP {N_XP}", f"#define HELI_N1 {NODES[0]}",
+             f"#define HELI_N2 {NODES[1]}", f"#define HELI_N_PP {len(PARAMETERS)}", f"#define HELI_N_PC {len(CTRL)}",
+             f"#define HELI_D1 {DIMS[0]}", f"#define HELI_D2 {DIMS[1]}", f"#define HELI_N_AUX {len(AUX)}",
+             f"#define HELI_N_REF {len(REF)}"]
+    for n, m in enumerate(DIMS, start=1):
+        lines += _network_defines(n, m)
+    return "\n".join(lines) + "\n"
+
+
+def _network_defines(n: int, m: int) -> list[str]:
+    """Network n's weight layout (layout.py) and the names of its kernels."""
+    lay = layout(m)
+    return [f"#define HELI_NO{n} {lay['no']}", f"#define HELI_NI{n} {lay['ni']}",
+            f"#define HELI_ST{n} {lay['st']}", f"#define HELI_PRE{n} {lay['pre']}",
+            f"#define HELI_POST{n} {lay['post']}", f"#define HELI_NX{n} {lay['nx']}",
+            f"#define HELI_NR{n} {lay['nr']}",
+            f"#define HELI_NB{n} {len(lay['ndims'])}",
+            f"#define HELI_BDIMS{n} {{{', '.join(str(d) for d in lay['ndims'])}}}",
+            f"#define HELI_CONTRACT{n} {contraction(m).name()}", f"#define HELI_GAUSS{n} {gauss_kernel(m).name()}",
+            f"#define HELI_SWITCH{n} {switch_kernel(m).name()}",
+            f"#define HELI_FACTORS{n} {factors_kernel(m).name()}"]
+
+
+def _static_scalar_helpers(text: str) -> str:
+    """CasADi's scalar helpers (x^2, |x|, sign, max) made static: as global symbols of a shared
+    library they are called through the PLT and never inlined, about 150 calls a step (12.78 ->
+    12.12 us an attempt). Only these: with all of CasADi's helpers static (copies, clears,
+    dense products) the step took 15.4 us, as with -fno-semantic-interposition (docs/integration.md)."""
+    return re.sub(r"^casadi_real (casadi_(?:sq|fabs|sign|fmax))\(", r"static casadi_real \1(", text, flags=re.M)
+
+
+def _closed_loop_sources(tmp: Path) -> dict[str, str]:
+    """closed_loop.c and closed_loop.h: CasADi's code for the step's functions (written in tmp,
+    CasADi's working directory while it generates), the .c with its scalar helpers static, the .h
+    with the sizes."""
+    cg = ca.CodeGenerator("closed_loop.c", {"with_header": True, "casadi_real": "double", "casadi_int": "long long int",
+                                            "verbose": False, "indent": 2})
+    for f in functions().values():
+        cg.add(f)
+    cwd = os.getcwd()
+    try:
+        os.chdir(tmp)
+        cg.generate()
+    finally:
+        os.chdir(cwd)
+    c, h = (tmp / "closed_loop.c").read_text(), (tmp / "closed_loop.h").read_text()
+    guard = "#ifdef __cplusplus\nextern \"C\" {"
+    return {"closed_loop.c": _static_scalar_helpers(c), "closed_loop.h": h.replace(guard, _header_defines() + guard, 1)}
+
+
+def generate(out_dir: Path | str, scenario=None) -> list[Path]:
+    """Write the generated C (closed_loop.c/.h), the driver, main.c and a Makefile to out_dir,
+    and scenario.h (the numbers main.c runs) for the configuration ``scenario`` (a ``Config``)
+    if given.
+
+    The output depends only on the symbolic model and the lattice sizes, never on numeric
+    configuration values, so the same files serve every configuration.
+    """
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    tmp = out / ".gen"
+    tmp.mkdir(exist_ok=True)
+    written = []
+    for name, text in _closed_loop_sources(tmp).items():
+        (out / name).write_text(text)
+        written.append(out / name)
+    shutil.rmtree(tmp)
+    for name in ("driver.c", "driver.h", "main.c", "Makefile"):
+        shutil.copyfile(TEMPLATES / name, out / name)
+        written.append(out / name)
+    if scenario is not None:
+        (out / "scenario.h").write_text(scenario_header(scenario))
+        written.append(out / "scenario.h")
+    return written
+
+
+def scenario_header(cfg) -> str:
+    """scenario.h for main.c: the numeric inputs of one configuration (a ``Config``) as C arrays."""
+    inp, sim = cfg.packed, cfg.simulation
+    arr = lambda name, v: f"static const double {name}[{max(len(v), 1)}] = {{{', '.join(repr(float(a)) for a in v) or '0'}}};"  # noqa: E731
+    br = cfg.breakpoints(sim.t_final)
+    lines = [f"/* scenario '{cfg.name}' generated by heli-sym from its configuration */",
+             "#ifndef HELI_SCENARIO_H", "#define HELI_SCENARIO_H",
+             arr("scn_pp", inp["pp"]), arr("scn_pc", inp["pc"]),
+             arr("scn_lat1", inp["lat1"].T.ravel()), arr("scn_lat2", inp["lat2"].T.ravel()),  # column-major
+             arr("scn_pm", inp["pm"]), arr("scn_x0", cfg.initial_state), arr("scn_breaks", br),
+             arr("scn_bounds", [sim.max_abs_q1, sim.max_abs_q2, sim.max_abs_dq3]),
+             f"#define SCN_N_BREAKS {len(br)}", f"#define SCN_T_FINAL {sim.t_final!r}",
+             f"#define SCN_RTOL {sim.rtol!r}", f"#define SCN_ATOL {sim.atol!r}",
+             f"#define SCN_ATOL_DQ {sim.atol_dq!r}", f"#define SCN_ATOL_W {sim.atol_w!r}",
+             f"#define SCN_H0 {sim.h0!r}", f"#define SCN_H_MAX {sim.h_max!r}",
+             f"#define SCN_LOG_DT {sim.log_dt!r}", f"#define SCN_MAX_STEPS {sim.max_steps}LL", "#endif", ""]
+    return "\n".join(lines)
