@@ -35,3 +35,11 @@ class DataError(HeliSymError):
     """A results or knowledge file is corrupt, truncated or does not match (exit status 6)."""
 
     exit_status = 6
+
+
+class StepError(HeliSymError):
+    """The integrator stopped: its step budget ran out or its step size underflowed (exit status 7).
+
+    Not a divergence of the loop: the states were still within their bounds."""
+
+    exit_status = 7
