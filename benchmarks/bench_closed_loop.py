@@ -45,7 +45,7 @@ def fresh_build() -> dict:
                                      "print(time.perf_counter() - t)"], env=env, capture_output=True, text=True).stdout)
                for _ in range(3)]
     return {"compile_s": first["compile_s"], "generate_s": first["generate_s"], "first_total_s": first["total_s"],
-            "cached": all(s.cached for s in starts), "cached_start_s": statistics.median(s.start_s for s in starts),
+            "cached": all(s["cached"] for s in starts), "cached_start_s": statistics.median(s["start_s"] for s in starts),
             "import_s": statistics.median(imp)}
 
 
@@ -130,7 +130,7 @@ def main() -> None:
 
     print("== accuracy: default against 10x finer tolerances")
     s = cfg.simulation
-    fine = config.load_config(sets=[f"simulation.{k}={s[k] / 10!r}" for k in ("rtol", "atol", "atol_dq", "atol_w")])
+    fine = config.load_config(sets=[f"simulation.{k}={getattr(s, k) / 10!r}" for k in ("rtol", "atol", "atol_dq", "atol_w")])
     rf = sim_run.run(fine, cb, t_final=a.t_final, sync_dt=1.0)
     aa, xa = at_sync(r, a.t_final)
     af, xf = at_sync(rf, a.t_final)

@@ -18,5 +18,6 @@ static const double scn_bounds[3] = {10.0, 100.0, 1000.0};
 #define SCN_H0 1e-06
 #define SCN_H_MAX 0.05
 #define SCN_LOG_DT 0.01
-#define SCN_MAX_STEPS 400000LL
+#define SCN_SPAN 1.0
+#define SCN_MAX_STEPS_PER_S 0
 #endif

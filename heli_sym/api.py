@@ -26,7 +26,8 @@ def _config(config) -> Config:
     raise ConfigError(f"config: expected a heli_sym.Config or a configuration name or file, got {type(config).__name__}")
 
 
-def simulate(config, t_final: float | None = None, backend: str = "c", knowledge=None, progress: bool = False):
+def simulate(config, t_final: float | None = None, backend: str = "c", knowledge=None, progress: bool = False,
+             out: Path | str | None = None):
     """Integrate the closed loop of a configuration.
 
     Parameters
@@ -41,14 +42,23 @@ def simulate(config, t_final: float | None = None, backend: str = "c", knowledge
         plain implementation (no compiler needed, about 200x slower).
     knowledge : Knowledge, optional
         Stored weights ``W_bar`` for ``controller.kind = "learned"`` (required there, refused
-        otherwise); checked against the configuration's lattice.
+        otherwise); checked against the configuration's lattice (an error if it differs), and
+        a :class:`~heli_sym.knowledge.KnowledgeWarning` names the gains, plant constants and
+        reference fields it was learned with that differ. Its path and ``sha256`` are recorded
+        in the result (``summary["knowledge"]``).
     progress : bool
         A progress bar on a terminal.
+    out : path, optional
+        Stream the run to ``out/results.h5`` and ``out/summary.json`` as it goes, in memory
+        independent of its length (docs/results.md), instead of keeping it in memory.
 
     Returns
     -------
-    Result
-        The run; ``status`` is ``"ok"`` or ``"diverged"`` (a diverged run is returned, not raised).
+    Result or StreamedRun
+        Without ``out``: the run in memory, a :class:`Result`. With ``out``: a
+        :class:`~heli_sym.sim.results.StreamedRun` (``status``, ``t_reached``, ``summary``;
+        ``load()`` reads the whole :class:`Result` back). ``status`` is ``"ok"``, ``"diverged"``,
+        ``"step_underflow"`` or ``"step_budget"`` (such a run is returned, not raised).
 
     Examples
     --------
@@ -59,7 +69,8 @@ def simulate(config, t_final: float | None = None, backend: str = "c", knowledge
     >>> round(float(res.signals["q"][0, 0]), 2)
     -0.15
     """
-    from .knowledge import check_fits
+    from .knowledge import check_fits, warn_mismatch
+    from .sim.results import FileSink
     from .sim.run import make_backend, run
 
     cfg = _config(config)
@@ -69,9 +80,11 @@ def simulate(config, t_final: float | None = None, backend: str = "c", knowledge
         if knowledge is None:
             raise ConfigError("knowledge: required by controller.kind = 'learned' (a Knowledge from heli_sym.learn)")
         check_fits(knowledge, cfg)
+        warn_mismatch(knowledge, cfg)
     elif knowledge is not None:
         raise ConfigError("knowledge: only used with controller.kind = 'learned'")
-    return run(cfg, make_backend(backend), t_final=t_final, knowledge=knowledge, progress=progress)
+    sink = FileSink(out) if out is not None else None
+    return run(cfg, make_backend(backend), t_final=t_final, knowledge=knowledge, progress=progress, sink=sink)
 
 
 def learn(config, window: tuple[float, float] | list | None = None, backend: str = "c", progress: bool = False):
@@ -98,6 +111,8 @@ def learn(config, window: tuple[float, float] | list | None = None, backend: str
     ------
     DivergedError
         The learning run diverged (exit status 3).
+    StepError
+        The learning run's step budget ran out or its step size underflowed (exit status 7).
 
     Examples
     --------

@@ -1,6 +1,8 @@
 """The ``heli-sym`` command line. Exit statuses are documented in docs/exit-status.md:
-0 ok, 1 unexpected internal error, 2 bad configuration or input, 3 simulation diverged,
-4 a solver did not converge, 5 C toolchain missing or failed, 6 corrupt or mismatched file.
+0 ok, 1 unexpected internal error, 2 bad configuration, input or command line, 3 simulation
+diverged, 4 a solver did not converge, 5 C toolchain missing or failed, 6 corrupt or mismatched
+file, 7 the integrator's step budget ran out or its step size underflowed, 130 interrupted.
+Every user error is one line on stderr, ``heli-sym: error: ...``, argparse's included.
 """
 
 from __future__ import annotations
@@ -13,10 +15,24 @@ from pathlib import Path
 
 from .version import __version__
 from .errors import ConfigError, HeliSymError
-from .io import output_dir, output_file
+from .io import output_dir, output_file, removing_empty_outputs
 
 _MAIN_HELP = """Symbolic modelling, analysis and C code generation of the 3-DOF VARIO helicopter
 under the global RBF neural controller (Jiang, Yang, Dai, Ren)."""
+
+
+class _ArgumentError(ConfigError):
+    """A command line argparse rejects (exit status 2)."""
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse, but its errors are one line ``heli-sym: error: COMMAND: ...`` (status 2, no
+    usage line): raised as :class:`_ArgumentError` for :func:`main` to print."""
+
+    def error(self, message: str):
+        cmd = self.prog.removeprefix("heli-sym").strip()
+        text = " ".join(message.split())
+        raise _ArgumentError(f"{cmd}: {text}" if cmd else text)
 
 
 def _add_config_args(p: argparse.ArgumentParser) -> None:
@@ -76,6 +92,11 @@ def cmd_analyze(args) -> int:
     return 0
 
 
+def cmd_config(args) -> int:
+    """``heli-sym config`` without an action."""
+    raise _ArgumentError("config: choose an action (show)")
+
+
 def cmd_config_show(args) -> int:
     """Print the effective configuration."""
     cfg = _load_cfg(args)
@@ -102,11 +123,45 @@ def _num(v, spec: str) -> str:
     return "n/a" if v is None else format(v, spec)
 
 
+def _warn_space(cfg, out, t_final: float) -> None:
+    """One warning line if the projected results file of the run exceeds the free space of DIR's
+    file system (the run goes on)."""
+    import os
+
+    from .config import log_rates
+
+    rate = sum(log_rates(cfg.simulation.log_dt, cfg.simulation.weight_log_dt))
+    need = rate * t_final
+    try:
+        st = os.statvfs(out)
+    except OSError:
+        return
+    free = st.f_bavail * st.f_frsize
+    if need > free:
+        print(f"heli-sym: warning: the results of {t_final:g} s would take about {need / 1e9:.3g} GB "
+              f"({rate / 1e6:.2g} MB per simulated second), more than the {free / 1e9:.3g} GB free in {out}",
+              file=sys.stderr)
+
+
+def _stop(res, out, what: str = "simulation") -> None:
+    """StepError (exit 7) for an exhausted step budget or a step-size underflow, DivergedError
+    (exit 3) for a divergence."""
+    from .errors import DivergedError, StepError
+
+    if res.status in ("step_budget", "step_underflow"):
+        raise StepError(f"{what} stopped at t = {res.t_reached:.6g} s ({res.reason}); "
+                        f"partial results written to {out}")
+    if res.status != "ok":
+        raise DivergedError(f"{what} diverged at t = {res.t_reached:.6g} s ({res.reason}); "
+                            f"partial results written to {out}")
+
+
 def cmd_simulate(args) -> int:
-    """Run the closed loop and write results.h5 + summary.json (issue 3)."""
+    """Run the closed loop, streaming results.h5 + summary.json to DIR (issue 3)."""
+    import warnings
+
     from .api import simulate
-    from .errors import DivergedError
-    from .knowledge import Knowledge
+    from .knowledge import Knowledge, KnowledgeWarning, mismatch_warning
 
     cfg = _sim_cfg(args)
     knowledge = None
@@ -114,19 +169,23 @@ def cmd_simulate(args) -> int:
         if not args.knowledge:
             raise ConfigError("--knowledge: required with --controller learned (a file written by heli-sym learn)")
         knowledge = Knowledge.load(args.knowledge, cfg)
+        msg = mismatch_warning(knowledge, cfg)
+        if msg:
+            print(f"heli-sym: warning: {msg}", file=sys.stderr)
     elif args.knowledge:
         raise ConfigError("--knowledge: only used with --controller learned")
     output_dir(args.out)
-    res = simulate(cfg, backend=args.backend, knowledge=knowledge, progress=not args.quiet)
-    doc = res.save(args.out)
+    _warn_space(cfg, args.out, cfg.simulation.t_final)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", KnowledgeWarning)  # printed above, as one line
+        res = simulate(cfg, backend=args.backend, knowledge=knowledge, progress=not args.quiet, out=args.out)
+    doc = res.summary
     m = doc["metrics"]
     if not args.quiet:
         print(f"{doc['status']}: {doc['steps']} steps in {doc['wall_s']:.2f} s ({args.backend}), "
               f"e1 rms(t>=10) {_num(m['e1']['rms'], '.3g')} m, e2 rms {_num(m['e2']['rms'], '.3g')} rad, "
               f"final q3' {_num(doc['final']['dq3'], '.4f')} rad/s -> {args.out}")
-    if res.status != "ok":
-        raise DivergedError(f"simulation diverged at t = {res.t_reached:.6g} s ({res.reason}); "
-                            f"partial results written to {args.out}")
+    _stop(res, args.out)
     return 0
 
 
@@ -140,7 +199,7 @@ def cmd_learn(args) -> int:
         raise ConfigError("controller.kind: heli-sym learn runs the adaptive controller")
     window = parse_window(args.window, cfg.simulation.t_final)[0] if args.window else None
     output_file(args.out)
-    kn = learn(cfg, window, backend=args.backend, progress=not args.quiet)
+    kn = learn(cfg, window, backend=args.backend, progress=not args.quiet)  # StepError 7, DivergedError 3
     kn.save(args.out)
     if not args.quiet:
         (a1, b1), (a2, b2) = kn.windows
@@ -230,7 +289,15 @@ def cmd_sweep(args) -> int:
     output_dir(out)
     res = execute(sweep, out, scheduler=args.scheduler, workers=workers, quiet=args.quiet,
                   retry_failed=args.retry_failed)
-    res.finish(write_report(out, sweep, res.runs, res.docs))
+    try:
+        report = write_report(out, sweep, res.runs, res.docs)
+    except KeyboardInterrupt:
+        # report.md is written atomically: it is the old one or missing, and the next run,
+        # which finds every run done, writes it
+        print("heli-sym: sweep interrupted while writing the report; every run is kept and the same command "
+              "writes it", file=sys.stderr)
+        raise
+    res.finish(report)
     if not args.quiet:
         print(res.summary)
     return 0
@@ -274,11 +341,13 @@ def cmd_generate(args) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="heli-sym", description=_MAIN_HELP,
-                                 epilog="Exit status: 0 ok, 2 bad input, 3 diverged, 4 no convergence, "
-                                        "5 C toolchain, 6 corrupt file, 130 interrupted, 1 internal error.")
+    ap = _Parser(prog="heli-sym", description=_MAIN_HELP,
+                 epilog="Exit status: 0 ok, 2 bad input, 3 diverged, 4 no convergence, 5 C toolchain, "
+                        "6 corrupt file, 7 step budget or step size, 130 interrupted, 1 internal error "
+                        "(docs/exit-status.md). Environment: HELI_SYM_CACHE (the compiled-library cache), "
+                        "CC (the C compiler).")
     ap.add_argument("--version", action="version", version=f"heli-sym {__version__}")
-    sub = ap.add_subparsers(dest="command", metavar="COMMAND")
+    sub = ap.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
 
     a = sub.add_parser("analyze", help="derive the model's properties, decomposition, zero dynamics "
                        "and hover linearization; write a stability report",
@@ -294,8 +363,8 @@ def build_parser() -> argparse.ArgumentParser:
     a.set_defaults(func=cmd_analyze)
 
     c = sub.add_parser("config", help="inspect configurations", description="Inspect configurations.")
-    c.set_defaults(func=lambda _args: (c.print_help(), 2)[1])  # no ACTION: this help, status 2
-    csub = c.add_subparsers(dest="config_command", metavar="ACTION")
+    c.set_defaults(func=cmd_config)  # no ACTION: one error line, status 2
+    csub = c.add_subparsers(dest="config_command", metavar="ACTION", parser_class=_Parser)
     cs = csub.add_parser("show", help="print the effective configuration (after --config and --set)",
                          description="Print the effective, validated configuration.")
     _add_config_args(cs)
@@ -304,8 +373,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     sm = sub.add_parser("simulate", help="integrate the closed loop; write results.h5 and summary.json",
                         description="Integrate the closed loop (plant, filter, controller, weight laws) with "
-                        "the adaptive ROS34PW2 method and write DIR/results.h5 and DIR/summary.json. "
-                        "Exit 3 if the run diverges (partial results are still written).")
+                        "the adaptive ROS34PW2 method, streaming DIR/results.h5 and DIR/summary.json as it goes. "
+                        "Exit 3 if the run diverges, 7 if its step budget runs out or its step size "
+                        "underflows (partial results are written either way).")
     _add_config_args(sm)
     sm.add_argument("--t-final", type=float, help="end time in s (default simulation.t_final, 78)")
     sm.add_argument("--backend", choices=("c", "numpy"), default="c",
@@ -351,17 +421,33 @@ def build_parser() -> argparse.ArgumentParser:
     return ap
 
 
-def main(argv: list[str] | None = None) -> int:
-    """Entry point of the console script; returns the exit status."""
-    parser = build_parser()
-    args = parser.parse_args(argv)
+def _commands(parser: argparse.ArgumentParser) -> list[str]:
+    return [name for a in parser._actions if isinstance(a, argparse._SubParsersAction) for name in a.choices]
+
+
+def _parse(parser: argparse.ArgumentParser, argv: list[str] | None):
+    """The parsed arguments; _ArgumentError for a bad command line, SystemExit(0) after --help."""
+    args, extra = parser.parse_known_args(argv)
+    if extra:
+        where = " ".join(x for x in (getattr(args, "command", None), getattr(args, "config_command", None)) if x)
+        raise _ArgumentError(f"{where + ': ' if where else ''}unrecognized arguments: {' '.join(extra)}")
     if not getattr(args, "func", None):
-        parser.print_help()
-        return 2
+        raise _ArgumentError(f"choose a command ({', '.join(_commands(parser))}); heli-sym --help explains them")
+    return args
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the console script; returns the exit status. Every user error is one
+    line ``heli-sym: error: ...`` on stderr and its status (docs/exit-status.md)."""
+    parser = build_parser()
     try:
-        return int(args.func(args) or 0)
+        args = _parse(parser, argv)
+        with removing_empty_outputs():
+            return int(args.func(args) or 0)
+    except SystemExit as exc:   # --help, --version
+        return exc.code if isinstance(exc.code, int) else 0
     except HeliSymError as exc:
-        print(f"heli-sym: error: {exc}", file=sys.stderr)
+        print(f"heli-sym: error: {' '.join(str(exc).split()) or type(exc).__name__}", file=sys.stderr)
         return exc.exit_status
     except KeyboardInterrupt:
         print("heli-sym: interrupted", file=sys.stderr)

@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from .control.vectors import CTRL, N_STATE, N_XP
+from .control.vectors import AUX, CTRL, N_STATE, N_XP, NODES
 from .errors import ConfigError
 from .model.plant import D_VARIANTS, PARAMETERS, validate_parameters
 from .model.reference import BREAKS
@@ -98,7 +98,12 @@ SCHEMA: dict[str, dict[str, tuple]] = {
         "max_abs_q2": (float, _POS, "divergence bound on |q2| (rad)"),
         "max_abs_dq3": (float, _POS, "divergence bound on |q3'| (rad/s)"),
         "max_abs_w": (float, _POS, "divergence bound on any network weight, checked every weight_log_dt (default runs stay near 1e-5)"),
-        "max_steps": (int, _POS, "step budget before the run is declared diverged"),
+        "max_steps_per_s": (int, _NONNEG, "step budget in accepted steps per simulated second (0: none): by time t "
+                            "a run may take ceil(max_steps_per_s t) + 1000 steps, else it stops with status "
+                            "step_budget (exit 7)"),
+        "max_log_mb_per_s": (float, _POS, "bound on the rate a run writes, MB per simulated second: 8 B x "
+                             f"{1 + N_XP + len(AUX)} logged columns / log_dt + 8 B x {sum(NODES)} weights / "
+                             "weight_log_dt (the default logging writes about 0.2)"),
     },
 }
 
@@ -174,6 +179,9 @@ def validate(raw: dict) -> dict:
         given = raw.get(sec, {})
         if not isinstance(given, dict):
             raise ConfigError(f"{sec}: must be a table")
+        if sec == "simulation" and "max_steps" in given:
+            raise ConfigError("simulation.max_steps: replaced by simulation.max_steps_per_s (accepted steps per "
+                              "simulated second, 0 for no budget; docs/configuration.md)")
         for k in given:
             if k not in fields:
                 raise ConfigError(f"{sec}.{k}: unknown field (known: {', '.join(fields)})")
@@ -217,6 +225,42 @@ def _check_relations(cfg: dict) -> None:
     s = cfg["simulation"]
     if s["h0"] > s["h_max"]:
         raise ConfigError(f"simulation.h0: must not exceed simulation.h_max ({s['h0']} > {s['h_max']})")
+    rows, weights = log_rates(s["log_dt"], s["weight_log_dt"])
+    if rows + weights > s["max_log_mb_per_s"] * 1e6:
+        field = "simulation.log_dt" if rows >= weights else "simulation.weight_log_dt"
+        raise ConfigError(f"{field}: the run would write {(rows + weights) / 1e6:.3g} MB per simulated second "
+                          f"({rows / 1e6:.3g} for the samples every log_dt = {s['log_dt']:g} s, {weights / 1e6:.3g} "
+                          f"for the weights every weight_log_dt = {s['weight_log_dt']:g} s), above "
+                          f"simulation.max_log_mb_per_s = {s['max_log_mb_per_s']:g}")
+
+
+LOGGED_COLUMNS = 1 + N_XP + len(AUX)   # t, the plant state and the logged signals of results.h5
+
+
+def log_rates(log_dt: float, weight_log_dt: float) -> tuple[float, float]:
+    """Bytes per simulated second a run writes: ``(samples, weight history)`` (8 B per number:
+    LOGGED_COLUMNS per sample every ``log_dt`` s, the weights and their time every
+    ``weight_log_dt`` s)."""
+    return 8.0 * LOGGED_COLUMNS / log_dt, 8.0 * (sum(NODES) + 1) / weight_log_dt
+
+
+def upgrade_stored(raw: dict) -> dict:
+    """A configuration stored by an earlier heli-sym (in a results or knowledge file), brought to
+    this schema: ``simulation.max_steps`` (a fixed budget) becomes no budget, fields added since
+    take their defaults. Only for reading stored files; a configuration given by a user that sets
+    ``simulation.max_steps`` is refused."""
+    out = copy.deepcopy(raw)
+    sim = out.get("simulation")
+    if isinstance(sim, dict) and "max_steps" in sim:
+        sim.pop("max_steps")
+        sim.setdefault("max_steps_per_s", 0)
+    base = _load_toml(CONFIG_DIR / "default.toml")
+    for sec, fields in SCHEMA.items():
+        if isinstance(out.get(sec), dict):
+            for k in fields:
+                if k not in out[sec] and k in base.get(sec, {}):
+                    out[sec][k] = base[sec][k]
+    return out
 
 
 def parse_set(items: list[str]) -> dict:

@@ -1,7 +1,10 @@
-"""Atomic file writes: a reader never sees a half-written file, a crash never loses the old one."""
+"""Atomic file writes: a reader never sees a half-written file, a crash never loses the old one.
+Output directories are made before any work, and removed again if the command fails while they
+are still empty (:func:`removing_empty_outputs`)."""
 
 from __future__ import annotations
 
+import contextlib
 import os
 import tempfile
 from pathlib import Path
@@ -32,13 +35,21 @@ def _tmp_for(path: Path):
     return fd, Path(tmp)
 
 
+_CREATED: list[Path] = []   # directories output_dir/output_file created, outermost first
+
+
 def _make_dir(path: Path, label: str) -> Path:
     if path.exists() and not path.is_dir():
         raise ConfigError(f"{label}: {path} exists and is not a directory")
+    new, p = [], path
+    while not p.exists() and p != p.parent:
+        new.append(p)
+        p = p.parent
     try:
         path.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise ConfigError(f"{label}: cannot create the directory {path} ({exc.strerror or exc})") from None
+    _CREATED.extend(reversed(new))
     if not os.access(path, os.W_OK | os.X_OK):
         raise ConfigError(f"{label}: directory {path} is not writable")
     return path
@@ -49,6 +60,23 @@ def output_dir(path: Path | str, option: str = "--out") -> Path:
     ConfigError (exit status 2) names the option if it is a file, lies under a file or cannot
     be created."""
     return _make_dir(Path(path), option)
+
+
+@contextlib.contextmanager
+def removing_empty_outputs():
+    """Around a command: if it raises (an error or an interrupt), the directories that
+    :func:`output_dir` and :func:`output_file` created inside and that are still empty are
+    removed again (deepest first), so that a failed command leaves no empty ``--out`` behind."""
+    start = len(_CREATED)
+    try:
+        yield
+    except BaseException:
+        for d in reversed(_CREATED[start:]):
+            with contextlib.suppress(OSError):   # not empty (or gone): leave it
+                d.rmdir()
+        raise
+    finally:
+        del _CREATED[start:]
 
 
 def output_file(path: Path | str, option: str = "--out") -> Path:

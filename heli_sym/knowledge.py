@@ -11,13 +11,18 @@ reuse it safely. The file is HDF5 (format ``heli-sym knowledge``, version 1):
   above, so a truncated or altered file is detected).
 
 Loading checks the hash, the lattice sizes, and that the controller's lattice (ranges,
-widths, units, q3 input) is the one the weights were learned on.
+widths, units, q3 input) is the one the weights were learned on (an error otherwise);
+:func:`mismatch_warning` names the gains, plant constants and reference fields that differ
+from those it was learned with (a warning: reusing knowledge on another plant is the point of
+some studies). A learned run records the file's path, ``sha256`` and the hash of the
+configuration it was learned with (``Knowledge.learned_config_hash``) in its results.
 """
 
 from __future__ import annotations
 
 import hashlib
 import json
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -26,7 +31,7 @@ from dataclasses import dataclass
 
 from .version import __version__
 from .control.vectors import NODES
-from .errors import ConfigError, DataError, DivergedError
+from .errors import ConfigError, DataError, DivergedError, StepError
 from .io import atomic_path
 from .model.reference import BREAKS, T_END
 
@@ -72,14 +77,22 @@ def _digest(W1, W2, lat1, lat2, attrs: dict) -> str:
     return h.hexdigest()
 
 
+class KnowledgeWarning(UserWarning):
+    """Knowledge reused with other gains, plant constants or reference than it was learned with."""
+
+
+def _attrs(cfg, windows) -> dict:
+    return {"format": FORMAT, "format_version": VERSION, "config": json.dumps(cfg.to_dict(), sort_keys=True),
+            "q3_input": cfg.network.q3_input, "windows": json.dumps([[float(v) for v in w] for w in windows]),
+            "heli_sym_version": __version__}
+
+
 def save(path: Path, W1: np.ndarray, W2: np.ndarray, cfg, windows) -> Path:
     """Write a knowledge file atomically (``cfg``: the Config the weights were learned with)."""
     import h5py
 
     inp = cfg.packed
-    attrs = {"format": FORMAT, "format_version": VERSION, "config": json.dumps(cfg.to_dict(), sort_keys=True),
-             "q3_input": cfg.network.q3_input, "windows": json.dumps([list(w) for w in windows]),
-             "heli_sym_version": __version__}
+    attrs = _attrs(cfg, windows)
     digest = _digest(W1, W2, inp["lat1"], inp["lat2"], attrs)
 
     def write(tmp):
@@ -105,6 +118,8 @@ def load(path: Path, cfg=None) -> "Knowledge":
     path = Path(path)
     if not path.exists():
         raise ConfigError(f"knowledge file '{path}': not found")
+    if path.is_dir():
+        raise ConfigError(f"knowledge file '{path}': is a directory (give the .h5 file heli-sym learn wrote)")
     try:
         with h5py.File(path, "r") as f:
             if f.attrs.get("format") != FORMAT:
@@ -115,21 +130,25 @@ def load(path: Path, cfg=None) -> "Knowledge":
             d = {k: f[k][()] for k in ("W1_bar", "W2_bar", "lat1", "lat2")}
             attrs = {k: (f.attrs[k].item() if hasattr(f.attrs[k], "item") else f.attrs[k])
                      for k in ("format", "format_version", "config", "q3_input", "windows", "heli_sym_version")}
-            stored = f.attrs["sha256"]
+            digest = f.attrs["sha256"]
     except (OSError, KeyError, ValueError) as exc:
         raise DataError(f"knowledge file '{path}': corrupt or truncated ({exc.__class__.__name__})") from None
     attrs["format_version"] = int(attrs["format_version"])
-    if _digest(d["W1_bar"], d["W2_bar"], d["lat1"], d["lat2"], attrs) != stored:
+    if _digest(d["W1_bar"], d["W2_bar"], d["lat1"], d["lat2"], attrs) != digest:
         raise DataError(f"knowledge file '{path}': content hash mismatch (altered or damaged)")
     from .config import Config
 
+    from .config import config_hash, upgrade_stored
+
     try:
-        learned_with = Config.from_dict(json.loads(attrs["config"]))
+        stored = json.loads(attrs["config"])
+        learned_with = Config.from_dict(upgrade_stored(stored))
     except (ConfigError, ValueError) as exc:
         raise DataError(f"knowledge file '{path}': its configuration cannot be read by this heli-sym ({exc})") from None
     kn = Knowledge(W1=d["W1_bar"], W2=d["W2_bar"], config=learned_with,
                    windows=[tuple(w) for w in json.loads(attrs["windows"])], path=str(path),
-                   lattices=(d["lat1"], d["lat2"]))
+                   lattices=(d["lat1"], d["lat2"]), sha256=str(digest),
+                   learned_config_hash=config_hash(stored))
     if kn.config.network.q3_input != attrs["q3_input"]:
         raise DataError(f"knowledge file '{path}': its q3_input attribute contradicts its configuration")
     if cfg is not None:
@@ -160,6 +179,46 @@ def check_fits(kn: "Knowledge", cfg) -> None:
                         f"controller uses {cfg.network.q3_input!r}")
 
 
+_WARN_SECTIONS = ("controller", "plant", "reference")
+_WARN_MAX = 5
+
+
+def differences(kn: "Knowledge", cfg) -> list[tuple[str, object, object]]:
+    """``(field, learned value, value now)`` for each gain (the controller section but its
+    ``kind``), plant constant and reference field of ``cfg`` that differs from the configuration
+    ``kn`` was learned with."""
+    mine, now = kn.config.to_dict(), cfg.to_dict()
+    out = []
+    for sec in _WARN_SECTIONS:
+        for k, v in now[sec].items():
+            if sec == "controller" and k == "kind":
+                continue
+            old = mine[sec].get(k)
+            if old != v:
+                out.append((f"{sec}.{k}", old, v))
+    return out
+
+
+def mismatch_warning(kn: "Knowledge", cfg) -> str | None:
+    """One line naming the fields of :func:`differences` (at most five, then "and N more"), or None."""
+    diff = differences(kn, cfg)
+    if not diff:
+        return None
+    fmt = lambda v: f"{v:g}" if isinstance(v, float) else repr(v) if isinstance(v, str) else str(v)  # noqa: E731
+    shown = [f"{k} = {fmt(a)} (now {fmt(b)})" for k, a, b in diff[:_WARN_MAX]]
+    more = f" and {len(diff) - _WARN_MAX} more" if len(diff) > _WARN_MAX else ""
+    name = kn.path if kn.path else "the knowledge"
+    return f"{name} was learned with {', '.join(shown)}{more}"
+
+
+def warn_mismatch(kn: "Knowledge", cfg) -> str | None:
+    """Issue :func:`mismatch_warning` as a :class:`KnowledgeWarning` (if any); return it."""
+    msg = mismatch_warning(kn, cfg)
+    if msg:
+        warnings.warn(msg, KnowledgeWarning, stacklevel=3)
+    return msg
+
+
 def window_mean(w_t: np.ndarray, W: np.ndarray, tb: float, tc: float) -> np.ndarray:
     """Time mean of sampled weights over [tb, tc] (s): trapezoidal over the samples, with
     the end points linearly interpolated between neighbouring samples."""
@@ -182,13 +241,16 @@ def learn(cfg, windows=None, backend="c", progress=False, weight_dt: float = 0.5
 
     ``windows``: ``[(tb, tc), (tb, tc)]`` in s for W1 and W2 (default :func:`default_windows`).
     The weights are sampled every ``weight_dt`` s (the integrator lands on those times).
-    Returns ``(Knowledge, Result)``; DivergedError (exit 3) if the run diverges."""
+    Returns ``(Knowledge, Result)``; DivergedError (exit 3) if the run diverges, StepError
+    (exit 7) if its step budget runs out or its step size underflows."""
     from .sim.run import run
 
     if cfg.controller.kind != "adaptive":
         raise ConfigError("controller.kind: learning needs the adaptive controller")
     windows = default_windows(cfg.simulation.t_final) if windows is None else windows
     res = run(cfg, backend, progress=progress, sync_dt=weight_dt)
+    if res.status in ("step_budget", "step_underflow"):
+        raise StepError(f"learning run stopped at t = {res.t_reached:.6g} s ({res.reason})")
     if res.status != "ok":
         raise DivergedError(f"learning run diverged at t = {res.t_reached:.6g} s ({res.reason})")
     W1 = window_mean(res.w_t, res.W1, *windows[0])
@@ -223,16 +285,30 @@ class Knowledge:
     windows: list
     path: str | None = None
     lattices: tuple | None = None  # (lat1, lat2) it was learned on; default the config's
+    sha256: str | None = None      # the file's content hash (that save() writes; default computed)
+    learned_config_hash: str | None = None  # hash of the configuration it was learned with
 
     def __post_init__(self):
         if self.lattices is None:
             self.lattices = self.config.lattices
+        if self.learned_config_hash is None:
+            self.learned_config_hash = self.config.hash
+        if self.sha256 is None:
+            self.sha256 = _digest(self.W1, self.W2, *self.lattices, _attrs(self.config, self.windows))
 
     def save(self, path: Path | str) -> Path:
         """Write the knowledge file atomically; returns its path."""
         out = save(Path(path), self.W1, self.W2, self.config, self.windows)
         self.path = str(out)
+        self.sha256 = self._file_sha(out)
         return out
+
+    @staticmethod
+    def _file_sha(path: Path) -> str:
+        import h5py
+
+        with h5py.File(path, "r") as f:
+            return str(f.attrs["sha256"])
 
     @classmethod
     def load(cls, path: Path | str, config=None) -> "Knowledge":
@@ -241,4 +317,4 @@ class Knowledge:
         return load(Path(path), config)
 
 
-__all__ = ["Knowledge", "check_fits", "save", "load", "learn", "default_windows", "parse_window", "window_mean", "T_END"]
+__all__ = ["Knowledge", "KnowledgeWarning", "check_fits", "differences", "mismatch_warning", "warn_mismatch", "save", "load", "learn", "default_windows", "parse_window", "window_mean", "T_END"]

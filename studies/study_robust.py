@@ -44,8 +44,10 @@ EARLIER = (0.1, 1e-6)                     # the earlier default (2e-4, 1e-4, 1e-
 PAIRS = (DEFAULT, EARLIER, (0.01, 1e-6), (10.0, 1e-6), (0.1, 1e-9))
 T_OFF, T_OFF_FROM = 15.0, 3.0
 ON_REFERENCE = ["initial.q=[-0.2, 0.0, -3.141592653589793]", "initial.dq=[0.0, 0.0, -124.711]"]
-MAX_STEPS = 400_000              # 25 x a nominal 20 s run: a stiffer loop is reported as such
-MAX_STEPS_OFF = 100_000          # 15 s with the networks off: 5.5 x the current default's steps, 57 x the earlier's
+# step budgets (simulation.max_steps_per_s: by time t, ceil(rate t) + 1000 steps)
+MAX_STEPS_PER_S = 19_950         # 400,000 by 20 s: 25 x a nominal 20 s run: a stiffer loop is reported as such
+MAX_STEPS_PER_S_OFF = 6_600      # 100,000 by 15 s with the networks off: 5.5 x the current default's steps, 57 x the earlier's
+MAX_STEPS_OFF = MAX_STEPS_PER_S_OFF * 15 + 1000
 OFF_RANGE = "[-235.0, -215.0]"
 
 
@@ -72,7 +74,7 @@ def cases():
 
 def work(case):
     kind, scale, om, start = case
-    sets = _sets(scale, om) + [f"simulation.max_steps={MAX_STEPS_OFF if kind == 'off' else MAX_STEPS}"]
+    sets = _sets(scale, om) + [f"simulation.max_steps_per_s={MAX_STEPS_PER_S_OFF if kind == 'off' else MAX_STEPS_PER_S}"]
     if kind == "off":
         sets += off_sets() + ON_REFERENCE
     if start != "paper":

@@ -312,10 +312,23 @@ def test_nan_state_returns_1(nb):
 
 
 def test_step_budget_returns_2(nb):
-    cfg = config.load_config("default", ["simulation.max_steps=15"])
-    res = run(cfg, nb, t_final=0.5)
-    assert res.status == "diverged" and res.steps == 15 and "budget" in res.reason
+    """The budget is on the cumulative accepted steps: status 2 with detail 2 once stats[0]
+    reaches it (before or during the span); the run reports it as step_budget, not diverged."""
+    cfg = config.load_config("default")
     x, stats = initial_full_state(cfg), np.zeros(6)
     stats[0] = 15
-    st, _ = _advance(nb, cfg, 0.0, 0.1, x, 1e-6, Log(), stats)
-    assert st == 2 and stats[5] == 2
+    st, _ = _advance(nb, cfg, 0.0, 0.1, x, 1e-6, Log(), stats, max_steps=15)
+    assert st == 2 and stats[5] == 2 and stats[0] == 15
+    x, stats = initial_full_state(cfg), np.zeros(6)
+    st, _ = _advance(nb, cfg, 0.0, 0.1, x, 1e-6, Log(), stats, max_steps=12)
+    assert st == 2 and stats[5] == 2 and stats[0] == 12 and 0 < stats[4] < 0.1
+
+    class Capped:  # the NumPy backend with a budget of 12 steps whatever the run passes
+        name = "numpy"
+        rhs = staticmethod(nb.rhs)
+
+        def advance(self, *a):
+            return nb.advance(*a[:11], 12, *a[12:])
+
+    res = run(cfg, Capped(), t_final=0.5)
+    assert res.status == "step_budget" and res.steps == 12 and "budget" in res.reason

@@ -22,6 +22,10 @@ def test_paper_quick_writes_report_claims_and_figures(tmp_path):
     assert c["printed"]["weight_sign"]["status"] in ("ok", "diverged")
     report = (tmp_path / "REPORT.md").read_text()
     assert "Claims of the paper against what was measured" in report
+    # one verdict per claim, one word from the fixed vocabulary, decided from the numbers (tests/test_figures.py)
+    assert [v["claim"] for v in c["verdicts"]] == list(range(1, 12))
+    assert {v["verdict"] for v in c["verdicts"]} <= {"holds", "does not hold", "partly", "not testable"}
+    assert "| # | claim (paper) | verdict | reason |" in report and "## Claim details" in report
     for png in ("fig2_q1", "fig3_q2", "fig4_e1", "fig5_e2", "fig6_tau1", "fig7_tau2", "fig8_dq3", "convergence",
                 "approximation", "global", "gain_study", "reuse", "weight_sign"):
         assert (tmp_path / f"{png}.png").read_bytes()[:4] == b"\x89PNG", png

@@ -87,8 +87,8 @@ fields = ["plant.m11", "plant.m33"]
 relative = [-0.1, 0.1]
 num = 2
 [[param]]
-field = "simulation.max_steps"
-relative = [0.0, 0.5]
+field = "simulation.max_steps_per_s"
+range = [100.4, 200.0]
 num = 2
 """)
     s = sweep.load_sweep(p)
@@ -98,10 +98,10 @@ num = 2
     r = runs[0]
     assert r.cfg.initial.q[1] == -3.0 and r.cfg.initial.q[0] == s.base["initial"]["q"][0]
     assert r.cfg.plant.m11 == pytest.approx(7.5 * 0.9) and r.cfg.plant.m33 == pytest.approx(0.4993 * 0.9)
-    assert r.relative == {"plant.m11": pytest.approx(-0.1), "plant.m33": pytest.approx(-0.1),
-                          "simulation.max_steps": 0.0}
+    assert r.relative == {"plant.m11": pytest.approx(-0.1), "plant.m33": pytest.approx(-0.1)}
     assert r.plant_error == pytest.approx(0.1)
-    assert all(isinstance(x.cfg.simulation.max_steps, int) for x in runs)
+    assert all(isinstance(x.cfg.simulation.max_steps_per_s, int) for x in runs)   # rounded
+    assert sorted({x.cfg.simulation.max_steps_per_s for x in runs}) == [100, 200]
     assert len({x.key for x in runs}) == len(runs)
     assert all(x.cfg.simulation.t_final == 1.0 for x in runs)
 
@@ -356,3 +356,17 @@ def test_learned_sweep_on_the_cluster(tmp_path, monkeypatch):
     assert docs["learned"]["knowledge"].endswith("k.h5") and docs["adaptive"]["knowledge"] is None
     # the stored weights changed the run: the network output differs from the adaptive run's
     assert docs["learned"]["summary"]["metrics"] != docs["adaptive"]["summary"]["metrics"]
+
+
+def test_missing_report_is_written_by_the_next_run(smoke_done, tmp_path, capsys):
+    """Interrupted while the report was written: index.csv and every run, but no report.md.
+    The next run finds every run done, starts no cluster, and writes the report."""
+    import shutil
+
+    out = tmp_path / "out"
+    shutil.copytree(smoke_done["out"], out)
+    (out / "report.md").unlink()
+    assert _sweep_cli([str(smoke_done["path"]), "--out", str(out), "--workers", "2"]) == 0
+    text = capsys.readouterr().out
+    assert "all 8 runs already done" in text and "ran 0" in text
+    assert "Worst cases" in (out / "report.md").read_text()

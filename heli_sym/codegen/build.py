@@ -37,31 +37,65 @@ CFLAGS = ("-O3", "-march=native", "-fPIC", "-shared", "-std=c99", "-ffp-contract
           *(("-mprefer-vector-width=512",) if platform.machine().lower() in ("x86_64", "amd64") else ()))
 
 
-def compiler() -> str:
-    """The system C compiler ($CC, else cc/gcc); BuildError if there is none."""
-    for cand in (os.environ.get("CC"), "cc", "gcc", "clang"):
-        if cand and shutil.which(cand):
-            return shutil.which(cand)
+def compiler_command() -> list[str]:
+    """The C compiler as a command: ``$CC`` if set (its first word the compiler, a name on PATH
+    or a path, the rest extra arguments, as make reads it), else the first of cc, gcc, clang on
+    PATH. BuildError if ``$CC`` names no executable, or if there is no compiler at all."""
+    import shlex
+
+    env = os.environ.get("CC", "").strip()
+    if env:
+        try:
+            words = shlex.split(env)
+        except ValueError as exc:
+            raise BuildError(f"CC={env!r}: cannot be read as a command ({exc}); set CC to a compiler such as gcc "
+                             f"or unset it") from None
+        found = shutil.which(words[0]) if words else None
+        if found is None:
+            raise BuildError(f"CC={env!r}: no such compiler ('{words[0]}' is not an executable file or not on PATH); "
+                             f"set CC to a compiler such as gcc or clang, or unset it")
+        return [found, *words[1:]]
+    for cand in ("cc", "gcc", "clang"):
+        if shutil.which(cand):
+            return [shutil.which(cand)]
     raise BuildError("no C compiler found (looked for $CC, cc, gcc, clang): install gcc or clang, or run "
                      "simulate/learn with --backend numpy")
 
 
-def compiler_id(cc: str) -> str:
+def compiler() -> str:
+    """The path of the system C compiler (``compiler_command()``'s first word)."""
+    return compiler_command()[0]
+
+
+def compiler_id(cc: str | list[str]) -> str:
+    """The compiler's identity (the first line of ``--version``, and the extra arguments of $CC)."""
+    cmd = [cc] if isinstance(cc, str) else list(cc)
     try:
-        return subprocess.run([cc, "--version"], capture_output=True, text=True, timeout=30).stdout.splitlines()[0]
+        first = subprocess.run([*cmd, "--version"], capture_output=True, text=True, timeout=30).stdout.splitlines()[0]
     except (OSError, IndexError, subprocess.SubprocessError):
-        raise BuildError(f"C compiler '{cc}' does not run: install gcc or clang, or run simulate/learn with "
-                         f"--backend numpy") from None
+        raise BuildError(f"C compiler '{' '.join(cmd)}' does not run: install gcc or clang, or run simulate/learn "
+                         f"with --backend numpy") from None
+    return " ".join([first, *cmd[1:]])
 
 
 def cache_dir() -> Path:
-    """User cache directory for compiled libraries ($HELI_SYM_CACHE overrides)."""
+    """The cache directory of compiled libraries: ``$HELI_SYM_CACHE``, else the user cache
+    directory. If it cannot be written, ``build_library`` falls back to
+    :func:`fallback_cache_dir` (and points ``$HELI_SYM_CACHE`` there)."""
     env = os.environ.get("HELI_SYM_CACHE")
     if env:
         return Path(env)
     import platformdirs
 
     return Path(platformdirs.user_cache_dir("heli-sym"))
+
+
+def fallback_cache_dir() -> Path:
+    """The per-user temporary cache used when :func:`cache_dir` is not writable."""
+    import tempfile
+
+    uid = os.getuid() if hasattr(os, "getuid") else os.environ.get("USERNAME", "user")
+    return Path(tempfile.gettempdir()) / f"heli-sym-cache-{uid}"
 
 
 def _sha256_file(path: Path) -> str:
@@ -90,29 +124,33 @@ def _cached_build(root: Path, src: str) -> tuple[Path, str] | None:
     return None
 
 
-def _compiler_or_error() -> tuple[str, str] | BuildError:
-    """(compiler, its identity), or the BuildError that says why there is none."""
+def _compiler_or_error() -> tuple[list[str], str] | BuildError:
+    """(compiler command, its identity), or the BuildError that says why there is none. A $CC
+    that names no executable is raised at once: it was asked for, so it is not ignored."""
     try:
-        cc = compiler()
-        return cc, compiler_id(cc)
+        cc = compiler_command()
     except BuildError as exc:
+        if os.environ.get("CC", "").strip():
+            raise
         return exc
+    return cc, compiler_id(cc)
 
 
-def _compile(cc: str, files: list[Path], lib: Path) -> None:
+def _compile(cc: list[str], files: list[Path], lib: Path) -> None:
     """Compile the generated closed_loop.c and driver.c into ``lib``, through a file of this
     process renamed into place (atomic: a concurrent reader never sees half a library)."""
     srcs = [str(f) for f in files if f.name in ("closed_loop.c", "driver.c")]
     out_tmp = lib.with_name(f".{lib.stem}.{os.getpid()}.so")
-    cmd = [cc, *CFLAGS, "-o", str(out_tmp), *srcs, "-lm"]
+    cmd = [*cc, *CFLAGS, "-o", str(out_tmp), *srcs, "-lm"]
+    name = " ".join(cc)
     try:
         proc = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
     except (OSError, subprocess.SubprocessError) as exc:
-        raise BuildError(f"C compiler failed to run ({exc}); use --backend numpy") from None
+        raise BuildError(f"C compiler {name} failed to run ({exc}); use --backend numpy") from None
     if proc.returncode != 0:
         out_tmp.unlink(missing_ok=True)
         first = ((proc.stderr or proc.stdout).strip().splitlines() or ["no message"])[0]
-        raise BuildError(f"C compilation with {cc} failed (exit status {proc.returncode}: {first}); "
+        raise BuildError(f"C compilation with {name} failed (exit status {proc.returncode}: {first}); "
                          f"run simulate/learn with --backend numpy")
     os.replace(out_tmp, lib)
 
@@ -127,6 +165,77 @@ def _record(meta: Path, lib: Path, cid: str, src: str) -> None:
                                         "source": src}))
 
 
+class _NotWritable(Exception):
+    """The cache directory cannot take a lock file or a library (the reason in args[0])."""
+
+
+def _writable(root: Path) -> bool:
+    """Whether ``root`` is, or could be made, a directory this process can write."""
+    p = root
+    while not p.exists() and p != p.parent:
+        p = p.parent
+    return p.is_dir() and os.access(p, os.W_OK | os.X_OK)
+
+
+def _reason(root: Path, exc: OSError) -> str:
+    if root.exists() and not root.is_dir():
+        return "not a directory"
+    return exc.strerror or type(exc).__name__
+
+
+def _build_in(root: Path, key: str, cc: list[str], cid: str, src: str, files: list[Path], info: dict) -> Path:
+    """The library ``key`` in ``root``: taken if verified, else compiled there under the file
+    lock (builds serialized, landing by atomic rename). _NotWritable if ``root`` cannot be written."""
+    import time
+
+    from filelock import FileLock, Timeout
+
+    lib, meta = root / f"libheli-{key}.so", root / f"libheli-{key}.json"
+    if _verified_meta(meta) is not None:
+        return lib   # a valid library: used as it is, read-only, without a lock
+    try:
+        root.mkdir(parents=True, exist_ok=True)
+        lock = FileLock(str(root / f"libheli-{key}.lock"), timeout=600)
+        lock.acquire()
+    except Timeout:
+        raise BuildError(f"another build has held the lock {root / f'libheli-{key}.lock'} for 600 s; "
+                         f"remove it if no heli-sym build is running") from None
+    except OSError as exc:
+        raise _NotWritable(_reason(root, exc)) from None
+    try:
+        if _verified_meta(meta) is not None:
+            return lib
+        t1 = time.perf_counter()
+        try:
+            _compile(cc, files, lib)
+            _record(meta, lib, cid, src)
+        except OSError as exc:
+            raise _NotWritable(_reason(root, exc)) from None
+        info |= {"compile_s": time.perf_counter() - t1, "cached": False}
+        return lib
+    finally:
+        lock.release()
+
+
+def _use_fallback(root: Path, reason: str) -> Path:
+    """Switch this process, and the processes it starts, to the per-user temporary cache; one
+    note on stderr. BuildError if that cannot be made either."""
+    import sys
+
+    fb = fallback_cache_dir()
+    try:
+        fb.mkdir(mode=0o700, parents=True, exist_ok=True)
+        if hasattr(os, "getuid") and fb.stat().st_uid != os.getuid():
+            raise BuildError(f"cache {root} is not writable ({reason}), and the temporary cache {fb} belongs to "
+                             f"another user; set HELI_SYM_CACHE to a writable directory")
+    except OSError as exc:
+        raise BuildError(f"cache {root} is not writable ({reason}), nor is the temporary cache {fb} "
+                         f"({exc.strerror or exc}); set HELI_SYM_CACHE to a writable directory") from None
+    print(f"heli-sym: note: cache {root} is not writable ({reason}); using {fb}", file=sys.stderr)
+    os.environ["HELI_SYM_CACHE"] = str(fb)   # sweep workers and process pools inherit it
+    return fb
+
+
 def build_library(src_dir: Path | None = None, quiet: bool = True) -> tuple[Path, dict]:
     """Generate (if needed), compile and cache the shared library; return its path and info.
 
@@ -134,11 +243,11 @@ def build_library(src_dir: Path | None = None, quiet: bool = True) -> tuple[Path
     whose recorded checksum does not match (corrupt or truncated) is rebuilt. Without a
     compiler, a verified library built earlier from the same sources and flags is used.
     Builds are serialized by a file lock and land by atomic rename, so concurrent runs are safe.
+    A verified library is used without a lock, so a read-only cache serves; a cache that must
+    be written and cannot be falls back to :func:`fallback_cache_dir` with one note on stderr.
     """
     import tempfile
     import time
-
-    from filelock import FileLock
 
     found = _compiler_or_error()
     t0 = time.perf_counter()
@@ -149,23 +258,24 @@ def build_library(src_dir: Path | None = None, quiet: bool = True) -> tuple[Path
         root = cache_dir()
         if isinstance(found, BuildError):
             # no compiler here: a library built earlier from the same sources and flags will do
-            hit = _cached_build(root, src)
+            hit = _cached_build(root, src) or (_cached_build(fallback_cache_dir(), src)
+                                                if not _writable(root) else None)
             if hit is None:
                 raise found
             return hit[0], {"key": hit[0].stem[len("libheli-"):], "compiler": hit[1], "flags": list(CFLAGS),
                             "generate_s": gen_s, "compile_s": 0.0, "cached": True, "path": str(hit[0])}
         cc, cid = found
         key = hashlib.sha256((src + cid + " ".join(CFLAGS)).encode()).hexdigest()[:24]
-        root.mkdir(parents=True, exist_ok=True)
-        lib = root / f"libheli-{key}.so"
-        meta = root / f"libheli-{key}.json"
         info = {"key": key, "compiler": cid, "flags": list(CFLAGS), "generate_s": gen_s, "compile_s": 0.0,
-                "cached": True, "path": str(lib)}
-        with FileLock(str(root / f"libheli-{key}.lock"), timeout=600):
-            if _verified_meta(meta) is not None:
-                return lib, info
-            t1 = time.perf_counter()
-            _compile(cc, files, lib)
-            _record(meta, lib, cid, src)
-            info |= {"compile_s": time.perf_counter() - t1, "cached": False}
-            return lib, info
+                "cached": True}
+        try:
+            lib = _build_in(root, key, cc, cid, src, files, info)
+        except _NotWritable as exc:
+            fb = _use_fallback(root, exc.args[0])
+            try:
+                lib = _build_in(fb, key, cc, cid, src, files, info)
+            except _NotWritable as exc2:
+                raise BuildError(f"cache {root} is not writable, nor is the temporary cache {fb} ({exc2.args[0]}); "
+                                 f"set HELI_SYM_CACHE to a writable directory") from None
+        info["path"] = str(lib)
+        return lib, info

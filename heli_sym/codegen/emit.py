@@ -112,5 +112,6 @@ def scenario_header(cfg) -> str:
              f"#define SCN_RTOL {sim.rtol!r}", f"#define SCN_ATOL {sim.atol!r}",
              f"#define SCN_ATOL_DQ {sim.atol_dq!r}", f"#define SCN_ATOL_W {sim.atol_w!r}",
              f"#define SCN_H0 {sim.h0!r}", f"#define SCN_H_MAX {sim.h_max!r}",
-             f"#define SCN_LOG_DT {sim.log_dt!r}", f"#define SCN_MAX_STEPS {sim.max_steps}LL", "#endif", ""]
+             f"#define SCN_LOG_DT {sim.log_dt!r}", f"#define SCN_SPAN {sim.weight_log_dt!r}",
+             f"#define SCN_MAX_STEPS_PER_S {sim.max_steps_per_s}", "#endif", ""]
     return "\n".join(lines)

@@ -15,7 +15,7 @@ from ..model.derivations import UnknownFunctions
 from ..model.plant import PARAMETERS
 from ..model.signals import Z1
 from ..model.symbolic import latex_of
-from .figures import savefig_atomic
+from .figures import legend_above, new_figure, savefig_atomic
 
 
 # --- pictures -----------------------------------------------------------------------------
@@ -35,9 +35,12 @@ def _multiplicities(pts: np.ndarray, tol: float = 1e-6) -> list[tuple[complex, i
 
 def plot_pole_zero(lin: dict, path: Path) -> None:
     """Pole-zero map of the hover linearization (PNG)."""
-    import matplotlib.pyplot as plt
+    savefig_atomic(pole_zero_figure(lin), path)
 
-    fig, ax = plt.subplots(figsize=(6, 4.5))
+
+def pole_zero_figure(lin: dict):
+    """The pole-zero map of the hover linearization as a matplotlib figure."""
+    fig, ax = new_figure(figsize=(6.5, 4.8))
     p, z = lin["poles"], lin["finite_zeros"]
     ax.scatter(p.real, p.imag, marker="x", s=70, label="poles")
     ax.scatter(z.real, z.imag, marker="o", s=70, facecolors="none", edgecolors="C3", label="transmission zeros")
@@ -51,22 +54,25 @@ def plot_pole_zero(lin: dict, path: Path) -> None:
     ax.axhline(0, color="k", lw=0.6)
     ax.set_xlabel("Re (1/s)")
     ax.set_ylabel("Im (1/s)")
-    ax.set_title("Hover linearization, outputs q1, q2")
-    ax.legend()
     ax.grid(alpha=0.3)
-    savefig_atomic(fig, path)
+    legend_above(ax, ncol=2)
+    fig.suptitle("Hover linearization, outputs q1, q2", fontsize=11)
+    return fig
 
 
 def plot_phase_portrait(res: dict, path: Path) -> None:
     """Zero dynamics q3'' = phi(q3') with the equilibrium marked (PNG)."""
-    import matplotlib.pyplot as plt
+    savefig_atomic(phase_portrait_figure(res), path)
 
+
+def phase_portrait_figure(res: dict):
+    """The zero dynamics q3'' = phi(q3') with the equilibrium marked, as a matplotlib figure."""
     eq, pvec, zd = res["equilibrium"], res["pvec"], res["zd"]
     w = np.linspace(eq["dq3"] - 25, eq["dq3"] + 25, 401)
     phi = zd.phi.map(w.size)(np.zeros((3, w.size)), np.vstack([0 * w, 0 * w, w]),
                              np.repeat(pvec[:, None], w.size, axis=1))
     phi = np.asarray(phi).ravel()
-    fig, ax = plt.subplots(figsize=(6, 4.5))
+    fig, ax = new_figure(figsize=(6.5, 4.8))
     ax.plot(w, phi, label=r"$\ddot q_3 = \varphi(\dot q_3)$ (outputs at rest)")
     ax.axhline(0, color="k", lw=0.6)
     ax.plot([eq["dq3"]], [0], "o", color="C3", label=f"equilibrium {eq['dq3']:.3f} rad/s")
@@ -75,10 +81,10 @@ def plot_phase_portrait(res: dict, path: Path) -> None:
                     arrowprops={"arrowstyle": "->", "color": "C2"})
     ax.set_xlabel(r"$\dot q_3$ (rad/s)")
     ax.set_ylabel(r"$\ddot q_3$ (rad/s$^2$)")
-    ax.set_title(f"Rotor-speed zero dynamics, eigenvalue {res['eigenvalue']:.3f} 1/s")
-    ax.legend()
     ax.grid(alpha=0.3)
-    savefig_atomic(fig, path)
+    legend_above(ax, ncol=2)
+    fig.suptitle(f"Rotor-speed zero dynamics, eigenvalue {res['eigenvalue']:.3f} 1/s", fontsize=11)
+    return fig
 
 
 def _fmt_c(z: complex) -> str:

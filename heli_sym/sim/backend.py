@@ -52,5 +52,8 @@ class Backend(Protocol):
                 stats: np.ndarray) -> tuple[int, float]:
         """Integrate ``x`` in place from ``t0`` to ``t1``, appending samples every ``log_dt`` to
         ``log``; return ``(status, next step size)``: status 0 ok, 1 a state NaN or outside
-        ``bounds``, 2 step-size underflow or step budget exhausted. ``stats`` accumulates
-        ``[steps, rejected, ..., t reached (index 4), ...]``."""
+        ``bounds``, 2 step-size underflow or step budget exhausted. ``max_steps`` is a budget on
+        the cumulative accepted steps ``stats[0]`` (the run passes ``ceil(max_steps_per_s t1) +
+        1000``, or 2**62 for none). ``stats`` accumulates ``[steps, rejected, smallest step,
+        largest step, t reached, failure detail]``; the detail (index 5) is 1 for a step-size
+        underflow, 2 for the exhausted budget."""

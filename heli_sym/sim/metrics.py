@@ -71,3 +71,71 @@ def finite_or_none(obj):
     if isinstance(obj, float) and not np.isfinite(obj):
         return None
     return obj
+
+
+class _Sum:
+    """A compensated (Neumaier) running sum: the chunk sums of a long run added without the
+    rounding a plain running sum collects."""
+
+    __slots__ = ("s", "c")
+
+    def __init__(self):
+        self.s, self.c = 0.0, 0.0
+
+    def add(self, v: float) -> None:
+        t = self.s + v
+        self.c += (self.s - t) + v if abs(self.s) >= abs(v) else (v - t) + self.s
+        self.s = t
+
+    @property
+    def value(self) -> float:
+        return self.s + self.c
+
+
+class ErrorMetrics:
+    """:func:`error_metrics` accumulated over samples given chunk by chunk, in constant memory.
+
+    ``add(t, e)`` takes the next samples (times ascending across calls); ``result()`` equals
+    ``error_metrics(all t, all e, t_from)`` to rounding (the trapezoids are the same; their sums
+    are compensated across chunks).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> t = np.linspace(0.0, 20.0, 2001); e = np.sin(t)
+    >>> acc = ErrorMetrics(10.0)
+    >>> for k in range(0, t.size, 300):
+    ...     acc.add(t[k:k + 300], e[k:k + 300])
+    >>> abs(acc.result()["rms"] - error_metrics(t, e, 10.0)["rms"]) < 1e-14
+    True
+    """
+
+    def __init__(self, t_from: float = STEADY_T):
+        self.t_from = float(t_from)
+        self.n = 0
+        self.t0 = self.t_last = self.e_last = float("nan")
+        self.sq, self.ab = _Sum(), _Sum()
+        self.max_abs = 0.0
+
+    def add(self, t, e) -> None:
+        t, e = np.asarray(t, dtype=float), np.asarray(e, dtype=float)
+        m = t >= self.t_from
+        if not m.any():
+            return
+        tt, ee = t[m], e[m]
+        if self.n:  # the trapezoid from the previous chunk's last sample
+            tt, ee = np.r_[self.t_last, tt], np.r_[self.e_last, ee]
+        else:
+            self.t0 = float(tt[0])
+        self.sq.add(_trapz(ee**2, tt))
+        self.ab.add(_trapz(np.abs(ee), tt))
+        self.max_abs = float(np.maximum(self.max_abs, np.max(np.abs(ee))))  # NaN propagates, as in np.max
+        self.n += int(m.sum())
+        self.t_last, self.e_last = float(tt[-1]), float(ee[-1])
+
+    def result(self) -> dict:
+        """``{"rms", "max_abs_steady", "iae"}`` as :func:`error_metrics` (NaN with fewer than two samples)."""
+        if self.n < 2:
+            return {"rms": float("nan"), "max_abs_steady": float("nan"), "iae": float("nan")}
+        span = self.t_last - self.t0
+        return {"rms": float(np.sqrt(self.sq.value / span)), "max_abs_steady": self.max_abs, "iae": self.ab.value}

@@ -23,6 +23,7 @@ products, so that the generated code's Kronecker construction is checked, not co
 
 from __future__ import annotations
 
+import functools
 import itertools
 import math
 
@@ -335,6 +336,27 @@ class _Problem:
         return D[:, :N_XP], D[:, N_XP], D[:, N_XP + 1]
 
 
+_POOLS = None   # threadpoolctl's controller of the loaded BLAS/OpenMP pools, made at first use
+
+
+def _one_blas_thread(fn):
+    """Run ``fn`` with the BLAS (and OpenMP) thread pools limited to one thread, and restore
+    them after. The arrays here are small and the calls many: with more threads, OpenBLAS's
+    spinning workers on a busy core made a 1 s run take 50 s instead of 3 s. Limited here, not
+    by OPENBLAS_NUM_THREADS, so that every command and API call gets it."""
+    @functools.wraps(fn)
+    def limited(*args, **kwargs):
+        global _POOLS
+        if _POOLS is None:
+            from threadpoolctl import ThreadpoolController
+
+            _POOLS = ThreadpoolController()
+        with _POOLS.limit(limits=1):
+            return fn(*args, **kwargs)
+
+    return limited
+
+
 class NumpyBackend:
     """Independent NumPy implementation of the closed loop and of the C driver's integrator."""
 
@@ -353,6 +375,7 @@ class NumpyBackend:
             self._prob = (key, _Problem(inp))
         return self._prob[1]
 
+    @_one_blas_thread
     def rhs(self, t: float, x: np.ndarray, inp: dict) -> tuple[np.ndarray, np.ndarray]:
         """Full right-hand side xdot (N_STATE,) and network outputs y (2,) at (t, x)."""
         x = np.asarray(x, dtype=float)
@@ -360,6 +383,7 @@ class NumpyBackend:
             xdot, info = self.problem(inp).evaluate(float(t), x)
         return xdot, np.array(info["y"])
 
+    @_one_blas_thread
     def step(self, t: float, h: float, x: np.ndarray, inp: dict, atol: np.ndarray, rtol: float):
         """One ROS34PW2 step (as CBackend.step): returns (x_new, scaled error, y at t)."""
         x = np.array(x, dtype=float)
@@ -428,6 +452,7 @@ class NumpyBackend:
         return e, ev["y"]
 
     # --- the adaptive loop of driver.c ----------------------------------------------------
+    @_one_blas_thread
     def advance(self, t0, t1, x, h, inp, atol, rtol, h_max, h_restart, breaks, bounds, max_steps,
                 log_dt, log, stats):
         """Integrate x in place from t0 to t1; returns (status code, next step size)."""

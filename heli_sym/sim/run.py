@@ -1,10 +1,13 @@
-"""One closed-loop run: integrated in chunks with progress, its logged signals formed, its
-Result returned. The backends are in :mod:`heli_sym.sim.backend`."""
+"""One closed-loop run: integrated in chunks with progress, its logged signals formed, each
+chunk handed to a sink (in memory: a Result; or streamed to files). The backends are in
+:mod:`heli_sym.sim.backend`."""
 
 from __future__ import annotations
 
+import math
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -12,9 +15,7 @@ from ..control.closed_loop import ClosedLoop
 from ..control.vectors import AUX, N_STATE, N_XP, NODES
 from ..errors import ConfigError
 from .backend import Log
-from .results import Result
-
-STATUS = {0: "ok", 1: "diverged", 2: "diverged"}
+from .results import MemorySink, Result, RunEnd, RunInfo  # noqa: F401  (Result: the default sink's)
 
 
 def initial_full_state(cfg, knowledge=None) -> np.ndarray:
@@ -40,15 +41,59 @@ def make_backend(name: str):
     raise ConfigError(f"--backend: must be 'c' or 'numpy', got {name!r}")
 
 
+NO_BUDGET = 2**62
+
+
+def chunk_edges(t_final: float, sync: float):
+    """The chunks ``(a, b)`` of a run, generated as needed: ``[k sync, (k + 1) sync]`` (the last
+    ending at ``t_final``), the multiples of ``sync`` as ``np.arange(0, t_final, sync)`` has them."""
+    k = 0
+    while (a := k * sync) < t_final:
+        b = (k + 1) * sync
+        yield a, (b if b < t_final else t_final)
+        k += 1
+
+
+def step_budget(max_steps_per_s: int, t: float) -> int:
+    """The cumulative step budget at time t (s): ``ceil(max_steps_per_s t) + 1000``, or none (0)."""
+    return math.ceil(max_steps_per_s * t) + 1000 if max_steps_per_s > 0 else NO_BUDGET
+
+
+def _stopped(code: int, detail: float, steps: int, t: float, rate: int) -> tuple[str, str]:
+    """The status and reason of a backend's non-zero status code (``stats[5]`` its detail)."""
+    if code == 1:
+        return "diverged", "state NaN or outside its bound"
+    if int(detail) == 2:
+        return "step_budget", (f"step budget exhausted: {steps} steps by t = {t:.6g} s "
+                               f"(simulation.max_steps_per_s = {rate})")
+    return "step_underflow", f"step size underflow at t = {t:.6g} s"
+
+
+def knowledge_provenance(knowledge) -> dict | None:
+    """``{"path", "sha256", "learned_config_hash"}`` of a knowledge (anything with those
+    attributes; a Knowledge never saved has no path)."""
+    if knowledge is None:
+        return None
+    path = getattr(knowledge, "path", None)
+    return {"path": str(Path(path).resolve()) if path else None, "sha256": getattr(knowledge, "sha256", None),
+            "learned_config_hash": getattr(knowledge, "learned_config_hash", None)}
+
+
 def run(cfg, backend="c", t_final: float | None = None, knowledge=None,
-        progress: bool = False, sync_dt: float | None = None, x0: np.ndarray | None = None) -> Result:
-    """Integrate the closed loop of the Config ``cfg``; never raises on divergence (status says it).
+        progress: bool = False, sync_dt: float | None = None, x0: np.ndarray | None = None, sink=None):
+    """Integrate the closed loop of the Config ``cfg``; never raises on divergence or an
+    exhausted step budget (the status says it: ``ok``, ``diverged``, ``step_underflow``,
+    ``step_budget``).
 
     ``backend`` is ``"c"``, ``"numpy"`` or a backend object; ``knowledge`` (anything with ``W1``,
-    ``W2``) sets the initial weights.
+    ``W2``) sets the initial weights (and, for a learned controller, is recorded: path, sha256).
 
     ``sync_dt`` (s) is the chunk length: the integrator lands exactly on its multiples, where
-    the weight history is sampled (default simulation.weight_log_dt).
+    the weight history is sampled (default simulation.weight_log_dt). The chunks are handed to
+    ``sink`` as they come (:class:`~heli_sym.sim.results.MemorySink` by default, whose
+    :class:`Result` is returned; a :class:`~heli_sym.sim.results.FileSink` streams them to a
+    directory and returns a :class:`~heli_sym.sim.results.StreamedRun`). Memory beyond the sink's
+    is independent of the run's length.
     """
     sim = cfg.simulation
     tf = float(t_final if t_final is not None else sim.t_final)
@@ -59,45 +104,65 @@ def run(cfg, backend="c", t_final: float | None = None, knowledge=None,
     breaks = cfg.breakpoints(tf)
     bounds = [sim.max_abs_q1, sim.max_abs_q2, sim.max_abs_dq3]
     sync = float(sync_dt or sim.weight_log_dt)
-    edges = list(np.arange(0.0, tf, sync)) + [tf]
-    log, stats = Log(), np.zeros(6)
-    w_t, W1, W2 = [0.0], [x[N_XP:N_XP + NODES[0]].copy()], [x[N_XP + NODES[0]:].copy()]
-    h, status, reason = sim.h0, 0, ""
-    bar = _progress(tf, progress, be.name)
-    t_start = time.perf_counter()
-    for a, b in zip(edges[:-1], edges[1:]):
-        status, h = be.advance(a, b, x, h, inp, atol, sim.rtol, sim.h_max, sim.h0, breaks, bounds,
-                               sim.max_steps, sim.log_dt, log, stats)
-        if status != 0:
-            reason = ("state NaN or outside its bound" if status == 1 else "step size underflow or step budget exhausted")
-            break
-        wmax = float(np.max(np.abs(x[N_XP:]))) if x.size > N_XP else 0.0
-        if not wmax <= sim.max_abs_w:
-            status, reason = 1, f"a network weight reached {wmax:.3g} (bound simulation.max_abs_w = {sim.max_abs_w:g})"
-            stats[4] = b
-            break
-        w_t.append(b)
-        W1.append(x[N_XP:N_XP + NODES[0]].copy())
-        W2.append(x[N_XP + NODES[0]:].copy())
-        if bar is not None:
-            bar.update(b - a)
-            bar.set_postfix(steps=int(stats[0]))
-    wall = time.perf_counter() - t_start
-    if bar is not None:
-        bar.close()
-    t, xp, y = log.arrays()
-    t_end = float(stats[4]) if status != 0 else tf
-    if status == 0 or (np.all(np.isfinite(x[:N_XP])) and t_end > (t[-1] if t.size else -1)):
-        # final sample at the end state (its network outputs from one RHS evaluation)
-        _, yf = _rhs_y(be, t_end, x, inp)
-        t, xp, y = np.r_[t, t_end], np.vstack([xp, x[:N_XP]]), np.vstack([y, yf])
+    info = dict(getattr(be, "info", {}))
+    sink = MemorySink() if sink is None else sink
+    sink.open(RunInfo(cfg=cfg, backend=be.name, t_final=tf, build=info, compile_s=float(info.get("compile_s", 0.0)),
+                      knowledge=knowledge_provenance(knowledge) if cfg.controller.kind == "learned" else None))
     # in C where the backend has it (a CasADi map costs ~70 ms for a 78 s log)
-    aux = be.aux(t, xp, y, inp) if hasattr(be, "aux") else aux_signals(t, xp, y, inp)
-    return Result(cfg=cfg, backend=be.name, status=STATUS[status], t_final=tf, t_reached=t_end,
-                  steps=int(stats[0]), rejected=int(stats[1]), wall_s=wall,
-                  compile_s=float(getattr(be, "info", {}).get("compile_s", 0.0)), t=t, xp=xp, y=y, aux=aux,
-                  w_t=np.array(w_t), W1=np.array(W1), W2=np.array(W2), x_final=x.copy(), reason=reason,
-                  build=dict(getattr(be, "info", {})))
+    aux_of = (lambda t, xp, y: be.aux(t, xp, y, inp)) if hasattr(be, "aux") else (
+        lambda t, xp, y: aux_signals(t, xp, y, inp))
+    stats = np.zeros(6)
+    h, status, reason = sim.h0, "ok", ""
+    log_last, t_sample = -1e300, -1.0
+    bar = _progress(tf, progress, be.name)
+    wall = 0.0
+    try:
+        sink.chunk(np.zeros(0), np.zeros((0, N_XP)), np.zeros((0, 2)), np.zeros((0, len(AUX))),
+                   (0.0, x[N_XP:N_XP + NODES[0]].copy(), x[N_XP + NODES[0]:].copy()))
+        sink.progress(0.0, 0, 0, x, 0.0)
+        for a, b in chunk_edges(tf, sync):
+            t_start = time.perf_counter()
+            log = Log(last=log_last)
+            code, h = be.advance(a, b, x, h, inp, atol, sim.rtol, sim.h_max, sim.h0, breaks, bounds,
+                                 step_budget(sim.max_steps_per_s, b), sim.log_dt, log, stats)
+            log_last = log.last
+            weights = None
+            if code != 0:
+                status, reason = _stopped(code, stats[5], int(stats[0]), float(stats[4]), sim.max_steps_per_s)
+            else:
+                wmax = float(np.max(np.abs(x[N_XP:]))) if x.size > N_XP else 0.0
+                if not wmax <= sim.max_abs_w:
+                    status = "diverged"
+                    reason = f"a network weight reached {wmax:.3g} (bound simulation.max_abs_w = {sim.max_abs_w:g})"
+                    stats[4] = b
+                else:
+                    weights = (b, x[N_XP:N_XP + NODES[0]].copy(), x[N_XP + NODES[0]:].copy())
+            wall += time.perf_counter() - t_start
+            t, xp, y = log.arrays()
+            if t.size:
+                t_sample = float(t[-1])
+            sink.chunk(t, xp, y, aux_of(t, xp, y), weights)
+            if status != "ok":
+                break
+            sink.progress(b, int(stats[0]), int(stats[1]), x, wall)
+            if bar is not None:
+                bar.update(b - a)
+                bar.set_postfix(steps=int(stats[0]))
+        if bar is not None:
+            bar.close()
+        t_end = float(stats[4]) if status != "ok" else tf
+        if status == "ok" or (np.all(np.isfinite(x[:N_XP])) and t_end > t_sample):
+            # final sample at the end state (its network outputs from one RHS evaluation)
+            _, yf = _rhs_y(be, t_end, x, inp)
+            t, xp, y = np.array([t_end]), x[:N_XP].copy()[None, :], np.asarray(yf, dtype=float)[None, :]
+            sink.chunk(t, xp, y, aux_of(t, xp, y))
+    except BaseException as exc:
+        if bar is not None:
+            bar.close()
+        sink.abort(exc)
+        raise
+    return sink.close(RunEnd(status=status, reason=reason, t_reached=t_end, steps=int(stats[0]),
+                             rejected=int(stats[1]), wall_s=wall, x_final=x.copy()))
 
 
 def _rhs_y(be, t, x, inp):

@@ -70,6 +70,43 @@ def _probe(address: str) -> None:
         raise ConfigError(f"--scheduler {address}: not a dask scheduler ({one_line(exc)})") from None
 
 
+QUIET_LOGGERS = ("distributed", "tornado", "asyncio")   # silenced once a sweep is interrupted
+
+
+def silence_logs() -> None:
+    """Raise the loggers of dask.distributed (and of tornado and asyncio under it) to CRITICAL in
+    this process, so that the shutdown after an interrupt (closed comms, tasks cancelled in
+    flight, workers killed) prints nothing: only heli-sym's own message shows."""
+    import logging
+
+    names = [n for n in list(logging.root.manager.loggerDict)
+             if any(n == q or n.startswith(q + ".") for q in QUIET_LOGGERS)]
+    for name in {*QUIET_LOGGERS, *names}:
+        logging.getLogger(name).setLevel(logging.CRITICAL)
+
+
+def _silence_workers(client, timeout: float = 3.0) -> None:
+    """:func:`silence_logs` in every worker process of ``client``, waiting at most ``timeout``
+    s (a worker that does not answer is left alone: it is about to be closed anyway)."""
+    import threading
+
+    def ask():
+        with contextlib.suppress(Exception):
+            client.run(silence_logs, on_error="ignore")
+
+    t = threading.Thread(target=ask, name="heli-sym-silence", daemon=True)
+    t.start()
+    t.join(timeout)
+
+
+def _close_quietly(*closables) -> None:
+    """Close the client and the cluster after an interrupt: any error of theirs is noise."""
+    for c in closables:
+        if c is not None:
+            with contextlib.suppress(Exception):
+                c.close()
+
+
 @contextlib.contextmanager
 def _scheduler_client(scheduler: str):
     from distributed import Client
@@ -86,8 +123,14 @@ def _scheduler_client(scheduler: str):
             raise ConfigError(f"--scheduler {scheduler}: the scheduler has no workers "
                               f"(none joined within {WORKER_WAIT_S:g} s)") from None
         yield client
+    except KeyboardInterrupt:   # the workers are not ours: quiet only this process
+        silence_logs()
+        _close_quietly(client)
+        client = None
+        raise
     finally:
-        client.close()
+        if client is not None:
+            client.close()
 
 
 @contextlib.contextmanager
@@ -96,16 +139,28 @@ def _local_client(workers: int):
 
     from distributed import Client, LocalCluster
 
-    cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None,
-                           silence_logs=logging.ERROR, env=worker_env(), preload=[__name__])
+    # no dashboard; the scheduler's HTTP routes on a free local port (the default, 8787, warns
+    # on stderr when another cluster holds it)
+    cluster = client = None
     try:
+        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None,
+                               scheduler_kwargs={"dashboard": False, "dashboard_address": "127.0.0.1:0"},
+                               silence_logs=logging.ERROR, env=worker_env(), preload=[__name__])
         client = Client(cluster, set_as_default=False)
-        try:
-            yield client
-        finally:
-            client.close()
+        yield client
+    except KeyboardInterrupt:
+        # the workers' logs first (a worker whose scheduler went away logs CommClosedError
+        # tracebacks at ERROR), then this process's; then close without a word
+        if client is not None:
+            _silence_workers(client)
+        silence_logs()
+        _close_quietly(client, cluster)
+        client = cluster = None
+        raise
     finally:
-        cluster.close()
+        for c in (client, cluster):
+            if c is not None:
+                c.close()
 
 
 @contextlib.contextmanager
