@@ -236,25 +236,83 @@ def window_mean(w_t: np.ndarray, W: np.ndarray, tb: float, tc: float) -> np.ndar
     return np.trapezoid(Wm, t, axis=0) / (tc - tb)
 
 
+class WindowMean:
+    """The time mean of a piecewise-linear signal over ``[tb, tc]`` (s), from samples given one
+    at a time: the integral of :func:`window_mean`, accumulated, so that a learning run of any
+    length holds two weight vectors, not their history."""
+
+    def __init__(self, tb: float, tc: float):
+        if not tb < tc:
+            raise ConfigError(f"window [{tb}, {tc}]: empty")
+        self.tb, self.tc = float(tb), float(tc)
+        self.prev: tuple[float, np.ndarray] | None = None
+        self.acc: np.ndarray | None = None
+        self.covered = [np.inf, -np.inf]
+
+    def add(self, t: float, W: np.ndarray) -> None:
+        """One sample ``W(t)``; times increase."""
+        if self.prev is not None:
+            t0, W0 = self.prev
+            a, b = max(t0, self.tb), min(t, self.tc)
+            if b > a and t > t0:
+                at = lambda s: W0 + (W - W0) * ((s - t0) / (t - t0))  # noqa: E731
+                part = 0.5 * (b - a) * (at(a) + at(b))
+                self.acc = part if self.acc is None else self.acc + part
+        self.covered = [min(self.covered[0], t), max(self.covered[1], t)]
+        self.prev = (float(t), np.array(W, dtype=float, copy=True))
+
+    def mean(self) -> np.ndarray:
+        """The mean over the window; ConfigError if the samples do not cover it."""
+        lo, hi = self.covered
+        if self.tb < lo - 1e-9 or self.tc > hi + 1e-9 or self.acc is None:
+            raise ConfigError(f"window [{self.tb}, {self.tc}]: not covered by the weight samples [{lo}, {hi}]")
+        return self.acc / (self.tc - self.tb)
+
+
+def _window_sink(windows):
+    """A run sink that keeps no samples: it feeds each weight sample to one :class:`WindowMean`
+    per network and returns a Result without arrays (its status and counters only)."""
+    from .control.vectors import AUX, N_XP
+    from .sim.results import MemorySink
+
+    class _Sink(MemorySink):
+        def open(self, info):
+            super().open(info)
+            self.means = (WindowMean(*windows[0]), WindowMean(*windows[1]))
+
+        def chunk(self, t, xp, y, aux, weights=None):
+            if weights is not None:
+                wt, W1, W2 = weights
+                self.means[0].add(wt, W1)
+                self.means[1].add(wt, W2)
+
+        def close(self, end):
+            self.rows = [(np.zeros(0), np.zeros((0, N_XP)), np.zeros((0, 2)), np.zeros((0, len(AUX))))]
+            return super().close(end)
+
+    return _Sink()
+
+
 def learn(cfg, windows=None, backend="c", progress=False, weight_dt: float = 0.5):
     """Run the adaptive loop of the Config ``cfg`` and average its weights (eq. 56).
 
     ``windows``: ``[(tb, tc), (tb, tc)]`` in s for W1 and W2 (default :func:`default_windows`).
     The weights are sampled every ``weight_dt`` s (the integrator lands on those times).
-    Returns ``(Knowledge, Result)``; DivergedError (exit 3) if the run diverges, StepError
+    Returns ``(Knowledge, Result)``, the Result without samples (the run is held in constant
+    memory: each weight sample is averaged as it comes); DivergedError (exit 3) if the run diverges, StepError
     (exit 7) if its step budget runs out or its step size underflows."""
     from .sim.run import run
 
     if cfg.controller.kind != "adaptive":
         raise ConfigError("controller.kind: learning needs the adaptive controller")
     windows = default_windows(cfg.simulation.t_final) if windows is None else windows
-    res = run(cfg, backend, progress=progress, sync_dt=weight_dt)
+    sink = _window_sink(windows)  # constant memory: the weights are averaged as they come
+    res = run(cfg, backend, progress=progress, sync_dt=weight_dt, sink=sink)
     if res.status in ("step_budget", "step_underflow"):
         raise StepError(f"learning run stopped at t = {res.t_reached:.6g} s ({res.reason})")
     if res.status != "ok":
         raise DivergedError(f"learning run diverged at t = {res.t_reached:.6g} s ({res.reason})")
-    W1 = window_mean(res.w_t, res.W1, *windows[0])
-    W2 = window_mean(res.w_t, res.W2, *windows[1])
+    W1, W2 = (m.mean() for m in sink.means)
     return Knowledge(W1=W1, W2=W2, config=cfg, windows=[tuple(w) for w in windows]), res
 
 

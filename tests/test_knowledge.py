@@ -85,3 +85,32 @@ def test_learn_and_reuse_cli(tmp_path):
     assert out.returncode == 6 and "corrupt" in out.stderr
     out = run("simulate", "--t-final", "0.2", "--controller", "learned", "--out", str(tmp_path / "s3"), "--quiet")
     assert out.returncode == 2 and "--knowledge" in out.stderr
+
+
+def test_streamed_window_mean_equals_the_mean_of_the_history(rng):
+    """knowledge.WindowMean (one sample at a time) against window_mean (the whole history)."""
+    t = np.cumsum(rng.uniform(0.1, 1.0, 40))
+    W = rng.normal(size=(40, 5))
+    for tb, tc in ((t[3] + 0.05, t[30] - 0.02), (t[0], t[-1]), (t[5], t[5] + 0.01)):
+        m = knowledge.WindowMean(tb, tc)
+        for ti, wi in zip(t, W):
+            m.add(ti, wi)
+        np.testing.assert_allclose(m.mean(), knowledge.window_mean(t, W, tb, tc), rtol=1e-12, atol=1e-14)
+    short = knowledge.WindowMean(t[0], t[-1] + 1.0)
+    for ti, wi in zip(t, W):
+        short.add(ti, wi)
+    with pytest.raises(ConfigError, match="not covered"):
+        short.mean()
+
+
+def test_learn_in_constant_memory_equals_the_mean_of_a_run(cbackend):
+    from heli_sym.sim.run import run
+
+    cfg = config.load_config(overrides={"simulation.t_final": 3.0})
+    windows = [(0.7, 2.3), (1.1, 3.0)]
+    kn, res = knowledge.learn(cfg, windows, cbackend)
+    assert res.w_t.size == 0  # no weight history kept
+    full = run(cfg, cbackend, sync_dt=0.5)
+    np.testing.assert_allclose(kn.W1, knowledge.window_mean(full.w_t, full.W1, *windows[0]), rtol=1e-12, atol=1e-18)
+    np.testing.assert_allclose(kn.W2, knowledge.window_mean(full.w_t, full.W2, *windows[1]), rtol=1e-12, atol=1e-18)
+    assert np.abs(kn.W2).max() > 0
