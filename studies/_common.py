@@ -85,7 +85,7 @@ def pool(workers: int = 2) -> ProcessPoolExecutor:
     return ProcessPoolExecutor(max_workers=workers, initializer=_init_worker)
 
 
-def load_cfg(name: str = "default", sets: list[str] | None = None) -> dict:
+def load_cfg(name: str = "default", sets: list[str] | None = None):
     return hconfig.load_config(name, sets=list(sets or []))
 
 
@@ -129,7 +129,7 @@ def tracking(res, t_from=T_STEADY) -> dict:
     for i in (1, 2):
         e, s = res.sig(f"e{i}"), res.sig(f"s{i}")
         tau, v, y = res.sig(f"tau{i}"), res.sig(f"v{i}"), res.sig(f"y{i}")
-        k, fU, om = c[f"k{i}"], c[f"f{i}U"], c[f"omega{i}"]
+        k, fU, om = getattr(c, f"k{i}"), getattr(c, f"f{i}U"), getattr(c, f"omega{i}")
         zeta = fU * np.tanh(s * fU / om)
         rt = rms(tau, t, ms)
         if i == 1:
@@ -293,7 +293,7 @@ def figure(*args, **kw):
 
 
 def savefig(fig, path: Path):
-    from heli_sym.io import savefig_atomic
+    from heli_sym.reports.figures import savefig_atomic
     savefig_atomic(fig, path)
 
 

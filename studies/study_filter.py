@@ -30,10 +30,10 @@ DEFAULT = 0.02
 T_FINAL = 78.0
 NOISE_SIGMA = 0.1      # rad/s, assumed white noise of a q3' measurement (about 0.1 % of 125 rad/s)
 NOISE_DT = 1e-3        # s, its sample interval (1 kHz)
-_NET = C.load_cfg("default")["network"]
-LOG_DT = C.load_cfg("default")["simulation"]["log_dt"]               # s, the logged sample interval (10 ms)
-DDQ3_HALF1 = (_NET["ranges1"][3][1] - _NET["ranges1"][3][0]) / 2   # rad/s^2, network 1's q3'' range: 120
-DDQ3_HALF = (_NET["ranges2"][8][1] - _NET["ranges2"][8][0]) / 2    # rad/s^2, network 2's q3'' range: 30 (the narrower)
+_NET = C.load_cfg("default").network
+LOG_DT = C.load_cfg("default").simulation.log_dt               # s, the logged sample interval (10 ms)
+DDQ3_HALF1 = (_NET.ranges1[3][1] - _NET.ranges1[3][0]) / 2   # rad/s^2, network 1's q3'' range: 120
+DDQ3_HALF = (_NET.ranges2[8][1] - _NET.ranges2[8][0]) / 2    # rad/s^2, network 2's q3'' range: 30 (the narrower)
 KICK_END = 0.2         # s: the initial kick (q1 error 0.05 m -> tau1 = -0.05 for about 1 ms)
 
 

@@ -50,7 +50,7 @@ def work(case):
         if kind == "nominal":
             out["series"] = dict(zip(("t", "v1", "v2"), C.thin(res.t, res.sig("v1"), res.sig("v2"))))
             # how far the orbit goes from the range centres (half-widths), t >= 10 s, per network
-            from heli_sym.config import Z1, Z2
+            from heli_sym.model.signals import Z1, Z2
             z1, z2 = C.z_inputs(res)
             for net, z, names in ((1, z1, Z1), (2, z2, Z2)):
                 key = f"ranges{net}"
@@ -161,8 +161,8 @@ def conclusion(nom, far) -> str:
              "errors and the RMS of e1 and e2 over [10, 20] s do not depend on the radii (the feedback dominates "
              "far from the reference)."]
     fsteps = {p: np.mean([r["steps"] for r in fd[p]]) for p in fd}
-    ctrl = C.load_cfg("default")["controller"]
-    slope2 = ctrl["f2U"] ** 2 / ctrl["omega2"]
+    ctrl = C.load_cfg("default").controller
+    slope2 = ctrl.f2U ** 2 / ctrl.omega2
     for p in inner:
         r = nom[p]
         why = []

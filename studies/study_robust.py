@@ -35,11 +35,11 @@ import numpy as np  # noqa: E402
 
 NAME = "robust"
 T_FINAL = 20.0
-_CTRL = C.load_cfg("default")["controller"]
-F1U, F2U = _CTRL["f1U"], _CTRL["f2U"]     # the current defaults (scale 1): 2e-3, 1e-3
+_CTRL = C.load_cfg("default").controller
+F1U, F2U = _CTRL.f1U, _CTRL.f2U     # the current defaults (scale 1): 2e-3, 1e-3
 SCALES = (0.01, 0.1, 1.0, 10.0)
 OMEGAS = (1e-9, 1e-8, 1e-7, 1e-6, 1e-5)
-DEFAULT = (1.0, _CTRL["omega1"])          # (scale, omega) of the current default: (1, 1e-7)
+DEFAULT = (1.0, _CTRL.omega1)          # (scale, omega) of the current default: (1, 1e-7)
 EARLIER = (0.1, 1e-6)                     # the earlier default (2e-4, 1e-4, 1e-6), inert
 PAIRS = (DEFAULT, EARLIER, (0.01, 1e-6), (10.0, 1e-6), (0.1, 1e-9))
 T_OFF, T_OFF_FROM = 15.0, 3.0
