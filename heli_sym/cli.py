@@ -14,7 +14,7 @@ import sys
 from pathlib import Path
 
 from .version import __version__
-from .errors import ConfigError, HeliSymError
+from .errors import ConfigError, HeliSymError, raise_for_status
 from .io import output_dir, output_file, removing_empty_outputs
 
 _MAIN_HELP = """Symbolic modelling, analysis and C code generation of the 3-DOF VARIO helicopter
@@ -143,19 +143,6 @@ def _warn_space(cfg, out, t_final: float) -> None:
               file=sys.stderr)
 
 
-def _stop(res, out, what: str = "simulation") -> None:
-    """StepError (exit 7) for an exhausted step budget or a step-size underflow, DivergedError
-    (exit 3) for a divergence."""
-    from .errors import DivergedError, StepError
-
-    if res.status in ("step_budget", "step_underflow"):
-        raise StepError(f"{what} stopped at t = {res.t_reached:.6g} s ({res.reason}); "
-                        f"partial results written to {out}")
-    if res.status != "ok":
-        raise DivergedError(f"{what} diverged at t = {res.t_reached:.6g} s ({res.reason}); "
-                            f"partial results written to {out}")
-
-
 def cmd_simulate(args) -> int:
     """Run the closed loop, streaming results.h5 + summary.json to DIR (issue 3)."""
     import warnings
@@ -185,7 +172,7 @@ def cmd_simulate(args) -> int:
         print(f"{doc['status']}: {doc['steps']} steps in {doc['wall_s']:.2f} s ({args.backend}), "
               f"e1 rms(t>=10) {_num(m['e1']['rms'], '.3g')} m, e2 rms {_num(m['e2']['rms'], '.3g')} rad, "
               f"final q3' {_num(doc['final']['dq3'], '.4f')} rad/s -> {args.out}")
-    _stop(res, args.out)
+    raise_for_status(res.status, res.t_reached, res.reason, suffix=f"; partial results written to {args.out}")
     return 0
 
 

@@ -114,6 +114,8 @@ def _load_toml(path: Path, what: str = "configuration file") -> dict:
             return tomllib.load(fh)
     except FileNotFoundError:
         raise ConfigError(f"{what} '{path}': not found") from None
+    except IsADirectoryError:
+        raise ConfigError(f"{what} '{path}': cannot be read (is a directory)") from None
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{what} '{path}': not valid TOML ({exc})") from None
     except UnicodeDecodeError:

@@ -43,3 +43,12 @@ class StepError(HeliSymError):
     Not a divergence of the loop: the states were still within their bounds."""
 
     exit_status = 7
+
+
+def raise_for_status(status: str, t_reached: float, reason: str, what: str = "simulation", suffix: str = "") -> None:
+    """The error of a run that did not end "ok": StepError (exit 7) for an exhausted step budget
+    or a step-size underflow, DivergedError (exit 3) otherwise. ``suffix`` ends the message."""
+    if status == "ok":
+        return
+    verb, cls = ("stopped", StepError) if status in ("step_budget", "step_underflow") else ("diverged", DivergedError)
+    raise cls(f"{what} {verb} at t = {t_reached:.6g} s ({reason}){suffix}")

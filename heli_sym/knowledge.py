@@ -31,7 +31,7 @@ from dataclasses import dataclass
 
 from .version import __version__
 from .control.vectors import NODES
-from .errors import ConfigError, DataError, DivergedError, StepError
+from .errors import ConfigError, DataError, raise_for_status
 from .io import atomic_path
 from .model.reference import BREAKS, T_END
 
@@ -221,19 +221,12 @@ def warn_mismatch(kn: "Knowledge", cfg) -> str | None:
 
 def window_mean(w_t: np.ndarray, W: np.ndarray, tb: float, tc: float) -> np.ndarray:
     """Time mean of sampled weights over [tb, tc] (s): trapezoidal over the samples, with
-    the end points linearly interpolated between neighbouring samples."""
-    if tb < w_t[0] - 1e-9 or tc > w_t[-1] + 1e-9 or not tb < tc:
-        raise ConfigError(f"window [{tb}, {tc}]: not covered by the weight samples [{w_t[0]}, {w_t[-1]}]")
-
-    def at(t):
-        k = int(np.clip(np.searchsorted(w_t, t), 1, len(w_t) - 1))
-        a = (t - w_t[k - 1]) / (w_t[k] - w_t[k - 1])
-        return (1 - a) * W[k - 1] + a * W[k]
-
-    inner = (w_t > tb) & (w_t < tc)
-    t = np.r_[tb, w_t[inner], tc]
-    Wm = np.vstack([at(tb), W[inner], at(tc)])
-    return np.trapezoid(Wm, t, axis=0) / (tc - tb)
+    the end points linearly interpolated between neighbouring samples (:class:`WindowMean` fed
+    the whole history)."""
+    m = WindowMean(tb, tc)
+    for t, w in zip(w_t, W):
+        m.add(t, w)
+    return m.mean()
 
 
 class WindowMean:
@@ -308,10 +301,7 @@ def learn(cfg, windows=None, backend="c", progress=False, weight_dt: float = 0.5
     windows = default_windows(cfg.simulation.t_final) if windows is None else windows
     sink = _window_sink(windows)  # constant memory: the weights are averaged as they come
     res = run(cfg, backend, progress=progress, sync_dt=weight_dt, sink=sink)
-    if res.status in ("step_budget", "step_underflow"):
-        raise StepError(f"learning run stopped at t = {res.t_reached:.6g} s ({res.reason})")
-    if res.status != "ok":
-        raise DivergedError(f"learning run diverged at t = {res.t_reached:.6g} s ({res.reason})")
+    raise_for_status(res.status, res.t_reached, res.reason, "learning run")
     W1, W2 = (m.mean() for m in sink.means)
     return Knowledge(W1=W1, W2=W2, config=cfg, windows=[tuple(w) for w in windows]), res
 

@@ -274,3 +274,51 @@ def test_interrupted_sweep_prints_only_its_own_message(tmp_path, _cache_dir):
     assert "Traceback" not in err and "CommClosedError" not in err, err
     assert all(line.startswith("heli-sym: ") for line in err.splitlines()), err
     assert "sweep interrupted with" in err and (out / "index.csv").exists()
+
+
+def _failing_compilers(tmp: Path) -> Path:
+    """A directory of cc, gcc and clang that exit 1 at once (``--version`` included)."""
+    bin_dir = tmp / "bin"
+    bin_dir.mkdir()
+    for name in ("cc", "gcc", "clang"):
+        (bin_dir / name).write_text("#!/bin/sh\nexit 1\n")
+        (bin_dir / name).chmod(0o755)
+    return bin_dir
+
+
+def test_compiler_that_does_not_run_leaves_the_cached_library(cbackend, tmp_path, monkeypatch):
+    """A cc on PATH whose --version fails (CC unset) is no compiler: the verified library of
+    the session's cache is used."""
+    from heli_sym import codegen
+
+    monkeypatch.delenv("CC", raising=False)
+    monkeypatch.setenv("PATH", f"{_failing_compilers(tmp_path)}{os.pathsep}{os.environ['PATH']}")
+    lib, info = codegen.build_library()
+    assert lib == cbackend.path and info["cached"] and info["compile_s"] == 0.0
+
+
+@pytest.mark.skipif(not hasattr(os, "geteuid") or os.geteuid() != 0, reason="chown needs root")
+def test_no_compiler_ignores_a_temporary_cache_of_another_user(cbackend, tmp_path, monkeypatch):
+    """No compiler and an unusable cache: a library in a temporary cache directory that another
+    user owns is not loaded (the error says there is no compiler)."""
+    from heli_sym import codegen
+    from heli_sym.errors import BuildError
+
+    bad = tmp_path / "cache-file"
+    bad.write_text("not a directory")
+    fb = _fallback(tmp_path / "tmp")
+    _copy_library(cbackend.path, fb)
+    for p in (fb, *fb.iterdir()):
+        os.chown(p, 65534, 65534)
+    empty = tmp_path / "empty-bin"
+    empty.mkdir()
+    monkeypatch.delenv("CC", raising=False)
+    monkeypatch.setenv("PATH", str(empty))
+    monkeypatch.setenv("HELI_SYM_CACHE", str(bad))
+    monkeypatch.setenv("TMPDIR", str(tmp_path / "tmp"))
+    monkeypatch.setattr("tempfile.tempdir", None)   # gettempdir() reads TMPDIR again
+    with pytest.raises(BuildError, match="no C compiler found"):
+        codegen.build_library()
+    os.chown(fb, os.getuid(), os.getgid())   # the same directory, ours: its library serves
+    lib, info = codegen.build_library()
+    assert lib == fb / cbackend.path.name and info["cached"]

@@ -87,15 +87,18 @@ def test_learn_and_reuse_cli(tmp_path):
     assert out.returncode == 2 and "--knowledge" in out.stderr
 
 
-def test_streamed_window_mean_equals_the_mean_of_the_history(rng):
-    """knowledge.WindowMean (one sample at a time) against window_mean (the whole history)."""
+def test_streamed_window_mean_is_the_mean_of_the_linear_interpolant(rng):
+    """knowledge.WindowMean (one sample at a time) against NumPy's trapezoid of the piecewise
+    linear interpolant on the samples inside the window and its two interpolated ends."""
     t = np.cumsum(rng.uniform(0.1, 1.0, 40))
     W = rng.normal(size=(40, 5))
     for tb, tc in ((t[3] + 0.05, t[30] - 0.02), (t[0], t[-1]), (t[5], t[5] + 0.01)):
         m = knowledge.WindowMean(tb, tc)
         for ti, wi in zip(t, W):
             m.add(ti, wi)
-        np.testing.assert_allclose(m.mean(), knowledge.window_mean(t, W, tb, tc), rtol=1e-12, atol=1e-14)
+        grid = np.r_[tb, t[(t > tb) & (t < tc)], tc]
+        ref = np.column_stack([np.interp(grid, t, W[:, j]) for j in range(W.shape[1])])
+        np.testing.assert_allclose(m.mean(), np.trapezoid(ref, grid, axis=0) / (tc - tb), rtol=1e-12, atol=1e-14)
     short = knowledge.WindowMean(t[0], t[-1] + 1.0)
     for ti, wi in zip(t, W):
         short.add(ti, wi)

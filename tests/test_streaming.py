@@ -88,7 +88,12 @@ def test_streaming_metrics_equal_error_metrics(rng):
         cuts = np.sort(rng.choice(t.size, 37, replace=False))
         for a, b in zip(np.r_[0, cuts], np.r_[cuts, t.size]):
             acc.add(t[a:b], e[a:b])
-        got, want = acc.result(), metrics.error_metrics(t, e, t_from)
+        m = t >= t_from  # the reference, by NumPy's trapezoid over the steady samples
+        tt, ee = t[m], e[m]
+        want = {"rms": np.sqrt(np.trapezoid(ee**2, tt) / (tt[-1] - tt[0])), "max_abs_steady": np.max(np.abs(ee)),
+                "iae": np.trapezoid(np.abs(ee), tt)}
+        got = acc.result()
+        assert metrics.error_metrics(t, e, t_from) == pytest.approx(got, rel=1e-12)  # one chunk or many
         for k in want:
             assert got[k] == pytest.approx(want[k], rel=1e-12, abs=0), (t_from, k)
     acc = metrics.ErrorMetrics(10.0)

@@ -370,3 +370,76 @@ def test_missing_report_is_written_by_the_next_run(smoke_done, tmp_path, capsys)
     text = capsys.readouterr().out
     assert "all 8 runs already done" in text and "ran 0" in text
     assert "Worst cases" in (out / "report.md").read_text()
+
+
+def test_sweep_file_not_utf8_exits_2_with_one_line(tmp_path, capsys):
+    p = tmp_path / "s.toml"
+    p.write_bytes(b"name = '\xff\xfe'\n")
+    assert _sweep_cli([str(p), "--out", str(tmp_path / "out"), "--dry-run"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and err.startswith("heli-sym: error: ") and "UTF-8" in err, err
+
+
+class _FakeCluster:
+    def __init__(self, *args, **kwargs):
+        self.closed = False
+
+    def close(self):
+        self.closed = True
+
+
+class _FakeClient:
+    def __init__(self, cluster, **kwargs):
+        self.cluster = cluster
+
+    def run(self, *args, **kwargs):
+        pass
+
+    def close(self):
+        raise RuntimeError("client close failed")
+
+
+def _fake_local_cluster(monkeypatch) -> list:
+    import distributed
+
+    made = []
+    monkeypatch.setattr(distributed, "LocalCluster", lambda *a, **k: made.append(_FakeCluster()) or made[-1])
+    monkeypatch.setattr(distributed, "Client", _FakeClient)
+    return made
+
+
+def test_local_cluster_closed_when_closing_the_client_fails(monkeypatch):
+    from heli_sym.sweep.cluster import connect
+
+    made = _fake_local_cluster(monkeypatch)
+    with pytest.raises(RuntimeError, match="client close failed"):
+        with connect(None, 1):
+            pass
+    assert len(made) == 1 and made[0].closed
+
+
+def test_interrupt_silences_logs_only_until_the_sweep_ends(monkeypatch):
+    """After an interrupt the dask, tornado and asyncio loggers are at CRITICAL while the cluster
+    shuts down, and back at their levels once connect() is left."""
+    import logging
+
+    from heli_sym.sweep import cluster
+
+    _fake_local_cluster(monkeypatch)
+    monkeypatch.setattr(_FakeClient, "close", lambda self: None)
+    names = ("distributed", "distributed.worker", "tornado", "asyncio")
+    original = {n: logging.getLogger(n).level for n in names}
+    logging.getLogger("distributed.worker").setLevel(logging.INFO)
+    before = original | {"distributed.worker": logging.INFO}
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            with cluster.connect(None, 1):
+                raise KeyboardInterrupt
+        assert {n: logging.getLogger(n).level for n in names} == before
+        with cluster.restored_log_levels():
+            cluster.silence_logs()
+            assert all(logging.getLogger(n).level == logging.CRITICAL for n in names)
+        assert {n: logging.getLogger(n).level for n in names} == before
+    finally:
+        for n, level in original.items():
+            logging.getLogger(n).setLevel(level)

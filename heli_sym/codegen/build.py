@@ -129,11 +129,11 @@ def _compiler_or_error() -> tuple[list[str], str] | BuildError:
     that names no executable is raised at once: it was asked for, so it is not ignored."""
     try:
         cc = compiler_command()
+        return cc, compiler_id(cc)
     except BuildError as exc:
         if os.environ.get("CC", "").strip():
             raise
         return exc
-    return cc, compiler_id(cc)
 
 
 def _compile(cc: list[str], files: list[Path], lib: Path) -> None:
@@ -175,6 +175,16 @@ def _writable(root: Path) -> bool:
     while not p.exists() and p != p.parent:
         p = p.parent
     return p.is_dir() and os.access(p, os.W_OK | os.X_OK)
+
+
+def _own_fallback() -> Path | None:
+    """:func:`fallback_cache_dir` if it is a directory of this user, else None: in the shared
+    temporary directory another user could have made it, and ctypes would load its library."""
+    fb = fallback_cache_dir()
+    try:
+        return fb if fb.is_dir() and (not hasattr(os, "getuid") or fb.stat().st_uid == os.getuid()) else None
+    except OSError:
+        return None
 
 
 def _reason(root: Path, exc: OSError) -> str:
@@ -225,7 +235,7 @@ def _use_fallback(root: Path, reason: str) -> Path:
     fb = fallback_cache_dir()
     try:
         fb.mkdir(mode=0o700, parents=True, exist_ok=True)
-        if hasattr(os, "getuid") and fb.stat().st_uid != os.getuid():
+        if _own_fallback() is None:
             raise BuildError(f"cache {root} is not writable ({reason}), and the temporary cache {fb} belongs to "
                              f"another user; set HELI_SYM_CACHE to a writable directory")
     except OSError as exc:
@@ -236,7 +246,7 @@ def _use_fallback(root: Path, reason: str) -> Path:
     return fb
 
 
-def build_library(src_dir: Path | None = None, quiet: bool = True) -> tuple[Path, dict]:
+def build_library(src_dir: Path | None = None) -> tuple[Path, dict]:
     """Generate (if needed), compile and cache the shared library; return its path and info.
 
     The cache key is SHA-256 of (generated sources, compiler identity, flags). A library
@@ -258,8 +268,8 @@ def build_library(src_dir: Path | None = None, quiet: bool = True) -> tuple[Path
         root = cache_dir()
         if isinstance(found, BuildError):
             # no compiler here: a library built earlier from the same sources and flags will do
-            hit = _cached_build(root, src) or (_cached_build(fallback_cache_dir(), src)
-                                                if not _writable(root) else None)
+            fb = None if _writable(root) else _own_fallback()   # the fallback only where a build would go
+            hit = _cached_build(root, src) or (_cached_build(fb, src) if fb is not None else None)
             if hit is None:
                 raise found
             return hit[0], {"key": hit[0].stem[len("libheli-"):], "compiler": hit[1], "flags": list(CFLAGS),

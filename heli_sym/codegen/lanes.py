@@ -8,7 +8,7 @@ import casadi as ca
 import numpy as np
 
 from .ctext import fill
-from .kernels import exp_c, expm1_c
+from .kernels import _kernel, exp_c, expm1_c
 
 # the largest x with exp(x) finite (ln of the largest double, rounded down)
 _EXP_MAX = 709.782712893384
@@ -41,8 +41,7 @@ def lanes_kernel(f: ca.Function, lanes: int, n_out: int, name: str) -> ca.Functi
     lines += [_lane_line(f, k, lanes, n_out) for k in range(n)]
     ins = [ca.Sparsity.dense(lanes, 1)] + [f.sparsity_in(j) for j in range(1, f.n_in())]
     names = ["x"] + [f"arg{j}" for j in range(1, f.n_in())]
-    return ca.Function.jit(name, "\n".join(lines) + "\n", names, ["out"], ins,
-                           [ca.Sparsity.dense(f.nnz_out(0), n_out)], {"buffered": False, "jit": False})
+    return _kernel(name, "\n".join(lines) + "\n", names, ["out"], ins, [ca.Sparsity.dense(f.nnz_out(0), n_out)])
 
 
 def _w(j: int) -> str:

@@ -51,8 +51,8 @@ def figure_legend(fig, ax, ncol: int | None = None, fontsize: float = 8, **kw):
 
 def unit_scale(values, unit: str = "1") -> tuple[float, str]:
     """(k, unit text) such that ``k * values`` has its largest magnitude in [1, 1000) and the
-    axis needs no offset text: e.g. (1e6, "µm") for micrometres, (1e5, "x1e-5") for a
-    dimensionless quantity of order 1e-5. ``unit`` "1" is dimensionless."""
+    axis needs no offset text: e.g. (1e6, "µm") for micrometres, (1e6, "x1e-6") for a
+    dimensionless quantity of order 1e-5 (shown as tens). ``unit`` "1" is dimensionless."""
     v = np.asarray(values, dtype=float)
     v = v[np.isfinite(v)]
     top = float(np.max(np.abs(v))) if v.size else 0.0

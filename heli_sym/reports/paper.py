@@ -22,7 +22,7 @@ from ..config import load_config
 from ..control.closed_loop import ClosedLoop
 from ..control.vectors import NODES
 from ..io import atomic_write_text
-from ..knowledge import Knowledge, default_windows, window_mean
+from ..knowledge import Q1D_PERIOD, Q2D_PERIOD, Knowledge, default_windows, window_mean
 from ..model.signals import INPUTS, labels
 from ..sim.metrics import E_CLEAN_S, S_CLEAN_S, error_metrics, finite_or_none, masked_rms, steady_mask, time_weights
 from .figures import figure_legend, legend_above, new_figure, savefig_atomic, unit_scale
@@ -900,6 +900,18 @@ def _details(c: dict) -> dict[int, list[str]]:
     return d
 
 
+def _window_text(run: dict | None, n: int) -> str:
+    """The averaging window network ``n`` (0, 1) of a learning run actually used, as text (s)."""
+    if not run or "knowledge" not in run:
+        return "n/a (no learning run finished)"
+    tb, tc = run["knowledge"]["windows"][n]
+    return f"[{tb:g}, {tc:g}] s"
+
+
+def _first_gain(runs: dict) -> str | None:
+    return next((k for k in runs if k.startswith("gain/") and k.endswith("/adaptive") and "knowledge" in runs[k]), None)
+
+
 def report(runs: dict, c: dict, ana: dict) -> str:
     ru, ap, tr = c["reuse"], c["approximation"], c["tracking"]
     pc = c["convergence"].get("period_change") or [float("nan")] * 2
@@ -956,8 +968,9 @@ def report(runs: dict, c: dict, ana: dict) -> str:
                    "zero-dynamics equilibrium (claim 1). Look whether q3' reaches it and stays there (claim 5)."),
           "## Evidence the paper promises but does not show", "",
           "### Convergence of the weights", "",
-          f"Windows (eq. 56): W1 over {_f(runs['adaptive']['knowledge']['windows'][0][0], '.2f')}-78 s (the last full period "
-          f"of q1d, 62.8 s), W2 over 42-78 s (the last full period of q2d, 36 s). Relative change of W_bar from one "
+          f"Windows (eq. 56): W1 over {_window_text(runs['adaptive'], 0)} (the last full period "
+          f"of q1d, {Q1D_PERIOD:.1f} s, where it fits), W2 over {_window_text(runs['adaptive'], 1)} (the last full period of "
+          f"q2d, {Q2D_PERIOD:g} s, where it fits). Relative change of W_bar from one "
           f"period of q2d to the next: W1 {_f(pc[0])}, W2 {_f(pc[1])}.", "",
           *_figure("convergence", "convergence.png", "Distance of W_i(t) from its window mean W_bar_i, relative to |W_bar_i|, "
                    "log scale; the shaded bands are the averaging windows. Look inside the bands: converged weights would "
@@ -1002,8 +1015,8 @@ def report(runs: dict, c: dict, ana: dict) -> str:
           "Runs that start on the reference (no initial transient) and follow the smoothed reference (the printed one "
           "jumps by 0.0032 rad at t = 12, 30, 48, 66 s, which dominates e2 for every controller): adaptive from zero, "
           "learned (W_bar of the adaptive run at the same gain) and the feedback alone (the same law with zero "
-          f"weights). {GAIN_TF:g} s runs (one period of q2d after the hold; W_bar over [6, {GAIN_TF:g}] s for W2 and "
-          f"[10, {GAIN_TF:g}] s for W1). RMS over t >= 10 s. Gains k < 1/2 violate Remark 3: these runs set "
+          f"weights). W_bar over {_window_text(runs.get(_first_gain(runs)), 1)} for W2 and "
+          f"{_window_text(runs.get(_first_gain(runs)), 0)} for W1. RMS over t >= 10 s. Gains k < 1/2 violate Remark 3: these runs set "
           "`controller.remark3_strict = false` to study them.", "",
           "| k1 = k2 | e1 adaptive | e1 learned | e1 feedback only | e2 adaptive | e2 learned | e2 feedback only | NN share of tau1 (adaptive) |",
           "|---|---|---|---|---|---|---|---|"]

@@ -52,14 +52,11 @@ def steady_mask(t: np.ndarray, t_from: float = STEADY_T, clean: float = 0.0, t_t
 
 
 def error_metrics(t: np.ndarray, e: np.ndarray, t_from: float = STEADY_T) -> dict:
-    """RMS, integral absolute error and max |e| over t >= t_from (time-weighted)."""
-    m = t >= t_from
-    if m.sum() < 2:
-        return {"rms": float("nan"), "max_abs_steady": float("nan"), "iae": float("nan")}
-    tt, ee = t[m], e[m]
-    span = tt[-1] - tt[0]
-    return {"rms": float(np.sqrt(_trapz(ee**2, tt) / span)), "max_abs_steady": float(np.max(np.abs(ee))),
-            "iae": _trapz(np.abs(ee), tt)}
+    """RMS, integral absolute error and max |e| over t >= t_from (time-weighted): one
+    :class:`ErrorMetrics` given all samples at once."""
+    acc = ErrorMetrics(t_from)
+    acc.add(t, e)
+    return acc.result()
 
 
 def finite_or_none(obj):
@@ -95,9 +92,9 @@ class _Sum:
 class ErrorMetrics:
     """:func:`error_metrics` accumulated over samples given chunk by chunk, in constant memory.
 
-    ``add(t, e)`` takes the next samples (times ascending across calls); ``result()`` equals
-    ``error_metrics(all t, all e, t_from)`` to rounding (the trapezoids are the same; their sums
-    are compensated across chunks).
+    ``add(t, e)`` takes the next samples (times ascending across calls); ``result()`` is the
+    trapezoidal RMS, IAE and max |e| over t >= t_from of all samples given, the same however they
+    were split into chunks, to rounding (the chunk sums are compensated).
 
     Examples
     --------

@@ -71,18 +71,38 @@ def _probe(address: str) -> None:
 
 
 QUIET_LOGGERS = ("distributed", "tornado", "asyncio")   # silenced once a sweep is interrupted
+_silenced: dict[str, int] | None = None   # the levels silence_logs replaced, inside restored_log_levels
 
 
 def silence_logs() -> None:
     """Raise the loggers of dask.distributed (and of tornado and asyncio under it) to CRITICAL in
     this process, so that the shutdown after an interrupt (closed comms, tasks cancelled in
-    flight, workers killed) prints nothing: only heli-sym's own message shows."""
+    flight, workers killed) prints nothing: only heli-sym's own message shows. Inside
+    :func:`restored_log_levels` the levels are put back at its end."""
     import logging
 
     names = [n for n in list(logging.root.manager.loggerDict)
              if any(n == q or n.startswith(q + ".") for q in QUIET_LOGGERS)]
     for name in {*QUIET_LOGGERS, *names}:
-        logging.getLogger(name).setLevel(logging.CRITICAL)
+        logger = logging.getLogger(name)
+        if _silenced is not None:
+            _silenced.setdefault(name, logger.level)
+        logger.setLevel(logging.CRITICAL)
+
+
+@contextlib.contextmanager
+def restored_log_levels():
+    """The levels of the loggers that :func:`silence_logs` raises within, restored at the end."""
+    import logging
+
+    global _silenced
+    outer, _silenced = _silenced, {}
+    try:
+        yield
+    finally:
+        saved, _silenced = _silenced, outer
+        for name, level in saved.items():
+            logging.getLogger(name).setLevel(level)
 
 
 def _silence_workers(client, timeout: float = 3.0) -> None:
@@ -158,21 +178,23 @@ def _local_client(workers: int):
         client = cluster = None
         raise
     finally:
-        for c in (client, cluster):
-            if c is not None:
-                c.close()
+        with contextlib.ExitStack() as stack:   # the cluster closed even if closing the client raises
+            for c in (cluster, client):          # callbacks run last in, first out: the client first
+                if c is not None:
+                    stack.callback(c.close)
 
 
 @contextlib.contextmanager
 def connect(scheduler: str | None, workers: int):
     """A dask Client: to ``scheduler`` if given (ConfigError within ~8 s if unreachable),
-    else to a new LocalCluster of ``workers`` single-threaded processes."""
+    else to a new LocalCluster of ``workers`` single-threaded processes. Loggers silenced after
+    an interrupt get their levels back once the client and the cluster are closed."""
     import dask
 
     # no dashboard is served, so the workers' statistical profiler would only cost CPU
     with dask.config.set({"distributed.worker.daemon": True, "distributed.admin.tick.limit": "30s",
                           "distributed.worker.profile.enabled": False}):
-        with (_scheduler_client(scheduler) if scheduler else _local_client(workers)) as client:
+        with restored_log_levels(), (_scheduler_client(scheduler) if scheduler else _local_client(workers)) as client:
             yield client
 
 

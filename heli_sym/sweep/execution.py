@@ -19,7 +19,7 @@ from ..errors import HeliSymError
 from .cluster import check_scheduler_address, connect, default_workers, n_workers
 from .planning import PlannedRun, plan
 from .spec import Sweep
-from .store import converged, read_run, read_runs, record_doc, run_path, write_index, write_plan, write_run
+from .store import converged, read_runs, record_doc, write_index, write_plan, write_run
 from .task import one_line, run_task
 
 INDEX_EVERY_S = 5.0                 # the index is also refreshed at most this often during a sweep
@@ -111,12 +111,7 @@ class _Progress:
 
 def _done_runs(out: Path, runs: list[PlannedRun], retry_failed: bool) -> dict[str, dict]:
     """The runs that need not run again: a readable file (and not failed, with ``retry_failed``)."""
-    docs: dict[str, dict] = {}
-    for r in runs:
-        d = read_run(run_path(out, r.key))
-        if d is not None and not (retry_failed and d.get("status") == "failed"):
-            docs[r.key] = d
-    return docs
+    return {k: d for k, d in read_runs(out, runs).items() if not (retry_failed and d.get("status") == "failed")}
 
 
 def execute(sweep: Sweep, out: Path, scheduler: str | None = None, workers: int | None = None,

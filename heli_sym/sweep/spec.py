@@ -9,7 +9,6 @@ from __future__ import annotations
 import copy
 import math
 import re
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -22,7 +21,6 @@ TOP_KEYS = ("name", "description", "config", "t_final", "mode", "seed", "samples
             "fixed", "converged", "param")
 PARAM_KEYS = ("field", "fields", "exclude", "values", "range", "relative", "num", "distribution", "std", "cross",
               "scaled")
-DEFAULT_STEADY_FROM = 10.0          # s, as heli_sym.sim.metrics.STEADY_T
 DEFAULT_CONVERGED = {"e1": 1e-3, "e2": 1e-2}   # max |e1| (m), max |e2| (rad) over the steady window
 _FIELD_RE = re.compile(r"^([A-Za-z_][A-Za-z0-9_]*)\.(\*|[A-Za-z_][A-Za-z0-9_]*)(?:\[(\d+)\])?$")
 
@@ -321,15 +319,9 @@ def _param(path: Path, number: int, raw: Any, mode: str, base: dict) -> Param:
 
 # --- the whole file ----------------------------------------------------------------------
 def _read_toml(path: Path) -> dict:
-    try:
-        with open(path, "rb") as fh:
-            raw = tomllib.load(fh)
-    except FileNotFoundError:
-        raise ConfigError(f"sweep file '{path}': not found") from None
-    except IsADirectoryError:
-        raise ConfigError(f"sweep file '{path}': is a directory") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"sweep file '{path}': not valid TOML ({exc})") from None
+    from ..config import _load_toml
+
+    raw = _load_toml(path, "sweep file")
     for k in raw:
         if k not in TOP_KEYS:
             raise ConfigError(in_file(path, f"unknown key '{k}' (known: {', '.join(TOP_KEYS)})"))
@@ -412,6 +404,7 @@ def load_sweep(path: Path | str, config: str | None = None, sets: list[str] | No
     """Read and check a sweep file; ``config``, ``sets`` and ``t_final`` (s) (the command-line
     options) take precedence over the file's base configuration and ``t_final``."""
     from ..config import load_config
+    from ..sim.metrics import STEADY_T   # here, not at module level: it imports casadi
 
     path = Path(path)
     raw = _read_toml(path)
@@ -436,7 +429,7 @@ def load_sweep(path: Path | str, config: str | None = None, sets: list[str] | No
         base = load_config(base_name, overrides, sets=sets).to_dict()
     except ConfigError as exc:
         raise ConfigError(in_file(path, f"base configuration: {exc}")) from None
-    steady_from = _number(path, "steady_from", raw.get("steady_from", DEFAULT_STEADY_FROM))
+    steady_from = _number(path, "steady_from", raw.get("steady_from", STEADY_T))
     if steady_from < 0:
         raise ConfigError(in_file(path, f"steady_from: must be non-negative, got {steady_from:g}"))
     converged = _converged(path, raw)
