@@ -4,8 +4,10 @@ generated step was measured, docs/integration.md).
     python benchmarks/bench_ab.py [--window 5 7] [--repeats 9] LIB_A.so LIB_B.so [...]
 
 Each LIB is a library of the cache (``~/.cache/heli-sym/libheli-<hash>.so``, written by every
-build; the newest is the current source) or a path. All must have the current driver interface.
-The state at the window's start comes from a run of the current build; each library then
+build; the newest is the current source) or a path. All must have the current driver interface
+(the reentrant driver.h) and the default configuration's networks: each is loaded as a
+``CBackend`` of its own (its own workspace), so one process holds them all. The state at the
+window's start comes from a run of the current build; each library then
 integrates the window ``--repeats`` times, interleaved with the others so that a noisy machine
 affects all alike. Prints per library the median and minimum time per step attempt (us) and the
 attempts (they differ slightly between builds whose rounding differs).
@@ -14,7 +16,6 @@ attempts (they differ slightly between builds whose rounding differs).
 from __future__ import annotations
 
 import argparse
-import ctypes
 import os
 import statistics
 import sys
@@ -27,6 +28,7 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 from heli_sym import config  # noqa: E402
 from heli_sym.codegen import cache_dir  # noqa: E402
+from heli_sym.errors import DataError  # noqa: E402
 from heli_sym.sim import c_backend  # noqa: E402
 from heli_sym.sim import backend as sim_backend  # noqa: E402
 from heli_sym.sim import run as sim_run  # noqa: E402
@@ -45,20 +47,21 @@ def main() -> int:
             print(f"bench_ab: no library {name} (neither a path nor in {cache_dir()})", file=sys.stderr)
             return 2
     cfg = config.load_config("default")
-    be = c_backend.CBackend()
-    x0 = sim_run.run(cfg, backend=be, t_final=a.window[0]).x_final.copy()
+    spec = cfg.networks
+    x0 = sim_run.run(cfg, backend=c_backend.CBackend(spec), t_final=a.window[0]).x_final.copy()
     inp, sim, atol = cfg.packed, cfg.simulation, cfg.tolerances
     libs = {}
-    for path in paths:
-        lib = ctypes.CDLL(str(path))
-        lib.heli_advance.restype = ctypes.c_int
-        lib.heli_advance.argtypes = be.lib.heli_advance.argtypes
-        libs[path.name] = lib
+    for name, path in zip(a.libs, paths):
+        try:
+            libs[path.name] = c_backend.CBackend(spec, path=path)  # each with its own heli_work
+        except (DataError, AttributeError, OSError) as exc:
+            # DataError: other networks; AttributeError: a symbol of the current driver.h missing
+            print(f"bench_ab: {name}: not a library of the current interface and networks ({exc})", file=sys.stderr)
+            return 2
     times = {k: [] for k in libs}
     attempts = {}
     for _ in range(a.repeats):
-        for name, lib in libs.items():
-            be.lib = lib
+        for name, be in libs.items():
             x, stats, log = x0.copy(), np.zeros(6), sim_backend.Log()
             t0 = time.perf_counter()
             be.advance(a.window[0], a.window[1], x, 1e-3, inp, atol, sim.rtol, sim.h_max, sim.h0, [],

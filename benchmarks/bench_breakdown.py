@@ -28,37 +28,38 @@ import numpy as np
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 from heli_sym import codegen, config  # noqa: E402
+from heli_sym.codegen.build import compiler_command  # noqa: E402
 from heli_sym.sim import c_backend  # noqa: E402
 from heli_sym.sim import backend as sim_backend  # noqa: E402
 from heli_sym.sim import run as sim_run  # noqa: E402
 
 # (label, the driver's statement, its timed form with T(id, ...)); id 0 is heli_advance's loop
 TIMED = [
-    ("generated step (heli_step)", "  rc = heli_step(g_arg, g_res, g_iw, g_w, 0);",
-     "  T({id}, rc = heli_step(g_arg, g_res, g_iw, g_w, 0));"),
-    ("stages' factors (stage_factors)", "  stage_factors(0, w1);\n  stage_factors(1, w2);",
-     "  T({id}, stage_factors(0, w1); stage_factors(1, w2));"),
-    ("error Gram (gram_from_phi)", "    gram_from_phi(0, p1, w1->g);\n    gram_from_phi(1, p2, w2->g);",
-     "    T({id}, gram_from_phi(0, p1, w1->g); gram_from_phi(1, p2, w2->g));"),
-    ("error bounds W1 (eps_max)", "  *err = weight_error(w1, g_wp[0], atmin[0], wmax[0], *err);",
-     "  T({id}, *err = weight_error(w1, g_wp[0], atmin[0], wmax[0], *err));"),
-    ("error bounds W2 (eps_max)", "  *err = weight_error(w2, g_wp[1], atmin[1], wmax[1], *err);",
-     "  T({id}, *err = weight_error(w2, g_wp[1], atmin[1], wmax[1], *err));"),
-    ("retries' contraction (prepare)", "  int rc = prepare(t, h, pc, lat1, lat2);",
-     "  int rc; T({id}, rc = prepare(t, h, pc, lat1, lat2));"),
-    ("stage factors (heli_stagefac)", "  ok = stage_refs(t_new, h_next, pc, lat1, lat2) == 0;",
-     "  T({id}, ok = stage_refs(t_new, h_next, pc, lat1, lat2) == 0);"),
-    ("stage 0, network 1 (heli_fac1)", "  call_fac(0, xp, 0.0, pc, lat1, lat2, pm, A1, B1);",
-     "  T({id}, call_fac(0, xp, 0.0, pc, lat1, lat2, pm, A1, B1));"),
-    ("pass over W1", "  ws[0] = weight_apply(0, w1, A1, B1, &wmax[0]);",
-     "  T({id}, ws[0] = weight_apply(0, w1, A1, B1, &wmax[0]));"),
-    ("stage 0, network 2 (heli_fac2)", "  call_fac(1, xp, ws[0], pc, lat1, lat2, pm, A2, B2);",
-     "  T({id}, call_fac(1, xp, ws[0], pc, lat1, lat2, pm, A2, B2));"),
-    ("pass over W2", "  ws[1] = weight_apply(1, w2, A2, B2, &wmax[1]);",
-     "  T({id}, ws[1] = weight_apply(1, w2, A2, B2, &wmax[1]));"),
+    ("generated step (heli_step)", "  rc = heli_step(w->arg, w->res, w->iw, w->w, 0);",
+     "  T({id}, rc = heli_step(w->arg, w->res, w->iw, w->w, 0));"),
+    ("stages' factors (stage_factors)", "  stage_factors(w, 0, &w->w1);\n  stage_factors(w, 1, &w->w2);",
+     "  T({id}, stage_factors(w, 0, &w->w1); stage_factors(w, 1, &w->w2));"),
+    ("error Gram (gram_from_phi)", "    gram_from_phi(0, p1, w->w1.g);\n    gram_from_phi(1, p2, w->w2.g);",
+     "    T({id}, gram_from_phi(0, p1, w->w1.g); gram_from_phi(1, p2, w->w2.g));"),
+    ("error bounds W1 (eps_max)", "  *err = weight_error(w, &w->w1, w->wp[0], atmin[0], wmax[0], *err);",
+     "  T({id}, *err = weight_error(w, &w->w1, w->wp[0], atmin[0], wmax[0], *err));"),
+    ("error bounds W2 (eps_max)", "  *err = weight_error(w, &w->w2, w->wp[1], atmin[1], wmax[1], *err);",
+     "  T({id}, *err = weight_error(w, &w->w2, w->wp[1], atmin[1], wmax[1], *err));"),
+    ("retries' contraction (prepare)", "  int rc = prepare(w, p, t, h);",
+     "  int rc; T({id}, rc = prepare(w, p, t, h));"),
+    ("stage factors (heli_stagefac)", "  ok = stage_refs(w, p, t_new, h_next) == 0;",
+     "  T({id}, ok = stage_refs(w, p, t_new, h_next) == 0);"),
+    ("stage 0, network 1 (heli_fac1)", "  call_fac(w, p, 0, xp, 0.0, A1, B1);",
+     "  T({id}, call_fac(w, p, 0, xp, 0.0, A1, B1));"),
+    ("pass over W1", "  ws[0] = weight_apply(w, 0, &w->w1, A1, B1, &wmax[0]);",
+     "  T({id}, ws[0] = weight_apply(w, 0, &w->w1, A1, B1, &wmax[0]));"),
+    ("stage 0, network 2 (heli_fac2)", "  call_fac(w, p, 1, xp, ws[0], A2, B2);",
+     "  T({id}, call_fac(w, p, 1, xp, ws[0], A2, B2));"),
+    ("pass over W2", "  ws[1] = weight_apply(w, 1, &w->w2, A2, B2, &wmax[1]);",
+     "  T({id}, ws[1] = weight_apply(w, 1, &w->w2, A2, B2, &wmax[1]));"),
 ]
 LOOP = ("  while (t < t_end) {", "  heli_tsc[0] -= __rdtsc();\n  while (t < t_end) {")
-LOOP_END = ("  stats[4] = t;\n  *h_io = h;", "  heli_tsc[0] += __rdtsc();\n  stats[4] = t;\n  *h_io = h;")
+LOOP_END = ("  stats->t = t;\n  *h_io = h;", "  heli_tsc[0] += __rdtsc();\n  stats->t = t;\n  *h_io = h;")
 
 
 def instrument(driver: str) -> str:
@@ -77,11 +78,11 @@ def instrument(driver: str) -> str:
     return head + driver
 
 
-def build(tmp: Path) -> Path:
-    codegen.generate(tmp)
+def build(tmp: Path, spec) -> Path:
+    codegen.generate(tmp, spec)
     (tmp / "driver.c").write_text(instrument((tmp / "driver.c").read_text()))
     lib = tmp / "libheli_timed.so"
-    subprocess.run([codegen.compiler(), *codegen.CFLAGS, "-o", str(lib), "closed_loop.c", "driver.c", "-lm"],
+    subprocess.run([*compiler_command(), *codegen.CFLAGS, "-o", str(lib), "closed_loop.c", "driver.c", "-lm"],
                    cwd=tmp, check=True, timeout=600)
     return lib
 
@@ -96,15 +97,12 @@ def main() -> int:
         print("bench_breakdown: needs x86-64 (the time-stamp counter)", file=sys.stderr)
         return 2
     cfg = config.load_config("default")
-    be = c_backend.CBackend()
-    x0 = sim_run.run(cfg, backend=be, t_final=a.window[0]).x_final.copy()
+    spec = cfg.networks
+    x0 = sim_run.run(cfg, backend=c_backend.CBackend(spec), t_final=a.window[0]).x_final.copy()
     inp, sim, atol = cfg.packed, cfg.simulation, cfg.tolerances
     with tempfile.TemporaryDirectory() as d:
-        lib = ctypes.CDLL(str(build(Path(d))))
-    lib.heli_advance.restype = ctypes.c_int
-    lib.heli_advance.argtypes = be.lib.heli_advance.argtypes
-    be.lib = lib
-    tsc = (ctypes.c_ulonglong * 64).in_dll(lib, "heli_tsc")
+        be = c_backend.CBackend(spec, path=build(Path(d), spec))  # loaded (and checked) before d goes
+    tsc = (ctypes.c_ulonglong * 64).in_dll(be.lib, "heli_tsc")
     best = None
     for _ in range(a.repeats):
         for i in range(64):

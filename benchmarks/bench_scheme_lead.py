@@ -73,7 +73,8 @@ def main() -> int:
     cfg = config.load_config("default")
     inp, sim, atol = cfg.packed, cfg.simulation, cfg.tolerances
     br = [b for b in cfg.breakpoints(t1) if t0 < b < t1]
-    cb = c_backend.CBackend()
+    spec = cfg.networks
+    cb = c_backend.CBackend(spec)
     x0 = sim_run.run(cfg, backend=cb, t_final=t0).x_final.copy() if t0 > 0 else sim_run.initial_full_state(cfg)
 
     def integrate(be, scale):
@@ -85,8 +86,8 @@ def main() -> int:
 
     ref = integrate(cb, 0.01)[0]
     print(f"== window [{t0:g}, {t1:g}] s, NumPy backend; errors at {t1:g} s against C at 1/100 of the tolerances")
-    schemes = {"ROS34PW2": NumpyBackend(),
-               "lead": NumpyBackend(transformed(LEAD_ALPHA, LEAD_GAMMA, LEAD_B, lead_bh))}
+    schemes = {"ROS34PW2": NumpyBackend(spec),
+               "lead": NumpyBackend(spec, coefficients=transformed(LEAD_ALPHA, LEAD_GAMMA, LEAD_B, lead_bh))}
     for scale in a.scales:
         for name, be in schemes.items():
             x, n, rej, wall, status = integrate(be, scale)

@@ -5,7 +5,8 @@ overhead of the sweep machinery.
                                      [--workers 1,2] [--repeat 1]
 
 Each worker count runs the whole sweep from scratch (fresh output directory, a LocalCluster of
-that many single-threaded processes, the C library already in the cache) through
+that many single-threaded processes, the C library of every network specification of the runs
+already in the cache) through
 ``heli_sym.sweep.execute`` and ``heli_sym.reports.sweep.write_report``, end to end: plan,
 cluster start, runs, index, report.
 
@@ -33,6 +34,8 @@ import time
 from pathlib import Path
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import distributed  # noqa: E402,F401  (its dask.config defaults loaded before the first sweep; see main)
 
 from heli_sym import sweep  # noqa: E402
 from heli_sym.codegen import build_library  # noqa: E402
@@ -83,10 +86,16 @@ def main(argv=None) -> int:
     ap.add_argument("--workers", default="1,2", help="worker counts to compare (default 1,2)")
     ap.add_argument("--repeat", type=int, default=1, help="alternate the worker counts this many times (default 1)")
     a = ap.parse_args(argv)
+    # distributed is imported above, not first inside sweep.execute: cluster.connect's
+    # dask.config.set would otherwise, on leaving, drop the "distributed" section its import
+    # added meanwhile, and the next LocalCluster of this process fail (KeyError 'comm')
     sw = sweep.load_sweep(a.sweep, t_final=a.t_final)
-    build_library()
+    planned = sweep.plan(sw)
+    planned = planned[:a.runs] if a.runs else planned
+    for spec in dict.fromkeys(r.cfg.networks for r in planned):
+        build_library(spec)   # each of the runs' network specifications in the cache before anything is timed
     counts = [int(w) for w in a.workers.split(",")]
-    n = len(sweep.plan(sw)[:a.runs] if a.runs else sweep.plan(sw))
+    n = len(planned)
     print(f"sweep {sw.name}: {n} runs of {sw.t_final:g} s, worker counts {counts}, {os.cpu_count()} cores; "
           f"load average before {os.getloadavg()[0]:.2f}")
     print("core share: CPU time / wall time of the tasks, 1.00 when each worker had a core to itself; "

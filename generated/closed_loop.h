@@ -10,37 +10,42 @@
 #define HELI_N1 2187
 #define HELI_N2 19683
 #define HELI_N_PP 16
-#define HELI_N_PC 27
+#define HELI_N_PC 26
 #define HELI_D1 7
 #define HELI_D2 9
 #define HELI_N_AUX 17
 #define HELI_N_REF 6
+#define HELI_SPEC_TAG "41cfe8d1e75e"
+#define HELI_NPHI1 21
 #define HELI_NO1 27
 #define HELI_NI1 81
 #define HELI_ST1 88
-#define HELI_PRE1 81
-#define HELI_POST1 1
 #define HELI_NX1 1
 #define HELI_NR1 27
 #define HELI_NB1 4
-#define HELI_BDIMS1 {0, 1, 2, 3}
-#define HELI_CONTRACT1 heli_contract7
-#define HELI_GAUSS1 heli_gauss7
-#define HELI_SWITCH1 heli_switch7
-#define HELI_FACTORS1 heli_factors7
+#define HELI_BGRAM1(a, b) (((a)[0] * (b)[0] + (a)[1] * (b)[1] + (a)[2] * (b)[2]) * ((a)[3] * (b)[3] + (a)[4] * (b)[4] + (a)[5] * (b)[5]) * ((a)[6] * (b)[6] + (a)[7] * (b)[7] + (a)[8] * (b)[8]) * ((a)[9] * (b)[9] + (a)[10] * (b)[10] + (a)[11] * (b)[11]))
+#define HELI_CEN1 {3, 3, 3, 3, 3, 3, 3}
+#define HELI_SA1 {0, 0, 0, 0, 9, 3, 1}
+#define HELI_SB1 {27, 9, 3, 1, 0, 0, 0}
+#define HELI_CONTRACT1 heli_contract1
+#define HELI_GAUSS1 heli_gauss1
+#define HELI_SWITCH1 heli_switch1
+#define HELI_FACTORS1 heli_factors1
+#define HELI_NPHI2 27
 #define HELI_NO2 81
 #define HELI_NI2 243
 #define HELI_ST2 248
-#define HELI_PRE2 9
-#define HELI_POST2 27
 #define HELI_NX2 3
 #define HELI_NR2 27
 #define HELI_NB2 5
-#define HELI_BDIMS2 {0, 1, 6, 7, 8}
-#define HELI_CONTRACT2 heli_contract9
-#define HELI_GAUSS2 heli_gauss9
-#define HELI_SWITCH2 heli_switch9
-#define HELI_FACTORS2 heli_factors9
+#define HELI_BGRAM2(a, b) (((a)[0] * (b)[0] + (a)[1] * (b)[1] + (a)[2] * (b)[2]) * ((a)[3] * (b)[3] + (a)[4] * (b)[4] + (a)[5] * (b)[5]) * ((a)[18] * (b)[18] + (a)[19] * (b)[19] + (a)[20] * (b)[20]) * ((a)[21] * (b)[21] + (a)[22] * (b)[22] + (a)[23] * (b)[23]) * ((a)[24] * (b)[24] + (a)[25] * (b)[25] + (a)[26] * (b)[26]))
+#define HELI_CEN2 {3, 3, 3, 3, 3, 3, 3, 3, 3}
+#define HELI_SA2 {0, 0, 27, 9, 3, 1, 0, 0, 0}
+#define HELI_SB2 {81, 27, 0, 0, 0, 0, 9, 3, 1}
+#define HELI_CONTRACT2 heli_contract2
+#define HELI_GAUSS2 heli_gauss2
+#define HELI_SWITCH2 heli_switch2
+#define HELI_FACTORS2 heli_factors2
 #ifdef __cplusplus
 extern "C" {
 #endif
@@ -142,7 +147,7 @@ int heli_fac2_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_
 #define heli_fac2_SZ_ARG 15
 #define heli_fac2_SZ_RES 3
 #define heli_fac2_SZ_IW 0
-#define heli_fac2_SZ_W 64
+#define heli_fac2_SZ_W 63
 int heli_stagefac(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int heli_stagefac_checkout(void);
 void heli_stagefac_release(int mem);
@@ -179,150 +184,150 @@ int heli_ref_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_i
 #define heli_ref_SZ_RES 2
 #define heli_ref_SZ_IW 0
 #define heli_ref_SZ_W 60
-int heli_contract7(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
-int heli_contract7_checkout(void);
-void heli_contract7_release(int mem);
-void heli_contract7_incref(void);
-void heli_contract7_decref(void);
-casadi_int heli_contract7_n_in(void);
-casadi_int heli_contract7_n_out(void);
-casadi_real heli_contract7_default_in(casadi_int i);
-const char* heli_contract7_name_in(casadi_int i);
-const char* heli_contract7_name_out(casadi_int i);
-const casadi_int* heli_contract7_sparsity_in(casadi_int i);
-const casadi_int* heli_contract7_sparsity_out(casadi_int i);
-int heli_contract7_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-int heli_contract7_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define heli_contract7_SZ_ARG 3
-#define heli_contract7_SZ_RES 1
-#define heli_contract7_SZ_IW 0
-#define heli_contract7_SZ_W 0
-int heli_contract9(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
-int heli_contract9_checkout(void);
-void heli_contract9_release(int mem);
-void heli_contract9_incref(void);
-void heli_contract9_decref(void);
-casadi_int heli_contract9_n_in(void);
-casadi_int heli_contract9_n_out(void);
-casadi_real heli_contract9_default_in(casadi_int i);
-const char* heli_contract9_name_in(casadi_int i);
-const char* heli_contract9_name_out(casadi_int i);
-const casadi_int* heli_contract9_sparsity_in(casadi_int i);
-const casadi_int* heli_contract9_sparsity_out(casadi_int i);
-int heli_contract9_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-int heli_contract9_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define heli_contract9_SZ_ARG 3
-#define heli_contract9_SZ_RES 1
-#define heli_contract9_SZ_IW 0
-#define heli_contract9_SZ_W 0
-int heli_gauss7(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
-int heli_gauss7_checkout(void);
-void heli_gauss7_release(int mem);
-void heli_gauss7_incref(void);
-void heli_gauss7_decref(void);
-casadi_int heli_gauss7_n_in(void);
-casadi_int heli_gauss7_n_out(void);
-casadi_real heli_gauss7_default_in(casadi_int i);
-const char* heli_gauss7_name_in(casadi_int i);
-const char* heli_gauss7_name_out(casadi_int i);
-const casadi_int* heli_gauss7_sparsity_in(casadi_int i);
-const casadi_int* heli_gauss7_sparsity_out(casadi_int i);
-int heli_gauss7_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-int heli_gauss7_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define heli_gauss7_SZ_ARG 2
-#define heli_gauss7_SZ_RES 1
-#define heli_gauss7_SZ_IW 0
-#define heli_gauss7_SZ_W 0
-int heli_gauss9(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
-int heli_gauss9_checkout(void);
-void heli_gauss9_release(int mem);
-void heli_gauss9_incref(void);
-void heli_gauss9_decref(void);
-casadi_int heli_gauss9_n_in(void);
-casadi_int heli_gauss9_n_out(void);
-casadi_real heli_gauss9_default_in(casadi_int i);
-const char* heli_gauss9_name_in(casadi_int i);
-const char* heli_gauss9_name_out(casadi_int i);
-const casadi_int* heli_gauss9_sparsity_in(casadi_int i);
-const casadi_int* heli_gauss9_sparsity_out(casadi_int i);
-int heli_gauss9_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-int heli_gauss9_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define heli_gauss9_SZ_ARG 2
-#define heli_gauss9_SZ_RES 1
-#define heli_gauss9_SZ_IW 0
-#define heli_gauss9_SZ_W 0
-int heli_switch7(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
-int heli_switch7_checkout(void);
-void heli_switch7_release(int mem);
-void heli_switch7_incref(void);
-void heli_switch7_decref(void);
-casadi_int heli_switch7_n_in(void);
-casadi_int heli_switch7_n_out(void);
-casadi_real heli_switch7_default_in(casadi_int i);
-const char* heli_switch7_name_in(casadi_int i);
-const char* heli_switch7_name_out(casadi_int i);
-const casadi_int* heli_switch7_sparsity_in(casadi_int i);
-const casadi_int* heli_switch7_sparsity_out(casadi_int i);
-int heli_switch7_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-int heli_switch7_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define heli_switch7_SZ_ARG 3
-#define heli_switch7_SZ_RES 1
-#define heli_switch7_SZ_IW 0
-#define heli_switch7_SZ_W 0
-int heli_switch9(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
-int heli_switch9_checkout(void);
-void heli_switch9_release(int mem);
-void heli_switch9_incref(void);
-void heli_switch9_decref(void);
-casadi_int heli_switch9_n_in(void);
-casadi_int heli_switch9_n_out(void);
-casadi_real heli_switch9_default_in(casadi_int i);
-const char* heli_switch9_name_in(casadi_int i);
-const char* heli_switch9_name_out(casadi_int i);
-const casadi_int* heli_switch9_sparsity_in(casadi_int i);
-const casadi_int* heli_switch9_sparsity_out(casadi_int i);
-int heli_switch9_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-int heli_switch9_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define heli_switch9_SZ_ARG 3
-#define heli_switch9_SZ_RES 1
-#define heli_switch9_SZ_IW 0
-#define heli_switch9_SZ_W 0
-int heli_factors7(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
-int heli_factors7_checkout(void);
-void heli_factors7_release(int mem);
-void heli_factors7_incref(void);
-void heli_factors7_decref(void);
-casadi_int heli_factors7_n_in(void);
-casadi_int heli_factors7_n_out(void);
-casadi_real heli_factors7_default_in(casadi_int i);
-const char* heli_factors7_name_in(casadi_int i);
-const char* heli_factors7_name_out(casadi_int i);
-const casadi_int* heli_factors7_sparsity_in(casadi_int i);
-const casadi_int* heli_factors7_sparsity_out(casadi_int i);
-int heli_factors7_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-int heli_factors7_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define heli_factors7_SZ_ARG 1
-#define heli_factors7_SZ_RES 2
-#define heli_factors7_SZ_IW 0
-#define heli_factors7_SZ_W 0
-int heli_factors9(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
-int heli_factors9_checkout(void);
-void heli_factors9_release(int mem);
-void heli_factors9_incref(void);
-void heli_factors9_decref(void);
-casadi_int heli_factors9_n_in(void);
-casadi_int heli_factors9_n_out(void);
-casadi_real heli_factors9_default_in(casadi_int i);
-const char* heli_factors9_name_in(casadi_int i);
-const char* heli_factors9_name_out(casadi_int i);
-const casadi_int* heli_factors9_sparsity_in(casadi_int i);
-const casadi_int* heli_factors9_sparsity_out(casadi_int i);
-int heli_factors9_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-int heli_factors9_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define heli_factors9_SZ_ARG 1
-#define heli_factors9_SZ_RES 2
-#define heli_factors9_SZ_IW 0
-#define heli_factors9_SZ_W 0
+int heli_contract1(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int heli_contract1_checkout(void);
+void heli_contract1_release(int mem);
+void heli_contract1_incref(void);
+void heli_contract1_decref(void);
+casadi_int heli_contract1_n_in(void);
+casadi_int heli_contract1_n_out(void);
+casadi_real heli_contract1_default_in(casadi_int i);
+const char* heli_contract1_name_in(casadi_int i);
+const char* heli_contract1_name_out(casadi_int i);
+const casadi_int* heli_contract1_sparsity_in(casadi_int i);
+const casadi_int* heli_contract1_sparsity_out(casadi_int i);
+int heli_contract1_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int heli_contract1_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define heli_contract1_SZ_ARG 3
+#define heli_contract1_SZ_RES 1
+#define heli_contract1_SZ_IW 0
+#define heli_contract1_SZ_W 0
+int heli_gauss1(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int heli_gauss1_checkout(void);
+void heli_gauss1_release(int mem);
+void heli_gauss1_incref(void);
+void heli_gauss1_decref(void);
+casadi_int heli_gauss1_n_in(void);
+casadi_int heli_gauss1_n_out(void);
+casadi_real heli_gauss1_default_in(casadi_int i);
+const char* heli_gauss1_name_in(casadi_int i);
+const char* heli_gauss1_name_out(casadi_int i);
+const casadi_int* heli_gauss1_sparsity_in(casadi_int i);
+const casadi_int* heli_gauss1_sparsity_out(casadi_int i);
+int heli_gauss1_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int heli_gauss1_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define heli_gauss1_SZ_ARG 2
+#define heli_gauss1_SZ_RES 1
+#define heli_gauss1_SZ_IW 0
+#define heli_gauss1_SZ_W 0
+int heli_switch1(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int heli_switch1_checkout(void);
+void heli_switch1_release(int mem);
+void heli_switch1_incref(void);
+void heli_switch1_decref(void);
+casadi_int heli_switch1_n_in(void);
+casadi_int heli_switch1_n_out(void);
+casadi_real heli_switch1_default_in(casadi_int i);
+const char* heli_switch1_name_in(casadi_int i);
+const char* heli_switch1_name_out(casadi_int i);
+const casadi_int* heli_switch1_sparsity_in(casadi_int i);
+const casadi_int* heli_switch1_sparsity_out(casadi_int i);
+int heli_switch1_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int heli_switch1_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define heli_switch1_SZ_ARG 3
+#define heli_switch1_SZ_RES 1
+#define heli_switch1_SZ_IW 0
+#define heli_switch1_SZ_W 0
+int heli_factors1(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int heli_factors1_checkout(void);
+void heli_factors1_release(int mem);
+void heli_factors1_incref(void);
+void heli_factors1_decref(void);
+casadi_int heli_factors1_n_in(void);
+casadi_int heli_factors1_n_out(void);
+casadi_real heli_factors1_default_in(casadi_int i);
+const char* heli_factors1_name_in(casadi_int i);
+const char* heli_factors1_name_out(casadi_int i);
+const casadi_int* heli_factors1_sparsity_in(casadi_int i);
+const casadi_int* heli_factors1_sparsity_out(casadi_int i);
+int heli_factors1_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int heli_factors1_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define heli_factors1_SZ_ARG 1
+#define heli_factors1_SZ_RES 2
+#define heli_factors1_SZ_IW 0
+#define heli_factors1_SZ_W 0
+int heli_contract2(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int heli_contract2_checkout(void);
+void heli_contract2_release(int mem);
+void heli_contract2_incref(void);
+void heli_contract2_decref(void);
+casadi_int heli_contract2_n_in(void);
+casadi_int heli_contract2_n_out(void);
+casadi_real heli_contract2_default_in(casadi_int i);
+const char* heli_contract2_name_in(casadi_int i);
+const char* heli_contract2_name_out(casadi_int i);
+const casadi_int* heli_contract2_sparsity_in(casadi_int i);
+const casadi_int* heli_contract2_sparsity_out(casadi_int i);
+int heli_contract2_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int heli_contract2_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define heli_contract2_SZ_ARG 3
+#define heli_contract2_SZ_RES 1
+#define heli_contract2_SZ_IW 0
+#define heli_contract2_SZ_W 0
+int heli_gauss2(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int heli_gauss2_checkout(void);
+void heli_gauss2_release(int mem);
+void heli_gauss2_incref(void);
+void heli_gauss2_decref(void);
+casadi_int heli_gauss2_n_in(void);
+casadi_int heli_gauss2_n_out(void);
+casadi_real heli_gauss2_default_in(casadi_int i);
+const char* heli_gauss2_name_in(casadi_int i);
+const char* heli_gauss2_name_out(casadi_int i);
+const casadi_int* heli_gauss2_sparsity_in(casadi_int i);
+const casadi_int* heli_gauss2_sparsity_out(casadi_int i);
+int heli_gauss2_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int heli_gauss2_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define heli_gauss2_SZ_ARG 2
+#define heli_gauss2_SZ_RES 1
+#define heli_gauss2_SZ_IW 0
+#define heli_gauss2_SZ_W 0
+int heli_switch2(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int heli_switch2_checkout(void);
+void heli_switch2_release(int mem);
+void heli_switch2_incref(void);
+void heli_switch2_decref(void);
+casadi_int heli_switch2_n_in(void);
+casadi_int heli_switch2_n_out(void);
+casadi_real heli_switch2_default_in(casadi_int i);
+const char* heli_switch2_name_in(casadi_int i);
+const char* heli_switch2_name_out(casadi_int i);
+const casadi_int* heli_switch2_sparsity_in(casadi_int i);
+const casadi_int* heli_switch2_sparsity_out(casadi_int i);
+int heli_switch2_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int heli_switch2_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define heli_switch2_SZ_ARG 3
+#define heli_switch2_SZ_RES 1
+#define heli_switch2_SZ_IW 0
+#define heli_switch2_SZ_W 0
+int heli_factors2(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int heli_factors2_checkout(void);
+void heli_factors2_release(int mem);
+void heli_factors2_incref(void);
+void heli_factors2_decref(void);
+casadi_int heli_factors2_n_in(void);
+casadi_int heli_factors2_n_out(void);
+casadi_real heli_factors2_default_in(casadi_int i);
+const char* heli_factors2_name_in(casadi_int i);
+const char* heli_factors2_name_out(casadi_int i);
+const casadi_int* heli_factors2_sparsity_in(casadi_int i);
+const casadi_int* heli_factors2_sparsity_out(casadi_int i);
+int heli_factors2_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int heli_factors2_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define heli_factors2_SZ_ARG 1
+#define heli_factors2_SZ_RES 2
+#define heli_factors2_SZ_IW 0
+#define heli_factors2_SZ_W 0
 void closed_loop_casadi_version(int* major, int* minor, int* patch);
 int closed_loop_casadi_int_size(void);
 int closed_loop_casadi_real_size(void);

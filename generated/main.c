@@ -48,25 +48,33 @@ int main(int argc, char **argv) {
   }
   double *x = calloc(HELI_N_STATE, sizeof(double)), *atol = malloc(HELI_N_STATE * sizeof(double));
   double *xdot = malloc(HELI_N_STATE * sizeof(double));
-  double h = SCN_H0, log_last = -1e300, stats[6] = {0, 0, 0, 0, 0, 0}, t_row = -1e300, yf[2];
+  double h = SCN_H0, t_row = -1e300, yf[2];
+  heli_stats stats = {0, 0, 0, 0, 0, 0};
+  const heli_params par = {scn_pp, scn_pc, scn_lat1, scn_lat2, scn_pm};
+  heli_control ctl;
+  heli_log log;
+  heli_work *w = heli_work_new();
   const int cap = (int)(SCN_SPAN / SCN_LOG_DT) + 16;  /* rows of one span */
   int n, i, status = 0, bad = 0;
   long long k;
   double *lt = malloc(cap * sizeof(double)), *lx = malloc((size_t)cap * HELI_N_XP * sizeof(double));
   double *ly = malloc((size_t)cap * 2 * sizeof(double));
-  if (!x || !atol || !xdot || !lt || !lx || !ly) { fprintf(stderr, "heli_sim: out of memory\n"); return 1; }
+  if (!x || !atol || !xdot || !lt || !lx || !ly || !w) { fprintf(stderr, "heli_sim: out of memory\n"); return 1; }
   if (argc > 2 && !(out = fopen(argv[2], "w"))) { fprintf(stderr, "heli_sim: cannot write %s\n", argv[2]); return 1; }
   for (i = 0; i < HELI_N_XP; i++) x[i] = scn_x0[i];
   for (i = 0; i < HELI_N_STATE; i++) atol[i] = i < HELI_N_XP ? SCN_ATOL : SCN_ATOL_W;
   atol[3] = atol[4] = SCN_ATOL_DQ;
+  ctl.atol = atol; ctl.rtol = SCN_RTOL; ctl.h_max = SCN_H_MAX; ctl.h_restart = SCN_H0;
+  ctl.breaks = scn_breaks; ctl.n_breaks = SCN_N_BREAKS; ctl.bounds = scn_bounds;
+  log.dt = SCN_LOG_DT; log.last = -1e300; log.cap = cap; log.t = lt; log.xp = lx; log.y = ly;
   bad |= fprintf(out, "t,q1,q2,q3,dq1,dq2,dq3,xf,y1,y2\n") < 0;
   for (k = 0; status == 0 && !bad && k * SCN_SPAN < t_final; k++) {
     const double a = k * SCN_SPAN, b = (k + 1) * SCN_SPAN < t_final ? (k + 1) * SCN_SPAN : t_final;
     const long long budget = SCN_MAX_STEPS_PER_S > 0 ? (long long)ceil(SCN_MAX_STEPS_PER_S * b) + 1000 : LLONG_MAX;
-    n = 0;
-    status = heli_advance(a, b, x, &h, scn_pp, scn_pc, scn_lat1, scn_lat2, scn_pm, atol, SCN_RTOL,
-                          SCN_H_MAX, SCN_H0, scn_breaks, SCN_N_BREAKS, scn_bounds, budget,
-                          SCN_LOG_DT, &log_last, cap, &n, lt, lx, ly, stats);
+    ctl.max_steps = budget;
+    log.n = 0;
+    status = heli_advance(w, &par, &ctl, a, b, x, &h, &log, &stats);
+    n = log.n;
     if (status < 0) { fprintf(stderr, "heli_sim: out of memory\n"); return 1; }
     for (i = 0; i < n && !bad; i++) bad |= write_row(out, lt[i], lx + (size_t)i * HELI_N_XP, ly + 2 * i);
     if (n) t_row = lt[n - 1];
@@ -74,15 +82,15 @@ int main(int argc, char **argv) {
   }
   /* the end state: at t_final, or where the run stopped if its plant state is finite */
   for (i = 0; i < HELI_N_XP && isfinite(x[i]); i++) ;
-  if (!bad && (status == 0 || (i == HELI_N_XP && stats[4] > t_row))) {
-    if (heli_rhs_eval(status == 0 ? t_final : stats[4], x, scn_pp, scn_pc, scn_lat1, scn_lat2, scn_pm, xdot, yf))
-      yf[0] = yf[1] = NAN;
-    bad |= write_row(out, status == 0 ? t_final : stats[4], x, yf);
+  if (!bad && (status == 0 || (i == HELI_N_XP && stats.t > t_row))) {
+    if (heli_rhs_eval(w, &par, status == 0 ? t_final : stats.t, x, xdot, yf)) yf[0] = yf[1] = NAN;
+    bad |= write_row(out, status == 0 ? t_final : stats.t, x, yf);
   }
+  heli_work_free(w);
   bad |= fflush(out) != 0 || ferror(out);
   if (out != stdout) bad |= fclose(out) != 0;
   if (bad) { fprintf(stderr, "heli_sim: cannot write %s\n", argc > 2 ? argv[2] : "stdout"); return 1; }
   fprintf(stderr, "heli_sim: status %d, t %.17g, %g steps, %g rejected\n", status,
-          status == 0 ? t_final : stats[4], stats[0], stats[1]);
+          status == 0 ? t_final : stats.t, stats.accepted, stats.rejected);
   return status;
 }

@@ -42,7 +42,8 @@ def simulate(config, t_final: float | None = None, backend: str = "c", knowledge
         plain implementation (no compiler needed, about 200x slower).
     knowledge : Knowledge, optional
         Stored weights ``W_bar`` for ``controller.kind = "learned"`` (required there, refused
-        otherwise); checked against the configuration's lattice (an error if it differs), and
+        otherwise); checked against the configuration's networks and lattice (a DataError naming
+        the field, e.g. ``network.inputs2``, if they differ), and
         a :class:`~heli_sym.knowledge.KnowledgeWarning` names the gains, plant constants and
         reference fields it was learned with that differ. Its path and ``sha256`` are recorded
         in the result (``summary["knowledge"]``).
@@ -84,7 +85,7 @@ def simulate(config, t_final: float | None = None, backend: str = "c", knowledge
     elif knowledge is not None:
         raise ConfigError("knowledge: only used with controller.kind = 'learned'")
     sink = FileSink(out) if out is not None else None
-    return run(cfg, make_backend(backend), t_final=t_final, knowledge=knowledge, progress=progress, sink=sink)
+    return run(cfg, make_backend(backend, cfg.networks), t_final=t_final, knowledge=knowledge, progress=progress, sink=sink)
 
 
 def learn(config, window: tuple[float, float] | list | None = None, backend: str = "c", progress: bool = False):
@@ -119,8 +120,8 @@ def learn(config, window: tuple[float, float] | list | None = None, backend: str
     >>> import heli_sym
     >>> cfg = heli_sym.load_config(overrides={"simulation.t_final": 0.2})
     >>> k = heli_sym.learn(cfg, window=(0.1, 0.2), backend="numpy")
-    >>> k.W1.shape, k.windows
-    ((2187,), [(0.1, 0.2), (0.1, 0.2)])
+    >>> k.W1.shape == (cfg.networks.nodes[0],), k.windows
+    (True, [(0.1, 0.2), (0.1, 0.2)])
     """
     from .knowledge import default_windows, learn as learn_run
 

@@ -37,7 +37,7 @@ class _Parser(argparse.ArgumentParser):
 
 def _add_config_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--config", default="default", metavar="NAME|FILE",
-                   help="named configuration (default, printed) or a TOML file merged over default")
+                   help="named configuration (default, printed, sincos) or a TOML file merged over default")
     p.add_argument("--set", action="append", default=[], metavar="SECTION.FIELD=VALUE",
                    help="override one field, e.g. --set plant.m11=7.2 (repeatable; a bare "
                         "name such as m11=7.2 means plant.m11)")
@@ -94,7 +94,7 @@ def cmd_analyze(args) -> int:
 
 def cmd_config(args) -> int:
     """``heli-sym config`` without an action."""
-    raise _ArgumentError("config: choose an action (show)")
+    raise _ArgumentError("config: choose an action (show, signals)")
 
 
 def cmd_config_show(args) -> int:
@@ -105,6 +105,19 @@ def cmd_config_show(args) -> int:
     else:
         print(cfg.to_toml(), end="")
         print(f"# hash {cfg.hash}")
+    return 0
+
+
+def cmd_config_signals(args) -> int:
+    """Print the signals a network may take (``network.inputs1``, ``inputs2``): name, meaning, unit."""
+    from .model.signals import OUTPUT_SIGNALS, SIGNALS
+
+    rows = [("name", "meaning", "unit")]
+    for name, (meaning, unit, _label) in SIGNALS.items():
+        rows.append((name, meaning + (" (network 2 only)" if name in OUTPUT_SIGNALS else ""), unit))
+    w0, w1 = (max(len(r[j]) for r in rows) for j in (0, 1))
+    for name, meaning, unit in rows:
+        print(f"{name:<{w0}}  {meaning:<{w1}}  {unit}".rstrip())
     return 0
 
 
@@ -130,7 +143,7 @@ def _warn_space(cfg, out, t_final: float) -> None:
 
     from .config import log_rates
 
-    rate = sum(log_rates(cfg.simulation.log_dt, cfg.simulation.weight_log_dt))
+    rate = sum(log_rates(cfg.simulation.log_dt, cfg.simulation.weight_log_dt, sum(cfg.networks.nodes)))
     need = rate * t_final
     try:
         st = os.statvfs(out)
@@ -197,12 +210,15 @@ def cmd_learn(args) -> int:
 
 def cmd_paper(args) -> int:
     """The reproduction of the paper: DIR/REPORT.md, DIR/claims.json, figures (issue 4)."""
+    from . import config
     from .reports import paper
 
     if args.workers < 1:
         raise ConfigError(f"--workers: must be a positive integer, got {args.workers}")
+    config.load_config(args.config)   # a bad --config: exit 2 before any run or output
     output_dir(args.out)
-    claims = paper.reproduce(Path(args.out), workers=args.workers, progress=not args.quiet, quick=args.quick)
+    claims = paper.reproduce(Path(args.out), workers=args.workers, progress=not args.quiet, quick=args.quick,
+                             config=args.config, backend=args.backend)
     if not args.quiet:
         r = claims["reuse"]["same"]
         print(f"report: {Path(args.out) / 'REPORT.md'} ({claims['wall_s']:.0f} s); e1 RMS adaptive "
@@ -357,6 +373,11 @@ def build_parser() -> argparse.ArgumentParser:
     _add_config_args(cs)
     cs.add_argument("--json", action="store_true", help="print JSON instead of TOML")
     cs.set_defaults(func=cmd_config_show)
+    csg = csub.add_parser("signals", help="list the signals a network may take as an input (network.inputs1, "
+                          "network.inputs2): name, meaning, unit",
+                          description="List the signals a network may take as an input (the names for "
+                          "network.inputs1 and network.inputs2): name, meaning and unit.")
+    csg.set_defaults(func=cmd_config_signals)
 
     sm = sub.add_parser("simulate", help="integrate the closed loop; write results.h5 and summary.json",
                         description="Integrate the closed loop (plant, filter, controller, weight laws) with "
@@ -395,6 +416,11 @@ def build_parser() -> argparse.ArgumentParser:
     pp.add_argument("--quiet", action="store_true", help="no progress display")
     pp.add_argument("--quick", action="store_true", help="smoke check: the same plan on 14 s horizons with two gains "
                     "(not the reproduction)")
+    pp.add_argument("--config", default="default", metavar="NAME|FILE",
+                    help="base configuration of every run but the printed setup's: a named one (default, sincos) or a "
+                    "TOML file merged over default, e.g. with networks of its own")
+    pp.add_argument("--backend", choices=("c", "numpy"), default="c",
+                    help="integration backend (numpy: the independent oracle, about 200x slower)")
     pp.set_defaults(func=cmd_paper)
 
     _add_sweep_parser(sub)

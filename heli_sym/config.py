@@ -22,17 +22,21 @@ from typing import Any
 
 import numpy as np
 
-from .control.vectors import AUX, CTRL, N_STATE, N_XP, NODES
+from .control.networks import NetworkSpec, check_inputs
+from .control.vectors import AUX, CTRL, N_XP
 from .errors import ConfigError
 from .model.plant import D_VARIANTS, PARAMETERS, validate_parameters
 from .model.reference import BREAKS
-from .model.signals import Z1, Z2
 
 CONFIG_DIR = Path(__file__).parent / "configs"
-NAMED = ("default", "printed")
+NAMED = ("default", "printed", "sincos")
 
 # section -> field -> (type, check, description). Types: float, int, str, list.
 _POS = ("positive", lambda v: v > 0)
+# bytes a run needs per network weight (the memory guard network.max_weight_mb): the state, its
+# tolerances and final copy, the driver's blocked copy and contractions, and the NumPy backend's
+# four stage increments and two stage points, with room for the weight history's buffers
+WEIGHT_BYTES = 128
 _NONNEG = ("non-negative", lambda v: v >= 0)
 SCHEMA: dict[str, dict[str, tuple]] = {
     "controller": {
@@ -61,14 +65,21 @@ SCHEMA: dict[str, dict[str, tuple]] = {
         "model_error": (float, ("in (-1, 1)", lambda v: -1 < v < 1), "model-based controller: relative error of its nominal model (+ on inertias, gravity, friction; - on input gains)"),
     },
     "network": {
+        "inputs1": (list, ("a list of signal names", None),
+                    "inputs of network 1 in lattice order (signals: heli-sym config signals; not tau1)"),
+        "inputs2": (list, ("a list of signal names", None), "inputs of network 2 in lattice order"),
+        "centres1": (list, ("an integer >= 2, or one per input", None),
+                     "lattice centres per input of network 1 (one number for all inputs, or a list)"),
+        "centres2": (list, ("an integer >= 2, or one per input", None), "lattice centres per input of network 2"),
         "width1": (float, _POS, "Gaussian width of network 1"),
         "width2": (float, _POS, "Gaussian width of network 2"),
         "width_units": (str, ("'lattice' or 'raw'", lambda v: v in ("lattice", "raw")),
                         "lattice: width in units of the centre spacing; raw: in the input's own units (as printed)"),
-        "q3_input": (str, ("'phase' or 'raw'", lambda v: v in ("phase", "raw")),
-                     "q3 enters z2 as cos(2 m22_k q3) (phase) or raw"),
-        "ranges1": (list, ("7 [lo, hi] pairs", None), "lattice ranges of z1 = " + ", ".join(Z1)),
-        "ranges2": (list, ("9 [lo, hi] pairs", None), "lattice ranges of z2 = " + ", ".join(Z2)),
+        "ranges1": (list, ("one [lo, hi] pair per input", None), "lattice ranges of network 1's inputs"),
+        "ranges2": (list, ("one [lo, hi] pair per input", None), "lattice ranges of network 2's inputs"),
+        "max_weight_mb": (float, _POS, f"memory guard: the largest memory, MB, the weights may need in a run "
+                          f"({WEIGHT_BYTES} B per weight: state, tolerances, the driver's copies, the NumPy "
+                          f"backend's stage vectors)"),
     },
     "filter": {
         "tau_f": (float, _POS, "time constant of the q3'' derivative filter (s)"),
@@ -102,7 +113,7 @@ SCHEMA: dict[str, dict[str, tuple]] = {
                             "a run may take ceil(max_steps_per_s t) + 1000 steps, else it stops with status "
                             "step_budget (exit 7)"),
         "max_log_mb_per_s": (float, _POS, "bound on the rate a run writes, MB per simulated second: 8 B x "
-                             f"{1 + N_XP + len(AUX)} logged columns / log_dt + 8 B x {sum(NODES)} weights / "
+                             f"{1 + N_XP + len(AUX)} logged columns / log_dt + 8 B x (the weights + 1) / "
                              "weight_log_dt (the default logging writes about 0.2)"),
     },
 }
@@ -146,9 +157,25 @@ def _check_number(name: str, v: Any, typ) -> float | int:
     return float(v)
 
 
-def _check_pairs(name: str, v: Any, n: int) -> list[list[float]]:
+def _check_centres(name: str, v: Any, n: int) -> list[int]:
+    """Centres per input: one integer >= 2 for all n inputs, or a list of n."""
+    vals = v if isinstance(v, list) else [v] * n
+    if isinstance(v, list) and len(v) != n:
+        raise ConfigError(f"{name}: {len(v)} centre counts for {n} inputs (give one number for all, or one per input)")
+    out = []
+    for j, c in enumerate(vals):
+        where = f"{name}[{j}]" if isinstance(v, list) else name
+        c = _check_number(where, c, int)
+        if c < 2:
+            raise ConfigError(f"{where}: a lattice needs at least 2 centres per input, got {c}")
+        out.append(c)
+    return out
+
+
+def _check_pairs(name: str, v: Any, n: int, per: str = "") -> list[list[float]]:
     if not isinstance(v, list) or len(v) != n:
-        raise ConfigError(f"{name}: must be a list of {n} [lo, hi] pairs")
+        got = f" (got {len(v)} for {n} inputs)" if isinstance(v, list) and per else ""
+        raise ConfigError(f"{name}: must be a list of {n} [lo, hi] pairs{', one per ' + per if per else ''}{got}")
     out = []
     for j, pair in enumerate(v):
         if not isinstance(pair, list) or len(pair) != 2:
@@ -181,6 +208,10 @@ def validate(raw: dict) -> dict:
         given = raw.get(sec, {})
         if not isinstance(given, dict):
             raise ConfigError(f"{sec}: must be a table")
+        if sec == "network" and "q3_input" in given:
+            raise ConfigError("network.q3_input: replaced by network.inputs2, which names the azimuth input itself: "
+                              "'cos_psi' for the phase cos(2 m22_k q3) (q3_input = 'phase'), 'q3' for the raw "
+                              "azimuth (q3_input = 'raw'); docs/configuration.md")
         if sec == "simulation" and "max_steps" in given:
             raise ConfigError("simulation.max_steps: replaced by simulation.max_steps_per_s (accepted steps per "
                               "simulated second, 0 for no budget; docs/configuration.md)")
@@ -201,8 +232,15 @@ def validate(raw: dict) -> dict:
             elif typ is bool:
                 if not isinstance(v, bool):
                     raise ConfigError(f"{name}: must be true or false")
+            elif k in ("inputs1", "inputs2"):
+                try:
+                    v = list(check_inputs(name, v, int(k[-1])))
+                except ValueError as exc:
+                    raise ConfigError(str(exc)) from None
+            elif k in ("centres1", "centres2"):
+                v = _check_centres(name, v, len(out[f"inputs{k[-1]}"]))
             elif k in ("ranges1", "ranges2"):
-                v = _check_pairs(name, v, 7 if k == "ranges1" else 9)
+                v = _check_pairs(name, v, len(out[f"inputs{k[-1]}"]), "input")
             elif k in ("q", "dq"):
                 if not isinstance(v, list) or len(v) != 3:
                     raise ConfigError(f"{name}: must be a list of 3 numbers")
@@ -224,10 +262,18 @@ def _check_relations(cfg: dict) -> None:
         if c["remark3_strict"] and not c[f"k{i}"] > 0.5:
             raise ConfigError(f"controller.k{i}: Remark 3 needs k{i} > 1/2 (got {c[f'k{i}']}); "
                               "set controller.remark3_strict=false to study lower gains")
+    spec = NetworkSpec.from_dict(cfg["network"])
+    nw = sum(spec.nodes)
+    need_mb = nw * WEIGHT_BYTES / 1e6
+    if need_mb > cfg["network"]["max_weight_mb"]:
+        raise ConfigError(f"network: the lattices have {spec.nodes[0]:,} + {spec.nodes[1]:,} = {nw:,} weights, which "
+                          f"need about {need_mb:,.0f} MB in a run ({WEIGHT_BYTES} B per weight), above "
+                          f"network.max_weight_mb = {cfg['network']['max_weight_mb']:g}; use fewer centres or inputs, "
+                          f"or raise the guard")
     s = cfg["simulation"]
     if s["h0"] > s["h_max"]:
         raise ConfigError(f"simulation.h0: must not exceed simulation.h_max ({s['h0']} > {s['h_max']})")
-    rows, weights = log_rates(s["log_dt"], s["weight_log_dt"])
+    rows, weights = log_rates(s["log_dt"], s["weight_log_dt"], nw)
     if rows + weights > s["max_log_mb_per_s"] * 1e6:
         field = "simulation.log_dt" if rows >= weights else "simulation.weight_log_dt"
         raise ConfigError(f"{field}: the run would write {(rows + weights) / 1e6:.3g} MB per simulated second "
@@ -239,19 +285,26 @@ def _check_relations(cfg: dict) -> None:
 LOGGED_COLUMNS = 1 + N_XP + len(AUX)   # t, the plant state and the logged signals of results.h5
 
 
-def log_rates(log_dt: float, weight_log_dt: float) -> tuple[float, float]:
+def log_rates(log_dt: float, weight_log_dt: float, n_weights: int) -> tuple[float, float]:
     """Bytes per simulated second a run writes: ``(samples, weight history)`` (8 B per number:
-    LOGGED_COLUMNS per sample every ``log_dt`` s, the weights and their time every
-    ``weight_log_dt`` s)."""
-    return 8.0 * LOGGED_COLUMNS / log_dt, 8.0 * (sum(NODES) + 1) / weight_log_dt
+    LOGGED_COLUMNS per sample every ``log_dt`` s, the ``n_weights`` weights and their time
+    every ``weight_log_dt`` s)."""
+    return 8.0 * LOGGED_COLUMNS / log_dt, 8.0 * (n_weights + 1) / weight_log_dt
 
 
 def upgrade_stored(raw: dict) -> dict:
     """A configuration stored by an earlier heli-sym (in a results or knowledge file), brought to
-    this schema: ``simulation.max_steps`` (a fixed budget) becomes no budget, fields added since
-    take their defaults. Only for reading stored files; a configuration given by a user that sets
+    this schema: ``simulation.max_steps`` (a fixed budget) becomes no budget, ``network.q3_input``
+    becomes the azimuth input of ``network.inputs2``, fields added since take their defaults. Only for reading stored files; a configuration given by a user that sets
     ``simulation.max_steps`` is refused."""
     out = copy.deepcopy(raw)
+    net = out.get("network")
+    if isinstance(net, dict) and "q3_input" in net:
+        # before the networks were a specification: today's inputs, q3 as the phase or raw
+        mode = net.pop("q3_input")
+        if "inputs2" not in net:
+            base_in = _load_toml(CONFIG_DIR / "default.toml")["network"]["inputs2"]
+            net["inputs2"] = [("q3" if mode == "raw" else "cos_psi") if v == "cos_psi" else v for v in base_in]
     sim = out.get("simulation")
     if isinstance(sim, dict) and "max_steps" in sim:
         sim.pop("max_steps")
@@ -382,18 +435,19 @@ MODEL_ERROR_SIGNS = {"m11": 1, "m22_0": 1, "m23": 1, "m33": 1, "g1": 1, "g3": 1,
                      "c11": -1, "c22": -1, "c31_1": -1, "c31_0": -1}
 
 
-def lattice(ranges, width: float, units: str) -> np.ndarray:
-    """Per-dimension ``[lo, spacing, Gaussian length]`` for 3 centres evenly over each range.
+def lattice(ranges, centres, width: float, units: str) -> np.ndarray:
+    """Per-dimension ``[lo, spacing, Gaussian length]`` for ``centres[j]`` centres evenly over
+    range j (the first at lo, the last at hi).
 
     ``units='lattice'``: the Gaussian ``exp(-((z - c) / (width * spacing))^2)``, i.e. width
     measured in centre spacings on normalized inputs. ``units='raw'``: ``exp(-((z - c) / width)^2)``
     as printed (eq. 8 with the paper's width 1 in each input's own units). Units of the inputs.
     """
     out = []
-    for lo, hi in ranges:
-        sp_ = (hi - lo) / 2
+    for (lo, hi), c in zip(ranges, centres, strict=True):
+        sp_ = (hi - lo) / (c - 1)
         out.append([lo, sp_, width * sp_ if units == "lattice" else width])
-    return np.array(out, dtype=float)
+    return np.array(out, dtype=float).reshape(-1, 3)
 
 
 def _readonly(a: np.ndarray) -> np.ndarray:
@@ -472,11 +526,18 @@ class Config:
         return _readonly(np.array([getattr(self.plant, k) for k in PARAMETERS], dtype=float))
 
     @cached_property
+    def networks(self) -> NetworkSpec:
+        """The networks' specification (inputs and centres): what sizes the closed loop, the
+        generated C and the weight vectors."""
+        return NetworkSpec.from_dict(dataclasses.asdict(self.network))
+
+    @cached_property
     def lattices(self) -> tuple[np.ndarray, np.ndarray]:
         """``(lat1, lat2)``: per input of each network ``[lo, centre spacing, Gaussian length]``
         in the input's units (see :func:`lattice`)."""
         n = self.network
-        return tuple(_readonly(lattice(r, w, n.width_units)) for r, w in ((n.ranges1, n.width1), (n.ranges2, n.width2)))
+        return tuple(_readonly(lattice(r, c, w, n.width_units))
+                     for r, c, w in ((n.ranges1, n.centres1, n.width1), (n.ranges2, n.centres2, n.width2)))
 
     @cached_property
     def packed(self) -> dict[str, np.ndarray]:
@@ -499,7 +560,6 @@ class Config:
             "tau_f": self.filter.tau_f, "q2d_scale": ref.q2d_scale, "q1d_phase": ref.q1d_phase,
             "smooth": 1.0 if ref.variant == "smoothed" else 0.0, "smooth_width": ref.smooth_width,
             "phase_freq": 2 * PARAMETERS["m22_k"][0],  # nominal rotor geometry, known to the designer
-            "q3_phase": 1.0 if self.network.q3_input == "phase" else 0.0,
             "d_printed": 1.0 if self.plant.d_variant == "printed" else 0.0,
         }
         lat1, lat2 = self.lattices
@@ -519,7 +579,7 @@ class Config:
         atol_dq on q1', q2' (the yaw rate carries a 1030 rad/s azimuth ripple whose integral on
         q2 is below 1e-7 rad), atol_w on the weights."""
         sim = self.simulation
-        a = np.full(N_STATE, sim.atol_w)
+        a = np.full(self.networks.n_state, sim.atol_w)
         a[:N_XP] = sim.atol
         a[3:5] = sim.atol_dq
         return _readonly(a)
@@ -575,4 +635,4 @@ def schema_markdown() -> str:
     return "\n".join(lines) + "\n"
 
 
-__all__ = ["Config", "load_config", "load", "validate", "parse_set", "config_hash", "to_toml", "lattice"]
+__all__ = ["Config", "load_config", "validate", "parse_set", "config_hash", "to_toml", "lattice"]

@@ -1,21 +1,30 @@
 """Deterministic-learning knowledge (paper eqs. 55-60, docs/controller.md).
 
 ``W_bar_i = mean of W_i(t) over [tb_i, tc_i]`` (eq. 56), stored with everything needed to
-reuse it safely. The file is HDF5 (format ``heli-sym knowledge``, version 1):
+reuse it safely. The file is HDF5 (format ``heli-sym knowledge``, version 2):
 
-- datasets ``W1_bar`` (2187), ``W2_bar`` (19683), ``lat1`` (7 x 3), ``lat2`` (9 x 3): the
-  lattices as [lo, centre spacing, Gaussian length] per input dimension;
+- datasets ``W1_bar``, ``W2_bar`` (one weight per node of each network, the product of its
+  centre counts: ``cfg.networks.nodes``), ``lat1``, ``lat2`` (one row per input of the
+  network): the lattices as [lo, centre spacing, Gaussian length] per input dimension;
 - attributes ``format``, ``format_version``, ``config`` (JSON of the configuration it was
-  learned on, plant parameters included), ``q3_input``, ``windows`` (JSON: [tb, tc] per
-  network, s), ``heli_sym_version``, ``sha256`` (of the four datasets and the attributes
-  above, so a truncated or altered file is detected).
+  learned on, plant parameters included), ``network_spec`` (JSON of the networks'
+  specification: ``inputs1``, ``centres1``, ``inputs2``, ``centres2``), ``windows`` (JSON:
+  [tb, tc] per network, s), ``heli_sym_version``, ``sha256`` (of the four datasets and the
+  attributes above, so a truncated or altered file is detected).
 
-Loading checks the hash, the lattice sizes, and that the controller's lattice (ranges,
-widths, units, q3 input) is the one the weights were learned on (an error otherwise);
-:func:`mismatch_warning` names the gains, plant constants and reference fields that differ
-from those it was learned with (a warning: reusing knowledge on another plant is the point of
-some studies). A learned run records the file's path, ``sha256`` and the hash of the
-configuration it was learned with (``Knowledge.learned_config_hash``) in its results.
+A version-1 file (written before the networks were a specification) has ``q3_input`` in place
+of ``network_spec``; it is read with the specification of its stored configuration as this
+heli-sym upgrades it (``config.upgrade_stored``: today's default inputs and centres, with the
+azimuth input ``q3_input`` named).
+
+Loading checks the hash, that the stored specification is its configuration's, the weights'
+and lattices' shapes, and that the controller's networks (inputs, centres) and lattice (ranges,
+widths, units) are the ones the weights were learned on (a one-line DataError naming the
+field otherwise); :func:`mismatch_warning` names the gains, plant constants and reference
+fields that differ from those it was learned with (a warning: reusing knowledge on another
+plant is the point of some studies). A learned run records the file's path, ``sha256`` and the
+hash of the configuration it was learned with (``Knowledge.learned_config_hash``) in its
+results.
 """
 
 from __future__ import annotations
@@ -30,13 +39,17 @@ import numpy as np
 from dataclasses import dataclass
 
 from .version import __version__
-from .control.vectors import NODES
+from .control.networks import NetworkSpec
 from .errors import ConfigError, DataError, raise_for_status
 from .io import atomic_path
 from .model.reference import BREAKS, T_END
 
 FORMAT = "heli-sym knowledge"
-VERSION = 1
+VERSION = 2
+# the attributes covered by the content hash, per format version (1: before the networks were
+# a specification, the azimuth input as q3_input)
+_HASHED = {1: ("format", "format_version", "config", "q3_input", "windows", "heli_sym_version"),
+           2: ("format", "format_version", "config", "network_spec", "windows", "heli_sym_version")}
 Q1D_PERIOD = 2 * np.pi / 0.1           # q1d = 0.1 cos(0.1 (t - 6)) - 0.3
 Q2D_PERIOD = BREAKS[4] - BREAKS[0]     # the q2d pattern repeats after 36 s
 
@@ -81,17 +94,35 @@ class KnowledgeWarning(UserWarning):
     """Knowledge reused with other gains, plant constants or reference than it was learned with."""
 
 
+def spec_json(spec: NetworkSpec) -> str:
+    """The ``network_spec`` attribute: JSON of ``spec.to_dict()``, keys sorted."""
+    return json.dumps(spec.to_dict(), sort_keys=True)
+
+
 def _attrs(cfg, windows) -> dict:
     return {"format": FORMAT, "format_version": VERSION, "config": json.dumps(cfg.to_dict(), sort_keys=True),
-            "q3_input": cfg.network.q3_input, "windows": json.dumps([[float(v) for v in w] for w in windows]),
-            "heli_sym_version": __version__}
+            "network_spec": spec_json(cfg.networks),
+            "windows": json.dumps([[float(v) for v in w] for w in windows]), "heli_sym_version": __version__}
+
+
+def _check_shapes(where: str, spec: NetworkSpec, W1, W2, lattices) -> None:
+    """DataError unless the weights and lattices have the shapes of ``spec``."""
+    for n, (W, lat) in enumerate(zip((W1, W2), lattices)):
+        if np.shape(W) != (spec.nodes[n],):
+            raise DataError(f"{where}: W{n + 1} has shape {np.shape(W)}, network {n + 1} has "
+                            f"{spec[n].nodes:,} nodes ({spec[n].describe()})")
+        if np.shape(lat) != (spec.dims[n], 3):
+            raise DataError(f"{where}: lat{n + 1} has shape {np.shape(lat)}, network {n + 1} has "
+                            f"{spec.dims[n]} inputs")
 
 
 def save(path: Path, W1: np.ndarray, W2: np.ndarray, cfg, windows) -> Path:
-    """Write a knowledge file atomically (``cfg``: the Config the weights were learned with)."""
+    """Write a knowledge file atomically (``cfg``: the Config the weights were learned with;
+    DataError if the weights do not have its networks' sizes)."""
     import h5py
 
     inp = cfg.packed
+    _check_shapes(f"knowledge file '{path}'", cfg.networks, W1, W2, (inp["lat1"], inp["lat2"]))
     attrs = _attrs(cfg, windows)
     digest = _digest(W1, W2, inp["lat1"], inp["lat2"], attrs)
 
@@ -109,10 +140,10 @@ def save(path: Path, W1: np.ndarray, W2: np.ndarray, cfg, windows) -> Path:
 
 
 def load(path: Path, cfg=None) -> "Knowledge":
-    """Read and verify a knowledge file; check it fits the lattice of ``cfg`` if given.
+    """Read and verify a knowledge file; check it fits the networks and lattice of ``cfg`` if given.
 
     Raises ConfigError (no such file) or DataError (corrupt, truncated, altered, wrong format,
-    or learned on a lattice or q3 input that does not match the controller's: exit status 6)."""
+    or learned on networks or a lattice that do not match the controller's: exit status 6)."""
     import h5py
 
     path = Path(path)
@@ -124,49 +155,64 @@ def load(path: Path, cfg=None) -> "Knowledge":
         with h5py.File(path, "r") as f:
             if f.attrs.get("format") != FORMAT:
                 raise DataError(f"knowledge file '{path}': not a heli-sym knowledge file")
-            if int(f.attrs.get("format_version", -1)) != VERSION:
+            version = int(f.attrs.get("format_version", -1))
+            if version not in _HASHED:
                 raise DataError(f"knowledge file '{path}': format version {f.attrs.get('format_version')} "
-                                f"is not supported (this heli-sym reads {VERSION})")
+                                f"is not supported (this heli-sym reads {', '.join(map(str, _HASHED))})")
             d = {k: f[k][()] for k in ("W1_bar", "W2_bar", "lat1", "lat2")}
-            attrs = {k: (f.attrs[k].item() if hasattr(f.attrs[k], "item") else f.attrs[k])
-                     for k in ("format", "format_version", "config", "q3_input", "windows", "heli_sym_version")}
+            attrs = {k: (f.attrs[k].item() if hasattr(f.attrs[k], "item") else f.attrs[k]) for k in _HASHED[version]}
             digest = f.attrs["sha256"]
     except (OSError, KeyError, ValueError) as exc:
         raise DataError(f"knowledge file '{path}': corrupt or truncated ({exc.__class__.__name__})") from None
     attrs["format_version"] = int(attrs["format_version"])
     if _digest(d["W1_bar"], d["W2_bar"], d["lat1"], d["lat2"], attrs) != digest:
         raise DataError(f"knowledge file '{path}': content hash mismatch (altered or damaged)")
-    from .config import Config
-
-    from .config import config_hash, upgrade_stored
+    from .config import Config, config_hash, upgrade_stored
 
     try:
         stored = json.loads(attrs["config"])
         learned_with = Config.from_dict(upgrade_stored(stored))
     except (ConfigError, ValueError) as exc:
         raise DataError(f"knowledge file '{path}': its configuration cannot be read by this heli-sym ({exc})") from None
+    where = f"knowledge file '{path}'"
+    if version == 1:
+        if stored.get("network", {}).get("q3_input") != attrs["q3_input"]:
+            raise DataError(f"{where}: its q3_input attribute contradicts its configuration")
+    else:
+        try:
+            spec = NetworkSpec.from_dict(json.loads(attrs["network_spec"]))
+        except (KeyError, TypeError, ValueError) as exc:
+            raise DataError(f"{where}: its network_spec attribute cannot be read ({exc.__class__.__name__})") from None
+        field = learned_with.networks.difference(spec)
+        if field is not None:
+            raise DataError(f"{where}: its network_spec attribute contradicts its configuration ({field})")
+    _check_shapes(where, learned_with.networks, d["W1_bar"], d["W2_bar"], (d["lat1"], d["lat2"]))
     kn = Knowledge(W1=d["W1_bar"], W2=d["W2_bar"], config=learned_with,
                    windows=[tuple(w) for w in json.loads(attrs["windows"])], path=str(path),
                    lattices=(d["lat1"], d["lat2"]), sha256=str(digest),
                    learned_config_hash=config_hash(stored))
-    if kn.config.network.q3_input != attrs["q3_input"]:
-        raise DataError(f"knowledge file '{path}': its q3_input attribute contradicts its configuration")
     if cfg is not None:
         check_fits(kn, cfg)
     return kn
 
 
+def _shown(v) -> str:
+    return json.dumps(v) if isinstance(v, (list, tuple)) else str(v)
+
+
 def check_fits(kn: "Knowledge", cfg) -> None:
-    """DataError (exit 6) naming the field unless ``kn`` was learned on the lattice of the
-    Config ``cfg``: the same sizes, ranges, widths and q3 input."""
+    """DataError (exit 6), one line naming the field, unless ``kn`` was learned on the networks
+    and lattice of the Config ``cfg``: the same inputs and centres (``network.inputs1``, ...,
+    :meth:`NetworkSpec.difference`), then the same ranges, widths and units."""
     where = f"knowledge file '{kn.path}'" if kn.path else "knowledge"
-    if np.shape(kn.W1) != (NODES[0],) or np.shape(kn.W2) != (NODES[1],):
-        raise DataError(f"{where}: lattice sizes {np.shape(kn.W1)}, {np.shape(kn.W2)} "
-                        f"do not match the controller's {NODES}")
+    mine, theirs = kn.spec, cfg.networks
+    field = theirs.difference(mine)
+    if field is not None:
+        key = field.split(".", 1)[1]
+        raise DataError(f"{where}: learned with other networks: {field} = {_shown(mine.to_dict()[key])}, "
+                        f"the controller has {_shown(theirs.to_dict()[key])}")
+    _check_shapes(where, theirs, kn.W1, kn.W2, kn.lattices)
     for n, (mine, theirs) in enumerate(zip(kn.lattices, cfg.lattices), start=1):
-        if mine.shape != theirs.shape:
-            raise DataError(f"{where}: learned on another lattice (network {n} has "
-                            f"{mine.shape[0]} inputs, the controller {theirs.shape[0]})")
         bad = ~np.isclose(mine, theirs, rtol=1e-12, atol=0)
         if bad.any():
             j = int(np.argmax(bad.any(axis=1)))
@@ -174,9 +220,6 @@ def check_fits(kn: "Knowledge", cfg) -> None:
             field = f"network.width{n}" if what == "width" else f"network.ranges{n}"
             raise DataError(f"{where}: learned on another lattice (network {n}, "
                             f"input {j}: its {what} differs from the controller's {field})")
-    if kn.config.network.q3_input != cfg.network.q3_input:
-        raise DataError(f"{where}: learned with network.q3_input = {kn.config.network.q3_input!r}, "
-                        f"controller uses {cfg.network.q3_input!r}")
 
 
 _WARN_SECTIONS = ("controller", "plant", "reference")
@@ -319,12 +362,16 @@ class Knowledge:
     --------
     >>> import numpy as np, tempfile, pathlib
     >>> from heli_sym import Knowledge, load_config
-    >>> from heli_sym.control.vectors import NODES
     >>> cfg = load_config()
-    >>> k = Knowledge(np.zeros(NODES[0]), np.ones(NODES[1]), cfg, [(10.0, 78.0), (42.0, 78.0)])
+    >>> n1, n2 = cfg.networks.nodes
+    >>> k = Knowledge(np.zeros(n1), np.ones(n2), cfg, [(10.0, 78.0), (42.0, 78.0)])
     >>> path = k.save(pathlib.Path(tempfile.mkdtemp()) / "k.h5")
     >>> float(Knowledge.load(path, cfg).W2.mean())
     1.0
+    >>> Knowledge.load(path, load_config("sincos"))
+    Traceback (most recent call last):
+    ...
+    heli_sym.errors.DataError: knowledge file '...k.h5': learned with other networks: network.inputs2 = [...], the controller has [...]
     """
 
     W1: np.ndarray
@@ -344,6 +391,12 @@ class Knowledge:
         if self.sha256 is None:
             self.sha256 = _digest(self.W1, self.W2, *self.lattices, _attrs(self.config, self.windows))
 
+    @property
+    def spec(self) -> NetworkSpec:
+        """The networks' specification the weights were learned with (their sizes, the
+        ``network_spec`` attribute of the file)."""
+        return self.config.networks
+
     def save(self, path: Path | str) -> Path:
         """Write the knowledge file atomically; returns its path."""
         out = save(Path(path), self.W1, self.W2, self.config, self.windows)
@@ -360,8 +413,9 @@ class Knowledge:
 
     @classmethod
     def load(cls, path: Path | str, config=None) -> "Knowledge":
-        """Read and verify a knowledge file; with ``config``, check that its lattice fits
-        (ConfigError if missing, DataError, exit 6, if corrupt or learned on another lattice)."""
+        """Read and verify a knowledge file; with ``config``, check that its networks and lattice
+        fit (ConfigError if missing, DataError, exit 6, if corrupt or learned on other networks
+        or another lattice)."""
         return load(Path(path), config)
 
 

@@ -1,7 +1,8 @@
 """Shared machinery of the parameter studies (studies/study_*.py).
 
 Every study runs a small grid of closed-loop simulations with :func:`heli_sym.sim.run.run`
-on two worker processes (one compiled C backend per process, reused), reduces each run to a
+on two worker processes (one compiled C backend per process and networks' specification,
+reused), reduces each run to a
 few numbers in the worker (the weight histories never leave it), and writes
 ``studies/results/<name>/summary.json``, ``README.md`` and PNG figures.
 
@@ -61,27 +62,36 @@ FAR_STARTS = {                     # initial q far outside the networks' domain
 }
 
 # --- the worker side ---------------------------------------------------------------------------
-_BE = None
+_BE: dict = {}   # NetworkSpec -> CBackend of this process
 _FN: dict = {}
 
 
+def default_spec():
+    """The default configuration's networks' specification."""
+    return hconfig.load_config("default").networks
+
+
 def _init_worker():
-    global _BE
     os.environ["OPENBLAS_NUM_THREADS"] = "1"
-    _BE = c_backend.CBackend()
+    backend()
 
 
-def backend():
-    if _BE is None:
-        _init_worker()
-    return _BE
+def backend(spec=None):
+    """This process's C backend of the networks' specification ``spec`` (default: the default
+    configuration's), loaded once."""
+    spec = default_spec() if spec is None else spec
+    if spec not in _BE:
+        _BE[spec] = c_backend.CBackend(spec)
+    return _BE[spec]
 
 
-def pool(workers: int = 2) -> ProcessPoolExecutor:
-    """Two worker processes, each with its own compiled backend (built, if the generated
-    sources changed, once here before the workers load it from the cache)."""
+def pool(workers: int = 2, specs=()) -> ProcessPoolExecutor:
+    """Two worker processes, each with its own compiled backends (the libraries of the default
+    specification and of ``specs`` built, if the generated sources changed, once here before the
+    workers load them from the cache; another specification a worker meets is built there)."""
     from heli_sym.codegen import build_library
-    build_library()
+    for spec in dict.fromkeys([default_spec(), *specs]):
+        build_library(spec)
     return ProcessPoolExecutor(max_workers=workers, initializer=_init_worker)
 
 
@@ -95,7 +105,7 @@ def q_set(q) -> str:
 
 def run(cfg: dict, t_final: float | None = None, sync_dt: float | None = None):
     t0 = time.perf_counter()
-    res = sim_run.run(cfg, backend(), t_final=t_final, sync_dt=sync_dt)
+    res = sim_run.run(cfg, backend(cfg.networks), t_final=t_final, sync_dt=sync_dt)
     res.wall_total = time.perf_counter() - t0
     return res
 
@@ -144,27 +154,48 @@ def tracking(res, t_from=T_STEADY) -> dict:
 
 # --- network inputs, outputs and the true unknown functions -------------------------------------
 def z_inputs(res) -> tuple[np.ndarray, np.ndarray]:
-    """z1 (N x 7) and z2 (N x 9) from the logged samples, formed by the symbolic controller."""
+    """z1 (N x m1) and z2 (N x m2), the networks' inputs (``res.cfg.networks``), from the logged
+    samples, formed by the symbolic controller."""
     from heli_sym.reports.paper import orbit_inputs
     return orbit_inputs(res)
 
 
-def net_output(W: np.ndarray, lat: np.ndarray, Z: np.ndarray, chunk: int = 400) -> np.ndarray:
-    """W^T S(z) for every row z of Z (heli_sym.reports.paper.network_output)."""
+def net_output(W: np.ndarray, lat: np.ndarray, Z: np.ndarray, centres, chunk: int = 400) -> np.ndarray:
+    """W^T S(z) for every row z of Z, ``centres`` per input (``cfg.networks[n].centres``;
+    heli_sym.reports.paper.network_output)."""
     from heli_sym.reports.paper import network_output
-    return network_output(W, Z, lat, chunk)
+    return network_output(W, Z, lat, centres, chunk)
 
 
-def _fn(name):
-    if name not in _FN:
+PHASE_SIGNALS = ("cos_psi", "sin_psi")   # the rotor-phase embeddings: they sweep their whole range [-1, 1]
+
+
+def azimuth_input(cfg) -> str:
+    """How network 2 takes the rotor azimuth: ``"phase"`` (cos psi only), ``"phase (cos, sin)"``,
+    ``"raw"`` (q3 itself) or ``"none"`` (the former ``network.q3_input``, from ``network.inputs2``)."""
+    inputs = cfg.networks[1].inputs
+    if "cos_psi" in inputs or "sin_psi" in inputs:
+        return "phase (cos, sin)" if {"cos_psi", "sin_psi"} <= set(inputs) else "phase"
+    return "raw" if "q3" in inputs else "none"
+
+
+def lattice_bounds(lat: np.ndarray, centres):
+    """``(lo, hi)`` per input: the first and the last centre (heli_sym.reports.paper.lattice_bounds)."""
+    from heli_sym.reports.paper import lattice_bounds as lb
+    return lb(lat, centres)
+
+
+def _fn(name, spec=None):
+    key = (name, spec)
+    if key not in _FN:
         if name == "truth":
-            from heli_sym.control.closed_loop import ClosedLoop
-            _FN[name] = ClosedLoop().truth_fn
+            from heli_sym.control.closed_loop import closed_loop
+            _FN[key] = closed_loop(spec).truth_fn
         elif name == "forward":
             from heli_sym.model.plant import plant
             P = plant()
-            _FN[name] = (P.forward, P.pvec())
-    return _FN[name]
+            _FN[key] = (P.forward, P.pvec())
+    return _FN[key]
 
 
 def true_f(res, xp=None) -> tuple[np.ndarray, np.ndarray]:
@@ -172,7 +203,7 @@ def true_f(res, xp=None) -> tuple[np.ndarray, np.ndarray]:
     ``xp`` replaces the logged plant states (same tau1, i.e. same network-1 output)."""
     inp = res.cfg.packed
     n = res.t.size
-    f = _fn("truth").map(n, "serial")
+    f = _fn("truth", res.cfg.networks).map(n, "serial")
     f1, f2 = f(res.t[None, :], (res.xp if xp is None else xp).T, res.sig("y1")[None, :], inp["pp"], inp["pc"], inp["lat1"], inp["pm"])
     return np.asarray(f1).ravel(), np.asarray(f2).ravel()
 

@@ -55,10 +55,10 @@ def work(case):
         Wbar = Wd[i - 1]
         nb = float(np.linalg.norm(Wbar))
         dist = np.linalg.norm(Wh - Wbar, axis=1) / nb if nb > 0 else np.full(len(Wh), np.nan)
-        yb = C.net_output(Wbar, lat, z[m])
+        yb = C.net_output(Wbar, lat, z[m], cfg.networks[i - 1].centres)
         fm, yo = f[m], res.sig(f"y{i}")[m]
         tm = res.t[m]
-        if i == 2 and cfg.network.q3_input == "phase":
+        if i == 2 and C.azimuth_input(cfg) == "phase":
             # f2 = even + odd part in sin(2 m22_k q3): a function of cos(2 m22_k q3) (the
             # network's phase input) can only represent the even part
             xq = res.xp.copy()

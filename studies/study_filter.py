@@ -32,8 +32,9 @@ NOISE_SIGMA = 0.1      # rad/s, assumed white noise of a q3' measurement (about 
 NOISE_DT = 1e-3        # s, its sample interval (1 kHz)
 _NET = C.load_cfg("default").network
 LOG_DT = C.load_cfg("default").simulation.log_dt               # s, the logged sample interval (10 ms)
-DDQ3_HALF1 = (_NET.ranges1[3][1] - _NET.ranges1[3][0]) / 2   # rad/s^2, network 1's q3'' range: 120
-DDQ3_HALF = (_NET.ranges2[8][1] - _NET.ranges2[8][0]) / 2    # rad/s^2, network 2's q3'' range: 30 (the narrower)
+_J1, _J2 = (_NET.inputs1.index("ddq3"), _NET.inputs2.index("ddq3"))   # where q3'' is in each network's inputs
+DDQ3_HALF1 = (_NET.ranges1[_J1][1] - _NET.ranges1[_J1][0]) / 2   # rad/s^2, network 1's q3'' range: 120
+DDQ3_HALF = (_NET.ranges2[_J2][1] - _NET.ranges2[_J2][0]) / 2    # rad/s^2, network 2's q3'' range: 30 (the narrower)
 KICK_END = 0.2         # s: the initial kick (q1 error 0.05 m -> tau1 = -0.05 for about 1 ms)
 
 

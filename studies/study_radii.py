@@ -50,13 +50,12 @@ def work(case):
         if kind == "nominal":
             out["series"] = dict(zip(("t", "v1", "v2"), C.thin(res.t, res.sig("v1"), res.sig("v2"))))
             # how far the orbit goes from the range centres (half-widths), t >= 10 s, per network
-            from heli_sym.model.signals import Z1, Z2
             z1, z2 = C.z_inputs(res)
-            for net, z, names in ((1, z1, Z1), (2, z2, Z2)):
+            for net, z, names in ((1, z1, cfg.networks[0].inputs), (2, z2, cfg.networks[1].inputs)):
                 key = f"ranges{net}"
                 xs = {}
                 for j, nm in enumerate(names):
-                    if net == 2 and nm == "q3" and cfg.network.q3_input == "phase":
+                    if nm in C.PHASE_SIGNALS:
                         continue                     # cos(2 m22_k q3) sweeps its whole range
                     lo, hi = getattr(cfg.network, key)[j]
                     xs[nm] = float(np.max(np.abs(z[m, j] - (lo + hi) / 2)) / ((hi - lo) / 2))
@@ -82,8 +81,8 @@ def plots(rows, d):
     x = np.linspace(0, 3.5, 701)
     fig, ax = C.figure(figsize=(6, 3.5))
     for r1, r2 in PAIRS:
-        lat = np.array([[-1.0, 1.0, 1.0]])   # centre 0, half-width 1: x = z
-        ax.plot(x, [switching(np.array([xx]), lat, r1, r2) for xx in x], label=f"({r1:g}, {r2:g})")
+        lat = np.array([[-1.0, 1.0, 1.0]])   # 3 centres: centre 0, half-width 1, so x = z
+        ax.plot(x, [switching(np.array([xx]), lat, (3,), r1, r2) for xx in x], label=f"({r1:g}, {r2:g})")
     ax.set(xlabel="|x| (half-widths from the range centre)", ylabel="u(x)", title="eq. 13 with r1 < r2")
     ax.legend(fontsize=7)
     C.savefig(fig, d / "u_of_x.png")

@@ -21,15 +21,12 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import _common as C  # noqa: E402
 import numpy as np  # noqa: E402
 
-from heli_sym.model.signals import Z1, Z2  # noqa: E402
-
 NAME = "ranges"
 T_FINAL = 78.0
 # The first run (2026-12-13, narrower ranges1) had x0.5, x2, x4 of both ranges; its x4 of ranges1 is
 # now the default, so x4 (16x the earlier ranges1) is replaced by the earlier default itself.
 VARIANTS = ("default", "printed", "default x0.5", "default x2", "ranges1 x0.25")
 EARLIER = "ranges1 x0.25"          # the earlier default: ranges1 a quarter as wide, ranges2 unchanged
-PHASE_INDEX = Z2.index("q3")
 
 
 def scaled_sets(scale: float, keys=("ranges1", "ranges2")) -> list[str]:
@@ -37,8 +34,9 @@ def scaled_sets(scale: float, keys=("ranges1", "ranges2")) -> list[str]:
     out = []
     for key in keys:
         rr = []
+        inputs = getattr(cfg.network, "inputs" + key[-1])
         for j, (lo, hi) in enumerate(getattr(cfg.network, key)):
-            if key == "ranges2" and j == PHASE_INDEX:
+            if inputs[j] in C.PHASE_SIGNALS:   # the phase keeps its full range [-1, 1]
                 rr.append([lo, hi])
                 continue
             c, h = (lo + hi) / 2, (hi - lo) / 2 * scale
@@ -59,7 +57,7 @@ def load_variant(name: str) -> dict:
 def work(name):
     cfg = load_variant(name)
     res = C.run(cfg, T_FINAL)
-    out = {"variant": name, "q3_input": cfg.network.q3_input, "width_units": cfg.network.width_units,
+    out = {"variant": name, "q3_input": C.azimuth_input(cfg), "width_units": cfg.network.width_units,
            "ranges1": cfg.network.ranges1, "ranges2": cfg.network.ranges2} | C.tracking(res)
     if res.t.size < 3:
         return out
@@ -67,13 +65,13 @@ def work(name):
     z1, z2 = C.z_inputs(res)
     steady = t >= C.T_STEADY
     cov = {}
-    for net, z, names, key, r2 in ((1, z1, Z1, "ranges1", cfg.controller.r12),
-                                   (2, z2, Z2, "ranges2", cfg.controller.r22)):
+    for net, z, names, key, r2 in ((1, z1, cfg.networks[0].inputs, "ranges1", cfg.controller.r12),
+                                   (2, z2, cfg.networks[1].inputs, "ranges2", cfg.controller.r22)):
         for j, nm in enumerate(names):
             lo, hi = getattr(cfg.network, key)[j]
             c, h = (lo + hi) / 2, (hi - lo) / 2
             x = np.abs(z[:, j] - c) / h
-            label = "cos(2 m22_k q3)" if (net == 2 and nm == "q3" and cfg.network.q3_input == "phase") else nm
+            label = {"cos_psi": "cos(2 m22_k q3)", "sin_psi": "sin(2 m22_k q3)"}.get(nm, nm)
             cov[f"z{net}.{nm}"] = {"input": label, "range": [lo, hi], "inside": C.share(x <= 1, t),
                                    "inside_steady": C.share(x <= 1, t, steady), "within_r2": C.share(x < r2, t),
                                    "within_r2_steady": C.share(x < r2, t, steady),
@@ -93,7 +91,7 @@ def work(name):
     f1, f2 = C.true_f(res)
     m = C.steady_mask(t, 42.0, C.S_CLEAN_S)
     for i, (W, lat, z, f) in enumerate(((Wb[0], inp["lat1"], z1, f1), (Wb[1], inp["lat2"], z2, f2)), start=1):
-        yb = C.net_output(W, lat, z[m])
+        yb = C.net_output(W, lat, z[m], cfg.networks[i - 1].centres)
         out[f"approx{i}_rel_rms"] = C.rms(yb - f[m], t[m]) / C.rms(f[m], t[m])
         out[f"online{i}_rel_rms"] = C.rms(res.sig(f"y{i}")[m] - f[m], t[m]) / C.rms(f[m], t[m])
     return out
@@ -102,17 +100,20 @@ def work(name):
 def plots(rows, d):
     by = {r["variant"]: r for r in rows}
     fig, axs = C.figure(1, 2, figsize=(13, 4.5))
-    names = [("z1", Z1), ("z2", Z2)]
     w = 0.8 / len(VARIANTS)
-    for ax, (zn, nms) in zip(axs, names):
+    azimuth = ("q3", *C.PHASE_SIGNALS)
+    for ax, zn in zip(axs, ("z1", "z2")):
+        nms = []   # the inputs by position (the variants' azimuth inputs differ: q3 or its phase)
         for k, v in enumerate(VARIANTS):
             r = by.get(v)
             if not r or "coverage" not in r:
                 continue
-            vals = [r["coverage"][f"{zn}.{nm}"]["inside_steady"] for nm in nms]
-            ax.bar(np.arange(len(nms)) + (k - (len(VARIANTS) - 1) / 2) * w, vals, w, label=v)
+            keys = [key.split(".", 1)[1] for key in r["coverage"] if key.startswith(zn + ".")]
+            nms = nms or keys
+            vals = [r["coverage"][f"{zn}.{nm}"]["inside_steady"] for nm in keys]
+            ax.bar(np.arange(len(vals)) + (k - (len(VARIANTS) - 1) / 2) * w, vals, w, label=v)
         ax.set_xticks(np.arange(len(nms)))
-        ax.set_xticklabels([("q3 or cos(..q3)" if nm == "q3" and zn == "z2" else nm) for nm in nms], rotation=45)
+        ax.set_xticklabels([("q3 or cos(..q3)" if nm in azimuth and zn == "z2" else nm) for nm in nms], rotation=45)
         ax.set(ylim=(0, 1.05), ylabel="share of t >= 10 s inside the range", title=f"coverage of {zn}")
     axs[0].legend(fontsize=8, loc="lower left", framealpha=0.9)
     C.savefig(fig, d / "coverage.png")

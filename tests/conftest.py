@@ -41,6 +41,52 @@ def _cache_dir(tmp_path_factory):
 
 
 @pytest.fixture(scope="session")
-def cbackend(_cache_dir):
+def cbackend(backend_for):
+    from heli_sym.config import load_config
+    return backend_for(load_config().networks)
+
+
+# --- network specifications of several shapes (size-generic tests) ------------------------------
+# the lattice range of each signal: the default configuration's where it has one
+_EXTRA_RANGES = {"q3": [-3.2, 3.2], "sin_psi": [-1.0, 1.0], "q2d": [-0.6, 0.6]}
+SPEC_SHAPES = {
+    # name: (inputs1, centres1, inputs2, centres2)
+    "default": None,
+    "2c-3in": (["q1", "dq1", "q1d"], 2, ["tau1", "q2", "dq2", "q2d"], 2),
+    "5c-2in": (["q1", "dq1"], 5, ["q2", "dq2d"], 5),
+    "phases": (["q1", "dq1", "q1d", "dq1d"], 3, ["tau1", "q2", "dq2", "q2d", "cos_psi", "sin_psi", "dq3"], 3),
+    "mixed-small2": (["q1", "dq1", "dq3", "ddq3", "q1d", "dq1d", "ddq1d"], 3, ["q2", "dq2", "q2d"], [2, 3, 4]),
+}
+
+
+def spec_config(name: str, extra=None):
+    """The default configuration with the networks of ``SPEC_SHAPES[name]`` (ranges per signal
+    taken from the default's), plus overrides ``extra``."""
+    from heli_sym import config
+
+    base = config.load_config()
+    shape = SPEC_SHAPES[name]
+    if shape is None:
+        return base.replace(extra or {})
+    ranges = dict(_EXTRA_RANGES)
+    for n in (1, 2):
+        ranges |= {k: list(v) for k, v in zip(getattr(base.network, f"inputs{n}"), getattr(base.network, f"ranges{n}"))}
+    in1, c1, in2, c2 = shape
+    over = {"network.inputs1": in1, "network.centres1": c1, "network.ranges1": [ranges[k] for k in in1],
+            "network.inputs2": in2, "network.centres2": c2, "network.ranges2": [ranges[k] for k in in2]}
+    return base.replace(over | (extra or {}))
+
+
+_BACKENDS = {}
+
+
+@pytest.fixture(scope="session")
+def backend_for(_cache_dir):
+    """A function spec -> the CBackend of that specification (built once per session)."""
     from heli_sym.sim.c_backend import CBackend
-    return CBackend()
+
+    def get(spec):
+        if spec not in _BACKENDS:
+            _BACKENDS[spec] = CBackend(spec)
+        return _BACKENDS[spec]
+    return get

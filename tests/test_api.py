@@ -11,7 +11,7 @@ import pytest
 
 import heli_sym
 from heli_sym.config import config_hash
-from heli_sym.control.vectors import CTRL, N_STATE, NODES
+from heli_sym.control.vectors import CTRL, N_XP
 from heli_sym.errors import ConfigError, DataError
 
 
@@ -48,7 +48,7 @@ def test_derived_quantities_follow_the_fields():
     lat1, _lat2 = cfg.lattices
     assert lat1[2].tolist() == [lo, (hi - lo) / 2, cfg.network.width1 * (hi - lo) / 2]
     tol = cfg.tolerances
-    assert tol.shape == (N_STATE,) and tol[3] == cfg.simulation.atol_dq and tol[-1] == cfg.simulation.atol_w
+    assert tol.shape == (N_XP + sum(cfg.networks.nodes),) == (cfg.networks.n_state,) and tol[3] == cfg.simulation.atol_dq and tol[-1] == cfg.simulation.atol_w
     assert cfg.initial_state.tolist() == [*cfg.initial.q, *cfg.initial.dq, cfg.initial.dq[2]]
     assert cfg.breakpoints(20.0) == [6.0, 12.0]
     assert cfg.replace({"reference.variant": "smoothed"}).breakpoints() == []
@@ -154,7 +154,7 @@ def test_result_load_refuses_what_is_not_a_results_file(tmp_path):
 
 def test_learn_save_load_and_reuse(short_cfg, cbackend, tmp_path):
     k = heli_sym.learn(short_cfg, window=(0.1, 0.2))
-    assert k.W1.shape == (NODES[0],) and k.W2.shape == (NODES[1],) and np.abs(k.W1).max() > 0
+    assert (k.W1.shape, k.W2.shape) == tuple((n,) for n in short_cfg.networks.nodes) and np.abs(k.W1).max() > 0
     path = k.save(tmp_path / "k.h5")
     back = heli_sym.Knowledge.load(path, short_cfg)
     np.testing.assert_array_equal(back.W2, k.W2)

@@ -22,6 +22,7 @@ COMMANDS = [
     (["analyze"], ["--bogus"], ["--out"]),
     (["config"], ["--bogus"], []),                       # no ACTION: the missing "required" one
     (["config", "show"], ["--bogus"], ["--config"]),
+    (["config", "signals"], ["--bogus"], ["extra"]),     # takes no arguments
     (["simulate"], ["--bogus", "--out", "x"], []),       # no --out
     (["learn"], ["--bogus", "--out", "x.h5"], []),       # no --out
     (["paper"], ["--workers", "two", "--out", "x"], []),  # no --out
@@ -55,11 +56,33 @@ def test_no_command_and_config_without_action(capsys):
     for name in ("analyze", "config", "simulate", "learn", "paper", "sweep", "generate"):
         assert name in err
     assert cli_main(["config"]) == 2
-    assert capsys.readouterr().err == "heli-sym: error: config: choose an action (show)\n"
+    assert capsys.readouterr().err == "heli-sym: error: config: choose an action (show, signals)\n"
     assert cli_main(["--help"]) == 0
     out, err = capsys.readouterr()
     assert out.startswith("usage: heli-sym") and err == ""
     assert cli_main(["simulate", "--help"]) == 0 and "--backend" in capsys.readouterr().out
+
+
+def test_config_signals_lists_every_signal_with_meaning_and_unit(capsys):
+    """``heli-sym config signals``: a table of the signals a network may take (SIGNALS), name,
+    meaning and unit, status 0; each row starts with a name that network.inputs* accepts."""
+    from heli_sym import config
+    from heli_sym.model.signals import SIGNALS
+
+    assert cli_main(["config", "signals"]) == 0
+    out, err = capsys.readouterr()
+    assert err == ""
+    lines = out.splitlines()
+    assert lines[0].split() == ["name", "meaning", "unit"] and len(lines) == 1 + len(SIGNALS)
+    for line, (name, (meaning, unit, _label)) in zip(lines[1:], SIGNALS.items()):
+        assert line.split()[0] == name and meaning in line and line.endswith("  " + unit), line
+    assert "network 2 only" in next(line for line in lines if line.startswith("tau1 "))
+    assert "network 2 only" not in next(line for line in lines if line.startswith("q1 "))
+    # every listed name is accepted as an input of network 2 (tau1 too), none of them unknown
+    names = [line.split()[0] for line in lines[1:]]
+    cfg = config.load_config(sets=[f"network.inputs2={names!r}".replace("'", '"'),
+                                   f"network.ranges2={[[-1.0, 1.0]] * len(names)!r}", "network.centres2=2"])
+    assert cfg.networks.net2.inputs == tuple(names)
 
 
 def test_console_script_errors_have_no_traceback(tmp_path):
@@ -199,7 +222,7 @@ def test_numpy_backend_limits_blas_to_one_thread(monkeypatch):
     from within the stage solves of a step), whichever caller runs it; and 2 again after."""
     threadpoolctl = pytest.importorskip("threadpoolctl")
     import heli_sym
-    from heli_sym.control.vectors import N_STATE, N_XP
+    from heli_sym.control.vectors import N_XP
     from heli_sym.sim import numpy_backend as nbm
 
     def blas_threads():
@@ -224,9 +247,9 @@ def test_numpy_backend_limits_blas_to_one_thread(monkeypatch):
     cfg = heli_sym.load_config("default")
     with threadpoolctl.threadpool_limits(2, user_api="blas"):
         assert blas_threads() == {2}
-        x = np.zeros(N_STATE)
+        x = np.zeros(cfg.networks.n_state)
         x[:N_XP] = cfg.initial_state
-        nbm.NumpyBackend().rhs(0.0, x, cfg.packed)
+        nbm.NumpyBackend(cfg.networks).rhs(0.0, x, cfg.packed)
         assert seen == [{1}]
         monkeypatch.setattr(nbm.NumpyBackend, "_step", step)
         with pytest.raises(Stop):

@@ -13,7 +13,7 @@ import pytest
 
 from heli_sym import codegen, config
 from heli_sym.codegen.build import _sha256_file
-from heli_sym.codegen.layout import _closed_loop
+from heli_sym.control.closed_loop import closed_loop
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -68,7 +68,7 @@ def _portable_library_matches_native(tmp_path, native):
     from heli_sym.sim.run import initial_full_state
 
     subprocess.run(["make", "-s", "libheli.so"], cwd=tmp_path, check=True, capture_output=True, timeout=300)
-    portable = CBackend(tmp_path / "libheli.so")
+    portable = CBackend(path=tmp_path / "libheli.so")
     cfg = config.load_config()
     sim, inp, atol = cfg.simulation, cfg.packed, cfg.tolerances
     x0 = initial_full_state(cfg)
@@ -165,7 +165,7 @@ def test_shared_reciprocals_keep_the_values_and_remove_divisions(rng):
     inv, inv_r = codegen.inverse_7(), codegen.shared_reciprocals(codegen.inverse_7())
     assert divisions(inv_r) == 7 < divisions(inv)
     np.testing.assert_allclose(np.array(inv_r(K)), np.linalg.inv(K), rtol=1e-12, atol=1e-14)
-    jac = _closed_loop().staged("jac")
+    jac = closed_loop(config.load_config().networks).staged("jac")
     jac_r = codegen.shared_reciprocals(jac)
     assert divisions(jac_r) < divisions(jac) / 2
     args = [rng.uniform(0.5, 1.5, jac.sparsity_in(i).shape) for i in range(jac.n_in())]

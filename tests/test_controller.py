@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from heli_sym import codegen, config
-from heli_sym.control.closed_loop import ClosedLoop, switching_u
+from heli_sym.control.closed_loop import closed_loop, switching_u
 from heli_sym.config import lattice
 from heli_sym.model.reference import reference_function
 from heli_sym import integrator  # noqa: E402
@@ -24,64 +24,9 @@ def test_switching_function_shape():
     assert np.max(np.abs(np.diff(u))) < 0.02  # continuous: steps bounded by slope (<4) x grid (0.003)
 
 
-def _explicit_regressor(z, lat):
-    centres = np.array(list(itertools.product(*[lat[j, 0] + np.arange(3) * lat[j, 1] for j in range(len(z))])))
-    return np.exp(-np.sum(((z - centres) / lat[:, 2]) ** 2, axis=1))
-
-
-def _ptr(a):
-    import ctypes
-    return np.ascontiguousarray(a).ctypes.data_as(ctypes.POINTER(ctypes.c_double))
-
-
-@pytest.mark.parametrize("m", [7, 9])
-def test_kronecker_regressor_and_contraction_match_explicit_centres(m, rng, cbackend):
-    """The generated C kernels (Gaussians, Kronecker factors A and B, contraction W^T (A (x) B))
-    and S by MX outer products (the full right-hand side's path), against the regressor built
-    from the explicit lattice centres with NumPy's exp."""
-    import ctypes
-    cfg = config.load_config()
-    ranges = getattr(cfg.network, "ranges1" if m == 7 else "ranges2")
-    lat = lattice(ranges, 1.0, "lattice")
-    n = 0 if m == 7 else 1
-    z = np.array([lo + (hi - lo) * rng.uniform() for lo, hi in ranges])
-    phi = np.zeros(3 * m)
-    assert cbackend.lib.heli_gauss_net(n, _ptr(z), _ptr(lat.T.ravel()), _ptr(phi)) == 0
-    ps = [ca.MX.sym(f"p{j}", 3) for j in range(m)]
-    S = np.asarray(ca.Function("f", ps, [codegen.kron(ps)])(*np.split(phi, m))).ravel()
-    no, ni, st = codegen.padded(m)
-    a, b = np.zeros(no), np.zeros(ni)
-    assert cbackend.lib.heli_factors_net(n, _ptr(phi), _ptr(a), _ptr(b)) == 0
-    # the driver's blocked layout: position p holds node order[p] (A over the time inputs)
-    S2 = np.zeros(no * st)
-    S2[codegen.positions(m)] = np.outer(np.r_[b, np.zeros(st - ni)], a)
-    order = codegen.node_order(m)
-    w = rng.normal(size=3**m)
-    expect = _explicit_regressor(z, lat)
-    np.testing.assert_allclose(S, expect, rtol=1e-13, atol=1e-300)
-    assert sorted(order[order >= 0]) == list(range(3**m))
-    np.testing.assert_allclose(S2[order >= 0], expect[order[order >= 0]], rtol=1e-13, atol=1e-300)
-    assert np.all(S2[order < 0] == 0)
-    fn = cbackend.lib.heli_contract_net
-    fn.restype = ctypes.c_double
-    assert fn(n, _ptr(w), _ptr(a), _ptr(b)) == pytest.approx(w @ expect, rel=1e-12)
-
-
-@pytest.mark.parametrize("m", [7, 9])
-def test_weight_error_gram_from_gaussians_equals_the_factors_gram(m, rng, cbackend):
-    """The driver's B^T B of a step's four stage factors from their Gaussians (a product over
-    B's inputs of 3-term dots) against the dot products of the factors B themselves, as the
-    generated factor kernel forms them (checked against the explicit regressor above)."""
-    n, (no, ni, _) = (0 if m == 7 else 1), codegen.padded(m)
-    phis = rng.uniform(0, 1, (4, 3 * m))
-    B = np.zeros((4, ni))
-    for k in range(4):
-        a = np.zeros(no)
-        assert cbackend.lib.heli_factors_net(n, _ptr(phis[k]), _ptr(a), _ptr(B[k])) == 0
-    expect = [B[k] @ B[j] for k in range(4) for j in range(k, 4)]
-    got = np.zeros(10)
-    cbackend.lib.heli_bgram_net(n, _ptr(phis.ravel()), _ptr(got))
-    np.testing.assert_allclose(got, expect, rtol=1e-13)
+def _explicit_regressor(z, lat, centres):
+    axes = [lat[j, 0] + np.arange(c) * lat[j, 1] for j, c in enumerate(centres)]
+    return np.exp(-np.sum(((z - np.array(list(itertools.product(*axes)))) / lat[:, 2]) ** 2, axis=1))
 
 
 def test_step_error_gram_is_the_gram_of_its_factors(rng, cbackend):
@@ -89,19 +34,12 @@ def test_step_error_gram_is_the_gram_of_its_factors(rng, cbackend):
     be the Gram of the very factors the attempt formed (stage 0's from the start point, stages
     1..3 from the step's Gaussians), for both networks (a wrongly wired stage or a scaled Gram
     leaves the run unchanged while the bounds no longer bound)."""
-    import ctypes
-    from heli_sym.sim.c_backend import CBackend
     from heli_sym.sim.run import run
 
     cfg = config.load_config()
-    inp = cfg.packed
-    fn = cbackend.lib.heli_attempt_gram_check
-    fn.restype = ctypes.c_double
-    fn.argtypes = [ctypes.c_double, ctypes.c_double] + [ctypes.POINTER(ctypes.c_double)] * 7 + [ctypes.c_double]
     for t, h in ((0.3, 1e-3), (7.0, 2e-3)):
         x = run(cfg, cbackend, t_final=t).x_final
-        args = [np.ascontiguousarray(a) for a in (x, *CBackend._inputs(inp), cfg.tolerances)]
-        d = fn(t, h, *(_ptr(a) for a in args), cfg.simulation.rtol)
+        d = cbackend.hook("heli_attempt_gram_check", cfg.packed, t, h, x, cfg.tolerances, cfg.simulation.rtol)
         assert 0 <= d < 1e-13, d
 
 
@@ -114,7 +52,7 @@ def test_gaussian_kernel_exp_against_numpy(cbackend):
     worst = 0.0
     for zz in np.split(np.sqrt(np.linspace(0.0, 745.0, 90000)), 10000):
         phi = np.zeros(27)
-        assert cbackend.lib.heli_gauss_net(1, _ptr(zz), _ptr(lat9.T.ravel()), _ptr(phi)) == 0
+        assert cbackend.hook("heli_gauss_net", 1, zz, lat9.T.ravel(), phi) == 0
         arg = -((zz[:, None] - np.arange(3.0)[None, :]) ** 2)  # as the kernel forms it
         ref = np.exp(arg).ravel()
         normal = arg.ravel() >= -708.0
@@ -123,41 +61,15 @@ def test_gaussian_kernel_exp_against_numpy(cbackend):
     assert worst <= 2 * np.finfo(float).eps
     phi = np.zeros(27)
     zz = np.full(9, np.nan)
-    cbackend.lib.heli_gauss_net(1, _ptr(zz), _ptr(lat9.T.ravel()), _ptr(phi))
+    cbackend.hook("heli_gauss_net", 1, zz, lat9.T.ravel(), phi)
     assert np.all(np.isnan(phi))
-
-
-@pytest.mark.parametrize("m", [7, 9])
-def test_switching_kernel_against_the_symbolic_switching_function(m, rng, cbackend):
-    """The generated C switching kernel (the step's) against ClosedLoop._v (the SX expression
-    the Jacobian differentiates): inputs inside r1, between the radii, beyond r2, at the radii."""
-    import ctypes
-    cfg = config.load_config()
-    lat = lattice(getattr(cfg.network, "ranges1" if m == 7 else "ranges2"), 1.0, "lattice")
-    zs, ls, r1, r2 = ca.SX.sym("z", m), ca.SX.sym("lat", m, 3), ca.SX.sym("r1"), ca.SX.sym("r2")
-    f = ca.Function("v", [zs, ls, r1, r2], [ClosedLoop._v(zs, ls, r1, r2)])
-    fn = cbackend.lib.heli_switch_net
-    fn.restype = ctypes.c_double
-    centre, half = lat[:, 0] + lat[:, 1], lat[:, 1]
-    checked = 0
-    for rr in ((1.0, 2.0), (0.5, 1.2)):
-        for scale in (0.3, 1.0, 1.6, 3.0):
-            for _ in range(25):
-                x = rng.uniform(-scale, scale, m)
-                x[rng.integers(m)] = rng.choice([rr[0], -rr[1], 0.5 * (rr[0] + rr[1])])
-                z = centre + x * half
-                expect = float(f(z, lat, *rr))
-                got = fn(0 if m == 7 else 1, _ptr(z), _ptr(lat.T.ravel()), _ptr(np.array(rr)))
-                assert got == pytest.approx(expect, rel=1e-14, abs=1e-300), (x, rr)
-                checked += expect > 0
-    assert checked > 50  # the cases are not all outside the domain
 
 
 def test_printed_lattice_in_raw_units_is_degenerate():
     cfg = config.load_config("printed")
-    lat = lattice(cfg.network.ranges2, 1.0, "raw")
+    lat = lattice(cfg.network.ranges2, cfg.network.centres2, 1.0, "raw")
     z = np.array([(lo + hi) / 2 + 0.3 * (hi - lo) / 2 for lo, hi in cfg.network.ranges2])
-    S = _explicit_regressor(z, lat)
+    S = _explicit_regressor(z, lat, cfg.network.centres2)
     # the q2' range [-40000, 0] with raw width 1: every node but a vanishing few is zero
     assert S.max() < 1e-100
 
@@ -179,20 +91,17 @@ def test_stage_reference_lane_kernel_matches_the_symbolic_reference(variant, rng
     """The reference at a step's three stage times as the generated step forms it (one lane
     kernel for the three times, its own exp and tanh) against the symbolic reference evaluated
     by CasADi (libm), near the breakpoints too, where tanh's argument is small."""
-    import ctypes
     from heli_sym.model.reference import BREAKS
 
     cfg = config.load_config(sets=[f'reference.variant="{variant}"'])
     inp = cfg.packed
-    ref = ClosedLoop().ref_fn
+    ref = closed_loop(cfg.networks).ref_fn
     alpha = integrator.ros_transformed()["alpha"][1:]
-    fn = cbackend.lib.heli_stage_refs_net
-    fn.argtypes = [ctypes.c_double, ctypes.c_double] + [ctypes.POINTER(ctypes.c_double)] * 4
     ts = list(rng.uniform(0, 78, 20)) + [b + d for b in BREAKS for d in (-1e-3, -3e-9, 2e-9, 4e-4)]
     for t in ts:
         h = float(rng.uniform(1e-5, 5e-3))
         got = np.zeros((3, 6))
-        assert fn(t, h, _ptr(inp["pc"]), _ptr(inp["lat1"].T.ravel()), _ptr(inp["lat2"].T.ravel()), _ptr(got)) == 0
+        assert cbackend.hook("heli_stage_refs_net", inp, t, h, got) == 0
         expect = np.array([np.asarray(ref(t + a * h, inp["pc"])).ravel() for a in alpha])
         np.testing.assert_allclose(got, expect, rtol=1e-13, atol=1e-13)
 
@@ -217,7 +126,7 @@ def test_structured_step_equals_full_vector_rosenbrock_step(rng, cbackend, sets)
     cfg = config.load_config(sets=sets)
     inp = cfg.packed
     from heli_sym.sim.run import run
-    cl = ClosedLoop()
+    cl = closed_loop(cfg.networks)
     P = (inp["pp"], inp["pc"], inp["lat1"], inp["lat2"], inp["pm"])
     co = integrator.ros_transformed()
     atol = cfg.tolerances
@@ -232,7 +141,8 @@ def test_structured_step_equals_full_vector_rosenbrock_step(rng, cbackend, sets)
         v1, v2 = float(core[3]), float(core[4])
         z1 = np.asarray(cl.z1_fn(t, xp, inp["pc"])).ravel()
         z2 = np.asarray(cl.z2_fn(t, xp, y[0], inp["pc"], inp["lat1"], inp["pm"])).ravel()
-        S1, S2 = _explicit_regressor(z1, inp["lat1"]), _explicit_regressor(z2, inp["lat2"])
+        S1 = _explicit_regressor(z1, inp["lat1"], cfg.network.centres1)
+        S2 = _explicit_regressor(z2, inp["lat2"], cfg.network.centres2)
         pc = dict(zip(__import__("heli_sym.control.vectors", fromlist=["CTRL"]).CTRL, inp["pc"]))
         k1, k2 = pc["Gamma1"], pc["Gamma2"]
         hg = 1 / (h * co["gamma"])
@@ -294,51 +204,15 @@ def test_ros34pw2_is_third_order_on_a_scalar_problem():
 
 
 def _eps_max_c(cbackend, c, A, B):
-    import ctypes
-    lib = cbackend.lib
-    lib.heli_eps_max.restype = ctypes.c_double
-    p = [np.ascontiguousarray(a, dtype=float) for a in (c, A.T.ravel(), B.T.ravel())]  # column-major
-    return lib.heli_eps_max(*(a.ctypes.data_as(ctypes.POINTER(ctypes.c_double)) for a in p),
-                            A.shape[0], B.shape[0])
-
-
-@pytest.mark.parametrize("m", [7, 9])
-def test_weight_error_scan_with_w_in_blocked_layout(rng, cbackend, m):
-    """The driver's full scan of |c5 W + eps| (where the decay term matters) reads W in its
-    blocked layout: against NumPy on W in node order, with the factors' Kronecker product
-    mapped to nodes by the explicit regressor's order (codegen.node_order)."""
-    import ctypes
-
-    n, (no, ni, st) = (0 if m == 7 else 1), codegen.padded(m)
-    c = rng.normal(size=10)
-    A, B, W = rng.uniform(0, 1, (no, 4)), rng.uniform(0, 1, (ni, 4)), rng.normal(size=3**m)
-    order = codegen.node_order(m)
-    eps = np.zeros(no * st)
-    eps[codegen.positions(m)] = np.r_[B, np.zeros((st - ni, 4))] @ (c[6:10][:, None] * A.T)
-    e_nodes = np.zeros(3**m)
-    e_nodes[order[order >= 0]] = eps[order >= 0]
-    expect = np.max(np.abs(c[5] * W + e_nodes))
-    fn = cbackend.lib.heli_error_scan_net
-    fn.restype = ctypes.c_double
-    p = [np.ascontiguousarray(a, dtype=float) for a in (c, A.T.ravel(), B.T.ravel(), W)]
-    got = fn(n, *(a.ctypes.data_as(ctypes.POINTER(ctypes.c_double)) for a in p))
-    assert got == pytest.approx(expect, rel=1e-13)
-    # a spike at each edge of the blocks (the last, partly filled one too) must be found
-    pos = codegen.positions(m)
-    for i in (0, 15, 16, ni - 1):
-        for col in (0, no - 1):
-            Ws = W.copy()
-            Ws[order[pos[i, col]]] = 1e6
-            p[3] = Ws
-            got = fn(n, *(a.ctypes.data_as(ctypes.POINTER(ctypes.c_double)) for a in p))
-            assert got == pytest.approx(np.max(np.abs(c[5] * Ws + e_nodes)), rel=1e-13), (i, col)
+    # column-major A, B
+    return cbackend.hook("heli_eps_max", c, A.T.ravel(), B.T.ravel(), A.shape[0], B.shape[0])
 
 
 def test_weight_error_max_by_row_bounds_equals_a_full_scan(rng, cbackend):
     """The driver finds max |eps| (the weights' error without W) by row 2-norm bounds; a plain
     scan over all nodes is the reference, on random data, on a row whose 2-norm is the largest
     but whose max is not, and on stages that nearly cancel."""
-    no, ni = codegen.padded(9)[:2]  # network 2's layout (81 x 243)
+    no, ni = codegen.padded(config.load_config().networks, 1)[:2]  # network 2's layout (81 x 243)
 
     def scan(c, A, B):
         return np.max(np.abs(B @ (c[6:10][:, None] * A.T)))

@@ -1,5 +1,6 @@
 """Stored knowledge: format, verification, mismatch; the learned controller uses it."""
 
+import json
 import subprocess
 import sys
 
@@ -7,15 +8,16 @@ import h5py
 import numpy as np
 import pytest
 
+from conftest import spec_config
 from heli_sym import config, knowledge
-from heli_sym.control.vectors import NODES
 from heli_sym.errors import ConfigError, DataError
 
 
 @pytest.fixture
 def kfile(tmp_path, rng):
     cfg = config.load_config()
-    W1, W2 = rng.normal(size=NODES[0]) * 1e-5, rng.normal(size=NODES[1]) * 1e-5
+    n1, n2 = cfg.networks.nodes
+    W1, W2 = rng.normal(size=n1) * 1e-5, rng.normal(size=n2) * 1e-5
     p = knowledge.save(tmp_path / "k.h5", W1, W2, cfg, knowledge.default_windows(78.0))
     return p, W1, W2, cfg
 
@@ -54,8 +56,104 @@ def test_other_lattice_is_refused(kfile):
         knowledge.load(p, other)
     with pytest.raises(DataError, match="another lattice.*network 1, input 0: its width differs.*width1"):
         knowledge.load(p, config.load_config(sets=["network.width1=2.0"]))
-    with pytest.raises(DataError, match="q3_input"):
-        knowledge.load(p, config.load_config(sets=['network.q3_input="raw"']))
+
+
+
+def test_other_networks_are_refused_naming_the_field(kfile):
+    """Knowledge learned with other network inputs or centres: one line naming the first
+    differing field of the specification (exit status 6)."""
+    p, _, _, _ = kfile
+    with pytest.raises(DataError, match=r"learned with other networks: network\.inputs2 = .*cos_psi.*the controller "
+                                        r"has .*sin_psi") as exc:
+        knowledge.load(p, config.load_config("sincos"))
+    assert "\n" not in str(exc.value) and exc.value.exit_status == 6
+    with pytest.raises(DataError, match=r"network\.inputs2 = .*\"cos_psi\".*the controller has .*\"q3\""):
+        knowledge.load(p, config.load_config("printed"))
+    with pytest.raises(DataError, match=r"network\.centres1 = \[3, 3, 3, 3, 3, 3, 3\], the controller has \[2, 3,"):
+        knowledge.load(p, config.load_config(sets=["network.centres1=[2, 3, 3, 3, 3, 3, 3]"]))
+    # check_fits on a Knowledge in memory, the same message without a path
+    kn = knowledge.load(p)
+    with pytest.raises(DataError, match=r"^knowledge file '.*': learned with other networks: network\.inputs2"):
+        knowledge.check_fits(kn, config.load_config("sincos"))
+
+
+def test_the_file_stores_the_specification(kfile):
+    p, _, _, cfg = kfile
+    with h5py.File(p) as f:
+        assert int(f.attrs["format_version"]) == 2 and "q3_input" not in f.attrs
+        assert json.loads(f.attrs["network_spec"]) == cfg.networks.to_dict()
+    assert knowledge.load(p).spec == cfg.networks
+
+
+def test_the_specification_is_in_the_hash_and_must_match_the_configuration(kfile):
+    p, *_ = kfile
+    other = json.dumps(config.load_config("sincos").networks.to_dict(), sort_keys=True)
+    with h5py.File(p, "r+") as f:
+        f.attrs["network_spec"] = other
+    with pytest.raises(DataError, match="hash mismatch"):
+        knowledge.load(p)
+    with h5py.File(p, "r+") as f:   # re-hashed: the attribute now contradicts the stored configuration
+        d = [f[k][()] for k in ("W1_bar", "W2_bar", "lat1", "lat2")]
+        attrs = {k: (f.attrs[k].item() if hasattr(f.attrs[k], "item") else f.attrs[k]) for k in knowledge._HASHED[2]}
+        f.attrs["sha256"] = knowledge._digest(*d, attrs)
+    with pytest.raises(DataError, match=r"network_spec attribute contradicts its configuration \(network\.inputs2\)"):
+        knowledge.load(p)
+
+
+@pytest.mark.parametrize("shape", ["2c-3in", "mixed-small2"])
+def test_knowledge_of_other_specifications_roundtrips(tmp_path, rng, shape):
+    cfg = spec_config(shape)
+    n1, n2 = cfg.networks.nodes
+    W1, W2 = rng.normal(size=n1), rng.normal(size=n2)
+    p = knowledge.save(tmp_path / "k.h5", W1, W2, cfg, [(1.0, 2.0), (1.0, 2.0)])
+    kn = knowledge.load(p, cfg)
+    np.testing.assert_array_equal(kn.W2, W2)
+    assert kn.spec == cfg.networks and kn.lattices[1].shape == (cfg.networks.dims[1], 3)
+    field = config.load_config().networks.difference(cfg.networks)
+    with pytest.raises(DataError, match=f"learned with other networks: {field} = "):
+        knowledge.load(p, config.load_config())
+    with pytest.raises(DataError, match=f"W1 has shape \\({n1 + 1},\\), network 1 has {n1:,} nodes"):
+        knowledge.save(tmp_path / "bad.h5", np.zeros(n1 + 1), W2, cfg, [(1.0, 2.0), (1.0, 2.0)])
+
+
+def _write_v1(path, cfg, W1, W2, q3_input: str) -> None:
+    """A knowledge file as heli-sym wrote it before the networks were a specification (format
+    version 1: no network fields but q3_input in the stored configuration, a q3_input attribute)."""
+    stored = cfg.to_dict()
+    for k in ("inputs1", "inputs2", "centres1", "centres2", "max_weight_mb"):
+        stored["network"].pop(k)
+    stored["network"]["q3_input"] = q3_input
+    attrs = {"format": knowledge.FORMAT, "format_version": 1, "config": json.dumps(stored, sort_keys=True),
+             "q3_input": q3_input, "windows": json.dumps([[10.0, 78.0], [42.0, 78.0]]), "heli_sym_version": "0.1.0"}
+    lat1, lat2 = cfg.lattices
+    with h5py.File(path, "w") as f:
+        for k, v in (("W1_bar", W1), ("W2_bar", W2), ("lat1", lat1), ("lat2", lat2)):
+            f.create_dataset(k, data=v)
+        for k, v in attrs.items():
+            f.attrs[k] = v
+        f.attrs["sha256"] = knowledge._digest(W1, W2, lat1, lat2, attrs)
+
+
+def test_a_version_1_file_is_read_with_the_default_specification(tmp_path, rng):
+    cfg = config.load_config()
+    n1, n2 = cfg.networks.nodes
+    W1, W2 = rng.normal(size=n1), rng.normal(size=n2)
+    _write_v1(tmp_path / "old.h5", cfg, W1, W2, "phase")
+    kn = knowledge.load(tmp_path / "old.h5", cfg)       # q3_input = "phase": today's default networks
+    assert kn.spec == cfg.networks
+    np.testing.assert_array_equal(kn.W2, W2)
+    _write_v1(tmp_path / "raw.h5", cfg, W1, W2, "raw")  # q3 raw: network 2 takes q3 in place of cos_psi
+    kn = knowledge.load(tmp_path / "raw.h5")
+    assert kn.spec.net2.inputs == tuple("q3" if v == "cos_psi" else v for v in cfg.networks.net2.inputs)
+    with pytest.raises(DataError, match=r"network\.inputs2 = .*\"q3\".*the controller has .*\"cos_psi\""):
+        knowledge.load(tmp_path / "raw.h5", cfg)
+    with h5py.File(tmp_path / "raw.h5", "r+") as f:     # the attribute against the stored configuration
+        f.attrs["q3_input"] = "phase"
+        d = [f[k][()] for k in ("W1_bar", "W2_bar", "lat1", "lat2")]
+        attrs = {k: (f.attrs[k].item() if hasattr(f.attrs[k], "item") else f.attrs[k]) for k in knowledge._HASHED[1]}
+        f.attrs["sha256"] = knowledge._digest(*d, attrs)
+    with pytest.raises(DataError, match="q3_input attribute contradicts its configuration"):
+        knowledge.load(tmp_path / "raw.h5")
 
 
 def test_window_mean_is_the_time_average():

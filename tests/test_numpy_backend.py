@@ -4,9 +4,8 @@ import numpy as np
 import pytest
 
 from heli_sym import config
-from heli_sym.control.vectors import N_XP, NODES
+from heli_sym.control.vectors import N_XP
 from heli_sym.sim.numpy_backend import NumpyBackend, f1_model, f2_model, reference
-from heli_sym.control.vectors import N_STATE
 from heli_sym.sim.backend import Log
 from heli_sym.sim.run import initial_full_state, run
 
@@ -17,6 +16,27 @@ TIGHT = ["simulation.rtol=1e-10", "simulation.atol=1e-12", "simulation.atol_dq=1
 # default slope of 40 the start, off network 2's domain, is 40x stiffer. The comparison is
 # between backends, so any valid configuration serves.
 SOFT = ["controller.f1U=2e-4", "controller.f2U=1e-4", "controller.omega1=1e-6", "controller.omega2=1e-6"]
+# the default configuration's networks: the size of the state in the tests that use it
+N_STATE = config.load_config("default").networks.n_state
+
+
+def _weights(cfg):
+    """The slices of W1, W2 in the state of configuration cfg."""
+    spec = cfg.networks
+    return spec.weights(0), spec.weights(1)
+
+
+def _numpy_for(nb, cfg):
+    """The NumPy backend of cfg's networks (``nb``, the default's, when they are the same: the
+    'printed' configuration takes the raw q3 where the default takes cos_psi)."""
+    return nb if cfg.networks == nb.spec else NumpyBackend(cfg.networks)
+
+
+def _c_for(cb, cfg):
+    """The C backend of cfg's networks (``cb``, the default's, when they are the same)."""
+    from heli_sym.sim.c_backend import CBackend
+
+    return cb if cfg.networks == cb.spec else CBackend(cfg.networks)
 
 
 @pytest.fixture(scope="module")
@@ -64,11 +84,12 @@ def _states(cfg, rng, n=10):
     """Random (t, x): half near the operating point (networks active), half broadly scattered."""
     tau_f = cfg.filter.tau_f
     c = cfg.reference
+    n_state = cfg.networks.n_state
     out = []
     for k in range(n):
         t = rng.uniform(6.5, 75)
         r = reference(t, c.q2d_scale, c.q1d_phase, 1.0 if c.variant == "smoothed" else 0.0, c.smooth_width)
-        x = np.zeros(N_STATE)
+        x = np.zeros(n_state)
         if k % 2 == 0:
             dq3, ddq3 = rng.uniform(-130, -120), rng.uniform(-20, 20)
             x[:N_XP] = [r[0] + 1e-4 * rng.normal(), r[3] + 0.05 * rng.normal(), rng.uniform(-50, 50),
@@ -76,7 +97,7 @@ def _states(cfg, rng, n=10):
         else:
             t = rng.uniform(0, 78)
             x[:N_XP] = cfg.initial_state + rng.normal(size=N_XP) * [0.05, 0.3, 1, 0.05, 0.1, 3, 3]
-        x[N_XP:] = 1e-4 * rng.normal(size=N_STATE - N_XP)
+        x[N_XP:] = 1e-4 * rng.normal(size=n_state - N_XP)
         out.append((t, x))
     return out
 
@@ -86,15 +107,16 @@ def test_rhs_matches_c(cb, nb, case):
     name, sets = CASES[case]
     cfg = config.load_config(name, sets)
     inp = cfg.packed
+    cb, nb = _c_for(cb, cfg), _numpy_for(nb, cfg)
     rng = np.random.default_rng(7)
     active = 0
     for t, x in _states(cfg, rng):
         fc, yc = cb.rhs(t, x, inp)
         fn, yn = nb.rhs(t, x, inp)
-        assert fn.shape == (N_STATE,) and yn.shape == (2,)
+        assert fn.shape == (cfg.networks.n_state,) and yn.shape == (2,)
         np.testing.assert_allclose(fn[:N_XP], fc[:N_XP], rtol=1e-10, atol=1e-12, err_msg=f"{case} t={t}")
         np.testing.assert_allclose(yn, yc, rtol=1e-10, atol=1e-100, err_msg=f"{case} t={t}")  # S < 1e-121 is flushed
-        for sl in (slice(N_XP, N_XP + NODES[0]), slice(N_XP + NODES[0], N_STATE)):
+        for sl in _weights(cfg):
             scale = max(np.max(np.abs(fc[sl])), 1e-300)
             assert np.max(np.abs(fn[sl] - fc[sl])) <= 1e-10 * scale, f"{case} t={t}"
         active += np.all(np.abs(yc) > 1e-12)
@@ -132,6 +154,7 @@ def test_step_matches_c(cb, nb, case):
     name, sets = CASES[case]
     cfg = config.load_config(name, sets)
     inp, atol, rtol = cfg.packed, cfg.tolerances, cfg.simulation.rtol
+    cb, nb = _c_for(cb, cfg), _numpy_for(nb, cfg)
     rng = np.random.default_rng(17)
     for k, (t, x) in enumerate(_states(cfg, rng, 4)):
         h = (1e-5, 1e-4, 1e-3, 3e-5)[k]
@@ -143,7 +166,7 @@ def test_step_matches_c(cb, nb, case):
         ulp = 8 * np.finfo(float).eps * np.abs(x)
         tol_p = 1e-8 * np.max(np.abs(dc[:N_XP])) + ulp[:N_XP].max()
         np.testing.assert_allclose(dn[:N_XP], dc[:N_XP], rtol=1e-8, atol=tol_p)
-        for sl in (slice(N_XP, N_XP + NODES[0]), slice(N_XP + NODES[0], N_STATE)):
+        for sl in _weights(cfg):
             assert np.all(np.abs(dn[sl] - dc[sl]) <= 1e-8 * np.max(np.abs(dc[sl])) + ulp[sl])
 
 
@@ -180,6 +203,7 @@ def test_moving_reference_with_retries_matches_c(cb, nb):
         out[be.name] = (st, h, stats.copy(), x)
     (sc, hc, stc, xc), (sn, hn, stn, xn) = out["c"], out["numpy"]
     assert sc == sn == 0 and stc[1] > 0, stc  # some attempts were rejected
+    assert hn == pytest.approx(hc, rel=1e-6)  # the same next step size
     np.testing.assert_array_equal(stn[[0, 1]], stc[[0, 1]])
     np.testing.assert_allclose(xn[:N_XP], xc[:N_XP], rtol=1e-8, atol=1e-12)
     np.testing.assert_allclose(xn[N_XP:], xc[N_XP:], rtol=0, atol=1e-8 * np.max(np.abs(xc[N_XP:])))
@@ -189,22 +213,19 @@ def test_weight_error_with_decay_term_matches_c(cb, nb):
     """With a strong leakage (sigma = 1) the bound on the decay term c5 W of the weights' error
     is not small enough, so the C driver scans W (heli_driver_counts[2]) instead: the same steps
     and state as the NumPy backend, which always forms the whole error. (The scan's indexing is
-    checked directly in test_controller.py: here the W term stays too small to move a step.)"""
-    import ctypes
-
+    checked directly in test_specs.py: here the W term stays too small to move a step.)"""
     cfg = config.load_config("default", ["controller.sigma1=1", "controller.sigma2=1"])
     x0 = initial_full_state(cfg)
     x0[N_XP:] = 1e-2 * np.random.default_rng(2).normal(size=N_STATE - N_XP)
     c0, c1 = np.zeros(3, dtype=np.int64), np.zeros(3, dtype=np.int64)
-    ptr = lambda a: a.ctypes.data_as(ctypes.POINTER(ctypes.c_longlong))  # noqa: E731
     out = {}
     for be in (cb, nb):
         x, stats, log = x0.copy(), np.zeros(6), Log()
         if be is cb:
-            cb.lib.heli_driver_counts(ptr(c0))
+            cb.hook("heli_driver_counts", c0)
         st, _ = _advance(be, cfg, 1.0, 1.03, x, 1e-4, log, stats)
         if be is cb:
-            cb.lib.heli_driver_counts(ptr(c1))
+            cb.hook("heli_driver_counts", c1)
         out[be.name] = (st, stats.copy(), x)
     (sc, stc, xc), (sn, stn, xn) = out["c"], out["numpy"]
     assert sc == sn == 0 and stc[0] > 50
@@ -218,15 +239,12 @@ def test_driver_forms_contractions_and_reference_once(cb):
     """The C driver forms the next step's contractions in the update's pass and takes its
     stage-0 reference from the accepted step's last stage: a pass of their own only at the start
     and for each retry, heli_ref only at the start and after landings on a breakpoint."""
-    import ctypes
-
     cfg = config.load_config("default")
     before, after = np.zeros(3, dtype=np.int64), np.zeros(3, dtype=np.int64)
-    ptr = lambda a: a.ctypes.data_as(ctypes.POINTER(ctypes.c_longlong))  # noqa: E731
     x, stats, log = initial_full_state(cfg), np.zeros(6), Log()
-    cb.lib.heli_driver_counts(ptr(before))
+    cb.hook("heli_driver_counts", before)
     st, _ = _advance(cb, cfg, 5.9, 6.4, x, 1e-3, log, stats, breaks=[6.0, 12.0])
-    cb.lib.heli_driver_counts(ptr(after))
+    cb.hook("heli_driver_counts", after)
     d_ref, d_pre, _ = after - before
     assert st == 0 and stats[0] > 100 and stats[1] > 0
     assert d_pre == 1 + stats[1]

@@ -46,7 +46,7 @@ def test_logged_signals_in_c_equal_the_symbolic_map(short_runs, cbackend):
     """The run's aux signals come from the generated C (heli_aux_series); the CasADi map of the
     same symbolic function is the reference."""
     r = short_runs[0]
-    ref = sim_run.aux_signals(r.t, r.xp, r.y, r.cfg.packed)
+    ref = sim_run.aux_signals(r.t, r.xp, r.y, r.cfg.packed, r.cfg.networks)
     np.testing.assert_allclose(r.aux, ref, rtol=1e-12, atol=1e-15)
     assert r.aux.shape == (r.t.size, len(AUX)) and r.t.size > 100
 
@@ -72,7 +72,10 @@ def test_simulate_cli_writes_results_and_summary(tmp_path):
             assert name in f
         assert json.loads(f.attrs["config"])["name"] == "default"
         assert len(f.attrs["config_hash"]) == 64 and "git_commit" in f.attrs
-        assert f["weights/W2"].shape[1] == 19683
+        spec = config.load_config().networks
+        assert f["weights/W2"].shape[1] == spec.nodes[1] and f["final_state"].shape == (spec.n_state,)
+        assert json.loads(f.attrs["network_spec"]) == spec.to_dict()
+        assert (f.attrs["nodes1"], f.attrs["nodes2"]) == spec.nodes
         np.testing.assert_allclose(f["e"][:, 0], f["q"][:, 0] - f["q_d"][:, 0], atol=1e-15)
 
 
@@ -200,3 +203,13 @@ def test_configuration_doc_lists_every_field():
     from heli_sym.config import schema_markdown
     doc = (Path(__file__).resolve().parents[1] / "docs" / "configuration.md").read_text()
     assert schema_markdown() in doc, "docs/configuration.md is stale: regenerate its table from config.schema_markdown()"
+
+
+def test_configuration_doc_lists_every_signal():
+    """docs/configuration.md's table of the signals a network may take is SIGNALS'."""
+    from heli_sym.model.signals import OUTPUT_SIGNALS, SIGNALS
+    doc = (ROOT / "docs" / "configuration.md").read_text()
+    for name, (meaning, unit, _label) in SIGNALS.items():
+        row = f"| `{name}` | {meaning}{' (network 2 only)' if name in OUTPUT_SIGNALS else ''} | {unit} |"
+        assert row in doc, f"docs/configuration.md is stale: no row {row}"
+    assert "network.q3_input` is removed" in doc and "heli-sym config signals" in doc

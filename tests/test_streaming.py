@@ -15,9 +15,9 @@ import numpy as np
 import pytest
 
 import heli_sym
+from conftest import spec_config
 from heli_sym import config, knowledge
-from heli_sym.control.vectors import NODES
-from heli_sym.errors import ConfigError
+from heli_sym.errors import ConfigError, DataError
 from heli_sym.sim import metrics
 from heli_sym.sim.results import FileSink, Result
 from heli_sym.sim.run import chunk_edges, run, step_budget
@@ -49,6 +49,66 @@ def test_streamed_file_equals_the_in_memory_result(cbackend, tmp_path):
         assert f["e"].attrs["units"] == "m, rad" and json.loads(f.attrs["summary"]) == doc
 
 
+@pytest.mark.parametrize("streamed", [False, True])
+def test_results_file_stores_the_network_specification(tmp_path, streamed):
+    """results.h5 of a run with small networks (NumPy backend): the specification as the
+    ``network_spec`` attribute (JSON of spec.to_dict()) and the node counts ``nodes1``,
+    ``nodes2``; the weights and the final state sized by it; loading reads it back and refuses a
+    file whose attribute contradicts its configuration."""
+    cfg = spec_config("mixed-small2")
+    spec = cfg.networks
+    if streamed:
+        run(cfg, "numpy", t_final=0.02, sync_dt=0.01, sink=FileSink(tmp_path, flush_s=0.0))
+    else:
+        run(cfg, "numpy", t_final=0.02, sync_dt=0.01).save(tmp_path)
+    with h5py.File(tmp_path / "results.h5") as f:
+        assert json.loads(f.attrs["network_spec"]) == spec.to_dict()
+        assert (int(f.attrs["nodes1"]), int(f.attrs["nodes2"])) == spec.nodes == (2187, 24)
+        assert f["weights/W1"].shape[1:] == (2187,) and f["weights/W2"].shape[1:] == (24,)
+        assert f["final_state"].shape == (spec.n_state,) and "W2 (24)" in f["final_state"].attrs["layout"]
+    back = Result.load(tmp_path)
+    assert back.networks == spec and back.W2.shape == (3, 24) and back.x_final.shape == (spec.n_state,)
+    with h5py.File(tmp_path / "results.h5", "r+") as f:
+        other = config.load_config().networks
+        f.attrs["network_spec"] = json.dumps(other.to_dict())
+        f.attrs["nodes1"], f.attrs["nodes2"] = other.nodes
+    with pytest.raises(DataError, match=r"network_spec attribute contradicts its configuration \(network\.inputs2\)"):
+        Result.load(tmp_path)
+    with h5py.File(tmp_path / "results.h5", "r+") as f:
+        f.attrs["network_spec"] = json.dumps(spec.to_dict())
+        f.attrs["nodes1"], f.attrs["nodes2"] = 2187, 25
+    with pytest.raises(DataError, match="cannot be read"):
+        Result.load(tmp_path)
+
+
+def test_results_file_without_a_specification_reads_its_configuration(tmp_path):
+    """A results file written before the networks were a specification (no network_spec,
+    network.q3_input in its configuration) loads with the networks upgrade_stored gives it."""
+    cfg = config.load_config()
+    run(cfg, "numpy", t_final=0.01, sync_dt=0.01).save(tmp_path)
+    with h5py.File(tmp_path / "results.h5", "r+") as f:
+        for k in ("network_spec", "nodes1", "nodes2"):
+            del f.attrs[k]
+        stored = json.loads(f.attrs["config"])
+        for k in ("inputs1", "inputs2", "centres1", "centres2", "max_weight_mb"):
+            stored["network"].pop(k)
+        stored["network"]["q3_input"] = "phase"
+        f.attrs["config"] = json.dumps(stored)
+    back = Result.load(tmp_path)
+    assert back.networks == cfg.networks and back.W2.shape[1] == cfg.networks.nodes[1]
+
+
+def test_a_backend_of_other_networks_is_refused(tmp_path):
+    from heli_sym.sim.run import make_backend
+
+    be = make_backend("numpy", spec_config("2c-3in").networks)
+    with pytest.raises(ConfigError, match=r"^network\.inputs1: the numpy backend was made for other networks"):
+        run(config.load_config(), be, t_final=0.01)
+    assert make_backend("numpy").spec == config.load_config().networks
+    with pytest.raises(ConfigError, match="--backend: must be 'c' or 'numpy'"):
+        make_backend("fortran")
+
+
 def test_chunk_edges_are_lazy_and_land_on_the_multiples():
     assert list(chunk_edges(2.0, 0.5)) == [(0.0, 0.5), (0.5, 1.0), (1.0, 1.5), (1.5, 2.0)]
     assert list(chunk_edges(0.3, 0.1))[-1] == (0.2, 0.3)
@@ -77,7 +137,7 @@ def test_killed_run_leaves_readable_partial_files(cbackend, tmp_path):
     res = Result.load(out)
     assert res.status == "running" and res.t_reached >= doc["t_reached"] and res.t.size > 100
     assert res.t[-1] <= res.t_reached and np.all(np.diff(res.t) > 0)
-    assert res.W2.shape[1] == NODES[1] and res.w_t[-1] <= res.t_reached and np.isfinite(res.x_final).all()
+    assert res.W2.shape[1] == res.cfg.networks.nodes[1] and res.w_t[-1] <= res.t_reached and np.isfinite(res.x_final).all()
 
 
 def test_streaming_metrics_equal_error_metrics(rng):
@@ -135,14 +195,15 @@ def test_output_rate_guard():
         config.load_config(sets=["simulation.weight_log_dt=1e-6"])
     with pytest.raises(ConfigError, match=r"^simulation.log_dt: the run would write 20.2 MB"):
         config.load_config(sets=["simulation.log_dt=1e-5"])
-    assert sum(config.log_rates(0.01, 1.0)) == pytest.approx(0.195e6, rel=0.01)  # the default: 0.2 MB/s
+    n_weights = sum(config.load_config().networks.nodes)
+    assert sum(config.log_rates(0.01, 1.0, n_weights)) == pytest.approx(0.195e6, rel=0.01)  # the default: 0.2 MB/s
     cfg = config.load_config(sets=["simulation.log_dt=1e-5", "simulation.max_log_mb_per_s=25"])
     assert cfg.simulation.log_dt == 1e-5
 
 
 def test_learned_run_records_its_knowledge_and_warns_once(cbackend, tmp_path):
     cfg = config.load_config()
-    kn = heli_sym.Knowledge(np.zeros(NODES[0]), np.zeros(NODES[1]), cfg, [(0.0, 1.0), (0.0, 1.0)])
+    kn = heli_sym.Knowledge(*(np.zeros(n) for n in cfg.networks.nodes), cfg, [(0.0, 1.0), (0.0, 1.0)])
     path = kn.save(tmp_path / "knowledge.h5")
     with h5py.File(path) as f:
         sha = str(f.attrs["sha256"])

@@ -32,8 +32,38 @@ def test_study_imports(name, monkeypatch):
 def test_shared_metrics_on_a_short_run(monkeypatch, cbackend):
     monkeypatch.syspath_prepend(str(STUDIES))
     C = _load("_common")
-    monkeypatch.setattr(C, "backend", lambda: cbackend)
+    monkeypatch.setattr(C, "backend", lambda spec=None: cbackend)
     res = C.run(C.load_cfg("default"), 12.0)
     out = C.tracking(res)
     assert out["status"] == "ok" and np.isfinite(out["e1_rms"]) and 0 < out["share_net1"] <= 1.5
     assert out["e1_floor"] <= out["e1_rms"] * 1.0001
+
+
+def test_study_helpers_follow_the_network_specification(monkeypatch):
+    """The studies take the networks' inputs and centres from the configuration: how network 2
+    takes the azimuth, and the lattice's last centre lo + (c - 1) spacing."""
+    monkeypatch.syspath_prepend(str(STUDIES))
+    C = _load("_common")
+    assert C.azimuth_input(C.load_cfg("default")) == "phase"
+    assert C.azimuth_input(C.load_cfg("printed")) == "raw"
+    assert C.azimuth_input(C.load_cfg("sincos")) == "phase (cos, sin)"
+    cfg = C.load_cfg("default", ["network.centres1=[2, 3, 4, 5, 3, 3, 3]"])
+    lo, hi = C.lattice_bounds(cfg.lattices[0], cfg.networks[0].centres)
+    np.testing.assert_allclose(np.column_stack([lo, hi]), np.array(cfg.network.ranges1), rtol=1e-12, atol=1e-15)
+
+
+def test_network_output_contracts_lattices_of_any_centres(monkeypatch, rng):
+    """W^T S(z) by Kronecker contraction (heli_sym.reports.paper.network_output, the studies'
+    net_output) against the sum over every node, for centres that differ per input."""
+    import itertools
+
+    monkeypatch.syspath_prepend(str(STUDIES))
+    C = _load("_common")
+    centres = (2, 4, 3)
+    lat = np.array([[0.0, 1.0, 0.8], [-1.0, 0.5, 0.4], [2.0, 0.3, 0.3]])
+    W, Z = rng.normal(size=24), rng.normal(size=(9, 3)) + np.array([0.5, -0.2, 2.3])
+    ref = [sum(w * np.prod([np.exp(-((z[d] - (lat[d, 0] + k[d] * lat[d, 1])) / lat[d, 2]) ** 2) for d in range(3)])
+               for w, k in zip(W, itertools.product(*(range(c) for c in centres)))) for z in Z]
+    np.testing.assert_allclose(C.net_output(W, lat, Z, centres, chunk=4), ref, rtol=1e-12, atol=1e-15)
+    with pytest.raises(ValueError, match="centres"):
+        C.net_output(W, lat, Z, (3, 3, 3))

@@ -21,6 +21,9 @@ pytest.importorskip("distributed")
 
 from heli_sym import sweep  # noqa: E402
 from heli_sym.cli import main as cli_main  # noqa: E402
+from heli_sym.config import load_config  # noqa: E402
+
+N1, N2 = load_config().networks.nodes   # the default networks' weights (sweeps below use the default)
 
 ROOT = Path(__file__).resolve().parents[1]
 SMOKE = ROOT / "studies" / "sweeps" / "smoke.toml"
@@ -212,12 +215,13 @@ def test_a_run_that_raises_is_a_failed_record(cbackend):
     from heli_sym import config
     from heli_sym.sweep import task
 
-    task._BACKEND = cbackend   # the worker process's backend: here the session's
     cfg = config.load_config("default", overrides={"simulation": {"t_final": 0.1}, "controller": {"kind": "learned"}})
+    task._BACKEND = {cfg.networks: cbackend}   # the worker process's backends: here the session's
+    n1, n2 = cfg.networks.nodes
     rec = sweep.run_task({"key": "k", "cfg": cfg, "knowledge": types.SimpleNamespace(W1=np.zeros(3), W2=np.zeros(3)),
                           "steady_from": 10.0})
     assert rec["status"] == "failed" and "ValueError" in rec["reason"] and "\n" not in rec["reason"]
-    ok = sweep.run_task({"key": "k", "cfg": cfg, "knowledge": types.SimpleNamespace(W1=np.zeros(2187), W2=np.zeros(19683)),
+    ok = sweep.run_task({"key": "k", "cfg": cfg, "knowledge": types.SimpleNamespace(W1=np.zeros(n1), W2=np.zeros(n2)),
                          "steady_from": 10.0})
     assert ok["status"] == "ok" and ok["steady"]["from"] == pytest.approx(0.05) and ok["run_wall_s"] > 0
 
@@ -230,7 +234,7 @@ def test_learned_runs_use_the_knowledge_file(tmp_path, monkeypatch):
 
     calls = []
     fake = types.ModuleType("heli_sym.knowledge")
-    fake.load = lambda path, cfg: calls.append(Path(path)) or types.SimpleNamespace(W1=np.zeros(2187), W2=np.zeros(19683))
+    fake.load = lambda path, cfg: calls.append(Path(path)) or types.SimpleNamespace(W1=np.zeros(N1), W2=np.zeros(N2))
     monkeypatch.setitem(sys.modules, "heli_sym.knowledge", fake)
     monkeypatch.setattr(heli_sym, "knowledge", fake, raising=False)
     kfile = tmp_path / "k.h5"
@@ -240,7 +244,7 @@ def test_learned_runs_use_the_knowledge_file(tmp_path, monkeypatch):
     runs = sweep.plan(sweep.load_sweep(_write(tmp_path, body)))
     learned = [r for r in runs if r.cfg.controller.kind == "learned"]
     assert len(learned) == 2 and calls == [kfile, kfile]   # checked against each run's configuration
-    assert learned[0].knowledge_data is learned[1].knowledge_data and learned[0].knowledge_data.W1.size == 2187
+    assert learned[0].knowledge_data is learned[1].knowledge_data and learned[0].knowledge_data.W1.size == N1
     assert all(r.key != r.cfg.hash for r in learned)  # the stored weights are part of the key
     kfile.write_bytes(b"other weights")
     again = sweep.plan(sweep.load_sweep(_write(tmp_path, body)))
@@ -344,7 +348,7 @@ def test_learned_sweep_on_the_cluster(tmp_path, monkeypatch):
     import heli_sym
 
     fake = types.ModuleType("heli_sym.knowledge")
-    fake.load = lambda path, cfg: types.SimpleNamespace(W1=np.full(2187, 1e-3), W2=np.zeros(19683))
+    fake.load = lambda path, cfg: types.SimpleNamespace(W1=np.full(N1, 1e-3), W2=np.zeros(N2))
     monkeypatch.setitem(sys.modules, "heli_sym.knowledge", fake)
     monkeypatch.setattr(heli_sym, "knowledge", fake, raising=False)
     (tmp_path / "k.h5").write_bytes(b"weights")

@@ -20,23 +20,26 @@ def kron(phis: list[ca.MX]) -> ca.MX:
     return S
 
 
-def regressor(z: ca.MX, lat: ca.MX, m: int) -> ca.MX:
-    """S(z) = phi_0 (x) phi_1 (x) ... (x) phi_{m-1} (node index: first dimension slowest)
-    built by outer products (loops): the full right-hand side's path, independent of the
-    step's Kronecker-factor kernel."""
-    phi = gaussians(z, lat, m)
-    return kron([phi[3 * j:3 * j + 3] for j in range(m)])
+def regressor(z: ca.MX, lat: ca.MX, centres: tuple[int, ...], role: str) -> ca.MX:
+    """S(z) = phi_0 (x) phi_1 (x) ... (x) phi_{m-1} (node index: first input slowest) built by
+    outer products (loops): the full right-hand side's path, independent of the step's
+    Kronecker-factor kernel."""
+    phi = gaussians(z, lat, centres, role)
+    offs = [sum(centres[:j]) for j in range(len(centres) + 1)]
+    return kron([phi[offs[j]:offs[j + 1]] for j in range(len(centres))])
 
 
 @lru_cache(maxsize=None)
-def gram_fn(m: int) -> ca.Function:
+def gram_fn(centres: tuple[int, ...], role: str) -> ca.Function:
     """``(phi_a, phi_b) -> S_a^T S_b = prod_j phi_a,j^T phi_b,j`` (straight-line SX: 27 flops for
-    m = 9, and no copies of the per-dimension slices)."""
-    a, b = ca.SX.sym("a", 3 * m), ca.SX.sym("b", 3 * m)
-    g = 1
-    for j in range(m):
-        g = g * ca.dot(a[3 * j:3 * j + 3], b[3 * j:3 * j + 3])
-    return ca.Function(f"{PREFIX}gram{m}", [a, b], [g], ["phi_a", "phi_b"], ["g"])
+    9 inputs of 3 centres, and no copies of the per-input slices)."""
+    n = sum(centres)
+    a, b = ca.SX.sym("a", n), ca.SX.sym("b", n)
+    g, k = 1, 0
+    for c in centres:
+        g = g * ca.dot(a[k:k + c], b[k:k + c])
+        k += c
+    return ca.Function(f"{PREFIX}gram{role}", [a, b], [g], ["phi_a", "phi_b"], ["g"])
 
 
 @lru_cache(maxsize=1)

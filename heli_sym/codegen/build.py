@@ -246,8 +246,9 @@ def _use_fallback(root: Path, reason: str) -> Path:
     return fb
 
 
-def build_library(src_dir: Path | None = None) -> tuple[Path, dict]:
-    """Generate (if needed), compile and cache the shared library; return its path and info.
+def build_library(spec=None, src_dir: Path | None = None) -> tuple[Path, dict]:
+    """Generate, compile and cache the shared library of a network specification (a
+    ``NetworkSpec``; default: the default configuration's); return its path and info.
 
     The cache key is SHA-256 of (generated sources, compiler identity, flags). A library
     whose recorded checksum does not match (corrupt or truncated) is rebuilt. Without a
@@ -262,7 +263,7 @@ def build_library(src_dir: Path | None = None) -> tuple[Path, dict]:
     found = _compiler_or_error()
     t0 = time.perf_counter()
     with tempfile.TemporaryDirectory(prefix="heli-gen-") as tmp:
-        files = generate(src_dir or tmp)
+        files = generate(src_dir or tmp, spec)
         gen_s = time.perf_counter() - t0
         src = source_hash([f for f in files if f.suffix in (".c", ".h")])
         root = cache_dir()

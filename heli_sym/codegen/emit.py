@@ -11,7 +11,8 @@ from pathlib import Path
 
 import casadi as ca
 
-from ..control.vectors import AUX, CTRL, DIMS, N_XP, N_STATE, NODES, REF
+from ..control.networks import NetworkSpec
+from ..control.vectors import AUX, CTRL, N_XP, REF
 from ..model.plant import PARAMETERS
 from .ctext import TEMPLATES
 from .kernels import contraction, factors_kernel, gauss_kernel, switch_kernel
@@ -19,29 +20,46 @@ from .layout import layout
 from .step import functions
 
 
-def _header_defines() -> str:
-    """The sizes the driver is compiled with, as #defines at the top of closed_loop.h."""
-    lines = [f"#define HELI_N_STATE {N_STATE}", f"#define HELI_N_XP {N_XP}", f"#define HELI_N1 {NODES[0]}",
-             f"#define HELI_N2 {NODES[1]}", f"#define HELI_N_PP {len(PARAMETERS)}", f"#define HELI_N_PC {len(CTRL)}",
-             f"#define HELI_D1 {DIMS[0]}", f"#define HELI_D2 {DIMS[1]}", f"#define HELI_N_AUX {len(AUX)}",
-             f"#define HELI_N_REF {len(REF)}"]
-    for n, m in enumerate(DIMS, start=1):
-        lines += _network_defines(n, m)
+def _c_list(values) -> str:
+    return "{" + ", ".join(str(v) for v in values) + "}" if len(values) else "{0}"
+
+
+def _bgram(net, dims) -> str:
+    """C for B_a^T B_b = prod over B's inputs d of phi_a,d^T phi_b,d (a and b: two stages'
+    Gaussians), straight-line as the driver's gram_from_phi takes it."""
+    dots = []
+    for d in dims:
+        o = net.offsets[d]
+        dots.append("(" + " + ".join(f"(a)[{o + i}] * (b)[{o + i}]" for i in range(net.centres[d])) + ")")
+    return " * ".join(dots) or "1.0"
+
+
+def _header_defines(spec: NetworkSpec) -> str:
+    """The sizes the driver is compiled with, as #defines at the top of closed_loop.h: the
+    driver takes every size of the specification from here."""
+    lines = [f"#define HELI_N_STATE {spec.n_state}", f"#define HELI_N_XP {N_XP}", f"#define HELI_N1 {spec.nodes[0]}",
+             f"#define HELI_N2 {spec.nodes[1]}", f"#define HELI_N_PP {len(PARAMETERS)}", f"#define HELI_N_PC {len(CTRL)}",
+             f"#define HELI_D1 {spec.dims[0]}", f"#define HELI_D2 {spec.dims[1]}", f"#define HELI_N_AUX {len(AUX)}",
+             f"#define HELI_N_REF {len(REF)}", f"#define HELI_SPEC_TAG \"{spec.tag()}\""]
+    for n in range(2):
+        lines += _network_defines(spec, n)
     return "\n".join(lines) + "\n"
 
 
-def _network_defines(n: int, m: int) -> list[str]:
-    """Network n's weight layout (layout.py) and the names of its kernels."""
-    lay = layout(m)
-    return [f"#define HELI_NO{n} {lay['no']}", f"#define HELI_NI{n} {lay['ni']}",
-            f"#define HELI_ST{n} {lay['st']}", f"#define HELI_PRE{n} {lay['pre']}",
-            f"#define HELI_POST{n} {lay['post']}", f"#define HELI_NX{n} {lay['nx']}",
-            f"#define HELI_NR{n} {lay['nr']}",
-            f"#define HELI_NB{n} {len(lay['ndims'])}",
-            f"#define HELI_BDIMS{n} {{{', '.join(str(d) for d in lay['ndims'])}}}",
-            f"#define HELI_CONTRACT{n} {contraction(m).name()}", f"#define HELI_GAUSS{n} {gauss_kernel(m).name()}",
-            f"#define HELI_SWITCH{n} {switch_kernel(m).name()}",
-            f"#define HELI_FACTORS{n} {factors_kernel(m).name()}"]
+def _network_defines(spec: NetworkSpec, n: int) -> list[str]:
+    """Network n's sizes, weight layout (layout.py) and the names of its kernels."""
+    lay, net, k = layout(spec, n), spec[n], n + 1
+    nd = lay["ndims"]
+    return [f"#define HELI_NPHI{k} {net.nphi}", f"#define HELI_NO{k} {lay['no']}", f"#define HELI_NI{k} {lay['ni']}",
+            f"#define HELI_ST{k} {lay['st']}", f"#define HELI_NX{k} {lay['nx']}", f"#define HELI_NR{k} {lay['nr']}",
+            f"#define HELI_NB{k} {len(nd)}",
+            f"#define HELI_BGRAM{k}(a, b) ({_bgram(net, nd)})",
+            f"#define HELI_CEN{k} {_c_list(net.centres)}",
+            f"#define HELI_SA{k} {_c_list(lay['sa'])}", f"#define HELI_SB{k} {_c_list(lay['sb'])}",
+            f"#define HELI_CONTRACT{k} {contraction(spec, n).name()}",
+            f"#define HELI_GAUSS{k} {gauss_kernel(net.centres, str(k)).name()}",
+            f"#define HELI_SWITCH{k} {switch_kernel(net.centres, str(k)).name()}",
+            f"#define HELI_FACTORS{k} {factors_kernel(spec, n).name()}"]
 
 
 def _static_scalar_helpers(text: str) -> str:
@@ -52,13 +70,13 @@ def _static_scalar_helpers(text: str) -> str:
     return re.sub(r"^casadi_real (casadi_(?:sq|fabs|sign|fmax))\(", r"static casadi_real \1(", text, flags=re.M)
 
 
-def _closed_loop_sources(tmp: Path) -> dict[str, str]:
+def _closed_loop_sources(tmp: Path, spec: NetworkSpec) -> dict[str, str]:
     """closed_loop.c and closed_loop.h: CasADi's code for the step's functions (written in tmp,
     CasADi's working directory while it generates), the .c with its scalar helpers static, the .h
     with the sizes."""
     cg = ca.CodeGenerator("closed_loop.c", {"with_header": True, "casadi_real": "double", "casadi_int": "long long int",
                                             "verbose": False, "indent": 2})
-    for f in functions().values():
+    for f in functions(spec).values():
         cg.add(f)
     cwd = os.getcwd()
     try:
@@ -68,23 +86,31 @@ def _closed_loop_sources(tmp: Path) -> dict[str, str]:
         os.chdir(cwd)
     c, h = (tmp / "closed_loop.c").read_text(), (tmp / "closed_loop.h").read_text()
     guard = "#ifdef __cplusplus\nextern \"C\" {"
-    return {"closed_loop.c": _static_scalar_helpers(c), "closed_loop.h": h.replace(guard, _header_defines() + guard, 1)}
+    return {"closed_loop.c": _static_scalar_helpers(c), "closed_loop.h": h.replace(guard, _header_defines(spec) + guard, 1)}
 
 
-def generate(out_dir: Path | str, scenario=None) -> list[Path]:
-    """Write the generated C (closed_loop.c/.h), the driver, main.c and a Makefile to out_dir,
+def generate(out_dir: Path | str, spec: NetworkSpec | None = None, scenario=None) -> list[Path]:
+    """Write the generated C (closed_loop.c/.h), the driver, main.c and a Makefile to out_dir
+    for the networks ``spec`` (default: the ``scenario``'s, else the default configuration's),
     and scenario.h (the numbers main.c runs) for the configuration ``scenario`` (a ``Config``)
     if given.
 
-    The output depends only on the symbolic model and the lattice sizes, never on numeric
-    configuration values, so the same files serve every configuration.
+    The output depends only on the symbolic model and the network specification (inputs and
+    centres), never on numeric configuration values, so the same files serve every
+    configuration with that specification.
     """
+    if spec is None:
+        from ..config import load_config
+
+        spec = scenario.networks if scenario is not None else load_config("default").networks
+    if scenario is not None and scenario.networks != spec:
+        raise ValueError("generate: the scenario's networks differ from spec")
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     tmp = out / ".gen"
     tmp.mkdir(exist_ok=True)
     written = []
-    for name, text in _closed_loop_sources(tmp).items():
+    for name, text in _closed_loop_sources(tmp, spec).items():
         (out / name).write_text(text)
         written.append(out / name)
     shutil.rmtree(tmp)

@@ -1,8 +1,9 @@
 """The C kernels the generated functions call: CasADi external functions with C bodies.
 
 The fixed bodies (exp, Gaussians, switching, contraction, a stage's W^T S) are templates in
-``templates/kernels/`` (:mod:`.ctext`), filled in here with the networks' sizes; the Kronecker
-products are C generated here (``kron_c``: loops with constant trip counts per dimension).
+``templates/kernels/`` (:mod:`.ctext`), filled in here with the sizes of a network
+specification (inputs and centres per input); the Kronecker products are C generated here
+(``kron_c``: loops with constant trip counts per input).
 The kernels are only generated, never compiled by CasADi (``jit: False``: no compiler at
 creation, no files in the working directory), so they cannot be evaluated from Python; the
 tests check the compiled ones through the driver's hooks.
@@ -10,10 +11,12 @@ tests check the compiled ones through the driver's hooks.
 
 from __future__ import annotations
 
+import math
 from functools import lru_cache
 
 import casadi as ca
 
+from ..control.networks import NetworkSpec
 from .ctext import fill
 from .layout import layout, padded
 
@@ -41,95 +44,143 @@ def expm1_c(x: str, out: str) -> str:
     return fill("expm1.c", x=x, reduce=fill("exp_reduce.c", x="xc"), out=out)
 
 
-def kron_c(dims: list[int], out: str) -> str:
-    """C for out = phi_d0 (x) phi_d1 (x) ... over the given dimensions of phi[3 j + k] (the first
-    slowest, as kron()): grown one dimension at a time from the last, each level into its own
-    array with constant trip counts, so that gcc unrolls and vectorizes it (products only: the
-    result does not depend on how the compiler fuses operations)."""
-    lines, src, n = [], f"(phi + {3 * dims[-1]})", 3
+def _tag(centres) -> str:
+    """A kernel name's size part: ``'3x7'`` for 7 inputs of 3 centres, ``'2_5_3'`` otherwise."""
+    c = tuple(centres)
+    return f"{c[0]}x{len(c)}" if c and len(set(c)) == 1 else "_".join(map(str, c)) or "0"
+
+
+def kron_c(centres, offsets, dims, out: str) -> str:
+    """C for out = phi_d0 (x) phi_d1 (x) ... over the given inputs of ``phi`` (input j's
+    ``centres[j]`` Gaussians at ``phi[offsets[j]]``; the first input slowest, as kron()):
+    grown one input at a time from the last, each level into its own array with constant
+    trip counts, so that gcc unrolls and vectorizes it (products only: the result does not
+    depend on how the compiler fuses operations). No inputs: out[0] = 1."""
+    dims = list(dims)
+    if not dims:
+        return f"{out}[0] = 1;\n"
+    last = dims[-1]
+    if len(dims) == 1:
+        return (f"{{\ncasadi_int k;\nfor (k = 0; k < {centres[last]}; ++k) {out}[k] = phi[{offsets[last]} + k];\n}}\n")
+    lines, src, n = [], f"(phi + {offsets[last]})", centres[last]
     for pos in range(len(dims) - 2, -1, -1):
         j = dims[pos]
         dst = out if pos == 0 else f"t{pos}"
         if pos != 0:
-            lines.append(f"casadi_real {dst}[{3 * n}];")
-        lines.append(f"for (k = 0; k < 3; ++k) for (i = 0; i < {n}; ++i) "
-                     f"{dst}[i + {n} * k] = {src}[i] * phi[{3 * j} + k];")
-        src, n = dst, 3 * n
-    if len(dims) == 1:
-        lines.append(f"for (k = 0; k < 3; ++k) {out}[k] = phi[{3 * dims[0]} + k];")
-    return "{\n" + ("casadi_int k;" if len(dims) == 1 else "casadi_int i, k;") + "\n" + "\n".join(lines) + "\n}\n"
+            lines.append(f"casadi_real {dst}[{centres[j] * n}];")
+        lines.append(f"for (k = 0; k < {centres[j]}; ++k) for (i = 0; i < {n}; ++i) "
+                     f"{dst}[i + {n} * k] = {src}[i] * phi[{offsets[j]} + k];")
+        src, n = dst, centres[j] * n
+    return "{\ncasadi_int i, k;\n" + "\n".join(lines) + "\n}\n"
+
+
+def _per_input(name: str, values, ctype: str = "casadi_int") -> str:
+    """A constant per input for a kernel's loop over its inputs: a literal where all inputs
+    share it (constant trip counts for gcc), else a static table ``name[j]``."""
+    vals = list(values)
+    if len(set(vals)) == 1:
+        return ""
+    return f"static const {ctype} {name}_t[{len(vals)}] = {{{', '.join(map(str, vals))}}};"
+
+
+def _ref(name: str, values) -> str:
+    vals = list(values)
+    return str(vals[0]) if len(set(vals)) == 1 else f"{name}_t[j]"
 
 
 @lru_cache(maxsize=None)
-def switch_kernel(m: int) -> ca.Function:
-    """``(z[m], lat[m x 3], rr[2] = (r1, r2)) -> v``: the switching function of a network (eq. 13,
-    the product over its inputs) as a C kernel that CasADi inlines, the exponentials vectorized.
-    The Jacobian keeps the SX expression (controller.ClosedLoop._v); tests compare the two."""
-    body = fill("switch.c", m=m, exp=exp_c("g", "e"))
-    return _kernel(f"{PREFIX}switch{m}", body, ["z", "lat", "rr"], ["sw"], [_dense(m, 1), _dense(m, 3), _dense(2, 1)],
-                   [_dense(1, 1)])
+def switch_kernel(centres: tuple[int, ...], role: str) -> ca.Function:
+    """``(z[m], lat[m x 3], rr[2] = (r1, r2)) -> v``: the switching function of a network over
+    inputs with ``centres`` (eq. 13, the product over its inputs) as a C kernel that CasADi
+    inlines, the exponentials vectorized. ``role`` names it (``heli_switch<role>``). The
+    Jacobian keeps the SX expression (ClosedLoop._v); tests compare the two."""
+    m = len(centres)
+    halves = [repr((c - 1) / 2) for c in centres]
+    body = fill("switch.c", m=m, table=_per_input("hc", halves, "casadi_real"), hc=_ref("hc", halves),
+                exp=exp_c("g", "e"))
+    return _kernel(f"{PREFIX}switch{role}", body, ["z", "lat", "rr"], ["sw"],
+                   [_dense(m, 1), _dense(m, 3), _dense(2, 1)], [_dense(1, 1)])
 
 
 @lru_cache(maxsize=None)
-def gauss_kernel(m: int) -> ca.Function:
-    """``(z[m], lat[m x 3]) -> phi[3m]``: the 3 Gaussians of each dimension (phi[3j:3j+3] for
-    dimension j) as a C kernel that CasADi inlines (like ``contraction``): the exponentials in
-    one vectorized loop. Generated only: it cannot be evaluated from Python (the tests check
-    the compiled kernel against NumPy through the driver hook ``heli_gauss_net``)."""
-    body = fill("gauss.c", m=m, m2=2 * m, m3=3 * m, exp=exp_c("x", "e"))
-    return _kernel(f"{PREFIX}gauss{m}", body, ["z", "lat"], ["phi"], [_dense(m, 1), _dense(m, 3)], [_dense(3 * m, 1)])
+def gauss_kernel(centres: tuple[int, ...], role: str) -> ca.Function:
+    """``(z[m], lat[m x 3]) -> phi[sum centres]``: the Gaussians of each input (input j's
+    ``centres[j]`` at phi[offset_j], offsets the running sums) as a C kernel that CasADi
+    inlines (like ``contraction``): the exponentials in one vectorized loop. ``role`` names it
+    (``heli_gauss<role>``). Generated only: it cannot be evaluated from Python (the tests
+    check the compiled kernel against NumPy through the driver hook ``heli_gauss_net``)."""
+    m, nphi = len(centres), sum(centres)
+    offsets = [sum(centres[:j]) for j in range(m)]
+    uniform = len(set(centres)) == 1
+    table = "" if uniform else _per_input("nc", centres) + "\n" + _per_input("off", offsets)
+    off = f"{centres[0]} * j" if uniform else "off_t[j]"
+    body = fill("gauss.c", m=m, m2=2 * m, nphi=nphi, table=table, nc=_ref("nc", centres), off=off,
+                exp=exp_c("x", "e"))
+    return _kernel(f"{PREFIX}gauss{role}", body, ["z", "lat"], ["phi"], [_dense(m, 1), _dense(m, 3)],
+                   [_dense(nphi, 1)])
 
 
-def gaussians(z: ca.MX, lat: ca.MX, m: int) -> ca.MX:
-    """The 3 Gaussians of each of the m dimensions at input z: phi[3j:3j+3] for dimension j."""
-    return gauss_kernel(m)(z, lat)
+def gaussians(z: ca.MX, lat: ca.MX, centres: tuple[int, ...], role: str) -> ca.MX:
+    """The Gaussians of each input at z: input j's ``centres[j]`` at phi[offset_j]."""
+    return gauss_kernel(tuple(centres), role)(z, lat)
 
 
 @lru_cache(maxsize=None)
-def contraction(m: int) -> ca.Function:
-    """``(W, A, B) -> W^T (A (x) B)`` for a network over m dimensions, as a C kernel that CasADi
+def contraction(spec: NetworkSpec, n: int) -> ca.Function:
+    """``(W, A, B) -> W^T (A (x) B)`` for network n of ``spec``, as a C kernel that CasADi
     inlines into the generated code (unbuffered: W is read in place). CasADi's own dense
     ``mtimes`` loops through sparsity indices and stores per element; this one vectorizes."""
-    no, ni, st = padded(m)
+    no, ni, st = padded(spec, n)
     body = fill("contract.c", ni=ni, no=no, st=st)
-    return _kernel(f"{PREFIX}contract{m}", body, ["wm", "fa", "fb"], ["r"],
+    return _kernel(f"{PREFIX}contract{n + 1}", body, ["wm", "fa", "fb"], ["r"],
                    [_dense(no * st, 1), _dense(no, 1), _dense(ni, 1)], [_dense(1, 1)])
 
 
 @lru_cache(maxsize=None)
-def factors_kernel(m: int) -> ca.Function:
-    """``phi[3m] -> (A, B)``: the Kronecker factors of S = A (x) B (``layout``; phi as from
+def factors_kernel(spec: NetworkSpec, n: int) -> ca.Function:
+    """``phi -> (A, B)``: the Kronecker factors of S = A (x) B (``layout``; phi as from
     ``gaussians``; as a matrix S_mat = B A^T, row i and column c as the driver's weights) as a C
     kernel, which the driver calls on each stage's Gaussians into its own buffers (driver.c:
     stage_factors, call_fac; as an output of the step each factor cost a copy)."""
-    lay = layout(m)
-    body = kron_c(list(lay["adims"]), "A") + kron_c(list(lay["ndims"]), "B")
-    return _kernel(f"{PREFIX}factors{m}", body, ["phi"], ["A", "B"], [_dense(3 * m, 1)],
+    lay, net = layout(spec, n), spec[n]
+    body = kron_c(net.centres, net.offsets, lay["adims"], "A") + kron_c(net.centres, net.offsets, lay["ndims"], "B")
+    return _kernel(f"{PREFIX}factors{n + 1}", body, ["phi"], ["A", "B"], [_dense(net.nphi, 1)],
                    [_dense(lay["no"], 1), _dense(lay["ni"], 1)])
 
 
+def time_centres(spec: NetworkSpec) -> tuple[tuple[int, ...], tuple[int, ...]]:
+    """The centre counts of each network's time inputs (``layout``'s rdims)."""
+    return tuple(tuple(spec[n].centres[j] for j in layout(spec, n)["rdims"]) for n in range(2))
+
+
 @lru_cache(maxsize=None)
-def stage_kron_kernel(k1: int, k2: int) -> ca.Function:
+def stage_kron_kernel(spec: NetworkSpec) -> ca.Function:
     """``phi -> (R1, R2)``: the Kronecker products of the two networks' time inputs at three
     stage times as a C kernel (``Generator.stage_factors``); phi holds per stage time the
-    Gaussians of network 1's k1 inputs, then network 2's k2; R_n has a column per stage time."""
-    k, body = k1 + k2, ""
+    Gaussians of network 1's time inputs, then network 2's; R_n has a column per stage time
+    (a single 1 for a network without time inputs)."""
+    tc = time_centres(spec)
+    cen = (*tc[0], *tc[1])
+    per = sum(cen)
+    offs = [sum(cen[:j]) for j in range(len(cen))]
+    k1, body = len(tc[0]), ""
+    nr = [math.prod(c) for c in tc]
     for s_ in range(3):
-        body += kron_c(list(range(s_ * k, s_ * k + k1)), f"(R1 + {s_ * 3 ** k1})")
-        body += kron_c(list(range(s_ * k + k1, s_ * k + k)), f"(R2 + {s_ * 3 ** k2})")
-    return _kernel(f"{PREFIX}stagekron", body, ["phi"], ["R1", "R2"], [_dense(9 * k, 1)],
-                   [_dense(3 ** k1, 3), _dense(3 ** k2, 3)])
+        shift = [o + s_ * per for o in offs]
+        body += kron_c(cen, shift, range(k1), f"(R1 + {s_ * nr[0]})")
+        body += kron_c(cen, shift, range(k1, len(cen)), f"(R2 + {s_ * nr[1]})")
+    return _kernel(f"{PREFIX}stagekron", body, ["phi"], ["R1", "R2"], [_dense(max(3 * per, 1), 1)],
+                   [_dense(nr[0], 3), _dense(nr[1], 3)])
 
 
 @lru_cache(maxsize=None)
-def pdot_kernel(m: int, j: int) -> ca.Function:
-    """``(P, phi) -> W^T S`` at stage j + 1 of a step, for the network over m inputs: P holds
-    W contracted over its time inputs at the stage times 1..3 (``3 nx`` columns of stride st),
-    phi the stage's Gaussians (for B and for A's inputs other than the time inputs)."""
-    lay = layout(m)
-    ex = [d for d in lay["adims"] if d not in lay["rdims"]]
-    kron = (f"casadi_real E[{lay['nx']}];\n" + kron_c(ex, "E")) if ex else "const casadi_real E[1] = {1};\n"
-    kron += kron_c(list(lay["ndims"]), "b")
+def pdot_kernel(spec: NetworkSpec, n: int, j: int) -> ca.Function:
+    """``(P, phi) -> W^T S`` at stage j + 1 of a step, for network n: P holds W contracted over
+    its time inputs at the stage times 1..3 (``3 nx`` columns of stride st), phi the stage's
+    Gaussians (for B and for A's inputs other than the time inputs)."""
+    lay, net = layout(spec, n), spec[n]
+    kron = f"casadi_real E[{lay['nx']}];\n" + kron_c(net.centres, net.offsets, lay["xdims"], "E")
+    kron += kron_c(net.centres, net.offsets, lay["ndims"], "b")
     body = fill("pdot.c", kron=kron, nx=lay["nx"], ni=lay["ni"], st=lay["st"], j=j)
-    return _kernel(f"{PREFIX}pdot{m}_{j}", body, ["p", "phi"], ["r"],
-                   [_dense(3 * lay["nx"] * lay["st"], 1), _dense(3 * m, 1)], [_dense(1, 1)])
+    return _kernel(f"{PREFIX}pdot{n + 1}_{j}", body, ["p", "phi"], ["r"],
+                   [_dense(3 * lay["nx"] * lay["st"], 1), _dense(net.nphi, 1)], [_dense(1, 1)])

@@ -13,7 +13,7 @@ straight-line code):
   onto the 7 plant states, and the step never reads the weights: stage 0's outputs ``ws0``
   come in, and so do ``p1, p2``, the weights contracted over each network's time inputs (the
   inputs that depend on the reference alone) at the stage times 1..3, from which a later
-  stage's ``W^T S`` costs 3^5 x 3 flops (``layout``), ``rs``, the reference values there,
+  stage's ``W^T S`` costs a pass over B's nodes per node of A's extra inputs (``layout``), ``rs``, the reference values there,
   ``r0``, stage 0's, and stage 0's Gaussians and switching values ``phi0, sw0``. The algebra
   between the C kernels is straight-line SX (``_Segments``).
   The weights' new values and error estimate come out as coefficients ``c`` of a rank-4 update
@@ -26,8 +26,8 @@ straight-line code):
 - ``heli_fac1/heli_fac2(r, xp, ...) -> (phi, sw)``: the Gaussians and switching values of
   networks 1 and 2 at a state (stage 0 of the steps from there; the driver forms its factors
   for the stage-0 contractions), and the kernels exported for the driver and its test hooks:
-  ``heli_contract7/9`` (W^T S), ``heli_gauss7/9`` (the Gaussians, which the step inlines),
-  ``heli_factors7/9`` (the Kronecker factors, which the driver calls), ``heli_switch7/9`` (the
+  ``heli_contract1/2`` (W^T S), ``heli_gauss1/2`` (the Gaussians, which the step inlines),
+  ``heli_factors1/2`` (the Kronecker factors, which the driver calls), ``heli_switch1/2`` (the
   switching functions, inlined in the step).
 - ``heli_rhs(t, x, ...) -> xdot``: the full right-hand side (for tests and the NumPy oracle).
 - ``heli_aux(t, xp, y, ...) -> aux``: the logged signals (controller.AUX) of a logged sample.
@@ -43,14 +43,16 @@ from functools import lru_cache
 
 import casadi as ca
 
-from ..control.vectors import CTRL, DIMS, N_XP, N_STATE, NODES, REF
+from ..control.closed_loop import closed_loop
+from ..control.networks import NetworkSpec
+from ..control.vectors import CTRL, N_XP, REF
 from ..integrator import ros_transformed
 from ..model.plant import PARAMETERS
 from .algebra import gram_fn, inverse_7, regressor, shared_reciprocals, vmax
 from .kernels import (PREFIX, contraction, factors_kernel, gauss_kernel, gaussians, pdot_kernel, stage_kron_kernel,
-                      switch_kernel)
+                      switch_kernel, time_centres)
 from .lanes import lanes_kernel
-from .layout import _closed_loop, layout
+from .layout import layout
 
 
 def _is_zero(c) -> bool:
@@ -103,27 +105,28 @@ class _Segments:
 
 
 class Generator:
-    """Builds the MX functions from the symbolic closed loop."""
+    """Builds the MX functions from the symbolic closed loop of a network specification."""
 
-    def __init__(self):
-        self.cl = _closed_loop()
+    def __init__(self, spec: NetworkSpec):
+        self.spec = spec
+        self.cl = closed_loop(spec)
         self.t = ca.MX.sym("t")
         self.h = ca.MX.sym("h")
-        self.x = ca.MX.sym("x", N_STATE)
+        self.x = ca.MX.sym("x", spec.n_state)
         self.xp = ca.MX.sym("xp", N_XP)
         # W contracted over the time inputs at the stage times 1..3 of a step (driver: precontract)
-        self.P = [ca.MX.sym(f"p{n + 1}", 3 * layout(m)["nx"] * layout(m)["st"]) for n, m in enumerate(DIMS)]
+        self.P = [ca.MX.sym(f"p{n + 1}", 3 * layout(spec, n)["nx"] * layout(spec, n)["st"]) for n in range(2)]
         self.rs = ca.MX.sym("rs", len(REF), 3)  # the reference values at the stage times 1..3
         self.r0 = ca.MX.sym("r0", len(REF))  # and at t (the driver keeps them from the step before)
         self.pp = ca.MX.sym("pp", len(PARAMETERS))
         self.pc = ca.MX.sym("pc", len(CTRL))
-        self.lat1 = ca.MX.sym("lat1", DIMS[0], 3)
-        self.lat2 = ca.MX.sym("lat2", DIMS[1], 3)
+        self.lat1 = ca.MX.sym("lat1", spec.dims[0], 3)
+        self.lat2 = ca.MX.sym("lat2", spec.dims[1], 3)
         self.pm = ca.MX.sym("pm", len(PARAMETERS))
-        self.atol = ca.MX.sym("atol", N_STATE)
+        self.atol = ca.MX.sym("atol", spec.n_state)
         self.ws0 = ca.MX.sym("ws0", 2)
         # stage 0's Gaussians (network 1's, then network 2's) and switching values (heli_fac1/2)
-        self.phi0 = ca.MX.sym("phi0", 3 * sum(DIMS))
+        self.phi0 = ca.MX.sym("phi0", spec[0].nphi + spec[1].nphi)
         self.sw0 = ca.MX.sym("sw0", 2)
         self.rtol = ca.MX.sym("rtol")
         # the core functions take the reference values r = ref_fn(t), formed once per stage time
@@ -136,21 +139,26 @@ class Generator:
     def switching(self, n: int, z: ca.MX) -> ca.MX:
         """v_n(z) of network n (0, 1) by the C kernel."""
         lat, r = (self.lat1, ("r11", "r12")) if n == 0 else (self.lat2, ("r21", "r22"))
-        return switch_kernel(DIMS[n])(z, lat, ca.vertcat(*(self.pc_(k) for k in r)))
+        return switch_kernel(self.spec[n].centres, str(n + 1))(z, lat, ca.vertcat(*(self.pc_(k) for k in r)))
+
+    def gaussians(self, n: int, z: ca.MX) -> ca.MX:
+        """Network n's Gaussians at its input z (the step's kernel)."""
+        return gaussians(z, (self.lat1, self.lat2)[n], self.spec[n].centres, str(n + 1))
 
     def split(self, x):
-        return x[:N_XP], x[N_XP:N_XP + NODES[0]], x[N_XP + NODES[0]:]
+        w1, w2 = self.spec.weights(0), self.spec.weights(1)
+        return x[:N_XP], x[w1.start:w1.stop], x[w2.start:w2.stop]
 
     def evaluate(self, t, x) -> tuple[ca.MX, ca.MX]:
         """Full right-hand side at (t, x) and the network outputs y = (y1, y2)."""
         xp, W1, W2 = self.split(x)
         r = self.f["ref"](t, self.pc)
         z1 = self.f["z1"](r, xp, self.pc)
-        S1 = regressor(z1, self.lat1, DIMS[0])
+        S1 = regressor(z1, self.lat1, self.spec[0].centres, "1")
         y1 = ca.dot(W1, S1)
         sw1 = self.switching(0, z1)
         z2 = self.f["z2"](r, sw1, xp, y1, self.pc, self.lat1, self.pm)
-        S2 = regressor(z2, self.lat2, DIMS[1])
+        S2 = regressor(z2, self.lat2, self.spec[1].centres, "2")
         y2 = ca.dot(W2, S2)
         xp_dot, s1, s2, v1, v2 = self.f["core"](r, sw1, self.switching(1, z2), xp, y1, y2, self.pp, self.pc,
                                                 self.lat1, self.lat2, self.pm)
@@ -193,7 +201,7 @@ class Generator:
         if co["alpha"][3] != 1.0:
             # the driver takes the last stage's reference values as the next step's stage 0's
             raise ValueError("the tableau's last stage time must be t + h exactly (alpha_4 = 1)")
-        rds = [list(layout(m)["rdims"]) for m in DIMS]
+        rds = [list(layout(self.spec, n)["rdims"]) for n in range(2)]
         zref = self.cl.zref_fn()
         # the reference at the three stage times in one lane kernel (a fourth lane pads)
         ts = ca.vertcat(*(self.t + co["alpha"][i] * self.h for i in (1, 2, 3, 3)))
@@ -202,8 +210,13 @@ class Generator:
         # the time inputs of both networks at the three stage times: one Gaussian kernel (54 exp
         # in one vectorized loop) and one kernel for the six Kronecker products
         lat = ca.vertcat(self.lat1[rds[0], :], self.lat2[rds[1], :])
-        phi = gauss_kernel(3 * lat.size1())(ca.vertcat(*(zref(r, self.pc) for r in rs)), ca.repmat(lat, 3, 1))
-        R1, R2 = stage_kron_kernel(len(rds[0]), len(rds[1]))(phi)
+        tc = time_centres(self.spec)
+        if lat.size1():
+            phi = gauss_kernel((*tc[0], *tc[1]) * 3, "t")(ca.vertcat(*(zref(r, self.pc) for r in rs)),
+                                                           ca.repmat(lat, 3, 1))
+        else:  # neither network has time inputs: R1, R2 are ones
+            phi = ca.MX.zeros(1, 1)
+        R1, R2 = stage_kron_kernel(self.spec)(phi)
         return ca.Function("heli_stagefac", [self.t, self.h, self.pc, self.lat1, self.lat2],
                            [r3, R1, R2],
                            ["t", "h", "pc", "lat1", "lat2"], ["rs", "R1", "R2"])
@@ -218,10 +231,10 @@ class Generator:
         z1 = self.f["z1"](r, xp, self.pc)
         z2 = self.f["z2"](r, sw1, xp, y1, self.pc, self.lat1, self.pm)
         return (ca.Function("heli_fac1", [r, xp, self.pc, self.lat1],
-                            [gaussians(z1, self.lat1, DIMS[0]), self.switching(0, z1)],
+                            [self.gaussians(0, z1), self.switching(0, z1)],
                             ["r", "xp", "pc", "lat1"], ["phi", "sw"]),
                 ca.Function("heli_fac2", [r, xp, y1, sw1, self.pc, self.lat1, self.lat2, self.pm],
-                            [gaussians(z2, self.lat2, DIMS[1]), self.switching(1, z2)],
+                            [self.gaussians(1, z2), self.switching(1, z2)],
                             ["r", "xp", "y1", "sw1", "pc", "lat1", "lat2", "pm"], ["phi", "sw"]))
 
     def reference(self) -> ca.Function:
@@ -279,18 +292,18 @@ class _Stages:
         if k == 0:
             return self.wdots[n][i]
         a, b = sorted((k - 1, i))
-        return gram_fn(DIMS[n])(self.phis[n][a], self.phis[n][b])
+        return gram_fn(self.gen.spec[n].centres, str(n + 1))(self.phis[n][a], self.phis[n][b])
 
     def kernels(self, n, z, i):
         """Network n's C kernels at stage i > 0 on its input z (MX): Gaussians, W^T S
         (from W contracted over the time inputs in advance, P) and the switching value
         (a leaf)."""
-        lat, leaf = (self.gen.lat1, self.gen.lat2)[n], self.tr.leaf
-        phi = gaussians(z, lat, DIMS[n])
+        lat, leaf, spec = (self.gen.lat1, self.gen.lat2)[n], self.tr.leaf, self.gen.spec
+        phi = self.gen.gaussians(n, z)
         self.gauss[n].append(phi)
         self.phis[n].append(leaf(phi))
-        self.wdots[n].append(leaf(pdot_kernel(DIMS[n], i - 1)(self.gen.P[n], phi)))
-        return leaf(switch_kernel(DIMS[n])(z, lat, self.rr[n]))
+        self.wdots[n].append(leaf(pdot_kernel(spec, n, i - 1)(self.gen.P[n], phi)))
+        return leaf(switch_kernel(spec[n].centres, str(n + 1))(z, lat, self.rr[n]))
 
     def output(self, n, coef, i):
         return sum(coef[k] * self.gram(n, k, i) for k in range(len(coef)) if not _is_zero(coef[k]))
@@ -330,7 +343,7 @@ class _Stages:
     def _networks(self, i: int, ri, Xp, XW, z1):
         """(sw1, sw2, y1, y2): the networks' switching values and outputs at stage i."""
         if i == 0:  # stage 0 is at (t, xp) for every attempt: its values come in
-            d1 = 3 * DIMS[0]
+            d1 = self.gen.spec[0].nphi
             self.phis[0].append(self.phi0[:d1])
             self.phis[1].append(self.phi0[d1:])
             self.wdots[0].append(self.ws0[0])
@@ -406,14 +419,15 @@ class _Stages:
         return [xp_new, err, cf1, ca.horzcat(*self.gauss[0]), cf2, ca.horzcat(*self.gauss[1])]
 
 
-@lru_cache(maxsize=1)
-def functions() -> dict[str, ca.Function]:
-    """The MX functions (built once per process)."""
-    g = Generator()
+@lru_cache(maxsize=4)
+def functions(spec: NetworkSpec) -> dict[str, ca.Function]:
+    """The MX functions of a network specification (built once per process and specification)."""
+    g = Generator(spec)
     fac1, fac2 = g.stage0()
-    return {"step": g.step(), "rhs": g.rhs(), "aux": g.aux(), "fac1": fac1, "fac2": fac2, "stagefac": g.stage_factors(),
-            "ref": g.reference(),
-            "contract1": contraction(DIMS[0]), "contract2": contraction(DIMS[1]),
-            "gauss1": gauss_kernel(DIMS[0]), "gauss2": gauss_kernel(DIMS[1]),
-            "switch1": switch_kernel(DIMS[0]), "switch2": switch_kernel(DIMS[1]),
-            "factors1": factors_kernel(DIMS[0]), "factors2": factors_kernel(DIMS[1])}
+    out = {"step": g.step(), "rhs": g.rhs(), "aux": g.aux(), "fac1": fac1, "fac2": fac2,
+           "stagefac": g.stage_factors(), "ref": g.reference()}
+    for n in range(2):
+        c, k = spec[n].centres, str(n + 1)
+        out |= {f"contract{k}": contraction(spec, n), f"gauss{k}": gauss_kernel(c, k),
+                f"switch{k}": switch_kernel(c, k), f"factors{k}": factors_kernel(spec, n)}
+    return out

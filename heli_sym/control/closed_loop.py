@@ -4,8 +4,9 @@ Split for speed: everything except the two networks is a small CasADi SX functio
 plant state ``xp = [q (3), q' (3), xf]`` (``xf`` is the state of the q3'' derivative
 filter) and the network outputs ``y1 = W1^T S1(z1)``, ``y2 = W2^T S2(z2)``. The networks
 themselves are Kronecker products of per-dimension Gaussians, built in :mod:`codegen` as
-loops. All configuration enters as numeric parameters, so one generated library serves
-every configuration with the same lattice sizes.
+loops. The networks' inputs and centre counts come from the specification
+(:class:`~heli_sym.control.networks.NetworkSpec`); every other setting enters as a numeric
+parameter, so one generated library serves every configuration with the same specification.
 
 Controller kinds (runtime flags): adaptive (eqs. 25, 27, 43, 45 with the stable sign),
 learned (eq. 60: the same law, constant weights) and model-based (the same feedback plus
@@ -16,14 +17,16 @@ docs/controller.md#comparison-controller).
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import cached_property
+from functools import cached_property, lru_cache
 
 import casadi as ca
 
 from ..model.derivations import UnknownFunctions
 from ..model.plant import PARAMETERS, plant
 from ..model.reference import reference
-from .vectors import AUX, CTRL, DIMS, N_XP, REF
+from ..model.signals import Z1, Z2
+from .networks import NetworkSpec
+from .vectors import AUX, CTRL, N_XP, REF
 
 
 def switching_u(x: ca.SX, r1: ca.SX, r2: ca.SX) -> ca.SX:
@@ -48,8 +51,8 @@ class Symbols:
     y2: ca.SX
     pp: ca.SX   # true plant parameters (16)
     pc: ca.SX   # controller scalars, order CTRL
-    lat1: ca.SX  # 7 x 3: lo, spacing, Gaussian length per dimension of z1
-    lat2: ca.SX  # 9 x 3
+    lat1: ca.SX  # m1 x 3: lo, spacing, Gaussian length per input of network 1
+    lat2: ca.SX  # m2 x 3
     pm: ca.SX   # model-based controller's plant parameters (16)
     r: ca.SX    # the reference values REF at t (the only way t enters)
     sw1: ca.SX  # the switching values v1(z1), v2(z2) as inputs (see ClosedLoop.staged)
@@ -57,14 +60,16 @@ class Symbols:
 
 
 class ClosedLoop:
-    """Symbolic closed loop: plant (christoffel and printed D, blended by a flag) + controller."""
+    """Symbolic closed loop: plant (christoffel and printed D, blended by a flag) + controller,
+    its networks as the specification ``spec`` says."""
 
-    def __init__(self):
+    def __init__(self, spec: NetworkSpec):
+        self.spec = spec
         self.plants = {v: plant(v) for v in ("christoffel", "printed")}
         P = self.plants["christoffel"]
         self.sym = Symbols(ca.SX.sym("t"), ca.SX.sym("xp", N_XP), ca.SX.sym("y1"), ca.SX.sym("y2"),
                            ca.SX.sym("pp", len(PARAMETERS)), ca.SX.sym("pc", len(CTRL)),
-                           ca.SX.sym("lat1", DIMS[0], 3), ca.SX.sym("lat2", DIMS[1], 3),
+                           ca.SX.sym("lat1", spec.dims[0], 3), ca.SX.sym("lat2", spec.dims[1], 3),
                            ca.SX.sym("pm", len(PARAMETERS)), ca.SX.sym("r", len(REF)), ca.SX.sym("sw1"),
                            ca.SX.sym("sw2"))
         self._P = P
@@ -82,27 +87,43 @@ class ClosedLoop:
         r = reference(self.sym.t, c("q2d_scale"), c("q1d_phase"), c("smooth"), c("smooth_width"))
         return ca.vertcat(*(r[k] for k in REF))
 
+    def signals(self, r: dict, tau1=None) -> dict[str, ca.SX]:
+        """The signals a network may take (model.signals.SIGNALS) as SX expressions of the state
+        and the reference values ``r``; ``tau1`` once network 1's output is formed."""
+        S, c = self.sym, self.c
+        q, dq, xf = S.xp[0:3], S.xp[3:6], S.xp[6]
+        psi = c("phase_freq") * q[2]
+        out = {"q1": q[0], "q2": q[1], "q3": q[2], "dq1": dq[0], "dq2": dq[1], "dq3": dq[2],
+               "ddq3": (dq[2] - xf) / c("tau_f"), "cos_psi": ca.cos(psi), "sin_psi": ca.sin(psi),
+               **{k: r[k] for k in REF}}
+        if tau1 is not None:
+            out["tau1"] = tau1
+        return out
+
     @cached_property
     def pieces(self) -> dict[str, ca.SX]:
         """All closed-loop signals as SX expressions of the symbols (y1, y2 as inputs; the
-        reference through the symbols r and the switching values through sw1, sw2, see _fn)."""
+        reference through the symbols r and the switching values through sw1, sw2, see _fn).
+        ``z1``, ``z2`` are the networks' inputs (the specification's); ``f1_true``, ``f2_true``
+        the unknown functions along their own arguments (model.signals.Z1, Z2)."""
         S, c = self.sym, self.c
-        q, dq, xf = S.xp[0:3], S.xp[3:6], S.xp[6]
-        ddq3_hat = (dq[2] - xf) / c("tau_f")
+        q, dq = S.xp[0:3], S.xp[3:6]
         r = dict(zip(REF, ca.vertsplit(S.r)))
         e1, e2 = q[0] - r["q1d"], q[1] - r["q2d"]
         de1, de2 = dq[0] - r["dq1d"], dq[1] - r["dq2d"]
         s1, s2 = de1 + c("gamma1") * e1, de2 + c("gamma2") * e2
-        z1 = ca.vertcat(q[0], dq[0], dq[2], ddq3_hat, r["q1d"], r["dq1d"], r["ddq1d"])
+        sig = self.signals(r)
+        z1 = ca.vertcat(*(sig[n] for n in self.spec[0].inputs))
+        z1_true = ca.vertcat(*(sig[n] for n in Z1))
         v1 = S.sw1
         mb = c("model_based")
-        f1m = self._uf.f1(z1, c("gamma1"), S.pm)
+        f1m = self._uf.f1(z1_true, c("gamma1"), S.pm)
         zeta_b1 = c("f1U") * ca.tanh(s1 * c("f1U") / c("omega1"))
         nn1 = v1 * S.y1 + (1 - v1) * zeta_b1
         tau1 = -c("k1") * s1 - ((1 - mb) * nn1 + mb * f1m)
-        q3in = c("q3_phase") * ca.cos(c("phase_freq") * q[2]) + (1 - c("q3_phase")) * q[2]
-        z2 = ca.vertcat(tau1, q[1], dq[1], r["dq2d"], r["ddq2d"], r["q2d"], q3in, dq[2], ddq3_hat)
-        z2_true = ca.vertcat(tau1, q[1], dq[1], r["dq2d"], r["ddq2d"], r["q2d"], q[2], dq[2], ddq3_hat)
+        sig = self.signals(r, tau1)
+        z2 = ca.vertcat(*(sig[n] for n in self.spec[1].inputs))
+        z2_true = ca.vertcat(*(sig[n] for n in Z2))
         v2 = S.sw2
         f2m = self._uf.f2(z2_true, c("gamma2"), S.pm)
         zeta_b2 = c("f2U") * ca.tanh(s2 * c("f2U") / c("omega2"))
@@ -110,12 +131,13 @@ class ClosedLoop:
         tau2 = c("k2") * s2 + ((1 - mb) * nn2 + mb * f2m)
         tau = ca.vertcat(tau1, tau2)
         ddq = self._forward(q, dq, tau)
-        xp_dot = ca.vertcat(dq, ddq, ddq3_hat)
+        xp_dot = ca.vertcat(dq, ddq, sig["ddq3"])
         return {"xp_dot": xp_dot, "z1": z1, "z2": z2, "s1": s1, "s2": s2, "v1": v1, "v2": v2,
-                "v1_of_z": self._v(z1, S.lat1, c("r11"), c("r12")), "v2_of_z": self._v(z2, S.lat2, c("r21"), c("r22")),
-                "tau1": tau1, "tau2": tau2, "e1": e1, "e2": e2, "ddq3_hat": ddq3_hat,
-                "f1_true": self._uf.f1(z1, c("gamma1"), S.pp), "f2_true": self._uf.f2(z2_true, c("gamma2"), S.pp),
-                **{k: r[k] for k in ("q1d", "dq1d", "ddq1d", "q2d", "dq2d", "ddq2d")}}
+                "v1_of_z": self._v(z1, S.lat1, self.spec[0].centres, c("r11"), c("r12")),
+                "v2_of_z": self._v(z2, S.lat2, self.spec[1].centres, c("r21"), c("r22")),
+                "tau1": tau1, "tau2": tau2, "e1": e1, "e2": e2, "ddq3_hat": sig["ddq3"],
+                "f1_true": self._uf.f1(z1_true, c("gamma1"), S.pp), "f2_true": self._uf.f2(z2_true, c("gamma2"), S.pp),
+                **{k: r[k] for k in REF}}
 
     def _forward(self, q, dq, tau) -> ca.SX:
         """Plant accelerations, D blended between christoffel (0) and printed (1)."""
@@ -128,11 +150,12 @@ class ClosedLoop:
         return (1 - fl) * out[0] + fl * out[1]
 
     @staticmethod
-    def _v(z: ca.SX, lat: ca.SX, r1, r2) -> ca.SX:
-        """Switching function v(z) = prod u(x_j), x_j = (z_j - centre_j) / half-width_j."""
+    def _v(z: ca.SX, lat: ca.SX, centres, r1, r2) -> ca.SX:
+        """Switching function v(z) = prod u(x_j), x_j = (z_j - centre_j) / half-width_j (the
+        centre and half-width of input j's range: lo + (c_j - 1) spacing / 2 and that offset)."""
         v = ca.SX(1)
         for j in range(z.numel()):
-            half = lat[j, 1]  # centre spacing = half-width of the 3-centre range
+            half = lat[j, 1] * ((centres[j] - 1) / 2)
             x = (z[j] - (lat[j, 0] + half)) / half
             v = v * switching_u(x, r1, r2)
         return v
@@ -206,13 +229,15 @@ class ClosedLoop:
         generated step uses to contract the weights over them in advance (codegen.layout)."""
         S = self.sym
         z = self.pieces["z1" if n == 0 else "z2"]
+        if z.numel() == 0:
+            return ()
         others = ca.vertcat(S.xp, S.y1, S.y2, S.sw1, S.sw2, S.pp, S.pm, ca.vec(S.lat1), ca.vec(S.lat2))
         return tuple(j for j in range(z.numel()) if not ca.depends_on(z[j], others))
 
     def zref_fn(self) -> ca.Function:
         """(r, pc) -> the time_dims inputs of network 1, then those of network 2."""
         p = self.pieces
-        zr = ca.vertcat(*(p[k][j] for n, k in enumerate(("z1", "z2")) for j in self.time_dims(n)))
+        zr = ca.vertcat(ca.SX(0, 1), *(p[k][j] for n, k in enumerate(("z1", "z2")) for j in self.time_dims(n)))
         return ca.Function("cl_zref", [self.sym.r, self.sym.pc], [zr], ["r", "pc"], ["zr"])
 
     @cached_property
@@ -251,4 +276,11 @@ class ClosedLoop:
         return self._timed("truth")
 
 
-__all__ = ["ClosedLoop", "switching_u"]
+@lru_cache(maxsize=4)
+def closed_loop(spec: NetworkSpec) -> ClosedLoop:
+    """The symbolic closed loop of a specification, built once per process (building it takes
+    about a second: the plant, both D variants, the unknown functions)."""
+    return ClosedLoop(spec)
+
+
+__all__ = ["ClosedLoop", "closed_loop", "switching_u"]

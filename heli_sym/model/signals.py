@@ -1,9 +1,10 @@
-"""The signals the networks take, named once for the whole package.
+"""The signals of the closed loop a network may take, named once for the whole package.
 
-``Z1`` and ``Z2`` are the inputs of networks 1 and 2 in the order of their lattices (paper,
-simulation section; docs/controller.md). ``SIGNALS`` gives each name its meaning and unit, and
-``LABELS`` a short plotting label. The derivations (``f1(z1)``, ``f2(z2)``), the closed loop,
-the configuration's range checks and the reports all take the names from here.
+``SIGNALS`` gives each name its meaning, unit and a short plotting label; a network's inputs
+are any of them (``[network] inputs1``/``inputs2`` of the configuration, docs/configuration.md).
+``Z1`` and ``Z2`` are the arguments of the unknown functions ``f1(z1)`` and ``f2(z2)`` of the
+derivations (paper, eqs. 20 and 39; docs/model.md), with the raw azimuth ``q3``: the true
+``f_i`` are always evaluated along them, whatever the networks take.
 """
 
 from __future__ import annotations
@@ -12,7 +13,7 @@ from __future__ import annotations
 SIGNALS: dict[str, tuple[str, str, str]] = {
     "q1": ("altitude", "m", "q1"),
     "q2": ("yaw angle", "rad", "q2"),
-    "q3": ("main-rotor azimuth (raw, or its phase cos(2 m22_k q3) where configured)", "rad", "q3 input"),
+    "q3": ("main-rotor azimuth (raw)", "rad", "q3"),
     "dq1": ("altitude rate", "m/s", "q1'"),
     "dq2": ("yaw rate", "rad/s", "q2'"),
     "dq3": ("rotor speed", "rad/s", "q3'"),
@@ -24,11 +25,15 @@ SIGNALS: dict[str, tuple[str, str, str]] = {
     "q2d": ("yaw reference", "rad", "q2d"),
     "dq2d": ("yaw reference rate", "rad/s", "q2d'"),
     "ddq2d": ("yaw reference acceleration", "rad/s^2", "q2d''"),
+    "cos_psi": ("rotor phase embedding cos(psi), psi = 2 m22_k q3 (nominal m22_k)", "1", "cos psi"),
+    "sin_psi": ("rotor phase embedding sin(psi), psi = 2 m22_k q3 (nominal m22_k)", "1", "sin psi"),
 }
 
 Z1: tuple[str, ...] = ("q1", "dq1", "dq3", "ddq3", "q1d", "dq1d", "ddq1d")
 Z2: tuple[str, ...] = ("tau1", "q2", "dq2", "dq2d", "ddq2d", "q2d", "q3", "dq3", "ddq3")
-INPUTS: tuple[tuple[str, ...], tuple[str, ...]] = (Z1, Z2)
+# the signals that depend on the first network's output (network 1 cannot take them: an
+# algebraic loop, tau1 = -k1 s1 - W1^T S1(z1(tau1)))
+OUTPUT_SIGNALS: tuple[str, ...] = ("tau1",)
 
 
 def labels(names: tuple[str, ...]) -> tuple[str, ...]:
@@ -45,6 +50,8 @@ def latex(name: str) -> str:
     """LaTeX of a signal name: ``dq1`` -> ``\\dot q_{1}``, ``ddq2d`` -> ``\\ddot q_{2d}``, ``tau1`` -> ``\\tau_{1}``."""
     if name.startswith("tau"):
         return rf"\tau_{{{name[3:]}}}"
+    if name.endswith("_psi"):
+        return rf"\{name[:3]}\psi"
     dots = len(name) - len(name.lstrip("d"))
     body = name[dots:]  # q1, q1d
     acc = {0: "", 1: r"\dot ", 2: r"\ddot "}[dots]

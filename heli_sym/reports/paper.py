@@ -18,12 +18,12 @@ from pathlib import Path
 import numpy as np
 
 from ..version import __version__
-from ..config import load_config
-from ..control.closed_loop import ClosedLoop
-from ..control.vectors import NODES
+from ..config import NAMED, load_config
+from ..control.closed_loop import closed_loop
+from ..control.networks import NetworkSpec
 from ..io import atomic_write_text
 from ..knowledge import Q1D_PERIOD, Q2D_PERIOD, Knowledge, default_windows, window_mean
-from ..model.signals import INPUTS, labels
+from ..model.signals import labels
 from ..sim.metrics import E_CLEAN_S, S_CLEAN_S, error_metrics, finite_or_none, masked_rms, steady_mask, time_weights
 from .figures import figure_legend, legend_above, new_figure, savefig_atomic, unit_scale
 
@@ -42,15 +42,16 @@ GAIN_TF = 42.0   # the gain study runs one period of q2d after the 6 s hold (W_b
 FAR_TF = 15.0    # far initial states: the hand-over happens within the first seconds
 STEADY = 10.0
 
-_BACKEND = None
+_BACKEND: dict = {}   # (backend name, NetworkSpec) -> backend, one each per worker process
 
 
-def _backend():
-    global _BACKEND
-    if _BACKEND is None:
-        from ..sim.c_backend import CBackend
-        _BACKEND = CBackend()
-    return _BACKEND
+def _backend(spec: NetworkSpec, name: str = "c"):
+    """The worker's backend ``name`` ('c' or 'numpy') of the networks' specification ``spec``
+    (built or loaded once)."""
+    if (name, spec) not in _BACKEND:
+        from ..sim.run import make_backend
+        _BACKEND[(name, spec)] = make_backend(name, spec)
+    return _BACKEND[(name, spec)]
 
 
 def _gain_sets(k: float) -> list[str]:
@@ -63,8 +64,9 @@ def _rms(t, e, t0=STEADY):
 
 
 def orbit_inputs(res) -> tuple[np.ndarray, np.ndarray]:
-    """z1 (N x 7) and z2 (N x 9) at the logged samples of a run, from the symbolic controller."""
-    cl = ClosedLoop()
+    """z1 (N x m1) and z2 (N x m2), the networks' inputs (``res.cfg.networks``), at the logged
+    samples of a run, from the symbolic controller."""
+    cl = closed_loop(res.cfg.networks)
     inp = res.cfg.packed
     n = res.t.size
     z1 = np.asarray(cl.z1_fn.map(n)(res.t[None, :], res.xp.T, inp["pc"])).T
@@ -74,48 +76,66 @@ def orbit_inputs(res) -> tuple[np.ndarray, np.ndarray]:
 
 def _orbit_outputs(res, W1, W2):
     """W^T S(z) and the true f_i along the logged samples of a run (chunked NumPy)."""
-    cl = ClosedLoop()
+    spec = res.cfg.networks
+    cl = closed_loop(spec)
     inp = res.cfg.packed
     n = res.t.size
     z1, z2 = orbit_inputs(res)
     f = cl.truth_fn.map(n)(res.t[None, :], res.xp.T, res.y[:, 0][None, :], inp["pp"], inp["pc"], inp["lat1"], inp["pm"])
     f1, f2 = (np.asarray(v).ravel() for v in f)
-    return network_output(W1, z1, inp["lat1"]), network_output(W2, z2, inp["lat2"]), f1, f2
+    return (network_output(W1, z1, inp["lat1"], spec[0].centres), network_output(W2, z2, inp["lat2"], spec[1].centres),
+            f1, f2)
 
 
-def network_output(W: np.ndarray, Z: np.ndarray, lat: np.ndarray, chunk: int = 400) -> np.ndarray:
-    """W^T S(z) for each row of Z, by Kronecker contraction (node order: first dim slowest)."""
+def network_output(W: np.ndarray, Z: np.ndarray, lat: np.ndarray, centres, chunk: int = 400) -> np.ndarray:
+    """W^T S(z) for each row of Z (N x m), by Kronecker contraction (node order: first input
+    slowest); ``lat`` (m x 3) the lattice ``[lo, spacing, Gaussian length]`` per input and
+    ``centres`` (m) the centres per input (``Network.centres``): input j's Gaussians sit at
+    ``lo + k spacing``, k = 0 .. centres[j] - 1."""
+    centres = tuple(int(c) for c in centres)
     m = Z.shape[1]
+    if len(centres) != m or lat.shape != (m, 3) or W.size != math.prod(centres):
+        raise ValueError(f"network_output: {m} inputs, lattice {lat.shape}, centres {centres}, {W.size} weights")
     out = np.empty(Z.shape[0])
-    k = np.arange(3.0)
     for a in range(0, Z.shape[0], chunk):
         z = Z[a:a + chunk]
-        phi = np.exp(-(((z[:, :, None] - (lat[None, :, 0, None] + k * lat[None, :, 1, None])) / lat[None, :, 2, None]) ** 2))
         v = np.broadcast_to(W, (z.shape[0], W.size))
-        for d in range(m):  # contract the slowest remaining dimension
-            v = np.einsum("nkr,nk->nr", v.reshape(z.shape[0], 3, -1), phi[:, d, :])
+        for d, c in enumerate(centres):  # contract the slowest remaining dimension
+            phi = np.exp(-(((z[:, d, None] - (lat[d, 0] + np.arange(c) * lat[d, 1])) / lat[d, 2]) ** 2))
+            v = np.einsum("nkr,nk->nr", v.reshape(z.shape[0], c, -1), phi)
         out[a:a + chunk] = v[:, 0]
     return out
 
 
-Z_NAMES = tuple(labels(z) for z in INPUTS)
+def z_names(spec: NetworkSpec) -> tuple[tuple[str, ...], tuple[str, ...]]:
+    """The labels of each network's inputs (model.signals.labels), in lattice order."""
+    return tuple(labels(net.inputs) for net in spec.nets)
+
+
+
+def lattice_bounds(lat: np.ndarray, centres) -> tuple[np.ndarray, np.ndarray]:
+    """``(lo, hi)`` per input of a lattice ``[lo, spacing, length]``: the first and the last
+    centre, hi = lo + (centres - 1) spacing."""
+    lo = lat[:, 0]
+    return lo, lo + (np.asarray(centres, dtype=float) - 1) * lat[:, 1]
 
 
 def coverage(res) -> dict:
     """Share of time (t >= 10 s) each network input spends inside its lattice range
-    (docs/controller.md#lattices), {"z1": {name: share}, "z2": {...}}; the q3 input is the
-    phase or raw q3 as configured."""
+    (docs/controller.md#lattices), {"z1": {label: share}, "z2": {...}}, keyed by the labels of
+    the run's network inputs (``res.cfg.networks``)."""
     inp = res.cfg.packed
+    spec = res.cfg.networks
     z = orbit_inputs(res)
     m = steady_mask(res.t, STEADY)
     w = time_weights(res.t) * m
     out = {}
-    for n, (Z, lat) in enumerate(zip(z, (inp["lat1"], inp["lat2"]))):
-        lo, hi = lat[:, 0], lat[:, 0] + 2 * lat[:, 1]
+    for n, (Z, lat, names) in enumerate(zip(z, (inp["lat1"], inp["lat2"]), z_names(spec))):
+        lo, hi = lattice_bounds(lat, spec[n].centres)
         tol = 1e-12 * np.maximum(np.abs(lo), np.abs(hi))
         inside = (Z >= (lo - tol)) & (Z <= (hi + tol))
         out[f"z{n + 1}"] = {name: float(np.sum(w * inside[:, j]) / max(w.sum(), 1e-300))
-                            for j, name in enumerate(Z_NAMES[n])}
+                            for j, name in enumerate(names)}
     return out
 
 
@@ -127,7 +147,7 @@ def job(spec: dict) -> dict:
     if kn is not None:
         kn = Knowledge(np.asarray(kn["W1"]), np.asarray(kn["W2"]), cfg, kn.get("windows", []))
     t0 = time.perf_counter()
-    res = run(cfg, _backend(), t_final=spec.get("t_final"), knowledge=kn, sync_dt=spec.get("sync", 1.0))
+    res = run(cfg, _backend(cfg.networks, spec.get("backend", "c")), t_final=spec.get("t_final"), knowledge=kn, sync_dt=spec.get("sync", 1.0))
     out = {"name": spec["name"], "status": res.status, "reason": res.reason, "t_reached": res.t_reached, "steps": res.steps,
            "wall_s": res.wall_s, "job_s": 0.0, "kind": cfg.controller.kind}
     t, e1, e2 = res.t, res.sig("e1"), res.sig("e2")
@@ -212,9 +232,17 @@ def phase1(tf: float | None = None, gains=GAINS, far_tf: float = FAR_TF, gain_tf
     return jobs
 
 
-def phase2(p1: dict, tf: float | None = None, gains=GAINS, gain_tf: float | None = GAIN_TF) -> list[dict]:
+def with_base(jobs: list[dict], config: str = "default", backend: str = "c") -> list[dict]:
+    """The jobs on the base configuration ``config`` (a name or a TOML file) and ``backend``,
+    except those that name their own configuration (the printed setup)."""
+    return [{"config": config, **j, "backend": backend} for j in jobs]
+
+
+def phase2(p1: dict, tf: float | None = None, gains=GAINS, gain_tf: float | None = GAIN_TF,
+           config: str = "default") -> list[dict]:
     kn = p1["adaptive"]["knowledge"]
-    zero = {"W1": np.zeros(NODES[0]), "W2": np.zeros(NODES[1])}
+    n1, n2 = load_config(config, ON_REF).networks.nodes   # the gain runs' networks
+    zero = {"W1": np.zeros(n1), "W2": np.zeros(n2)}
     jobs = [
         {"name": "learned", "sets": ['controller.kind="learned"'], "knowledge": kn},
         {"name": "similar/learned", "sets": SIMILAR + ['controller.kind="learned"'], "knowledge": kn},
@@ -230,6 +258,11 @@ def phase2(p1: dict, tf: float | None = None, gains=GAINS, gain_tf: float | None
         jobs.append({"name": f"gain/{k:g}/feedback", "sets": sets + ['controller.kind="learned"'],
                      "knowledge": zero, "series": False, "t_final": gain_tf})
     return jobs
+
+
+def plan_specs(jobs: list[dict]) -> set[NetworkSpec]:
+    """The networks' specifications the jobs' configurations use (one library each)."""
+    return {load_config(j.get("config", "default"), j.get("sets", [])).networks for j in jobs}
 
 
 def _run_all(jobs: list[dict], pool, bar) -> dict:
@@ -249,34 +282,43 @@ def _run_all(jobs: list[dict], pool, bar) -> dict:
     return out
 
 
-def reproduce(out_dir: Path, workers: int = 2, progress: bool = True, quick: bool = False) -> dict:
+def reproduce(out_dir: Path, workers: int = 2, progress: bool = True, quick: bool = False, config: str = "default",
+              backend: str = "c") -> dict:
     """Run everything, write the report; return claims.json as a dict.
 
     ``quick`` runs the same plan on 14 s horizons with two gains: a smoke check of the
-    pipeline, not the reproduction."""
+    pipeline, not the reproduction. ``config`` is the base configuration of every run but the
+    printed setup's (a name or a TOML file; its networks are used throughout), ``backend`` the
+    backend ('c', or 'numpy': about 200 times slower)."""
     out_dir.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
-    runs, claims, ana = collect(workers, progress, quick)
+    runs, claims, ana = collect(workers, progress, quick, config, backend)
     claims["wall_s"] = time.perf_counter() - t0
     kn = runs["adaptive"]["knowledge"]
-    Knowledge(kn["W1"], kn["W2"], load_config(), kn["windows"]).save(out_dir / "knowledge.h5")
+    Knowledge(kn["W1"], kn["W2"], load_config(config), kn["windows"]).save(out_dir / "knowledge.h5")
     figures(runs, out_dir, claims)
     atomic_write_text(out_dir / "claims.json", json.dumps(finite_or_none(claims), indent=2) + "\n")
     atomic_write_text(out_dir / "REPORT.md", report(runs, claims, ana))
     return claims
 
 
-def collect(workers: int = 2, progress: bool = True, quick: bool = False) -> tuple[dict, dict, dict]:
-    """Run the plan and reduce it: (runs, claims, analysis); writes nothing. ``claims`` holds
-    ``quick`` and ``wall_s`` (the time of the runs and the analysis)."""
+def collect(workers: int = 2, progress: bool = True, quick: bool = False, config: str = "default",
+            backend: str = "c") -> tuple[dict, dict, dict]:
+    """Run the plan on the base configuration ``config`` with ``backend`` and reduce it: (runs,
+    claims, analysis); writes nothing. ``claims`` holds ``quick``, ``config`` and ``wall_s``
+    (the time of the runs and the analysis)."""
     from ..codegen import build_library
 
     t0 = time.perf_counter()
-    build_library()  # compile once before the workers start; they load the cached library
+    tf, gains, far_tf, gain_tf = (14.0, (1.0, 0.01), 3.0, 14.0) if quick else (None, GAINS, FAR_TF, GAIN_TF)
+    config = str(Path(config).resolve()) if config not in NAMED else config   # the workers' cwd may differ
+    j1 = with_base(phase1(tf, gains, far_tf, gain_tf), config, backend)
+    # compile once per specification before the workers start; they load the cached libraries
+    if backend == "c":
+        for spec in sorted(plan_specs(j1), key=NetworkSpec.tag):
+            build_library(spec)
     # spawned workers inherit the environment: one BLAS thread each, so two workers share two cores
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
-    tf, gains, far_tf, gain_tf = (14.0, (1.0, 0.01), 3.0, 14.0) if quick else (None, GAINS, FAR_TF, GAIN_TF)
-    j1 = phase1(tf, gains, far_tf, gain_tf)
     bar = None
     if progress and sys.stderr.isatty():
         from tqdm import tqdm
@@ -292,7 +334,7 @@ def collect(workers: int = 2, progress: bool = True, quick: bool = False) -> tup
         if r1.get("adaptive", {}).get("status") != "ok" or "knowledge" not in r1["adaptive"]:
             from ..errors import DivergedError
             raise DivergedError(f"the adaptive run of the reproduction did not finish: {r1.get('adaptive', {}).get('reason', r1.get('adaptive', {}).get('status'))}")
-        r2 = _run_all(phase2(r1, tf, gains, gain_tf), pool, bar)
+        r2 = _run_all(with_base(phase2(r1, tf, gains, gain_tf, config), config, backend), pool, bar)
     if bar is not None:
         bar.close()
     runs = r1 | r2
@@ -301,8 +343,9 @@ def collect(workers: int = 2, progress: bool = True, quick: bool = False) -> tup
 
     P = plant()
     ana = analyze(P, P.pvec())
-    claims = build_claims(runs, ana, gains)
+    claims = build_claims(runs, ana, gains, config)
     claims["quick"] = quick
+    claims["backend"] = backend
     claims["wall_s"] = time.perf_counter() - t0
     return runs, claims, ana
 
@@ -328,7 +371,7 @@ def _first(run: dict, key: str) -> float:
     return float(v[0]) if len(v) else float("nan")
 
 
-def build_claims(runs: dict, ana: dict, gains=GAINS) -> dict:
+def build_claims(runs: dict, ana: dict, gains=GAINS, config: str = "default") -> dict:
     reuse = {}
     for traj, pre in (("same", ""), ("similar", "similar/")):
         reuse[traj] = {}
@@ -368,6 +411,8 @@ def build_claims(runs: dict, ana: dict, gains=GAINS) -> dict:
         "model_based": {"nominal": {k: _m(runs, "model-based", k) for k in CMP},
                         f"error_{MODEL_ERROR:g}": {k: _m(runs, "model-based-error", k) for k in CMP}},
         "coverage": {"default": ad.get("coverage"), "printed": runs["printed-config"].get("coverage")},
+        "networks": {"default": load_config(config).networks.to_dict(), "printed": load_config("printed").networks.to_dict()},
+        "config": load_config(config).name,
         "equilibrium": {"dq3": ana["equilibrium"]["dq3"], "eigenvalue": ana["eigenvalue"],
                         "tau1": ana["equilibrium"].get("tau1")},
         "rotor": {"dq3_final": _m(runs, "adaptive", "dq3_final"), "dq3_range": ad["metrics"]["dq3_range"]},
@@ -912,6 +957,53 @@ def _first_gain(runs: dict) -> str | None:
     return next((k for k in runs if k.startswith("gain/") and k.endswith("/adaptive") and "knowledge" in runs[k]), None)
 
 
+def _spec_of(c: dict, which: str = "default") -> NetworkSpec:
+    """The networks' specification of the default (or printed) configuration as the claims
+    recorded it (claims of an earlier heli-sym have none: today's)."""
+    d = (c.get("networks") or {}).get(which)
+    return NetworkSpec.from_dict(d) if d else load_config(which).networks
+
+
+def _lattice_text(c: dict) -> str:
+    """``'network 1: 7 inputs, 3^7 = 2,187 nodes; network 2: 9 inputs, 3^9 = 19,683 nodes'``."""
+    spec = _spec_of(c)
+    return f"network 1: {spec[0].describe()}; network 2: {spec[1].describe()}"
+
+
+def _centres_text(c: dict) -> str:
+    """How many centres each input of the default networks has, as text."""
+    cs = {v for net in _spec_of(c).nets for v in net.centres}
+    return f"{cs.pop()} centres per dimension" if len(cs) == 1 else "its lattice's few centres per dimension"
+
+
+def _inputs_difference(c: dict) -> str:
+    """How the printed configuration's network inputs differ from the default's, as text
+    (``'network 2 of the printed one takes q3 where the default takes cos psi'``)."""
+    a, b = _spec_of(c), _spec_of(c, "printed")
+    parts = []
+    for n in (0, 1):
+        da, db = labels(a[n].inputs), labels(b[n].inputs)
+        only_a, only_b = [v for v in da if v not in db], [v for v in db if v not in da]
+        if only_a or only_b:
+            parts.append(f"network {n + 1} of the printed one takes {', '.join(only_b) or 'no other input'} where the "
+                         f"default takes {', '.join(only_a) or 'no other input'}")
+    return "; ".join(parts) or "both take the same inputs"
+
+
+def _coverage_rows(cov: dict, z: str) -> list[tuple[str, str | None, str | None]]:
+    """The rows of network ``z`` ('z1', 'z2') in the coverage table, by lattice position:
+    ``(label, default's input, printed's input)``; where the two configurations take different
+    inputs at a position (the azimuth: cos psi or q3) the label names both."""
+    d, p = (list((cov.get(which) or {}).get(z) or {}) for which in ("default", "printed"))
+    if not d and not p:
+        d = list(z_names(load_config().networks)[int(z[1]) - 1])
+    rows = []
+    for j in range(max(len(d), len(p))):
+        a, b = (d[j] if j < len(d) else None), (p[j] if j < len(p) else None)
+        rows.append((a if b in (None, a) else b if a is None else f"{a} / {b}", a, b))
+    return rows
+
+
 def report(runs: dict, c: dict, ana: dict) -> str:
     ru, ap, tr = c["reuse"], c["approximation"], c["tracking"]
     pc = c["convergence"].get("period_change") or [float("nan")] * 2
@@ -919,7 +1011,7 @@ def report(runs: dict, c: dict, ana: dict) -> str:
          f"heli-sym {__version__}; {len(runs)} closed-loop runs in {c['wall_s']:.0f} s. Default configuration "
          "(`heli-sym config show`): the paper's gains k1 = k2 = 1, gamma1 = gamma2 = 1, its initial state and "
          "reference; our choices for what the paper leaves open (see `studies/README.md`) and the corrections "
-         "of `docs/deviations.md`. Lattices: 3^7 = 2,187 and 3^9 = 19,683 Gaussian nodes. Metrics: `rms` of e_i over "
+         f"of `docs/deviations.md`. Lattices of Gaussian nodes: {_lattice_text(c)}. Metrics: `rms` of e_i over "
          "t >= 10 s; it still holds the decay of the initial error (e1(0) = 0.05 m decays as exp(-gamma1 t), which "
          f"alone leaves e1 RMS {_f(tr['e1_floor'])} m whatever the controller does) and of the reference's q2d jumps "
          "at 12, 30, 48, 66 s (they alone leave e2 RMS of about 5.6e-4 rad). Controllers are therefore compared by "
@@ -983,21 +1075,21 @@ def report(runs: dict, c: dict, ana: dict) -> str:
           f"std of f_i (f1 {_f(ap.get('f1_std'))}, f2 {_f(ap.get('f2_std'))}) is worse than the best constant. The "
           f"adaptive W(t)^T S has errors {_f(ap.get('f1_rel_rms_adaptive'))} and {_f(ap.get('f2_rel_rms_adaptive'))} of "
           "RMS f_i: W1(t) follows f1 locally as a fast estimator, while the constant mean W_bar has to represent f_i "
-          "over the whole orbit with 3 centres per dimension; network 2 does not follow f2 either way.", "",
+          f"over the whole orbit with {_centres_text(c)}; network 2 does not follow f2 either way.", "",
           *_figure("approximation", "approximation.png", "The true unknown functions f1, f2 along the orbit (black) against "
                    "the stored network W_bar^T S (green) and the adaptive one W(t)^T S (blue, dotted); the y range is cut "
                    "to the 1-99 % range of f_i (the start-up transient leaves it). Look at the green curve against the "
                    "black one: their gap is claim 8's approximation error."),
           "### Coverage of the lattice ranges", "",
           "Share of t >= 10 s each network input spends inside its lattice range (docs/controller.md#lattices), default and printed "
-          "configurations (the printed one enters q3 raw, the default its phase cos(2 m22_k q3)).", "",
+          f"configurations ({_inputs_difference(c)}; a row 'a / b' is input a of the default, b of the printed one).", "",
           "| network | input | default | printed |", "|---|---|---|---|"]
     cov = c.get("coverage") or {}
     cp = cov.get("printed") or {}
     for z in ("z1", "z2"):
-        for name in Z_NAMES[int(z[1]) - 1]:
-            L.append(f"| {z[1]} | {name} | {_f((cov.get('default') or {}).get(z, {}).get(name), '.1%')} | "
-                     f"{_f(cp.get(z, {}).get(name), '.1%')} |")
+        for label, a, b in _coverage_rows(cov, z):
+            L.append(f"| {z[1]} | {label} | {_f((cov.get('default') or {}).get(z, {}).get(a), '.1%')} | "
+                     f"{_f(cp.get(z, {}).get(b), '.1%')} |")
     L += ["", "### Reuse", "", "| trajectory | signal | adaptive from zero | learned (W_bar) | model-based (exact model) |",
           "|---|---|---|---|---|"]
     for traj in ("same", "similar"):

@@ -3,10 +3,18 @@
 Written independently of the symbolic model and the generated C: the plant, the Christoffel
 and printed Coriolis matrices, the reference trajectory with its analytic derivatives, the
 controller, the model-based terms f1, f2 and the networks are re-derived here by hand, in
-NumPy. Only constant tuples (parameter and controller-scalar orders, lattice sizes) and the
+NumPy. Only constant tuples (parameter and controller-scalar orders, the signal names) and the
 ROS34PW2 coefficients are shared with the rest of the package.
 
-- :meth:`NumpyBackend.rhs` is the full right-hand side of ``x = [xp (7), W1, W2]``.
+The sizes come from a :class:`~heli_sym.control.networks.NetworkSpec` (the configuration's
+``cfg.networks``; default: that of the ``default`` configuration): which signals each network
+takes, in which order, and how many lattice centres per input. Each signal a network may take
+(``model.signals.SIGNALS``) is formed here by hand and the networks' inputs are stacked in the
+specification's order; the model-based terms f1, f2 are always evaluated along their own
+canonical arguments (``model.signals.Z1``, ``Z2``, with the raw azimuth q3).
+
+- :meth:`NumpyBackend.rhs` is the full right-hand side of ``x = [xp (7), W1, W2]``
+  (``spec.n_state`` entries; network n's weights at ``spec.weights(n)``).
 - :meth:`NumpyBackend.advance` reproduces the adaptive loop of ``templates/driver.c``
   (breakpoint landing, restarts, step-size factor, logging, divergence checks) around one
   ROS34PW2 step per iteration, with the same structured approximate Jacobian: the 7 x 7
@@ -17,8 +25,9 @@ ROS34PW2 coefficients are shared with the rest of the package.
   weights.
 
 The regressors are built straight from the (N, m) matrix of lattice centres (node ``n`` is
-the multi-index of ``itertools.product``, first dimension slowest), not as Kronecker
-products, so that the generated code's Kronecker construction is checked, not copied.
+the multi-index of ``itertools.product`` over the inputs' centre counts, first input slowest),
+not as Kronecker products, so that the generated code's Kronecker construction is checked,
+not copied.
 """
 
 from __future__ import annotations
@@ -29,12 +38,17 @@ import math
 
 import numpy as np
 
-from ..control.vectors import CTRL, DIMS, N_STATE, N_XP, NODES
+from ..control.networks import NetworkSpec
+from ..control.vectors import CTRL, N_XP
 from ..errors import ConfigError
 from ..integrator import ros_transformed
 from ..model.plant import PARAMETERS
+
 _PI = {k: i for i, k in enumerate(PARAMETERS)}
 _CI = {k: i for i, k in enumerate(CTRL)}
+# the signals _Problem.core forms before network 1's output (network 2 may also take tau1)
+_SIGNALS_1 = ("q1", "q2", "q3", "dq1", "dq2", "dq3", "ddq3", "q1d", "dq1d", "ddq1d", "q2d", "dq2d", "ddq2d",
+              "cos_psi", "sin_psi")
 _CS_H = 1e-30  # complex-step increment (relative derivatives exact to rounding)
 _FAR = 1e9     # open ends of the first and last reference segments
 _E_FLUSH = 280.0  # regressor entries exp(-E) with E beyond this are flushed to zero
@@ -55,23 +69,37 @@ def _sign(x):
     return np.sign(np.real(x))
 
 
-def switching(z, lat: np.ndarray, r1: float, r2: float):
-    """v(z) = prod_j u(x_j), x_j = (z_j - (lo_j + spacing_j)) / spacing_j; z has shape (m,) or (m, B)."""
-    lo, sp = (lat[:, 0], lat[:, 1]) if np.ndim(z) == 1 else (lat[:, 0:1], lat[:, 1:2])
-    x = (z - (lo + sp)) / sp
+def switching(z, lat: np.ndarray, counts, r1: float, r2: float):
+    """v(z) = prod_j u(x_j), x_j = (z_j - centre_j) / half_j: input j's range has its centre at
+    lo_j + half_j and the half-width half_j = spacing_j (counts_j - 1) / 2 (``counts``: the
+    centres per input); u is eq. 13 with r1 < r2. z has shape (m,) or (m, B)."""
+    lat = np.asarray(lat, dtype=float)
+    counts = np.asarray(counts, dtype=float)
+    if lat.shape != (counts.size, 3):
+        raise ValueError(f"switching: lattice of shape {lat.shape} for {counts.size} centre counts")
+    half = lat[:, 1] * (counts - 1.0) / 2.0
+    mid = lat[:, 0] + half
+    if np.ndim(z) != 1:
+        half, mid = half[:, None], mid[:, None]
+    x = (z - mid) / half
     ax = np.abs(np.real(x))
     xm = np.where(ax < r2, x, 0.0)  # keep the blend formula finite where it is not used
     d = r2 * r2 - r1 * r1
     a = (xm * xm - r1 * r1) / d
-    mid = (r2 * r2 - xm * xm) / d * np.exp(a * a)
-    u = np.where(ax <= r1, 1.0, np.where(ax < r2, mid, 0.0))
+    mid_u = (r2 * r2 - xm * xm) / d * np.exp(a * a)
+    u = np.where(ax <= r1, 1.0, np.where(ax < r2, mid_u, 0.0))
     return np.prod(u, axis=0)
 
 
-def centres(lat: np.ndarray) -> np.ndarray:
-    """(N, m) matrix of node centres: row n = [lo_j + k_j spacing_j], (k_0..k_{m-1}) in product order."""
-    m = lat.shape[0]
-    K = np.array(list(itertools.product(range(3), repeat=m)), dtype=float)
+def centres(lat: np.ndarray, counts) -> np.ndarray:
+    """(N, m) matrix of node centres, N = prod(counts): row n = [lo_j + k_j spacing_j] for the
+    n-th multi-index (k_0..k_{m-1}) of ``itertools.product(range(counts_0), ...)`` (first input
+    slowest, k_j < counts_j)."""
+    lat = np.asarray(lat, dtype=float)
+    counts = tuple(int(c) for c in counts)
+    if lat.shape != (len(counts), 3):
+        raise ValueError(f"centres: lattice of shape {lat.shape} for {len(counts)} centre counts")
+    K = np.array(list(itertools.product(*(range(c) for c in counts))), dtype=float).reshape(-1, len(counts))
     return lat[:, 0][None, :] + K * lat[:, 1][None, :]
 
 
@@ -197,31 +225,46 @@ def f2_model(z2, gamma: float, p):
 
 # --- the numeric problem of one `inp` -----------------------------------------------------------
 class _Problem:
-    """Everything fixed by one packed configuration: parameters, lattices, node centres."""
+    """Everything fixed by one packed configuration and the networks' specification: parameters,
+    lattices, node centres, the state's layout."""
 
-    def __init__(self, inp: dict):
+    def __init__(self, inp: dict, spec: NetworkSpec):
+        self.spec = spec
+        self.n_state = spec.n_state
+        self.sl = (spec.weights(0), spec.weights(1))  # the weights of network 1, 2 in x
+        self.inputs = (tuple(spec[0].inputs), tuple(spec[1].inputs))
+        self.counts = (tuple(spec[0].centres), tuple(spec[1].centres))
+        for n, known in ((0, _SIGNALS_1), (1, _SIGNALS_1 + ("tau1",))):
+            bad = [v for v in self.inputs[n] if v not in known]
+            if bad:
+                raise ConfigError(f"network.inputs{n + 1}: network {n + 1} cannot take {bad[0]!r} here "
+                                  f"(signals: {', '.join(known)})")
         self.pp = np.asarray(inp["pp"], dtype=float).copy()
         self.pm = np.asarray(inp["pm"], dtype=float).copy()
         pcv = np.asarray(inp["pc"], dtype=float)
+        if pcv.shape != (len(CTRL),):
+            raise ConfigError(f"pc: expected {len(CTRL)} controller scalars, got shape {pcv.shape}")
         self.c = {k: float(pcv[i]) for k, i in _CI.items()}
         for j in (0, 1):
             shape = np.shape(inp[f"lat{j + 1}"])
-            if shape != (DIMS[j], 3):
-                raise ConfigError(f"lat{j + 1}: expected a {DIMS[j]} x 3 array, got shape {shape}")
+            if shape != (spec.dims[j], 3):
+                raise ConfigError(f"lat{j + 1}: expected a {spec.dims[j]} x 3 array (network {j + 1} has "
+                                  f"{spec.dims[j]} inputs), got shape {shape}")
         self.lat1 = np.array(inp["lat1"], dtype=float)
         self.lat2 = np.array(inp["lat2"], dtype=float)
         if self.c["smooth"] not in (0.0, 1.0):
             raise ConfigError(f"pc smooth: must be 0 or 1, got {self.c['smooth']}")
         self.inv_ell1 = 1.0 / self.lat1[:, 2]
         self.inv_ell2 = 1.0 / self.lat2[:, 2]
-        self.C1n = np.ascontiguousarray((centres(self.lat1) * self.inv_ell1).T)  # centres / ell, (m, N)
-        self.C2n = np.ascontiguousarray((centres(self.lat2) * self.inv_ell2).T)
+        # centres / ell, (m, N)
+        self.C1n = np.ascontiguousarray((centres(self.lat1, self.counts[0]) * self.inv_ell1).T)
+        self.C2n = np.ascontiguousarray((centres(self.lat2, self.counts[1]) * self.inv_ell2).T)
         c = self.c
         self.kappa1 = c["adapt"] * c["wsign"] * c["Gamma1"]
         self.kappa2 = c["adapt"] * c["wsign"] * c["Gamma2"]
         self._ref_cache: dict[float, tuple] = {}
-        self._E = (np.empty(NODES[0]), np.empty(NODES[1]))
-        self._tmp = (np.empty(NODES[0]), np.empty(NODES[1]))
+        self._E = (np.empty(spec.nodes[0]), np.empty(spec.nodes[1]))
+        self._tmp = (np.empty(spec.nodes[0]), np.empty(spec.nodes[1]))
 
     def ref(self, t: float) -> tuple:
         r = self._ref_cache.get(t)
@@ -260,9 +303,11 @@ class _Problem:
     # the plant-controller function: y1, y2 come from callbacks (networks, or frozen)
     def core(self, t: float, xp, net1, net2):
         """xp_dot and (s1, s2, v1, v2, y1, y2); xp has shape (7,) (real) or (7, B) (a batch, real or
-        complex for the complex-step Jacobian). The network callbacks get z as (m,) or (m, B)."""
+        complex for the complex-step Jacobian). The network callbacks get z as (m,) or (m, B),
+        its rows the network's inputs in the specification's order."""
         c, pp = self.c, self.pp
-        q1d, dq1d, ddq1d, q2d, dq2d, ddq2d = self.ref(t)
+        ref = self.ref(t)
+        q1d, dq1d, ddq1d, q2d, dq2d, ddq2d = ref
         q1, q2, q3, dq1, dq2, dq3, xf = xp
         ddq3h = (dq3 - xf) / c["tau_f"]
         e1, e2 = q1 - q1d, q2 - q2d
@@ -273,22 +318,28 @@ class _Problem:
         else:
             shape = np.shape(q1)
             stack, full = np.stack, (lambda v: np.full(shape, v))
-        z1 = stack([q1, dq1, dq3, ddq3h, full(q1d), full(dq1d), full(ddq1d)])
-        v1 = switching(z1, self.lat1, c["r11"], c["r12"])
+        # every signal a network may take (model.signals.SIGNALS), formed by hand
+        psi = c["phase_freq"] * q3
+        sig = {"q1": q1, "q2": q2, "q3": q3, "dq1": dq1, "dq2": dq2, "dq3": dq3, "ddq3": ddq3h,
+               "q1d": full(q1d), "dq1d": full(dq1d), "ddq1d": full(ddq1d),
+               "q2d": full(q2d), "dq2d": full(dq2d), "ddq2d": full(ddq2d),
+               "cos_psi": np.cos(psi), "sin_psi": np.sin(psi)}
+        z1 = stack([sig[n] for n in self.inputs[0]])
+        v1 = switching(z1, self.lat1, self.counts[0], c["r11"], c["r12"])
         y1 = net1(z1)
         nn1 = v1 * y1 + (1.0 - v1) * (c["f1U"] * np.tanh(s1 * c["f1U"] / c["omega1"]))
         mb = c["model_based"]
-        if mb != 0:
-            nn1 = (1.0 - mb) * nn1 + mb * f1_model(z1, c["gamma1"], self.pm)
+        if mb != 0:  # f1 along its own arguments z1 = [q1, q1', q3', q3'', q1d, q1d', q1d'']
+            z1t = stack([q1, dq1, dq3, ddq3h, sig["q1d"], sig["dq1d"], sig["ddq1d"]])
+            nn1 = (1.0 - mb) * nn1 + mb * f1_model(z1t, c["gamma1"], self.pm)
         tau1 = -c["k1"] * s1 - nn1
-        ph = c["q3_phase"]
-        q3in = ph * np.cos(c["phase_freq"] * q3) + (1.0 - ph) * q3
-        z2 = stack([tau1, q2, dq2, full(dq2d), full(ddq2d), full(q2d), q3in, dq3, ddq3h])
-        v2 = switching(z2, self.lat2, c["r21"], c["r22"])
+        sig["tau1"] = tau1
+        z2 = stack([sig[n] for n in self.inputs[1]])
+        v2 = switching(z2, self.lat2, self.counts[1], c["r21"], c["r22"])
         y2 = net2(z2)
         nn2 = v2 * y2 + (1.0 - v2) * (c["f2U"] * np.tanh(s2 * c["f2U"] / c["omega2"]))
-        if mb != 0:
-            z2t = stack([tau1, q2, dq2, full(dq2d), full(ddq2d), full(q2d), q3, dq3, ddq3h])
+        if mb != 0:  # f2 along z2 = [tau1, q2, q2', q2d', q2d'', q2d, q3 (raw), q3', q3'']
+            z2t = stack([tau1, q2, dq2, sig["dq2d"], sig["ddq2d"], sig["q2d"], q3, dq3, ddq3h])
             nn2 = (1.0 - mb) * nn2 + mb * f2_model(z2t, c["gamma2"], self.pm)
         tau2 = c["k2"] * s2 + nn2
         ddq1, ddq2, ddq3 = forward(pp, (q1, q2, q3), (dq1, dq2, dq3), tau1, tau2, c["d_printed"])
@@ -297,8 +348,8 @@ class _Problem:
 
     def evaluate(self, t: float, x: np.ndarray, out: np.ndarray | None = None):
         """Full right-hand side into ``out``; returns (xdot, info) with S1, S2 and the scalars."""
-        n1 = NODES[0]
-        W1, W2 = x[N_XP:N_XP + n1], x[N_XP + n1:]
+        sl1, sl2 = self.sl
+        W1, W2 = x[sl1], x[sl2]
         store = {}
 
         def net(i, W):
@@ -311,11 +362,11 @@ class _Problem:
         xp_dot, (s1, s2, v1, v2, y1, y2) = self.core(t, x[:N_XP], net(0, W1), net(1, W2))
         s1, s2, v1, v2 = float(s1), float(s2), float(v1), float(v2)
         if out is None:
-            out = np.empty(N_STATE)
+            out = np.empty(self.n_state)
         out[:N_XP] = xp_dot
         c = self.c
-        for (S, W, s, v, kap, sig, sl) in ((store[0], W1, s1, v1, self.kappa1, c["sigma1"], slice(N_XP, N_XP + n1)),
-                                           (store[1], W2, s2, v2, self.kappa2, c["sigma2"], slice(N_XP + n1, N_STATE))):
+        for (S, W, s, v, kap, sig, sl) in ((store[0], W1, s1, v1, self.kappa1, c["sigma1"], sl1),
+                                           (store[1], W2, s2, v2, self.kappa2, c["sigma2"], sl2)):
             o = out[sl]
             np.multiply(S, s * v, out=o)
             o -= sig * W
@@ -358,27 +409,46 @@ def _one_blas_thread(fn):
 
 
 class NumpyBackend:
-    """Independent NumPy implementation of the closed loop and of the C driver's integrator."""
+    """Independent NumPy implementation of the closed loop and of the C driver's integrator,
+    sized by the networks' specification ``spec``."""
 
     name = "numpy"
     info = {"compile_s": 0.0}
 
-    def __init__(self, coefficients: dict | None = None):
-        """``coefficients``: another tableau in the transformed form (``tableau.transformed``;
-        4 stages) for experiments with the scheme; default ROS34PW2, as the generated step."""
+    def __init__(self, spec: NetworkSpec | None = None, coefficients: dict | None = None):
+        """``spec``: the networks (``cfg.networks``); None for those of the ``default``
+        configuration. The packed inputs ``inp`` given to the methods must be those of a
+        configuration with this specification (their lattices' shapes are checked; which signal
+        each input is cannot be, so give the matching ``spec``). ``coefficients``: another
+        tableau in the transformed form (``tableau.transformed``; 4 stages) for experiments with
+        the scheme; default ROS34PW2, as the generated step."""
+        if spec is None:
+            from ..config import load_config
+
+            spec = load_config("default").networks
+        if not isinstance(spec, NetworkSpec):
+            raise TypeError(f"NumpyBackend: spec must be a NetworkSpec (cfg.networks) or None, got "
+                            f"{type(spec).__name__} (the tableau is the keyword argument coefficients=)")
+        self.spec = spec
         self._co = coefficients if coefficients is not None else ros_transformed()
         self._prob: tuple[bytes, _Problem] | None = None
 
     def problem(self, inp: dict) -> _Problem:
         key = b"".join(np.ascontiguousarray(inp[k], dtype=float).tobytes() for k in ("pp", "pc", "lat1", "lat2", "pm"))
         if self._prob is None or self._prob[0] != key:
-            self._prob = (key, _Problem(inp))
+            self._prob = (key, _Problem(inp, self.spec))
         return self._prob[1]
+
+    def _check_x(self, x: np.ndarray) -> None:
+        if np.shape(x) != (self.spec.n_state,):
+            raise ValueError(f"state of shape {np.shape(x)}, expected ({self.spec.n_state},) for the networks "
+                             f"{self.spec.net1.describe()} and {self.spec.net2.describe()}")
 
     @_one_blas_thread
     def rhs(self, t: float, x: np.ndarray, inp: dict) -> tuple[np.ndarray, np.ndarray]:
-        """Full right-hand side xdot (N_STATE,) and network outputs y (2,) at (t, x)."""
+        """Full right-hand side xdot (spec.n_state,) and network outputs y (2,) at (t, x)."""
         x = np.asarray(x, dtype=float)
+        self._check_x(x)
         with np.errstate(all="ignore"):
             xdot, info = self.problem(inp).evaluate(float(t), x)
         return xdot, np.array(info["y"])
@@ -387,7 +457,9 @@ class NumpyBackend:
     def step(self, t: float, h: float, x: np.ndarray, inp: dict, atol: np.ndarray, rtol: float):
         """One ROS34PW2 step (as CBackend.step): returns (x_new, scaled error, y at t)."""
         x = np.array(x, dtype=float)
-        x_new, U, Xs = np.empty(N_STATE), np.empty((4, N_STATE)), np.empty((2, N_STATE))
+        self._check_x(x)
+        n = self.spec.n_state
+        x_new, U, Xs = np.empty(n), np.empty((4, n)), np.empty((2, n))
         with np.errstate(all="ignore"):
             err, y = self._step(self.problem(inp), float(t), float(h), x, np.asarray(atol, dtype=float), float(rtol),
                                 x_new, U, Xs)
@@ -397,7 +469,7 @@ class NumpyBackend:
     def _step(self, P: _Problem, t: float, h: float, x: np.ndarray, atol: np.ndarray, rtol: float,
               x_new: np.ndarray, U: np.ndarray, Xs: np.ndarray):
         """One step from (t, x) with h into x_new; returns (errnorm, y at the start)."""
-        co, n1 = self._co, NODES[0]
+        co = self._co
         F, ev = P.evaluate(t, x, out=Xs[1])
         Jpp, g1, g2 = P.jacobian(t, x[:N_XP], *ev["y"])
         S1, S2 = ev["S"]
@@ -414,7 +486,7 @@ class NumpyBackend:
         b2 = k2 * v2 / aw2
         K = hg * np.eye(N_XP) - Jpp - np.outer(g1, b1 * (S1 @ S1) * c1) - np.outer(g2, b2 * (S2 @ S2) * c2)
         Kinv = np.linalg.inv(K)
-        sl1, sl2 = slice(N_XP, N_XP + n1), slice(N_XP + n1, N_STATE)
+        sl1, sl2 = P.sl
 
         def solve(r, u):
             rp = r[:N_XP] + g1 * ((S1 @ r[sl1]) / aw1) + g2 * ((S2 @ r[sl2]) / aw2)
@@ -464,9 +536,11 @@ class NumpyBackend:
         cap = int(min((t1 - t0) / log_dt + 4, 400_000))
         lt, lx, ly = [], [], []
         last = log.last
-        x_new = np.empty(N_STATE)
-        U = np.empty((4, N_STATE))
-        Xs = np.empty((2, N_STATE))
+        self._check_x(x)
+        n = P.n_state
+        x_new = np.empty(n)
+        U = np.empty((4, n))
+        Xs = np.empty((2, n))
         t, status, rejected_last = t0, 0, False
         h_ceil, since_rej = math.inf, 0  # the step ceiling learnt from rejections
         for b in breaks:

@@ -22,7 +22,8 @@ from pathlib import Path
 import numpy as np
 
 from ..version import __version__
-from ..control.vectors import AUX, N_STATE, N_XP, NODES
+from ..control.networks import NetworkSpec
+from ..control.vectors import AUX, N_XP
 from ..errors import ConfigError, DataError
 from ..io import atomic_path, atomic_write_text
 from .metrics import ErrorMetrics, error_metrics, finite_or_none
@@ -43,7 +44,11 @@ _XP_COLUMNS = {"q": (slice(0, 3), "m, rad, rad"), "dq": (slice(3, 6), "m/s, rad/
 _UNITS = {"t": "s"} | {k: u for k, (_c, u) in (_XP_COLUMNS | _AUX_COLUMNS).items()}
 _WEIGHT_UNITS = {"weights/t": "s", "weights/W1": "1", "weights/W2": "1"}
 _FINAL_UNITS = "m, rad, rad, m/s, rad/s, rad/s, rad/s, 1 (weights)"
-_FINAL_LAYOUT = "q1, q2, q3, q1', q2', q3', filter state, W1 (2187), W2 (19683)"
+
+
+def _final_layout(spec: NetworkSpec) -> str:
+    """The ``layout`` attribute of ``final_state``: ``"q1, ..., filter state, W1 (2187), W2 (19683)"``."""
+    return f"q1, q2, q3, q1', q2', q3', filter state, W1 ({spec.nodes[0]}), W2 ({spec.nodes[1]})"
 
 
 def _row_arrays(t: np.ndarray, xp: np.ndarray, aux: np.ndarray) -> dict[str, np.ndarray]:
@@ -118,6 +123,12 @@ class Result:
         """The run's :class:`heli_sym.Config`."""
         return self.cfg
 
+    @property
+    def networks(self):
+        """The run's networks' specification (``cfg.networks``): what sizes ``W1``, ``W2`` and
+        ``x_final``; stored in ``results.h5`` as its ``network_spec`` attribute."""
+        return self.cfg.networks
+
     @cached_property
     def signals(self) -> dict[str, np.ndarray]:
         """The arrays of ``results.h5`` by dataset name (``t``, ``q``, ``e``, ``tau``, ``weights/W1``, ...)."""
@@ -176,6 +187,9 @@ def _file_attrs(f, cfg, backend: str, knowledge: dict | None) -> None:
     f.attrs["git_commit"] = git_commit()
     f.attrs["config"] = json.dumps(cfg.to_dict(), sort_keys=True)
     f.attrs["config_hash"] = cfg.hash
+    spec = cfg.networks
+    f.attrs["network_spec"] = json.dumps(spec.to_dict(), sort_keys=True)
+    f.attrs["nodes1"], f.attrs["nodes2"] = spec.nodes
     f.attrs["backend"] = backend
     for k, v in (knowledge or {}).items():
         f.attrs[f"knowledge_{k}"] = "" if v is None else str(v)
@@ -199,7 +213,7 @@ def write_results(res: Result, out: Path) -> dict:
                 d.attrs["units"] = unit
             fs = f.create_dataset("final_state", data=res.x_final)
             fs.attrs["units"] = _FINAL_UNITS
-            fs.attrs["layout"] = _FINAL_LAYOUT
+            fs.attrs["layout"] = _final_layout(res.cfg.networks)
             f.attrs["summary"] = json.dumps(doc)
 
     from filelock import FileLock
@@ -344,7 +358,8 @@ class FileSink:
         self.last_xp = None
         self.acc = {e: (ErrorMetrics(), ErrorMetrics(0.0)) for e in ("e1", "e2")}
         self.state = dict(t_reached=0.0, steps=0, rejected=0, wall_s=0.0)
-        self.x_last = np.full(N_STATE, np.nan)
+        spec = info.cfg.networks
+        self.x_last = np.full(spec.n_state, np.nan)
         tmp = self.out / f".results.h5.{os.getpid()}.tmp"
         f = self._open_file(tmp, "w")
         try:
@@ -356,13 +371,13 @@ class FileSink:
                 d.attrs["units"] = unit
             d = f.create_dataset("weights/t", shape=(0,), maxshape=(None,), dtype="f8", chunks=(1024,))
             d.attrs["units"] = "s"
-            for k, n in (("W1", NODES[0]), ("W2", NODES[1])):
+            for k, n in zip(("W1", "W2"), spec.nodes):
                 d = f.create_dataset(f"weights/{k}", shape=(0, n), maxshape=(None, n), dtype="f8",
                                      chunks=(self.WEIGHT_ROWS_PER_CHUNK, n))
                 d.attrs["units"] = "1"
-            fs = f.create_dataset("final_state", data=np.full(N_STATE, np.nan))
+            fs = f.create_dataset("final_state", data=np.full(spec.n_state, np.nan))
             fs.attrs["units"] = _FINAL_UNITS
-            fs.attrs["layout"] = _FINAL_LAYOUT + " (while running: the state at t_reached)"
+            fs.attrs["layout"] = _final_layout(spec) + " (while running: the state at t_reached)"
             self._mark(f, "running", "")
             f.flush()
             os.replace(tmp, self.path)   # an earlier run's results.h5 is replaced whole
@@ -473,6 +488,34 @@ def _width(name: str) -> tuple:
     return (n,) if n > 1 else ()
 
 
+def _stored_spec(attrs) -> NetworkSpec | None:
+    """The ``network_spec`` attribute of a results file as a NetworkSpec, or None in a file
+    written before the networks were a specification (its configuration then says it)."""
+    if "network_spec" not in attrs:
+        return None
+    spec = NetworkSpec.from_dict(json.loads(attrs["network_spec"]))
+    for n, key in enumerate(("nodes1", "nodes2")):
+        if key in attrs and int(attrs[key]) != spec.nodes[n]:
+            raise ValueError(f"{key} {int(attrs[key])} contradicts network_spec ({spec.nodes[n]})")
+    return spec
+
+
+def _check_spec(path: Path, stored: NetworkSpec | None, cfg, data: dict) -> None:
+    """DataError unless the stored specification, the stored configuration's and the weights'
+    shapes agree."""
+    spec = cfg.networks
+    if stored is not None and (field := spec.difference(stored)) is not None:
+        raise DataError(f"results file '{path}': its network_spec attribute contradicts its configuration ({field})")
+    for n, k in enumerate(("weights/W1", "weights/W2")):
+        w = data[k]
+        if w.size and (w.ndim != 2 or w.shape[1] != spec.nodes[n]):
+            raise DataError(f"results file '{path}': {k} has shape {w.shape}, the networks have "
+                            f"{spec.nodes[0]:,} + {spec.nodes[1]:,} weights")
+    if data["final_state"].shape != (spec.n_state,):
+        raise DataError(f"results file '{path}': final_state has shape {data['final_state'].shape}, "
+                        f"the networks' full state {spec.n_state:,}")
+
+
 def _load(path: Path) -> Result:
     import h5py
 
@@ -493,8 +536,10 @@ def _load(path: Path) -> Result:
             data["final_state"] = f["final_state"][()]
             cfg = Config.from_dict(upgrade_stored(json.loads(f.attrs["config"])))
             doc = json.loads(f.attrs["summary"])
-    except (OSError, KeyError, ValueError) as exc:
+            stored = _stored_spec(f.attrs)
+    except (OSError, KeyError, ValueError, TypeError) as exc:
         raise DataError(f"results file '{path}': cannot be read ({exc.__class__.__name__})") from None
+    _check_spec(path, stored, cfg, data)
     aux = np.full((n, len(AUX)), np.nan)
     for name, (cols, _unit) in _AUX_COLUMNS.items():
         if name in data:  # files written before ddq_d existed lack it: those columns stay NaN

@@ -11,34 +11,56 @@ from pathlib import Path
 
 import numpy as np
 
-from ..control.closed_loop import ClosedLoop
-from ..control.vectors import AUX, N_STATE, N_XP, NODES
+from ..control.closed_loop import closed_loop
+from ..control.vectors import AUX, N_XP
 from ..errors import ConfigError
 from .backend import Log
 from .results import MemorySink, Result, RunEnd, RunInfo  # noqa: F401  (Result: the default sink's)
 
 
 def initial_full_state(cfg, knowledge=None) -> np.ndarray:
-    """x(0): the configuration's plant state, weights zero (or a knowledge's stored ``W1``, ``W2``)."""
-    x = np.zeros(N_STATE)
+    """x(0): the configuration's plant state, weights zero (or a knowledge's stored ``W1``, ``W2``),
+    sized by the configuration's networks (``cfg.networks``)."""
+    spec = cfg.networks
+    x = np.zeros(spec.n_state)
     x[:N_XP] = cfg.initial_state
     if knowledge is not None:
-        x[N_XP:N_XP + NODES[0]] = knowledge.W1
-        x[N_XP + NODES[0]:] = knowledge.W2
+        x[spec.weights(0)] = knowledge.W1
+        x[spec.weights(1)] = knowledge.W2
     return x
 
 
-def make_backend(name: str):
-    """'c' (generated, compiled) or 'numpy' (independent oracle)."""
+def weights_of(spec, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Copies of the weights ``W1``, ``W2`` in the full state ``x`` of specification ``spec``."""
+    return x[spec.weights(0)].copy(), x[spec.weights(1)].copy()
+
+
+def make_backend(name: str, spec=None):
+    """'c' (generated, compiled) or 'numpy' (independent oracle) for the networks' specification
+    ``spec`` (a :class:`~heli_sym.control.networks.NetworkSpec`; default: the default
+    configuration's)."""
+    if name not in ("c", "numpy"):
+        raise ConfigError(f"--backend: must be 'c' or 'numpy', got {name!r}")
+    if spec is None:
+        from ..config import load_config
+
+        spec = load_config("default").networks
     if name == "c":
         from .c_backend import CBackend
 
-        return CBackend()
-    if name == "numpy":
-        from .numpy_backend import NumpyBackend
+        return CBackend(spec)
+    from .numpy_backend import NumpyBackend
 
-        return NumpyBackend()
-    raise ConfigError(f"--backend: must be 'c' or 'numpy', got {name!r}")
+    return NumpyBackend(spec)
+
+
+def check_backend(be, spec) -> None:
+    """ConfigError if the backend object ``be`` was made for another specification than ``spec``
+    (a backend without a ``spec`` attribute is taken as it is)."""
+    have = getattr(be, "spec", None)
+    if have is not None and have != spec:
+        raise ConfigError(f"{spec.difference(have)}: the {getattr(be, 'name', 'given')} backend was made for "
+                          f"other networks than the configuration's; make one with make_backend(name, cfg.networks)")
 
 
 NO_BUDGET = 2**62
@@ -85,7 +107,9 @@ def run(cfg, backend="c", t_final: float | None = None, knowledge=None,
     exhausted step budget (the status says it: ``ok``, ``diverged``, ``step_underflow``,
     ``step_budget``).
 
-    ``backend`` is ``"c"``, ``"numpy"`` or a backend object; ``knowledge`` (anything with ``W1``,
+    ``backend`` is ``"c"``, ``"numpy"`` or a backend object made for the configuration's networks
+    (``make_backend(name, cfg.networks)``; one made for others is refused, ConfigError naming the
+    first differing field); ``knowledge`` (anything with ``W1``,
     ``W2``) sets the initial weights (and, for a learned controller, is recorded: path, sha256).
 
     ``sync_dt`` (s) is the chunk length: the integrator lands exactly on its multiples, where
@@ -97,7 +121,9 @@ def run(cfg, backend="c", t_final: float | None = None, knowledge=None,
     """
     sim = cfg.simulation
     tf = float(t_final if t_final is not None else sim.t_final)
-    be = make_backend(backend) if isinstance(backend, str) else backend
+    spec = cfg.networks
+    be = make_backend(backend, spec) if isinstance(backend, str) else backend
+    check_backend(be, spec)
     inp = cfg.packed
     x = initial_full_state(cfg, knowledge) if x0 is None else np.array(x0, dtype=float)
     atol = cfg.tolerances
@@ -110,7 +136,7 @@ def run(cfg, backend="c", t_final: float | None = None, knowledge=None,
                       knowledge=knowledge_provenance(knowledge) if cfg.controller.kind == "learned" else None))
     # in C where the backend has it (a CasADi map costs ~70 ms for a 78 s log)
     aux_of = (lambda t, xp, y: be.aux(t, xp, y, inp)) if hasattr(be, "aux") else (
-        lambda t, xp, y: aux_signals(t, xp, y, inp))
+        lambda t, xp, y: aux_signals(t, xp, y, inp, spec))
     stats = np.zeros(6)
     h, status, reason = sim.h0, "ok", ""
     log_last, t_sample = -1e300, -1.0
@@ -118,7 +144,7 @@ def run(cfg, backend="c", t_final: float | None = None, knowledge=None,
     wall = 0.0
     try:
         sink.chunk(np.zeros(0), np.zeros((0, N_XP)), np.zeros((0, 2)), np.zeros((0, len(AUX))),
-                   (0.0, x[N_XP:N_XP + NODES[0]].copy(), x[N_XP + NODES[0]:].copy()))
+                   (0.0, *weights_of(spec, x)))
         sink.progress(0.0, 0, 0, x, 0.0)
         for a, b in chunk_edges(tf, sync):
             t_start = time.perf_counter()
@@ -136,7 +162,7 @@ def run(cfg, backend="c", t_final: float | None = None, knowledge=None,
                     reason = f"a network weight reached {wmax:.3g} (bound simulation.max_abs_w = {sim.max_abs_w:g})"
                     stats[4] = b
                 else:
-                    weights = (b, x[N_XP:N_XP + NODES[0]].copy(), x[N_XP + NODES[0]:].copy())
+                    weights = (b, *weights_of(spec, x))
             wall += time.perf_counter() - t_start
             t, xp, y = log.arrays()
             if t.size:
@@ -171,17 +197,17 @@ def _rhs_y(be, t, x, inp):
     return be.rhs(t, x, inp)
 
 
-_AUX_MAP: dict = {}
-
-
-def aux_signals(t: np.ndarray, xp: np.ndarray, y: np.ndarray, inp: dict) -> np.ndarray:
-    """Logged signals (controller.AUX) for each sample, from the symbolic closed loop."""
+def aux_signals(t: np.ndarray, xp: np.ndarray, y: np.ndarray, inp: dict, spec=None) -> np.ndarray:
+    """Logged signals (controller.AUX) for each sample, from the symbolic closed loop of the
+    networks' specification ``spec`` (default: the default configuration's)."""
     n = t.size
     if n == 0:
         return np.zeros((0, len(AUX)))
-    if "f" not in _AUX_MAP:
-        _AUX_MAP["f"] = ClosedLoop().aux_fn
-    f = _AUX_MAP["f"].map(n, "serial")
+    if spec is None:
+        from ..config import load_config
+
+        spec = load_config("default").networks
+    f = closed_loop(spec).aux_fn.map(n, "serial")
     out = f(t[None, :], xp.T, y[:, 0][None, :], y[:, 1][None, :], inp["pp"], inp["pc"], inp["lat1"], inp["lat2"], inp["pm"])
     return np.asarray(out).T
 

@@ -190,6 +190,8 @@ def connect(scheduler: str | None, workers: int):
     else to a new LocalCluster of ``workers`` single-threaded processes. Loggers silenced after
     an interrupt get their levels back once the client and the cluster are closed."""
     import dask
+    import distributed  # noqa: F401  (its defaults must be in dask's config before the set below,
+    # which on exit restores the config as it found it: without them a second cluster fails)
 
     # no dashboard is served, so the workers' statistical profiler would only cost CPU
     with dask.config.set({"distributed.worker.daemon": True, "distributed.admin.tick.limit": "30s",

@@ -163,7 +163,8 @@ def _run_on_cluster(sweep: Sweep, out: Path, runs: list[PlannedRun], todo: list[
     if not scheduler:
         from ..codegen import build_library
 
-        build_library()   # once, before the workers start; they find it in the shared cache
+        for spec in {r.cfg.networks for r in todo}:
+            build_library(spec)   # once, before the workers start; they find it in the shared cache
     progress = _Progress(len(todo), f"sweep {sweep.name}", not quiet)
     n_w = 0
     try:

@@ -11,7 +11,7 @@ from typing import Any
 
 from ..errors import HeliSymError
 
-_BACKEND = None     # one CBackend per worker process, reused for all its runs
+_BACKEND: dict = {}   # NetworkSpec -> CBackend: one per specification per worker process, reused for its runs
 
 
 def one_line(exc: BaseException) -> str:
@@ -25,19 +25,19 @@ def worker_name() -> str:
     return f"{socket.gethostname()}:{os.getpid()}"
 
 
-def _worker_backend():
-    global _BACKEND
-    if _BACKEND is None:
+def _worker_backend(spec):
+    """This worker's C backend of the networks' specification ``spec`` (built or loaded once)."""
+    if spec not in _BACKEND:
         from ..errors import BuildError
         from ..sim.c_backend import CBackend
 
         try:
-            _BACKEND = CBackend()
+            _BACKEND[spec] = CBackend(spec)
         except HeliSymError:
             raise
         except Exception as exc:
             raise BuildError(f"worker {worker_name()} cannot load the C library ({one_line(exc)})") from None
-    return _BACKEND
+    return _BACKEND[spec]
 
 
 def _steady(res, cfg, steady_from: float) -> dict:
@@ -65,7 +65,7 @@ def run_task(task: dict) -> dict:
     t0 = time.perf_counter()
     rec: dict[str, Any] = {"key": task["key"], "status": "failed", "reason": "", "summary": None, "steady": None,
                            "run_wall_s": None, "worker": worker_name(), "heli_sym_version": __version__}
-    be = _worker_backend()   # a missing compiler or a corrupt library is the worker's fault: raise
+    be = _worker_backend(task["cfg"].networks)   # a missing compiler or a corrupt library is the worker's fault: raise
     cpu0 = time.process_time()
     try:
         res = run(task["cfg"], be, knowledge=task.get("knowledge"))
