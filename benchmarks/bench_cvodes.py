@@ -33,9 +33,10 @@ Two things a CasADi user has to find out on the way, both reflected here:
 Accuracy: the plant state xp (7 numbers) at ``t_final`` against heli-sym's C backend at
 rtol 1e-12 with all absolute tolerances 1e-5 times the default's (its own agreement with the
 run at 1e-11 is printed as the reference's uncertainty). Times are medians of ``--repeats``
-interleaved runs: integration only (heli-sym's ``summary["wall_s"]``, the driver's time with
-its sampling every 10 ms; cvodes: the integrator call). Setup = generation + compilation +
-loading + integrator creation (the symbolic construction of ``heli_rhs`` is listed apart).
+interleaved rounds (heli-sym three runs a round, its runs being short): integration only
+(heli-sym's ``summary["wall_s"]``, the driver's time with its sampling every 10 ms; cvodes:
+the integrator call). Setup = generation + compilation + loading + integrator creation (the
+symbolic construction of ``heli_rhs`` is listed apart).
 """
 
 from __future__ import annotations
@@ -298,11 +299,14 @@ def main() -> None:
                 print(f"cvodes did not reach heli-sym's error {hs_err[0]:.2e} on the ladder; timing the tightest rung")
                 matched = rungs[-1]
             chosen = [g for g in (looser, matched) if g is not None]
-            print(f"== timing, {repeats} interleaved repeats: heli-sym default against cvodes at "
+            print(f"== timing, {repeats} interleaved rounds: heli-sym default against cvodes at "
                   + " and ".join(f"{g['tol']:.0e}" for g in chosen))
             cv = {g["tol"]: [g["wall_s"]] for g in chosen}
-            for _ in range(repeats - 1):
-                hs.append(heli_sym_run(cfg, tf))
+            for k in range(repeats):
+                # heli-sym's runs are short (tens of ms) and a shared machine's noise large: 3 a round
+                hs += [heli_sym_run(cfg, tf) for _ in range(3 if k else 2)]
+                if k == 0:
+                    continue
                 for g in chosen:
                     cv[g["tol"]].append(peer.run(g["integ"], x0)["wall_s"])
             hs_wall = statistics.median(r["wall_s"] for r in hs)

@@ -991,16 +991,21 @@ def _inputs_difference(c: dict) -> str:
 
 
 def _coverage_rows(cov: dict, z: str) -> list[tuple[str, str | None, str | None]]:
-    """The rows of network ``z`` ('z1', 'z2') in the coverage table, by lattice position:
-    ``(label, default's input, printed's input)``; where the two configurations take different
-    inputs at a position (the azimuth: cos psi or q3) the label names both."""
+    """The rows of network ``z`` ('z1', 'z2') in the coverage table: ``(label, default's input,
+    printed's input)``, the two configurations' inputs aligned by name (difflib); where they take
+    different inputs at the same place (the azimuth: cos psi or q3) the label names both, and an
+    input only one of them takes has a row of its own."""
+    import difflib
+
     d, p = (list((cov.get(which) or {}).get(z) or {}) for which in ("default", "printed"))
     if not d and not p:
         d = list(z_names(load_config().networks)[int(z[1]) - 1])
     rows = []
-    for j in range(max(len(d), len(p))):
-        a, b = (d[j] if j < len(d) else None), (p[j] if j < len(p) else None)
-        rows.append((a if b in (None, a) else b if a is None else f"{a} / {b}", a, b))
+    for op, i1, i2, j1, j2 in difflib.SequenceMatcher(a=d, b=p, autojunk=False).get_opcodes():
+        if op == "equal" or (op == "replace" and i2 - i1 == j2 - j1):
+            rows += [(a if a == b else f"{a} / {b}", a, b) for a, b in zip(d[i1:i2], p[j1:j2])]
+        else:
+            rows += [(a, a, None) for a in d[i1:i2]] + [(b, None, b) for b in p[j1:j2]]
     return rows
 
 
