@@ -20,9 +20,10 @@ _API = {
     "load_config": ".config", "Config": ".config", "Plant": ".model.plant", "derive": ".model.derivations",
     "Derivations": ".model.derivations", "linearize": ".model.analysis", "simulate": ".api", "Result": ".sim.results",
     "learn": ".api", "Knowledge": ".knowledge", "analyze": ".api", "Analysis": ".api",
+    "NetworkSpec": ".control.networks", "Network": ".control.networks",
 }
 __all__ = ["load_config", "Config", "Plant", "derive", "Derivations", "linearize", "simulate", "Result",
-           "learn", "Knowledge", "analyze", "Analysis", "__version__"]
+           "learn", "Knowledge", "analyze", "Analysis", "NetworkSpec", "Network", "__version__"]
 
 
 def __getattr__(name: str):

@@ -72,8 +72,13 @@ def _run(args, cwd):
 
 
 def test_every_example_is_covered():
+    """Every script is run here; every other example file (a configuration) by a test that names it."""
     files = {p.name for p in EXAMPLES.iterdir() if p.is_file() and not p.name.startswith(".")}
-    assert files == set(CHECKS), f"examples without a test: {sorted(files - set(CHECKS))}"
+    scripts = {f for f in files if f.endswith(".py")}
+    assert scripts == set(CHECKS), f"examples without a test: {sorted(scripts ^ set(CHECKS))}"
+    tests = " ".join(p.read_text() for p in Path(__file__).parent.glob("test_*.py"))
+    others = sorted(f for f in files - scripts if f not in tests)
+    assert not others, f"example files no test uses: {others}"
 
 
 @pytest.mark.parametrize("script", sorted(CHECKS))

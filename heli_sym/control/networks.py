@@ -18,7 +18,18 @@ from .vectors import N_XP
 
 @dataclass(frozen=True)
 class Network:
-    """One network: its inputs (signal names, in lattice order) and the centres per input."""
+    """One network: its inputs (signal names, in lattice order; model.signals.SIGNALS) and the
+    number of lattice centres on each input.
+
+    Examples
+    --------
+    >>> from heli_sym import Network
+    >>> net = Network(("q1", "dq1", "q1d"), (3, 3, 5))
+    >>> net.nodes, net.nphi, net.offsets
+    (45, 11, (0, 3, 6))
+    >>> net.describe()
+    '3 inputs, 3 x 3 x 5 = 45 nodes'
+    """
 
     inputs: tuple[str, ...]
     centres: tuple[int, ...]
@@ -61,7 +72,21 @@ class Network:
 
 @dataclass(frozen=True)
 class NetworkSpec:
-    """The two networks of the controller (network 1: altitude channel, network 2: yaw)."""
+    """The two networks of the controller (network 1: altitude channel, network 2: yaw): a
+    configuration's ``[network]`` inputs and centres (``Config.networks``). It sizes the closed
+    loop's state and everything generated for it; equal specifications share one library.
+
+    Examples
+    --------
+    >>> from heli_sym import load_config
+    >>> spec = load_config("sincos").networks
+    >>> spec.nodes, spec.n_state
+    ((2187, 59049), 61243)
+    >>> spec[1].inputs[6:8]
+    ('cos_psi', 'sin_psi')
+    >>> spec.difference(load_config().networks)
+    'network.inputs2'
+    """
 
     net1: Network
     net2: Network
