@@ -343,6 +343,57 @@ def cmd_generate(args) -> int:
     return 0
 
 
+def _export_cfg_and_knowledge(args):
+    """The configuration of ``export`` (a learned controller when --knowledge is given) and its
+    knowledge (checked against it: exit 6 as for simulate)."""
+    from .knowledge import Knowledge
+
+    cfg = _load_cfg(args)
+    if not args.knowledge:
+        return cfg, None
+    cfg = cfg.replace({"controller.kind": "learned"})
+    return cfg, Knowledge.load(args.knowledge, cfg)
+
+
+def _rate(v: str | None) -> float | None:
+    if v is None:
+        return None
+    try:
+        return float(v)
+    except ValueError:
+        raise ConfigError(f"--rate: must be a positive number of Hz, got {v!r}") from None
+
+
+def _export_what(args) -> int:
+    raise ConfigError("export: say what to export (controller, fmu)")
+
+
+def cmd_export(args) -> int:
+    """Export the controller as embedded C, or an FMU (issue 18)."""
+    cfg, kn = _export_cfg_and_knowledge(args)
+    rate = _rate(args.rate)
+    if args.what == "controller":
+        from .embedded.controller import check_rate, compile_controller, write_controller
+
+        if rate is None:
+            raise ConfigError("--rate: required for export controller (the sample rate, Hz)")
+        check_rate(cfg, rate)
+        output_dir(args.out)
+        files = write_controller(cfg, Path(args.out), rate, knowledge=kn)
+        exe = compile_controller(Path(args.out))
+        built = f"; built {exe.name}" if exe else "; no C compiler found: the sources are written, not built"
+        print(f"wrote the {'learned' if kn is not None else 'adaptive'} controller at {rate:g} Hz, {len(files)} files, "
+              f"to {args.out}{built} (make -C {args.out})")
+        return 0
+    from .embedded.fmu import export_fmu
+
+    info = export_fmu(cfg, args.fmu, Path(args.out), rate_hz=rate, knowledge=kn)
+    if not info.get("binary"):
+        print(f"heli-sym: warning: no C compiler found: {args.out} holds the sources but no binary", file=sys.stderr)
+    print(f"wrote {args.out} ({args.fmu}, FMI 2.0 {', '.join(info.get('types', []))})")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = _Parser(prog="heli-sym", description=_MAIN_HELP,
                  epilog="Exit status: 0 ok, 2 bad input, 3 diverged, 4 no convergence, 5 C toolchain, "
@@ -431,6 +482,28 @@ def build_parser() -> argparse.ArgumentParser:
     _add_config_args(g)
     g.add_argument("--out", default="generated", metavar="DIR", help="output directory (default generated)")
     g.set_defaults(func=cmd_generate)
+
+    ex = sub.add_parser("export", help="the controller for a real target: embedded C, or an FMI 2.0 FMU",
+                        description="Export the sampled controller as C99 sources with a Makefile (export controller), "
+                                    "or the plant, the controller or the closed loop as an FMI 2.0 FMU (export fmu). "
+                                    "Interface and discretization: docs/embedded.md.")
+    exs = ex.add_subparsers(dest="what", metavar="WHAT", parser_class=_Parser)
+    ec = exs.add_parser("controller", help="C99 sources of the sampled controller, a header and a Makefile",
+                        description="Write DIR/heli_ctrl.h, heli_ctrl.c and the generated functions of the controller "
+                                    "sampled at --rate Hz; with --knowledge the learned controller (constant W_bar).")
+    ef = exs.add_parser("fmu", help="an FMI 2.0 FMU of the plant, the controller or the closed loop",
+                        description="Write FILE.fmu: the plant (Model Exchange and Co-Simulation), the sampled "
+                                    "controller or the closed loop (Co-Simulation), with its sources and a binary.")
+    for p_, out_help in ((ec, "output directory"), (ef, "the FMU file to write")):
+        _add_config_args(p_)
+        p_.add_argument("--knowledge", metavar="FILE", help="stored W_bar (heli-sym learn): the learned controller")
+        p_.add_argument("--rate", metavar="HZ", help="sample rate of the controller (Hz)")
+        p_.add_argument("--out", required=True, metavar="DIR" if p_ is ec else "FILE", help=out_help)
+    ef.add_argument("--what", dest="fmu", choices=("plant", "controller", "closed-loop"), required=True,
+                    help="what the FMU holds")
+    ex.set_defaults(func=_export_what)
+    ec.set_defaults(func=cmd_export)
+    ef.set_defaults(func=cmd_export)
     return ap
 
 

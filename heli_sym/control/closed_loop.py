@@ -222,6 +222,18 @@ class ClosedLoop:
             self._staged[kind] = self._fn(f"cl_{kind}_r", ["r", *sw, *ins], outs)
         return self._staged[kind]
 
+    def control_law(self) -> ca.Function:
+        """``(r, sw1, sw2, xp, y1, y2, pc, lat1, lat2, pm) -> (tau, s, aux)``: the controller alone
+        (no plant parameters), from the reference values, the switching values, the measured
+        state with the filter state ``xp[6]``, and the network outputs: the inputs ``tau``
+        (tau1, tau2), the filtered errors ``s`` and the logged signals ``aux`` (order AUX). The
+        embedded controller's law (heli_sym.embedded.controller)."""
+        p, S = self.pieces, self.sym
+        outs = {k: p[k] for k in AUX if k not in ("y1", "y2")} | {"y1": S.y1, "y2": S.y2}
+        return self._fn("heli_ctrl_law", ["r", "sw1", "sw2", "xp", "y1", "y2", "pc", "lat1", "lat2", "pm"],
+                        {"tau": ca.vertcat(p["tau1"], p["tau2"]), "s": ca.vertcat(p["s1"], p["s2"]),
+                         "aux": ca.vertcat(*(outs[k] for k in AUX))})
+
     def time_dims(self, n: int) -> tuple[int, ...]:
         """The inputs of network n (0, 1) that depend on the reference alone (not on the state,
         the other network, the switching or the parameters of plant and lattice): their
