@@ -27,7 +27,7 @@ def _config(config) -> Config:
 
 
 def simulate(config, t_final: float | None = None, backend: str = "c", knowledge=None, progress: bool = False,
-             out: Path | str | None = None):
+             out: Path | str | None = None, rate: float | None = None):
     """Integrate the closed loop of a configuration.
 
     Parameters
@@ -52,6 +52,11 @@ def simulate(config, t_final: float | None = None, backend: str = "c", knowledge
     out : path, optional
         Stream the run to ``out/results.h5`` and ``out/summary.json`` as it goes, in memory
         independent of its length (docs/results.md), instead of keeping it in memory.
+    rate : float, optional
+        Sample rate (Hz) of a sampled-data run: the exported controller (docs/embedded.md) sampled
+        at ``rate``, its inputs held on the plant between samples (``backend`` is then not
+        used). Default: the continuous-time closed loop. A rate ten times below the estimated
+        minimum is refused (ConfigError naming it).
 
     Returns
     -------
@@ -85,6 +90,12 @@ def simulate(config, t_final: float | None = None, backend: str = "c", knowledge
     elif knowledge is not None:
         raise ConfigError("knowledge: only used with controller.kind = 'learned'")
     sink = FileSink(out) if out is not None else None
+    if rate is not None:
+        from .embedded.controller import check_rate
+        from .embedded.sampled import run_sampled
+
+        check_rate(cfg, rate)
+        return run_sampled(cfg, rate, t_final=t_final, knowledge=knowledge, progress=progress, sink=sink)
     return run(cfg, make_backend(backend, cfg.networks), t_final=t_final, knowledge=knowledge, progress=progress, sink=sink)
 
 

@@ -164,6 +164,10 @@ def cmd_simulate(args) -> int:
     from .knowledge import Knowledge, KnowledgeWarning, mismatch_warning
 
     cfg = _sim_cfg(args)
+    if args.rate is not None:
+        from .embedded.controller import check_rate
+
+        check_rate(cfg, _rate(args.rate))   # before any output
     knowledge = None
     if cfg.controller.kind == "learned":
         if not args.knowledge:
@@ -178,11 +182,13 @@ def cmd_simulate(args) -> int:
     _warn_space(cfg, args.out, cfg.simulation.t_final)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", KnowledgeWarning)  # printed above, as one line
-        res = simulate(cfg, backend=args.backend, knowledge=knowledge, progress=not args.quiet, out=args.out)
+        res = simulate(cfg, backend=args.backend, knowledge=knowledge, progress=not args.quiet, out=args.out,
+                       rate=_rate(args.rate))
     doc = res.summary
     m = doc["metrics"]
     if not args.quiet:
-        print(f"{doc['status']}: {doc['steps']} steps in {doc['wall_s']:.2f} s ({args.backend}), "
+        how = f"sampled at {args.rate} Hz" if args.rate else args.backend
+        print(f"{doc['status']}: {doc['steps']} {'samples' if args.rate else 'steps'} in {doc['wall_s']:.2f} s ({how}), "
               f"e1 rms(t>=10) {_num(m['e1']['rms'], '.3g')} m, e2 rms {_num(m['e2']['rms'], '.3g')} rad, "
               f"final q3' {_num(doc['final']['dq3'], '.4f')} rad/s -> {args.out}")
     raise_for_status(res.status, res.t_reached, res.reason, suffix=f"; partial results written to {args.out}")
@@ -388,9 +394,10 @@ def cmd_export(args) -> int:
     from .embedded.fmu import export_fmu
 
     info = export_fmu(cfg, args.fmu, Path(args.out), rate_hz=rate, knowledge=kn)
-    if not info.get("binary"):
-        print(f"heli-sym: warning: no C compiler found: {args.out} holds the sources but no binary", file=sys.stderr)
-    print(f"wrote {args.out} ({args.fmu}, FMI 2.0 {', '.join(info.get('types', []))})")
+    if info.get("warning"):
+        print(f"heli-sym: warning: {info['warning']}", file=sys.stderr)
+    at = f", controller sampled at {info['rate_hz']:g} Hz" if args.fmu != "plant" and info.get("rate_hz") else ""
+    print(f"wrote {args.out} ({args.fmu}, FMI 2.0 {', '.join(info.get('types', []))}{at})")
     return 0
 
 
@@ -439,6 +446,8 @@ def build_parser() -> argparse.ArgumentParser:
     sm.add_argument("--t-final", type=float, help="end time in s (default simulation.t_final, 78)")
     sm.add_argument("--backend", choices=("c", "numpy"), default="c",
                     help="c: generated and compiled (default); numpy: the independent plain implementation")
+    sm.add_argument("--rate", metavar="HZ", help="a sampled-data run: the exported controller sampled at HZ, its "
+                    "inputs held on the plant between samples (docs/embedded.md; --backend is not used)")
     sm.add_argument("--controller", choices=("adaptive", "learned", "model-based"),
                     help="override controller.kind")
     sm.add_argument("--knowledge", metavar="FILE", help="stored weights for --controller learned")

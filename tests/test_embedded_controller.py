@@ -67,13 +67,37 @@ def test_exported_sources_compile_strictly_and_use_no_heap(adaptive):
     defined = {line.split()[-1] for line in syms.splitlines() if len(line.split()) == 3}
     undefined = {line.split()[-1] for line in syms.splitlines() if " U " in line} - defined
     assert not undefined & {"malloc", "calloc", "realloc", "free"}, undefined
-    assert undefined <= {"cos", "sin", "exp", "tanh", "sqrt", "fabs", "memset", "memcpy", "pow", "fmax", "fmin"}
+    assert undefined <= {"cos", "sin", "exp", "expm1", "tanh", "sqrt", "fabs", "memset", "memcpy", "pow", "fmax", "fmin"}
     # no static mutable data: nothing in .data or .bss (nm: d/D, b/B)
     assert not [line for line in syms.splitlines() if line.split()[-2:-1] and line.split()[-2] in "dDbB"], syms
     if shutil.which("make"):
         subprocess.run(["make", "-s", "-C", str(d), "heli_ctrl_main"], check=True, capture_output=True, timeout=300)
         out = subprocess.run([str(d / "heli_ctrl_main"), "2000"], capture_output=True, text=True, timeout=120)
         assert out.returncode == 0 and "heli_ctrl_step: median" in out.stdout, out.stderr
+
+
+@pytest.mark.parametrize("compiler", ["gcc", "clang"])
+def test_strict_c99_with_gcc_and_clang(compiler, adaptive):
+    """-std=c99 -Wall -Wextra -Werror -pedantic with both compilers the interface promises."""
+    exe = shutil.which(compiler)
+    if exe is None:
+        pytest.skip(f"{compiler} is not installed on this machine")
+    _, d, _ = adaptive
+    for src in ("heli_ctrl.c", "heli_ctrl_fn.c", "heli_ctrl_main.c"):
+        subprocess.run([exe, "-O2", "-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-c", str(d / src), "-o",
+                        str(d / f"{src}.{compiler}.o")], check=True, capture_output=True, timeout=300)
+
+
+def test_export_without_a_compiler_writes_the_sources_and_says_so(tmp_path):
+    import os
+    import sys
+
+    env = dict(os.environ, PATH=str(tmp_path), CC="")
+    out = subprocess.run([sys.executable, "-m", "heli_sym.cli", "export", "controller", "--rate", "10000", "--out",
+                          str(tmp_path / "c")], capture_output=True, text=True, env=env, timeout=300)
+    assert out.returncode == 0, out.stderr
+    assert "no C compiler found: the sources are written, not built" in out.stdout
+    assert (tmp_path / "c" / "heli_ctrl.c").exists() and not (tmp_path / "c" / "heli_ctrl_main").exists()
 
 
 def test_samples_follow_the_continuous_law_and_the_exact_weight_update(adaptive, rng):

@@ -39,6 +39,13 @@ def test_paper_quick_writes_report_claims_and_figures(tmp_path):
     assert "Coverage of the lattice ranges" in report
     # the far starts also run without the robust term (is it the robust term that keeps them bounded?)
     assert all(v["no_robust_status"] in ("ok", "diverged") for v in c["global_stability"].values())
+    # the sampled controller's lowest stable rate per gain, bisected around lambda / 2: the loop is
+    # stable at the rate found and not at the one below it, and the limit falls with the gain
+    sr = c["sample_rate"]
+    assert set(sr) == {"1", "0.1", "0.01"} and "The sample rate the controller needs" in report
+    for r in sr.values():
+        assert 0 < r["unstable_hz"] < r["stable_hz"] <= 1.1 * r["unstable_hz"] * 1.0000001
+    assert sr["1"]["stable_hz"] > sr["0.1"]["stable_hz"] > sr["0.01"]["stable_hz"]
     # controllers are compared by s clean (the e RMS holds the initial error's decay)
     tr = c["tracking"]
     assert 0 < tr["e1_floor"] <= tr["e1_rms"] and tr["s1_clean"] > 0

@@ -31,6 +31,13 @@ def _fastest(_key: str, cfg) -> float:
     return float(np.max(np.abs(np.linalg.eigvals(Jpp).real)))
 
 
+def robust_mode(cfg) -> float:
+    """``fastest_mode`` with both networks switched off (the robust terms act, as in a transient
+    outside the networks' domain: their slope f_iU^2 / omega_i adds to the feedback gains)."""
+    off = cfg.replace({"controller.r11": 1e-9, "controller.r12": 2e-9, "controller.r21": 1e-9, "controller.r22": 2e-9})
+    return fastest_mode(off)
+
+
 def minimum_rate(cfg) -> tuple[float, float]:
     """(estimated minimum sample rate in Hz, the fastest mode's |Re lambda| in 1/s): a sampled
     feedback u_k = -K x_k on x' = -lambda x is stable only for T lambda < 2, so the rate must
@@ -38,3 +45,36 @@ def minimum_rate(cfg) -> tuple[float, float]:
     limit of the whole loop."""
     lam = fastest_mode(cfg)
     return lam / 2.0, lam
+
+
+def lowest_passing_rate(passes, lo: float, hi: float, tol: float = 1.05) -> tuple[float, float, list]:
+    """(the highest failing rate, the lowest passing rate, the trials [(rate, passed)]) of a test
+    ``passes(rate)`` that holds from some rate on (Hz): the bracket [lo, hi] widened by 4x steps
+    until it brackets, then bisected on a log scale until hi / lo <= ``tol``. The highest
+    failing rate is 0 if the test passes down to 1 Hz, the lowest passing one inf if it fails up
+    to 2 MHz."""
+    import math
+
+    trials = []
+
+    def t(rate):
+        ok = bool(passes(rate))
+        trials.append((rate, ok))
+        return ok
+
+    while not t(hi):
+        lo, hi = hi, hi * 4
+        if hi > 2e6:
+            return lo, math.inf, trials
+    while t(lo):
+        hi, lo = lo, lo / 4
+        if lo < 1.0:
+            return 0.0, hi, trials
+    while hi / lo > tol:
+        mid = math.sqrt(lo * hi)
+        if t(mid):
+            hi = mid
+        else:
+            lo = mid
+    return lo, hi, trials
+

@@ -40,6 +40,8 @@ NO_ROBUST = ["controller.f1U=1e-12", "controller.f2U=1e-12"]  # the robust term 
 MODEL_ERROR = 0.2
 GAIN_TF = 42.0   # the gain study runs one period of q2d after the 6 s hold (W_bar over [6, 42] s)
 FAR_TF = 15.0    # far initial states: the hand-over happens within the first seconds
+RATE_GAINS = (1.0, 0.1, 0.01)   # the sample-rate section: the lowest stable rate of the sampled loop at these gains
+RATE_TF = 14.0   # its runs: the hold and the first rise of q2d, on the gain study's setup
 STEADY = 10.0
 
 _BACKEND: dict = {}   # (backend name, NetworkSpec) -> backend, one each per worker process
@@ -139,9 +141,24 @@ def coverage(res) -> dict:
     return out
 
 
+def rate_job(spec: dict) -> dict:
+    """The lowest sample rate at which the sampled-data loop (the exported controller, its inputs
+    held on the plant) stays stable at one gain, bisected to 10 % (runs in a worker)."""
+    from ..embedded.sampled import stability_limit
+
+    t0 = time.perf_counter()
+    cfg = load_config(spec.get("config", "default"), spec.get("sets", []))
+    lim = stability_limit(cfg, spec["t_final"], tol=1.1)
+    return {"name": spec["name"], "status": "ok", "k": spec["rate_k"], "steps": len(lim["trials"]), "t_final": spec["t_final"],
+            "wall_s": time.perf_counter() - t0, "job_s": time.perf_counter() - t0,
+            **{k: lim[k] for k in ("estimate_hz", "lambda", "stable_hz", "unstable_hz")}}
+
+
 def job(spec: dict) -> dict:
     """Run one closed loop and reduce it to what the report needs (runs in a worker)."""
     from ..sim.run import run
+    if "rate_k" in spec:
+        return rate_job(spec)
     cfg = load_config(spec.get("config", "default"), spec.get("sets", []))
     kn = spec.get("knowledge")
     if kn is not None:
@@ -210,7 +227,8 @@ def job(spec: dict) -> dict:
 
 
 # --- the plan -------------------------------------------------------------------------------
-def phase1(tf: float | None = None, gains=GAINS, far_tf: float = FAR_TF, gain_tf: float | None = GAIN_TF) -> list[dict]:
+def phase1(tf: float | None = None, gains=GAINS, far_tf: float = FAR_TF, gain_tf: float | None = GAIN_TF,
+           rate_tf: float = RATE_TF) -> list[dict]:
     """Adaptive and independent runs; ``tf`` None means the configuration's 78 s."""
     jobs = [
         {"name": "adaptive", "learn": True, "approximation": True, "coverage": True, "sync": 0.5},
@@ -226,6 +244,8 @@ def phase1(tf: float | None = None, gains=GAINS, far_tf: float = FAR_TF, gain_tf
     jobs += [{"name": f"gain/{k:g}/adaptive", "sets": ON_REF + _gain_sets(k), "learn": True, "sync": 0.5, "series": False,
               "t_final": gain_tf} for k in gains]
     jobs += [{"name": f"global/{k}", "sets": [v], "t_final": far_tf} for k, v in FAR.items()]
+    jobs += [{"name": f"rate/{k:g}", "rate_k": k, "sets": ON_REF + _gain_sets(k), "t_final": rate_tf}
+             for k in RATE_GAINS]
     # the same starts without the robust term: does the switching design keep them bounded, or the feedback?
     jobs += [{"name": f"global/{k}/no-robust", "sets": [v] + NO_ROBUST, "t_final": far_tf, "series": False}
              for k, v in FAR.items()]
@@ -312,7 +332,7 @@ def collect(workers: int = 2, progress: bool = True, quick: bool = False, config
     t0 = time.perf_counter()
     tf, gains, far_tf, gain_tf = (14.0, (1.0, 0.01), 3.0, 14.0) if quick else (None, GAINS, FAR_TF, GAIN_TF)
     config = str(Path(config).resolve()) if config not in NAMED else config   # the workers' cwd may differ
-    j1 = with_base(phase1(tf, gains, far_tf, gain_tf), config, backend)
+    j1 = with_base(phase1(tf, gains, far_tf, gain_tf, rate_tf=2.0 if quick else RATE_TF), config, backend)
     # compile once per specification before the workers start; they load the cached libraries
     if backend == "c":
         for spec in sorted(plan_specs(j1), key=NetworkSpec.tag):
@@ -417,6 +437,8 @@ def build_claims(runs: dict, ana: dict, gains=GAINS, config: str = "default") ->
                         "tau1": ana["equilibrium"].get("tau1")},
         "rotor": {"dq3_final": _m(runs, "adaptive", "dq3_final"), "dq3_range": ad["metrics"]["dq3_range"]},
         "inputs": {"max_abs_tau": ad["metrics"]["max_abs_tau"]},
+        "sample_rate": {f"{r['k']:g}": {k: r.get(k) for k in ("estimate_hz", "lambda", "stable_hz", "unstable_hz", "t_final")}
+                        for n, r in runs.items() if n.startswith("rate/") and r.get("status") == "ok"},
         "printed": {"config": {"status": runs["printed-config"]["status"], "e1_rms": _m(runs, "printed-config", "e1"),
                                "e2_rms": _m(runs, "printed-config", "e2"), "v1_mean": _m(runs, "printed-config", "v1_mean"),
                                "v2_mean": _m(runs, "printed-config", "v2_mean")},
@@ -1009,6 +1031,30 @@ def _coverage_rows(cov: dict, z: str) -> list[tuple[str, str | None, str | None]
     return rows
 
 
+def _rate_section(c: dict) -> list[str]:
+    """The sample-rate section: the lowest stable rate of the sampled-data loop per gain."""
+    sr = c.get("sample_rate") or {}
+    if not sr:
+        return []
+    L = ["### The sample rate the controller needs", "",
+         "The paper's analysis is in continuous time. The exported controller (docs/embedded.md: the same law, "
+         "sampled, its weight update exact over a period) on the plant with its inputs held between samples "
+         f"(`heli-sym simulate --rate`), on the gain study's setup for {_f(next(iter(sr.values())).get('t_final'), 'g')} s: "
+         "the lowest rate at which the loop "
+         "stays within its bounds, bisected to 10 %, against the estimate lambda / 2 from the fastest mode lambda of "
+         "the plant-controller block (what `--rate` is checked against).", "",
+         "| k = k1 = k2 | fastest mode (1/s) | estimate (Hz) | stable from (Hz) |", "|---|---|---|---|"]
+    for k, r in sorted(sr.items(), key=lambda kv: -float(kv[0])):
+        L.append(f"| {k} | {_f(r['lambda'], '.0f')} | {_f(r['estimate_hz'], '.0f')} | {_f(r['stable_hz'], '.0f')} |")
+    top = sr.get("1")
+    if top:
+        L += ["", f"At the paper's gains the controller needs at least {_f(top['stable_hz'], '.0f')} Hz on real hardware "
+              "to stay stable; tracking as well as the continuous loop needs far more, and a 1 kHz or 250 Hz computer "
+              "allows only lower gains (the full table, adaptive and learned, stability and tracking within 10 %: "
+              "`studies/study_sample_rate.py`, docs/embedded.md)."]
+    return L + [""]
+
+
 def report(runs: dict, c: dict, ana: dict) -> str:
     ru, ap, tr = c["reuse"], c["approximation"], c["tracking"]
     pc = c["convergence"].get("period_change") or [float("nan")] * 2
@@ -1138,6 +1184,7 @@ def report(runs: dict, c: dict, ana: dict) -> str:
                       "red curves leave the blue ones: a network output growing past the hover collective and e1 "
                       "growing with it is the instability of claim 10.")]
             if _has_series(runs, "printed-sign") else []),
+          *_rate_section(c),
           "## Deviations from the paper", "",
           "All corrections and our choices are listed with their reasons in `docs/deviations.md` (weight-law sign, "
           "switching radii, Christoffel D, lattice ranges and q3 phase input, derivative filter for q3'', the "

@@ -86,17 +86,24 @@ static void network(heli_ctrl_state *s, int n, const double *z, double *phi, dou
   call(s, n == 0 ? heli_ctrl_fac1 : heli_ctrl_fac2);
 }
 
-void heli_ctrl_init(heli_ctrl_state *s, const double meas[6]) {
+void heli_ctrl_init_period(heli_ctrl_state *s, const double meas[6], double dt) {
+  int n;
   memset(s, 0, sizeof *s);
+  s->dt = dt;
   s->xf = meas[5];
-#if HELI_CTRL_ADAPTIVE
-  s->pending = 0;
-#endif
+  s->filter_gain = -expm1(-dt / heli_ctrl_tau_f);
+  for (n = 0; n < 2; n++) {
+    const double ks = heli_ctrl_kappa[n] * heli_ctrl_sigma[n] * dt;
+    s->decay[n] = exp(-ks);
+    s->gain_factor[n] = ks != 0.0 ? -expm1(-ks) / heli_ctrl_sigma[n] : heli_ctrl_kappa[n] * dt;
+  }
 }
+
+void heli_ctrl_init(heli_ctrl_state *s, const double meas[6]) { heli_ctrl_init_period(s, meas, HELI_CTRL_DT); }
 
 int heli_ctrl_step(heli_ctrl_state *s, const double meas[6], const double *ref, double tau[2]) {
   double r[6], xp[7], z1[${m1}], z2[${m2}], sw1, sw2, sv[2];
-  const double t = (double)s->k * HELI_CTRL_DT;
+  const double t = (double)s->k * s->dt;
   const int c = s->cur;
   int i;
   for (i = 0; i < 6; i++)
@@ -127,13 +134,11 @@ int heli_ctrl_step(heli_ctrl_state *s, const double meas[6], const double *ref, 
   call(s, heli_ctrl_law);
 #if HELI_CTRL_ADAPTIVE
   /* the update over [t, t + T] with s, v, S held (exact for the linear weight law) */
-  s->gain[0] = heli_ctrl_gain_factor[0] * sv[0] * sw1;
-  s->gain[1] = heli_ctrl_gain_factor[1] * sv[1] * sw2;
-  s->decay[0] = heli_ctrl_decay[0];
-  s->decay[1] = heli_ctrl_decay[1];
+  s->gain[0] = s->gain_factor[0] * sv[0] * sw1;
+  s->gain[1] = s->gain_factor[1] * sv[1] * sw2;
   s->pending = 1;
 #endif
-  s->xf += heli_ctrl_filter_gain * (meas[5] - s->xf);
+  s->xf += s->filter_gain * (meas[5] - s->xf);
   s->cur = 1 - c;
   s->k++;
   return 0;
@@ -152,6 +157,8 @@ const double *heli_ctrl_weights(const heli_ctrl_state *s, int n) {
 #endif
 }
 
-double heli_ctrl_time(const heli_ctrl_state *s) { return (double)s->k * HELI_CTRL_DT; }
+double heli_ctrl_time(const heli_ctrl_state *s) { return (double)s->k * s->dt; }
+
+double heli_ctrl_period(const heli_ctrl_state *s) { return s->dt; }
 
 unsigned long heli_ctrl_state_size(void) { return (unsigned long)sizeof(heli_ctrl_state); }

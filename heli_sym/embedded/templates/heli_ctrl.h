@@ -26,15 +26,19 @@
 
 typedef struct {
   long long k;              /* samples taken */
+  double dt;                /* sample period (s) */
+  double filter_gain;       /* the derivative filter's update over a period, 1 - exp(-T / tau_f) */
+  double decay[2];          /* the weight update over a period: W <- decay W + gain S */
   double xf;                /* state of the q3'' derivative filter (rad/s) */
   double y[2];              /* the last sample's network outputs W1^T S1, W2^T S2 */
   double aux[HELI_N_AUX];   /* the last sample's logged signals */
 #if HELI_CTRL_ADAPTIVE
   double W1[HELI_CTRL_N1];  /* weights, node order (first input slowest) */
   double W2[HELI_CTRL_N2];
-  double gain[2], decay[2]; /* the last sample's weight update, applied in the next sample's pass */
+  double gain[2];           /* the last sample's weight update, applied in the next sample's pass */
   int pending;
 #endif
+  double gain_factor[2];    /* (1 - decay) / sigma: the update's gain per unit s v */
   int cur;                  /* which factor set is the current sample's */
   double A1[2][HELI_CTRL_NA1], B1[2][HELI_CTRL_NB1], A2[2][HELI_CTRL_NA2], B2[2][HELI_CTRL_NB2];
   double phi1[HELI_CTRL_NPHI1], phi2[HELI_CTRL_NPHI2];
@@ -50,6 +54,13 @@ typedef struct {
 /* Start: meas = q1 (m), q2 (rad), q3 (rad), q1' (m/s), q2' (rad/s), q3' (rad/s) at t = 0. The
    weights start at zero (adaptive) or are the stored W_bar (learned); the filter at q3'. */
 void heli_ctrl_init(heli_ctrl_state *s, const double meas[6]);
+
+/* As heli_ctrl_init, sampled every dt seconds instead of HELI_CTRL_DT (for simulators that try
+   several rates with one build). */
+void heli_ctrl_init_period(heli_ctrl_state *s, const double meas[6], double dt);
+
+/* The sample period (s). */
+double heli_ctrl_period(const heli_ctrl_state *s);
 
 /* One sample at t = k HELI_CTRL_DT: meas as for heli_ctrl_init; ref = NULL for the paper's
    trajectory (formed inside), or q1d (m), q1d' (m/s), q1d'' (m/s^2), q2d (rad), q2d' (rad/s),
