@@ -35,9 +35,17 @@ class _Parser(argparse.ArgumentParser):
         raise _ArgumentError(f"{cmd}: {text}" if cmd else text)
 
 
+def _named() -> tuple[str, ...]:
+    """The named configurations (config.NAMED), without importing the configuration module's
+    dependencies at start-up."""
+    from .configs import names
+
+    return names()
+
+
 def _add_config_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--config", default="default", metavar="NAME|FILE",
-                   help="named configuration (default, printed, sincos) or a TOML file merged over default")
+                   help=f"named configuration ({', '.join(_named())}) or a TOML file merged over default")
     p.add_argument("--set", action="append", default=[], metavar="SECTION.FIELD=VALUE",
                    help="override one field, e.g. --set plant.m11=7.2 (repeatable; a bare "
                         "name such as m11=7.2 means plant.m11)")
@@ -167,6 +175,9 @@ def cmd_simulate(args) -> int:
     if args.rate is not None:
         from .embedded.controller import check_rate
 
+        if args.backend != "c":
+            raise ConfigError("--rate: a sampled-data run is the exported controller in C on the plant in C; "
+                              "--backend does not apply")
         check_rate(cfg, _rate(args.rate))   # before any output
     knowledge = None
     if cfg.controller.kind == "learned":
@@ -393,6 +404,7 @@ def cmd_export(args) -> int:
         return 0
     from .embedded.fmu import export_fmu
 
+    output_file(args.out, "--out")
     info = export_fmu(cfg, args.fmu, Path(args.out), rate_hz=rate, knowledge=kn)
     if info.get("warning"):
         print(f"heli-sym: warning: {info['warning']}", file=sys.stderr)
@@ -477,8 +489,8 @@ def build_parser() -> argparse.ArgumentParser:
     pp.add_argument("--quick", action="store_true", help="smoke check: the same plan on 14 s horizons with two gains "
                     "(not the reproduction)")
     pp.add_argument("--config", default="default", metavar="NAME|FILE",
-                    help="base configuration of every run but the printed setup's: a named one (default, sincos) or a "
-                    "TOML file merged over default, e.g. with networks of its own")
+                    help=f"base configuration of every run but the printed setup's: a named one ({', '.join(_named())}) "
+                    "or a TOML file merged over default, e.g. with networks of its own")
     pp.add_argument("--backend", choices=("c", "numpy"), default="c",
                     help="integration backend (numpy: the independent oracle, about 200x slower)")
     pp.set_defaults(func=cmd_paper)

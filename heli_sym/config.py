@@ -28,8 +28,10 @@ from .errors import ConfigError
 from .model.plant import D_VARIANTS, PARAMETERS, validate_parameters
 from .model.reference import BREAKS
 
-CONFIG_DIR = Path(__file__).parent / "configs"
-NAMED = ("default", "printed", "sincos")
+from .configs import DIR as CONFIG_DIR
+from .configs import names as _config_names
+
+NAMED = _config_names()
 
 # section -> field -> (type, check, description). Types: float, int, str, list.
 _POS = ("positive", lambda v: v > 0)

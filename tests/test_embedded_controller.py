@@ -145,7 +145,8 @@ def test_samples_follow_the_continuous_law_and_the_exact_weight_update(adaptive,
         s_, v_ = want[[AUX.index("s1"), AUX.index("s2")]], want[[AUX.index("v1"), AUX.index("v2")]]
         gv_prev = [s_[n] * v_[n] * (1 - decay[n]) / pc[f"sigma{n + 1}"] for n in (0, 1)]
         W_prev, S_prev = W_used, (S1, S2)
-        assert np.isclose(lib.heli_ctrl_filter_state(st), xf - np.expm1(-T / pc["tau_f"]) * (meas[5] - xf))
+        step = -np.expm1(-T / pc["tau_f"]) * (meas[5] - xf)   # the exact filter update over a period
+        assert lib.heli_ctrl_filter_state(st) - xf == pytest.approx(step, rel=0, abs=1e-12)  # xf ~ 125: ulps
     assert np.max(np.abs(W_used[0])) > 0 and np.max(np.abs(W_used[1])) > 0  # the weights moved
     assert aux[AUX.index("v1")] > 0.5 and aux[AUX.index("v2")] > 0.5
 
@@ -155,22 +156,30 @@ def test_learned_controller_uses_the_stored_weights(tmp_path, rng):
 
     cfg = config.load_config("default", {"controller.kind": "learned"})
     spec = cfg.networks
-    kn = Knowledge(rng.normal(size=spec.nodes[0]) * 1e-3, rng.normal(size=spec.nodes[1]) * 1e-3, cfg,
+    # small enough that tau1 stays inside network 2's range (v2 > 0)
+    kn = Knowledge(rng.normal(size=spec.nodes[0]) * 1e-7, rng.normal(size=spec.nodes[1]) * 1e-7, cfg,
                    [(10.0, 78.0), (42.0, 78.0)])
     write_controller(cfg, tmp_path, RATE, knowledge=kn)
     assert "HELI_CTRL_ADAPTIVE 0" in (tmp_path / "heli_ctrl.h").read_text()
     lib = _lib(tmp_path)
     st = ctypes.create_string_buffer(int(lib.heli_ctrl_state_size()))
     assert lib.heli_ctrl_state_size() < 8 * sum(spec.nodes) / 10  # no weights in the state
-    meas = np.array([-0.15, -0.02, 0.3, 0.01, 0.02, -124.0])
+    meas = np.array([-0.2 + 2e-5, 1e-3, 0.3, 1e-5, 1e-3, -124.7])   # both networks on
     lib.heli_ctrl_init(st, _p(meas))
     tau, aux = np.zeros(2), np.zeros(len(AUX))
     lib.heli_ctrl_step(st, _p(meas), None, _p(tau))
     lib.heli_ctrl_aux(st, _p(aux))
+    assert aux[AUX.index("v1")] > 0.5 and aux[AUX.index("v2")] > 0.5
     cl, inp = closed_loop(spec), cfg.packed
     xp = np.r_[meas, meas[5]]
     S1 = _regressor(np.asarray(cl.z1_fn(0.0, xp, inp["pc"])).ravel(), inp["lat1"], spec[0].centres)
-    assert aux[AUX.index("y1")] == pytest.approx(kn.W1 @ S1, rel=1e-12)
+    y1 = kn.W1 @ S1
+    S2 = _regressor(np.asarray(cl.z2_fn(0.0, xp, y1, inp["pc"], inp["lat1"], inp["pm"])).ravel(), inp["lat2"],
+                    spec[1].centres)
+    want = np.asarray(cl.aux_fn(0.0, xp, y1, kn.W2 @ S2, inp["pp"], inp["pc"], inp["lat1"], inp["lat2"],
+                                inp["pm"])).ravel()
+    np.testing.assert_allclose(aux, want, rtol=1e-10, atol=1e-14)
+    np.testing.assert_allclose(tau, want[[AUX.index("tau1"), AUX.index("tau2")]], rtol=1e-10, atol=1e-14)
     for n, W in ((0, kn.W1), (1, kn.W2)):
         np.testing.assert_array_equal(np.ctypeslib.as_array(lib.heli_ctrl_weights(st, n), shape=W.shape), W)
 

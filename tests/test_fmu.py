@@ -61,7 +61,8 @@ def fmus(cfg, tmp_path_factory):
     if CC is None:
         pytest.skip("needs a C compiler: an FMU's binary is compiled when it is exported")
     d = tmp_path_factory.mktemp("fmu")
-    return {w: (d / f"{w}.fmu", export_fmu(cfg, w, d / f"{w}.fmu", rate_hz=RATE)) for w in WHATS}
+    return {w: (d / f"{w}.fmu", export_fmu(cfg, w, d / f"{w}.fmu", rate_hz=None if w == "plant" else RATE))
+            for w in WHATS}
 
 
 @pytest.fixture(scope="module")
@@ -210,6 +211,8 @@ def test_bad_requests_are_refused(cfg, tmp_path):
         export_fmu(cfg, "engine", tmp_path / "x.fmu")
     with pytest.raises(ConfigError, match="knowledge"):
         export_fmu(cfg, "plant", tmp_path / "x.fmu", knowledge=object())
+    with pytest.raises(ConfigError, match="--rate is for the sampled FMUs"):
+        export_fmu(cfg, "plant", tmp_path / "x.fmu", rate_hz=1e4)
     with pytest.raises(ConfigError, match="rate"):
         export_fmu(cfg, "controller", tmp_path / "x.fmu", rate_hz=-1.0)
     with pytest.raises(ConfigError, match="minimum"):

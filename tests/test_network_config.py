@@ -76,3 +76,16 @@ def test_stored_configuration_with_q3_input_is_upgraded():
         old = {**raw, "network": {k: v for k, v in raw["network"].items() if k not in ("inputs2",)} | {"q3_input": mode}}
         cfg = config.Config.from_dict(config.upgrade_stored(old))
         assert cfg.network.inputs2[6] == want
+
+
+def test_the_symbolic_closed_loop_forms_every_signal_and_only_those():
+    """SIGNALS (what a configuration may name) is what ClosedLoop.signals forms."""
+    import casadi as ca
+
+    from heli_sym.control.closed_loop import closed_loop
+    from heli_sym.control.vectors import REF
+
+    cl = closed_loop(config.load_config().networks)
+    r = dict(zip(REF, ca.vertsplit(cl.sym.r)))
+    assert set(cl.signals(r, tau1=ca.SX.sym("tau1"))) == set(SIGNALS)
+    assert set(cl.signals(r)) == set(SIGNALS) - {"tau1"}

@@ -42,3 +42,28 @@ def test_two_workspaces_and_two_specifications_interleaved(backend_for):
         for x, y in zip(got[k], alone[k]):
             np.testing.assert_array_equal(x, y)
     assert not np.array_equal(got["a1"][-1], got["a"][-1])  # the third run was a different one
+
+
+def test_two_workspaces_of_one_library_run_at_once_in_threads(backend_for):
+    """ctypes releases the GIL in heli_advance, so two threads integrate at the same time, each
+    with its own workspace of the same shared object: any state shared between calls (a static
+    buffer, a counter) would mix the runs. Each thread's run equals the run alone, bit for bit."""
+    import threading
+
+    cfgs = [load_config().replace({"controller.Gamma1": g, "controller.Gamma2": g}) for g in (30.0, 3.0)]
+    spans = [(0.25 * k, 0.25 * (k + 1)) for k in range(4)]
+    alone = [list(_spans(backend_for(c.networks), c, spans))[-1] for c in cfgs]
+    bes = [CBackend(c.networks) for c in cfgs]
+    got = [None, None]
+
+    def work(i):
+        got[i] = list(_spans(bes[i], cfgs[i], spans))[-1]
+
+    threads = [threading.Thread(target=work, args=(i,)) for i in range(2)]
+    for th in threads:
+        th.start()
+    for th in threads:
+        th.join()
+    for i in range(2):
+        np.testing.assert_array_equal(got[i], alone[i])
+    assert not np.array_equal(alone[0], alone[1])

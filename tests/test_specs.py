@@ -117,21 +117,27 @@ def test_gram_from_gaussians_and_error_scan(shape, n, rng, backend_for):
 
 @pytest.mark.parametrize("shape", SHAPES)
 def test_generated_rhs_matches_the_numpy_oracle(shape, rng, backend_for):
-    """The generated full right-hand side against the NumPy oracle's, at states inside the
-    lattices with random weights (both networks active)."""
-    from heli_sym.sim.numpy_backend import NumpyBackend
+    """The generated full right-hand side against the NumPy oracle's, at states near the reference
+    (inside both lattices: both networks on, v1, v2 > 0) with random small weights."""
+    from heli_sym.control.vectors import CTRL
+    from heli_sym.sim.numpy_backend import NumpyBackend, reference
 
     cfg = spec_config(shape)
     spec, be, nb = cfg.networks, backend_for(cfg.networks), NumpyBackend(cfg.networks)
     inp = cfg.packed
+    pc = dict(zip(CTRL, inp["pc"]))
     for t in (0.2, 7.0, 20.0):
+        q1d, dq1d, _, q2d, dq2d, _ = reference(t, pc["q2d_scale"], pc["q1d_phase"], pc["smooth"], pc["smooth_width"])
         x = np.zeros(spec.n_state)
-        x[:7] = cfg.initial_state + rng.normal(size=7) * [0.01, 0.01, 0.1, 0.01, 0.01, 1.0, 1.0]
-        x[7:] = rng.normal(size=spec.n_state - 7) * 1e-4
+        x[:7] = [q1d + 1e-4, q2d + 1e-3, rng.uniform(-3, 3), dq1d + 1e-4, dq2d + 1e-3, -124.7, -124.7]
+        x[7:] = rng.normal(size=spec.n_state - 7) * 1e-7
         fc, yc = be.rhs(t, x, inp)
         fn, yn = nb.rhs(t, x, inp)
+        _, info = nb.problem(inp).evaluate(t, x)
+        assert min(info["v"]) > 0.1, info["v"]   # both networks on: the regressor terms are compared
         np.testing.assert_allclose(yc, yn, rtol=1e-10, atol=1e-18)
         np.testing.assert_allclose(fc, fn, rtol=1e-9, atol=1e-12 * np.max(np.abs(fn)))
+        assert np.max(np.abs(fn[spec.weights(1)])) > 0
 
 
 @pytest.mark.parametrize("shape", [s for s in SHAPES if s != "default"])

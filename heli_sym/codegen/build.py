@@ -114,10 +114,10 @@ def _verified_meta(meta: Path) -> dict | None:
         return None
 
 
-def _cached_build(root: Path, src: str) -> tuple[Path, str] | None:
-    """A verified cached library built from the sources with hash ``src`` and our flags by
-    any compiler: (path, compiler identity), or None."""
-    for meta in sorted(root.glob("libheli-*.json")) if root.is_dir() else []:
+def _cached_build(root: Path, src: str, stem: str = "heli") -> tuple[Path, str] | None:
+    """A verified cached library ``lib<stem>-*`` built from the sources with hash ``src`` and our
+    flags by any compiler: (path, compiler identity), or None."""
+    for meta in sorted(root.glob(f"lib{stem}-*.json")) if root.is_dir() else []:
         d = _verified_meta(meta)
         if d is not None and d.get("source") == src and d.get("flags") == list(CFLAGS):
             return meta.with_suffix(".so"), str(d.get("compiler"))
@@ -137,15 +137,16 @@ def _compiler_or_error() -> tuple[list[str], str] | BuildError:
 
 
 def _compile(cc: list[str], files: list[Path], lib: Path) -> None:
-    """Compile the generated closed_loop.c and driver.c into ``lib``, through a file of this
-    process renamed into place (atomic: a concurrent reader never sees half a library)."""
-    srcs = [str(f) for f in files if f.name in ("closed_loop.c", "driver.c")]
+    """Compile the C files ``files`` into ``lib``, through a file of this process renamed into
+    place (atomic: a concurrent reader never sees half a library)."""
+    srcs = [str(f) for f in files]
     out_tmp = lib.with_name(f".{lib.stem}.{os.getpid()}.so")
     cmd = [*cc, *CFLAGS, "-o", str(out_tmp), *srcs, "-lm"]
     name = " ".join(cc)
     try:
-        proc = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
+        proc = subprocess.run(cmd, capture_output=True, text=True, timeout=900)
     except (OSError, subprocess.SubprocessError) as exc:
+        out_tmp.unlink(missing_ok=True)
         raise BuildError(f"C compiler {name} failed to run ({exc}); use --backend numpy") from None
     if proc.returncode != 0:
         out_tmp.unlink(missing_ok=True)
@@ -193,22 +194,24 @@ def _reason(root: Path, exc: OSError) -> str:
     return exc.strerror or type(exc).__name__
 
 
-def _build_in(root: Path, key: str, cc: list[str], cid: str, src: str, files: list[Path], info: dict) -> Path:
-    """The library ``key`` in ``root``: taken if verified, else compiled there under the file
-    lock (builds serialized, landing by atomic rename). _NotWritable if ``root`` cannot be written."""
+def _build_in(root: Path, key: str, cc: list[str], cid: str, src: str, files: list[Path], info: dict,
+              stem: str = "heli") -> Path:
+    """The library ``lib<stem>-<key>`` in ``root``: taken if verified, else compiled there from the
+    C files ``files`` under the file lock (builds serialized, landing by atomic rename).
+    _NotWritable if ``root`` cannot be written."""
     import time
 
     from filelock import FileLock, Timeout
 
-    lib, meta = root / f"libheli-{key}.so", root / f"libheli-{key}.json"
+    lib, meta = root / f"lib{stem}-{key}.so", root / f"lib{stem}-{key}.json"
     if _verified_meta(meta) is not None:
         return lib   # a valid library: used as it is, read-only, without a lock
     try:
         root.mkdir(parents=True, exist_ok=True)
-        lock = FileLock(str(root / f"libheli-{key}.lock"), timeout=600)
+        lock = FileLock(str(root / f"lib{stem}-{key}.lock"), timeout=600)
         lock.acquire()
     except Timeout:
-        raise BuildError(f"another build has held the lock {root / f'libheli-{key}.lock'} for 600 s; "
+        raise BuildError(f"another build has held the lock {root / f'lib{stem}-{key}.lock'} for 600 s; "
                          f"remove it if no heli-sym build is running") from None
     except OSError as exc:
         raise _NotWritable(_reason(root, exc)) from None
@@ -260,33 +263,50 @@ def build_library(spec=None, src_dir: Path | None = None) -> tuple[Path, dict]:
     import tempfile
     import time
 
-    found = _compiler_or_error()
     t0 = time.perf_counter()
     with tempfile.TemporaryDirectory(prefix="heli-gen-") as tmp:
         files = generate(src_dir or tmp, spec)
         gen_s = time.perf_counter() - t0
-        src = source_hash([f for f in files if f.suffix in (".c", ".h")])
-        root = cache_dir()
-        if isinstance(found, BuildError):
-            # no compiler here: a library built earlier from the same sources and flags will do
-            fb = None if _writable(root) else _own_fallback()   # the fallback only where a build would go
-            hit = _cached_build(root, src) or (_cached_build(fb, src) if fb is not None else None)
-            if hit is None:
-                raise found
-            return hit[0], {"key": hit[0].stem[len("libheli-"):], "compiler": hit[1], "flags": list(CFLAGS),
-                            "generate_s": gen_s, "compile_s": 0.0, "cached": True, "path": str(hit[0])}
-        cc, cid = found
-        key = hashlib.sha256((src + cid + " ".join(CFLAGS)).encode()).hexdigest()[:24]
-        info = {"key": key, "compiler": cid, "flags": list(CFLAGS), "generate_s": gen_s, "compile_s": 0.0,
-                "cached": True}
+        lib, info = cached_library(files, "heli", [f for f in files if f.name in ("closed_loop.c", "driver.c")])
+        return lib, {**info, "generate_s": gen_s}
+
+
+def cached_library(files: list[Path], stem: str, compile_files: list[Path] | None = None) -> tuple[Path, dict]:
+    """Compile generated sources into the cached shared library ``lib<stem>-<key>.so``; return
+    its path and info (``key``, ``compiler``, ``flags``, ``compile_s``, ``cached``, ``path``).
+
+    ``files``: the sources (their ``.c`` and ``.h`` make the key, with the compiler's identity and
+    the flags); ``compile_files``: the C files compiled (default every ``.c`` of ``files``). A
+    library whose recorded checksum does not match (corrupt or truncated) is rebuilt. Without a
+    compiler, a verified library built earlier from the same sources and flags is used. Builds
+    are serialized by a file lock and land by atomic rename, so concurrent runs are safe. A
+    verified library is used without a lock, so a read-only cache serves; a cache that must be
+    written and cannot be falls back to :func:`fallback_cache_dir` with one note on stderr.
+    """
+    found = _compiler_or_error()
+    files = [Path(f) for f in files]
+    c_files = [Path(f) for f in compile_files] if compile_files is not None else [f for f in files if f.suffix == ".c"]
+    src = source_hash([f for f in files if f.suffix in (".c", ".h")])
+    root = cache_dir()
+    if isinstance(found, BuildError):
+        # no compiler here: a library built earlier from the same sources and flags will do
+        fb = None if _writable(root) else _own_fallback()   # the fallback only where a build would go
+        hit = _cached_build(root, src, stem) or (_cached_build(fb, src, stem) if fb is not None else None)
+        if hit is None:
+            raise found
+        return hit[0], {"key": hit[0].stem[len(f"lib{stem}-"):], "compiler": hit[1], "flags": list(CFLAGS),
+                        "compile_s": 0.0, "cached": True, "path": str(hit[0])}
+    cc, cid = found
+    key = hashlib.sha256((src + cid + " ".join(CFLAGS)).encode()).hexdigest()[:24]
+    info = {"key": key, "compiler": cid, "flags": list(CFLAGS), "compile_s": 0.0, "cached": True}
+    try:
+        lib = _build_in(root, key, cc, cid, src, c_files, info, stem)
+    except _NotWritable as exc:
+        fb = _use_fallback(root, exc.args[0])
         try:
-            lib = _build_in(root, key, cc, cid, src, files, info)
-        except _NotWritable as exc:
-            fb = _use_fallback(root, exc.args[0])
-            try:
-                lib = _build_in(fb, key, cc, cid, src, files, info)
-            except _NotWritable as exc2:
-                raise BuildError(f"cache {root} is not writable, nor is the temporary cache {fb} ({exc2.args[0]}); "
-                                 f"set HELI_SYM_CACHE to a writable directory") from None
-        info["path"] = str(lib)
-        return lib, info
+            lib = _build_in(fb, key, cc, cid, src, c_files, info, stem)
+        except _NotWritable as exc2:
+            raise BuildError(f"cache {root} is not writable, nor is the temporary cache {fb} ({exc2.args[0]}); "
+                             f"set HELI_SYM_CACHE to a writable directory") from None
+    info["path"] = str(lib)
+    return lib, info

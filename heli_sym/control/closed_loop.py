@@ -222,7 +222,7 @@ class ClosedLoop:
             self._staged[kind] = self._fn(f"cl_{kind}_r", ["r", *sw, *ins], outs)
         return self._staged[kind]
 
-    def control_law(self) -> ca.Function:
+    def control_law(self, name: str = "cl_law") -> ca.Function:
         """``(r, sw1, sw2, xp, y1, y2, pc, lat1, lat2, pm) -> (tau, s, aux)``: the controller alone
         (no plant parameters), from the reference values, the switching values, the measured
         state with the filter state ``xp[6]``, and the network outputs: the inputs ``tau``
@@ -230,7 +230,7 @@ class ClosedLoop:
         embedded controller's law (heli_sym.embedded.controller)."""
         p, S = self.pieces, self.sym
         outs = {k: p[k] for k in AUX if k not in ("y1", "y2")} | {"y1": S.y1, "y2": S.y2}
-        return self._fn("heli_ctrl_law", ["r", "sw1", "sw2", "xp", "y1", "y2", "pc", "lat1", "lat2", "pm"],
+        return self._fn(name, ["r", "sw1", "sw2", "xp", "y1", "y2", "pc", "lat1", "lat2", "pm"],
                         {"tau": ca.vertcat(p["tau1"], p["tau2"]), "s": ca.vertcat(p["s1"], p["s2"]),
                          "aux": ca.vertcat(*(outs[k] for k in AUX))})
 

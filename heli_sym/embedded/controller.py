@@ -36,7 +36,10 @@ def _fill(name: str, **values) -> str:
 
 def split(net: Network) -> int:
     """How many leading inputs the factor A of S = A (x) B runs over: the split whose factors are
-    closest in size (a pass over W then reads A once a row and B once a node)."""
+    closest in size (a pass over W then reads A once a row and B once a node). Not the
+    simulator's split (codegen.layout): that one puts the time inputs in A, to contract the
+    weights over them for a step's later stages in advance; a sampled controller forms S once a
+    sample, so only the factors' sizes matter, and the weights stay in node order."""
     best, k_best = math.inf, 0
     for k in range(net.m + 1):
         na = math.prod(net.centres[:k])
@@ -67,7 +70,7 @@ def functions(cfg) -> dict[str, ca.Function]:
     spec = cfg.networks
     cl = closed_loop(spec)
     out = {"ref": _renamed(cl.ref_fn, f"{PREFIX}ref"), "z1": _renamed(cl.staged("z1"), f"{PREFIX}z1"),
-           "z2": _renamed(cl.staged("z2"), f"{PREFIX}z2"), "law": cl.control_law()}
+           "z2": _renamed(cl.staged("z2"), f"{PREFIX}z2"), "law": cl.control_law(f"{PREFIX}law")}
     for n in range(2):
         c = spec[n].centres
         out[f"gauss{n + 1}"] = _as(gauss_kernel(c, f"_ctrl{n + 1}"), f"{PREFIX}gauss{n + 1}")
@@ -138,15 +141,14 @@ def work_sizes(fns: dict[str, ca.Function]) -> dict[str, int]:
 def check_rate(cfg, rate_hz: float) -> None:
     """ConfigError unless ``rate_hz`` is positive and within an order of magnitude of what the
     configuration's fastest mode needs (``rate.minimum_rate``)."""
-    from .rate import minimum_rate, robust_mode
+    from .rate import minimum_rate, robust_mode, validate_rate
 
-    if not (isinstance(rate_hz, (int, float)) and math.isfinite(rate_hz) and rate_hz > 0):
-        raise ConfigError(f"--rate: must be a positive number of Hz, got {rate_hz!r}")
+    rate_hz = validate_rate(rate_hz)
     f_min, lam = minimum_rate(cfg)
     if rate_hz < f_min / 10:
         raise ConfigError(f"--rate: {rate_hz:g} Hz is far below the estimated minimum {f_min:.0f} Hz for this "
                           f"configuration (its fastest closed-loop mode {lam:.0f} 1/s needs T |lambda| < 2; "
-                          f"{robust_mode(cfg) / 2:.0f} Hz while a network is off and its robust term acts); "
+                          f"{robust_mode(cfg) / 2:.0f} Hz with both networks off and their robust terms acting); "
                           f"lower the gains k1, k2 or raise the rate")
 
 
@@ -162,10 +164,10 @@ def write_controller(cfg, out_dir: Path | str, rate_hz: float, knowledge=None, c
     """
     kind = cfg.controller.kind
     if kind == "model-based":
-        raise ConfigError("export controller: controller.kind 'model-based' is the comparison controller and is not "
-                          "exported; use adaptive, or learned with --knowledge")
+        raise ConfigError("controller.kind: 'model-based' is the comparison controller, which the embedded "
+                          "controller (export, --rate) does not have; use adaptive, or learned with --knowledge")
     if kind == "learned" and knowledge is None:
-        raise ConfigError("export controller: controller.kind 'learned' needs --knowledge FILE (W_bar)")
+        raise ConfigError("controller.kind: 'learned' needs --knowledge FILE (W_bar)")
     if knowledge is not None:
         from ..knowledge import check_fits
 
@@ -212,7 +214,8 @@ def state_bytes_estimate(spec, adaptive: bool) -> int:
 
 def compile_controller(out_dir: Path, cc: list[str] | None = None) -> Path | None:
     """Compile the standalone program of a written controller (``make``'s rule, here from Python):
-    the path of ``heli_ctrl_main``, or None if there is no C compiler."""
+    the path of ``heli_ctrl_main``, or None if there is no C compiler. BuildError if ``$CC`` names
+    no compiler (it was asked for) or the compilation fails."""
     import subprocess
 
     from ..codegen.build import compiler_command
@@ -221,11 +224,16 @@ def compile_controller(out_dir: Path, cc: list[str] | None = None) -> Path | Non
     try:
         cmd = cc or compiler_command()
     except BuildError:
+        if os.environ.get("CC", "").strip():
+            raise
         return None
     exe = Path(out_dir) / "heli_ctrl_main"
     srcs = [str(Path(out_dir) / n) for n in ("heli_ctrl.c", "heli_ctrl_fn.c", "heli_ctrl_main.c")]
-    proc = subprocess.run([*cmd, "-O3", "-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-o", str(exe), *srcs,
-                           "-lm"], capture_output=True, text=True, timeout=600)
+    try:
+        proc = subprocess.run([*cmd, "-O3", "-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-o", str(exe),
+                               *srcs, "-lm"], capture_output=True, text=True, timeout=600)
+    except (OSError, subprocess.SubprocessError) as exc:
+        raise BuildError(f"C compiler {' '.join(cmd)} failed to run ({exc})") from None
     if proc.returncode != 0:
         raise BuildError(f"compiling the exported controller failed: "
                          f"{(proc.stderr.strip().splitlines() or ['no message'])[0]}")

@@ -47,7 +47,6 @@ from __future__ import annotations
 
 import hashlib
 import io as _io
-import math
 import os
 import subprocess
 import sys
@@ -404,15 +403,16 @@ def export_fmu(cfg, what: str, out_path: Path | str, rate_hz: float | None = Non
     from ..io import atomic_write_bytes
     from .controller import state_bytes_estimate, write_controller
     from .plant import write_plant
+    from .rate import validate_rate
 
     if what not in WHATS:
         raise ConfigError(f"export fmu --what: must be one of {', '.join(WHATS)}, got {what!r}")
     if what == "plant" and knowledge is not None:
         raise ConfigError("export fmu --what plant: --knowledge is for the controller (controller, closed-loop)")
-    rate = DEFAULT_RATE_HZ if rate_hz is None else rate_hz
-    if isinstance(rate, bool) or not isinstance(rate, (int, float)) or not math.isfinite(rate) or rate <= 0:
-        raise ConfigError(f"--rate: must be a positive number of Hz, got {rate_hz!r}")
-    rate = float(rate)
+    if what == "plant" and rate_hz is not None:
+        raise ConfigError("export fmu --what plant: --rate is for the sampled FMUs (controller, closed-loop); the "
+                          "plant's step is the master's")
+    rate = validate_rate(DEFAULT_RATE_HZ if rate_hz is None else rate_hz)
     out_path = Path(out_path)
     model_id = MODEL_IDENTIFIERS[what]
     me, cs = what == "plant", True
@@ -448,7 +448,7 @@ def export_fmu(cfg, what: str, out_path: Path | str, rate_hz: float | None = Non
                 "controller": f"the sampled {kind} RBF neural controller at {rate:g} Hz (configuration '{cfg.name}')",
                 "closed-loop": f"the sampled-data closed loop, the {kind} controller at {rate:g} Hz on the plant "
                                f"(configuration '{cfg.name}')"}[what]
-        step = 1.0 / rate if (what != "plant" or rate_hz is not None) else _max_substep()
+        step = 1.0 / rate if what != "plant" else _max_substep()
         xml_args = {"model_name": escape(names[what]), "description": escape(desc), "version": __version__,
                     "interfaces": _interfaces_xml(model_id, me, cs, c_files, variable_step=what == "plant"), "stop_time": "1.0",
                     "step_size": repr(step), "units": _unit_definitions([v.unit for v in vs if v.unit]),

@@ -26,10 +26,8 @@ the tests' of the plant alone).
 
 from __future__ import annotations
 
-import hashlib
 import os
 import re
-import subprocess
 import tempfile
 from functools import lru_cache
 from pathlib import Path
@@ -130,45 +128,12 @@ def write_plant(cfg, out_dir: Path | str) -> list[Path]:
 
 # --- building ------------------------------------------------------------------------------------
 def compile_library(files: list[Path], stem: str) -> tuple[Path, dict]:
-    """Compile the ``*.c`` among ``files`` (headers beside them) into ``lib<stem>-<key>.so`` in
-    the cache directory, ``key`` the SHA-256 of the sources (names and contents), the compiler's
-    identity and the flags (:data:`heli_sym.codegen.build.CFLAGS`); a library already there is
-    taken as it is. Compiled to a file of this process and renamed into place (atomic: a
-    concurrent reader never sees half a library, concurrent builds of one key both land the
-    same library). Return its path and ``{"key", "compiler", "cached", "compile_s"}``."""
-    import time
+    """Compile the ``*.c`` among ``files`` into the cached library ``lib<stem>-<key>.so``
+    (:func:`heli_sym.codegen.build.cached_library`: keyed by the sources, compiler and flags,
+    locked, atomic, with the read-only and temporary-cache fallbacks of every build)."""
+    from ..codegen.build import cached_library
 
-    from ..codegen.build import CFLAGS, cache_dir, compiler_command, compiler_id, source_hash
-
-    cc = compiler_command()
-    cid = compiler_id(cc)
-    key = hashlib.sha256((source_hash(list(files)) + cid + " ".join(CFLAGS)).encode()).hexdigest()[:24]
-    root = cache_dir()
-    lib = root / f"lib{stem}-{key}.so"
-    info = {"key": key, "compiler": cid, "cached": True, "compile_s": 0.0, "path": str(lib)}
-    if lib.is_file():
-        return lib, info
-    try:
-        root.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise BuildError(f"cache {root} is not writable ({exc.strerror or exc}); set HELI_SYM_CACHE to a "
-                         f"writable directory") from None
-    tmp = root / f".{lib.stem}.{os.getpid()}.{os.urandom(4).hex()}.so"
-    srcs = sorted(str(f) for f in files if Path(f).suffix == ".c")
-    cmd = [*cc, *CFLAGS, "-o", str(tmp), *srcs, "-lm"]
-    t0 = time.perf_counter()
-    try:
-        proc = subprocess.run(cmd, capture_output=True, text=True, timeout=900, check=False)
-    except (OSError, subprocess.SubprocessError) as exc:
-        raise BuildError(f"C compiler {' '.join(cc)} failed to run ({exc})") from None
-    if proc.returncode != 0:
-        tmp.unlink(missing_ok=True)
-        msg = (proc.stderr or proc.stdout).strip().splitlines() or ["no message"]
-        raise BuildError(f"C compilation of {stem} with {' '.join(cc)} failed (exit status {proc.returncode}: "
-                         f"{msg[0]})")
-    os.replace(tmp, lib)
-    info |= {"cached": False, "compile_s": time.perf_counter() - t0}
-    return lib, info
+    return cached_library(list(files), stem)
 
 
 def plant_library(cfg) -> tuple[Path, dict]:

@@ -2,9 +2,20 @@
 
 from __future__ import annotations
 
+import math
 from functools import lru_cache
+from numbers import Real
 
 import numpy as np
+
+from ..errors import ConfigError
+
+
+def validate_rate(rate_hz) -> float:
+    """``rate_hz`` as a float, or ConfigError unless it is a finite positive number (Hz)."""
+    if isinstance(rate_hz, bool) or not isinstance(rate_hz, Real) or not math.isfinite(rate_hz) or rate_hz <= 0:
+        raise ConfigError(f"--rate: must be a positive number of Hz, got {rate_hz!r}")
+    return float(rate_hz)
 
 
 def fastest_mode(cfg) -> float:
@@ -32,8 +43,8 @@ def _fastest(_key: str, cfg) -> float:
 
 
 def robust_mode(cfg) -> float:
-    """``fastest_mode`` with both networks switched off (the robust terms act, as in a transient
-    outside the networks' domain: their slope f_iU^2 / omega_i adds to the feedback gains)."""
+    """``fastest_mode`` with both networks switched off (both robust terms act, as outside the
+    networks' domain: their slopes f_iU^2 / omega_i add to the feedback gains)."""
     off = cfg.replace({"controller.r11": 1e-9, "controller.r12": 2e-9, "controller.r21": 1e-9, "controller.r22": 2e-9})
     return fastest_mode(off)
 
@@ -53,8 +64,6 @@ def lowest_passing_rate(passes, lo: float, hi: float, tol: float = 1.05) -> tupl
     until it brackets, then bisected on a log scale until hi / lo <= ``tol``. The highest
     failing rate is 0 if the test passes down to 1 Hz, the lowest passing one inf if it fails up
     to 2 MHz."""
-    import math
-
     trials = []
 
     def t(rate):

@@ -50,6 +50,7 @@ from ..errors import ConfigError
 from ..sim.results import MemorySink, RunEnd, RunInfo
 from ..sim.run import knowledge_provenance
 from .plant import TEMPLATES, compile_library, set_plant_signatures, write_plant
+from .rate import validate_rate
 
 MAX_SUBSTEP = 1e-4   # s: the plant's largest RK4 substep (the 1030 rad/s azimuth ripple, module docstring)
 
@@ -60,13 +61,6 @@ _LL = ctypes.POINTER(ctypes.c_longlong)
 def default_substeps(rate_hz: float) -> int:
     """The smallest n with ``T / n <= MAX_SUBSTEP`` (``T = 1 / rate_hz``)."""
     return max(1, math.ceil(1.0 / (rate_hz * MAX_SUBSTEP) * (1 - 1e-12)))
-
-
-def validate_rate(rate_hz) -> float:
-    """``rate_hz`` as a float, or ConfigError unless it is a finite positive number (Hz)."""
-    if isinstance(rate_hz, bool) or not isinstance(rate_hz, Real) or not math.isfinite(rate_hz) or rate_hz <= 0:
-        raise ConfigError(f"--rate: must be a positive number of Hz, got {rate_hz!r}")
-    return float(rate_hz)
 
 
 def write_sampled(cfg, out_dir: Path | str, rate_hz: float, knowledge=None) -> list[Path]:
@@ -319,7 +313,7 @@ def _bar(tf: float, progress):
 
 
 __all__ = ["LIBRARY_RATE", "MAX_SUBSTEP", "SampledLoop", "default_substeps", "run_sampled", "sampled_library",
-           "validate_rate", "write_sampled"]
+           "write_sampled"]
 
 
 def stability_limit(cfg, t_final: float, knowledge=None, tol: float = 1.05) -> dict:
