@@ -27,7 +27,7 @@ BOXES = {
     "control": (2.6, MAIN_Y, W, H, "control", "closed loop,\nvector layouts", "flow"),
     "codegen": (5.0, MAIN_Y, W, H, "codegen", "the generated C:\nkernels, layout,\nstep, build, cache", "flow"),
     "sim": (7.4, MAIN_Y, W, H, "sim", "C and NumPy\nbackends, a run,\nits result, metrics", "flow"),
-    "knowledge": (9.8, MAIN_Y, W, H, "knowledge", "W_bar (eq. 56),\nits HDF5 file", "flow"),
+    "knowledge": (9.8, MAIN_Y, W, H, "knowledge", "W_bar (eq. 56),\nits HDF5 file;\nlearning: PE, eps*", "flow"),
     "reports": (12.2, MAIN_Y, W, H, "reports", "analysis, paper and\nsweep reports,\nfigure helper", "flow"),
     "config": (2.6, 0.9, W, 1.15, "config", "validated Config,\npacked numbers", "input"),
     "integrator": (5.0, 0.9, W, 1.15, "integrator", "ROS34PW2 tableau,\norder conditions", "input"),

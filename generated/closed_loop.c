@@ -89,7 +89,6 @@ extern "C" {
 #define casadi_s20 CASADI_PREFIX(s20)
 #define casadi_s21 CASADI_PREFIX(s21)
 #define casadi_s22 CASADI_PREFIX(s22)
-#define casadi_s23 CASADI_PREFIX(s23)
 #define casadi_s3 CASADI_PREFIX(s3)
 #define casadi_s4 CASADI_PREFIX(s4)
 #define casadi_s5 CASADI_PREFIX(s5)
@@ -203,7 +202,7 @@ static const casadi_int casadi_s5[3] = {48, 1, 1};
 static const casadi_int casadi_s6[3] = {6, 3, 1};
 static const casadi_int casadi_s7[3] = {6, 1, 1};
 static const casadi_int casadi_s8[3] = {16, 1, 1};
-static const casadi_int casadi_s9[3] = {26, 1, 1};
+static const casadi_int casadi_s9[3] = {27, 1, 1};
 static const casadi_int casadi_s10[3] = {7, 3, 1};
 static const casadi_int casadi_s11[3] = {9, 3, 1};
 static const casadi_int casadi_s12[3] = {21877, 1, 1};
@@ -212,17 +211,16 @@ static const casadi_int casadi_s14[3] = {21, 3, 1};
 static const casadi_int casadi_s15[3] = {27, 3, 1};
 static const casadi_int casadi_s16[3] = {17, 1, 1};
 static const casadi_int casadi_s17[3] = {21, 1, 1};
-static const casadi_int casadi_s18[3] = {27, 1, 1};
-static const casadi_int casadi_s19[3] = {2376, 1, 1};
-static const casadi_int casadi_s20[3] = {81, 1, 1};
-static const casadi_int casadi_s21[3] = {20088, 1, 1};
-static const casadi_int casadi_s22[3] = {243, 1, 1};
-static const casadi_int casadi_s23[3] = {9, 1, 1};
+static const casadi_int casadi_s18[3] = {2376, 1, 1};
+static const casadi_int casadi_s19[3] = {81, 1, 1};
+static const casadi_int casadi_s20[3] = {20088, 1, 1};
+static const casadi_int casadi_s21[3] = {243, 1, 1};
+static const casadi_int casadi_s22[3] = {9, 1, 1};
 
 static const casadi_real casadi_zeros[21877] = 
   {0.};
 
-/* heli_step_seg1:(i0,i1[7],i2[2],i3[6x3],i4[6],i5[48],i6[2],i7[16],i8[26],i9[7x3],i10[9x3],i11[16])->(o0[7],o1[7],o2,o3,o4,o5,o6[7x7],o7[7x1,3nz],o8[7x1,2nz],o9[7x1,2nz],o10[7x1,2nz],o11,o12) */
+/* heli_step_seg1:(i0,i1[7],i2[2],i3[6x3],i4[6],i5[48],i6[2],i7[16],i8[27],i9[7x3],i10[9x3],i11[16])->(o0[7],o1[7],o2,o3,o4,o5,o6[7x7],o7[7x1,3nz],o8[7x1,2nz],o9[7x1,2nz],o10[7x1,2nz],o11,o12) */
 static int casadi_f1(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a000, a001, a002, a003, a004, a005, a006, a007, a008, a009, a010, a011;
   casadi_real a012, a013, a014, a015, a016, a017, a018, a019, a020, a021, a022, a023;
@@ -3332,7 +3330,7 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   return 0;
 }
 
-/* heli_step_seg0:(i0[26])->(o0[2],o1[2]) */
+/* heli_step_seg0:(i0[27])->(o0[2],o1[2]) */
 static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a0;
   a0=arg[0]? arg[0][12] : 0;
@@ -3392,7 +3390,7 @@ static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   return 0;
 }
 
-/* heli_step_seg2:(i0[7],i1[6x3],i2[48],i3[26],i4[16],i5[7],i6,i7,i8[21],i9,i10)->(o0[9],o1) */
+/* heli_step_seg2:(i0[7],i1[6x3],i2[48],i3[27],i4[16],i5[7],i6,i7,i8[21],i9,i10)->(o0[9],o1) */
 static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13;
@@ -3723,7 +3721,7 @@ static int casadi_f9(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   return 0;
 }
 
-/* heli_step_seg3:(i0,i1[7],i2[2],i3[6x3],i4[48],i5[16],i6[26],i7[16],i8[7],i9,i10,i11,i12,i13[7x7],i14[7x1,3nz],i15[7x1,2nz],i16[7x1,2nz],i17[7x1,2nz],i18,i19,i20[21],i21,i22,i23[27],i24,i25)->(o0[7],o1[7],o2,o3,o4,o5,o6,o7) */
+/* heli_step_seg3:(i0,i1[7],i2[2],i3[6x3],i4[48],i5[16],i6[27],i7[16],i8[7],i9,i10,i11,i12,i13[7x7],i14[7x1,3nz],i15[7x1,2nz],i16[7x1,2nz],i17[7x1,2nz],i18,i19,i20[21],i21,i22,i23[27],i24,i25)->(o0[7],o1[7],o2,o3,o4,o5,o6,o7) */
 static int casadi_f10(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a000, a001, a002, a003, a004, a005, a006, a007, a008, a009, a010, a011;
   casadi_real a012, a013, a014, a015, a016, a017, a018, a019, a020, a021, a022, a023;
@@ -4703,7 +4701,7 @@ static int casadi_f11(const casadi_real** arg, casadi_real** res, casadi_int* iw
   return 0;
 }
 
-/* heli_step_seg4:(i0[7],i1[6x3],i2[48],i3[26],i4[16],i5[7],i6,i7,i8[21],i9[7],i10,i11,i12,i13[21],i14,i15)->(o0[9],o1) */
+/* heli_step_seg4:(i0[7],i1[6x3],i2[48],i3[27],i4[16],i5[7],i6,i7,i8[21],i9[7],i10,i11,i12,i13[21],i14,i15)->(o0[9],o1) */
 static int casadi_f12(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
@@ -5040,7 +5038,7 @@ static int casadi_f13(const casadi_real** arg, casadi_real** res, casadi_int* iw
   return 0;
 }
 
-/* heli_step_seg5:(i0,i1[7],i2[2],i3[6x3],i4[48],i5[16],i6[26],i7[16],i8[7],i9,i10,i11,i12,i13[7x7],i14[7x1,3nz],i15[7x1,2nz],i16[7x1,2nz],i17[7x1,2nz],i18,i19,i20[21],i21[27],i22[7],i23,i24,i25,i26,i27,i28,i29[21],i30,i31,i32[27],i33,i34)->(o0[7],o1[7],o2,o3,o4,o5,o6,o7,o8,o9) */
+/* heli_step_seg5:(i0,i1[7],i2[2],i3[6x3],i4[48],i5[16],i6[27],i7[16],i8[7],i9,i10,i11,i12,i13[7x7],i14[7x1,3nz],i15[7x1,2nz],i16[7x1,2nz],i17[7x1,2nz],i18,i19,i20[21],i21[27],i22[7],i23,i24,i25,i26,i27,i28,i29[21],i30,i31,i32[27],i33,i34)->(o0[7],o1[7],o2,o3,o4,o5,o6,o7,o8,o9) */
 static int casadi_f14(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a000, a001, a002, a003, a004, a005, a006, a007, a008, a009, a010, a011;
   casadi_real a012, a013, a014, a015, a016, a017, a018, a019, a020, a021, a022, a023;
@@ -6314,7 +6312,7 @@ static int casadi_f15(const casadi_real** arg, casadi_real** res, casadi_int* iw
   return 0;
 }
 
-/* heli_step_seg6:(i0[7],i1[6x3],i2[48],i3[26],i4[16],i5[7],i6,i7,i8[21],i9[7],i10,i11,i12,i13[21],i14[7],i15,i16,i17,i18,i19[21],i20,i21)->(o0[9],o1) */
+/* heli_step_seg6:(i0[7],i1[6x3],i2[48],i3[27],i4[16],i5[7],i6,i7,i8[21],i9[7],i10,i11,i12,i13[21],i14[7],i15,i16,i17,i18,i19[21],i20,i21)->(o0[9],o1) */
 static int casadi_f16(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
@@ -6749,7 +6747,7 @@ static int casadi_f17(const casadi_real** arg, casadi_real** res, casadi_int* iw
   return 0;
 }
 
-/* heli_step_seg7:(i0,i1[7],i2[2],i3[6x3],i4[48],i5[16],i6[26],i7[16],i8[21877],i9,i10[7],i11,i12,i13,i14,i15[7x7],i16[7x1,3nz],i17[7x1,2nz],i18[7x1,2nz],i19[7x1,2nz],i20,i21,i22[21],i23[27],i24[7],i25,i26,i27,i28,i29,i30,i31[21],i32[27],i33[7],i34,i35,i36,i37,i38,i39,i40,i41,i42[21],i43,i44,i45[27],i46,i47)->(o0[7],o1,o2[10],o3[10]) */
+/* heli_step_seg7:(i0,i1[7],i2[2],i3[6x3],i4[48],i5[16],i6[27],i7[16],i8[21877],i9,i10[7],i11,i12,i13,i14,i15[7x7],i16[7x1,3nz],i17[7x1,2nz],i18[7x1,2nz],i19[7x1,2nz],i20,i21,i22[21],i23[27],i24[7],i25,i26,i27,i28,i29,i30,i31[21],i32[27],i33[7],i34,i35,i36,i37,i38,i39,i40,i41,i42[21],i43,i44,i45[27],i46,i47)->(o0[7],o1,o2[10],o3[10]) */
 static int casadi_f18(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a000, a001, a002, a003, a004, a005, a006, a007, a008, a009, a010, a011;
   casadi_real a012, a013, a014, a015, a016, a017, a018, a019, a020, a021, a022, a023;
@@ -8538,7 +8536,7 @@ static int casadi_f18(const casadi_real** arg, casadi_real** res, casadi_int* iw
   return 0;
 }
 
-/* heli_step:(t,h,xp[7],p1[264],p2[2232],ws0[2],phi0[48],sw0[2],rs[6x3],r0[6],pp[16],pc[26],lat1[7x3],lat2[9x3],pm[16],atol[21877],rtol)->(xp_new[7],err_p,c1[10],phi1[21x3],c2[10],phi2[27x3]) */
+/* heli_step:(t,h,xp[7],p1[264],p2[2232],ws0[2],phi0[48],sw0[2],rs[6x3],r0[6],pp[16],pc[27],lat1[7x3],lat2[9x3],pm[16],atol[21877],rtol)->(xp_new[7],err_p,c1[10],phi1[21x3],c2[10],phi2[27x3]) */
 static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+6, w00, *w01=w+273, *w02=w+280, w09, *w10=w+282, *w11=w+288, *w14=w+290, *w15=w+297, w16, w17, w18;
   casadi_real w19, *w20=w+304, *w21=w+353, *w22=w+356, *w23=w+358, *w24=w+360, w25, w26, *w27=w+362, w29, *w30=w+383, w31;
@@ -8988,13 +8986,14 @@ CASADI_SYMBOL_EXPORT int heli_step_work_bytes(casadi_int *sz_arg, casadi_int* sz
   return 0;
 }
 
-/* cl_ref:(t,pc[26])->(r[6]) */
+/* cl_ref:(t,pc[27])->(r[6]) */
 static int casadi_f20(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
   casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
   casadi_real a36, a37, a38, a39, a40, a41, a42, a43, a44, a45, a46, a47;
-  casadi_real a48, a49, a50, a51, a52, a53;
+  casadi_real a48, a49, a50, a51, a52, a53, a54, a55, a56, a57, a58, a59;
+  casadi_real a60, a61, a62;
   a00=1.;
   a01=arg[1]? arg[1][22] : 0;
   a02=(a00-a01);
@@ -9018,25 +9017,25 @@ static int casadi_f20(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a07=(a02*a07);
   a12=2.0000000000000001e-01;
   a08=(a08+a12);
-  a12=5.0000000000000000e-01;
-  a13=-1.;
-  a14=arg[1]? arg[1][23] : 0;
-  a13=(a13/a14);
-  a14=(a09*a13);
-  a14=(-a14);
-  a14=tanh(a14);
-  a15=(a00+a14);
-  a15=(a12*a15);
-  a16=1000000000.;
-  a16=(a03-a16);
-  a16=(a16*a13);
-  a16=(-a16);
-  a16=tanh(a16);
-  a17=(a00+a16);
-  a17=(a12*a17);
-  a17=(a15-a17);
-  a18=(a08*a17);
-  a06=(a06+a18);
+  a13=5.0000000000000000e-01;
+  a14=-1.;
+  a15=arg[1]? arg[1][23] : 0;
+  a14=(a14/a15);
+  a15=(a09*a14);
+  a15=(-a15);
+  a15=tanh(a15);
+  a16=(a00+a15);
+  a16=(a13*a16);
+  a17=1000000000.;
+  a17=(a03-a17);
+  a17=(a17*a14);
+  a17=(-a17);
+  a17=tanh(a17);
+  a18=(a00+a17);
+  a18=(a13*a18);
+  a18=(a16-a18);
+  a19=(a08*a18);
+  a06=(a06+a19);
   a06=(a01*a06);
   a07=(a07+a06);
   if (res[0]!=0) res[0][0]=a07;
@@ -9046,340 +9045,384 @@ static int casadi_f20(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a10=(a02*a07);
   a10=(-a10);
   a10=(a05?a10:0);
-  a06=casadi_sq(a16);
+  a06=casadi_sq(a17);
   a06=(a00-a06);
-  a06=(a06*a13);
-  a18=(a12*a06);
-  a19=casadi_sq(a14);
-  a19=(a00-a19);
-  a19=(a19*a13);
-  a20=(a12*a19);
-  a18=(a18-a20);
-  a21=(a08*a18);
-  a22=(a17*a07);
-  a21=(a21-a22);
-  a21=(a01*a21);
-  a10=(a10+a21);
+  a06=(a06*a14);
+  a19=(a13*a06);
+  a20=casadi_sq(a15);
+  a20=(a00-a20);
+  a20=(a20*a14);
+  a21=(a13*a20);
+  a19=(a19-a21);
+  a22=(a08*a19);
+  a23=(a18*a07);
+  a22=(a22-a23);
+  a22=(a01*a22);
+  a10=(a10+a22);
   if (res[0]!=0) res[0][1]=a10;
   a10=1.0000000000000002e-03;
   a10=(a10*a11);
   a11=(a02*a10);
   a11=(-a11);
-  a05=(a05?a11:0);
-  a16=(2.*a16);
-  a16=(a16*a06);
-  a16=(a16*a13);
-  a16=(a12*a16);
-  a14=(2.*a14);
-  a14=(a14*a19);
-  a14=(a14*a13);
-  a14=(a12*a14);
-  a16=(a16-a14);
-  a08=(a08*a16);
-  a16=(a18*a07);
-  a08=(a08-a16);
-  a07=(a07*a18);
-  a17=(a17*a10);
-  a07=(a07+a17);
+  a11=(a05?a11:0);
+  a17=(2.*a17);
+  a17=(a17*a06);
+  a17=(a17*a14);
+  a17=(a13*a17);
+  a15=(2.*a15);
+  a15=(a15*a20);
+  a15=(a15*a14);
+  a15=(a13*a15);
+  a17=(a17-a15);
+  a08=(a08*a17);
+  a20=(a19*a07);
+  a08=(a08-a20);
+  a07=(a07*a19);
+  a10=(a18*a10);
+  a07=(a07+a10);
   a08=(a08-a07);
   a08=(a01*a08);
-  a05=(a05+a08);
-  if (res[0]!=0) res[0][2]=a05;
-  a05=arg[1]? arg[1][20] : 0;
+  a11=(a11+a08);
+  if (res[0]!=0) res[0][2]=a11;
+  a11=arg[1]? arg[1][20] : 0;
+  a08=arg[1]? arg[1][26] : 0;
+  a07=(a00-a08);
   a04=(a04<=a03);
-  a08=12.;
-  a07=(a03<a08);
-  a04=(a04&&a07);
-  a07=-2.0000000000000000e-02;
-  a17=casadi_sq(a09);
-  a17=(a07*a17);
-  a17=exp(a17);
-  a10=(a00-a17);
-  a18=(a04?a10:0);
-  a16=(a08<=a03);
-  a19=24.;
-  a06=(a03<a19);
-  a16=(a16&&a06);
-  a06=5.1000000000000001e-01;
-  a16=(a16?a06:0);
-  a18=(a18+a16);
-  a16=(a19<=a03);
-  a11=30.;
-  a21=(a03<a11);
-  a16=(a16&&a21);
-  a19=(a03-a19);
-  a21=casadi_sq(a19);
-  a21=(a07*a21);
-  a21=exp(a21);
-  a22=4.8999999999999999e-01;
-  a23=(a21-a22);
-  a24=(a16?a23:0);
-  a18=(a18+a24);
-  a24=42.;
-  a25=(a24<=a03);
-  a26=48.;
-  a27=(a03<a26);
-  a25=(a25&&a27);
-  a24=(a03-a24);
-  a27=casadi_sq(a24);
-  a27=(a07*a27);
-  a27=exp(a27);
-  a28=(a00-a27);
-  a29=(a25?a28:0);
-  a18=(a18+a29);
-  a29=(a26<=a03);
-  a30=60.;
-  a31=(a03<a30);
-  a29=(a29&&a31);
-  a29=(a29?a06:0);
-  a18=(a18+a29);
-  a29=(a30<=a03);
-  a31=66.;
-  a32=(a03<a31);
-  a29=(a29&&a32);
-  a30=(a03-a30);
-  a32=casadi_sq(a30);
-  a07=(a07*a32);
-  a07=exp(a07);
-  a22=(a07-a22);
-  a32=(a29?a22:0);
-  a18=(a18+a32);
-  a18=(a02*a18);
-  a08=(a03-a08);
-  a08=(a08*a13);
-  a08=(-a08);
-  a08=tanh(a08);
-  a32=(a00+a08);
-  a32=(a12*a32);
-  a15=(a15-a32);
-  a33=(a10*a15);
-  a34=(a19*a13);
-  a34=(-a34);
-  a34=tanh(a34);
-  a35=(a00+a34);
-  a35=(a12*a35);
-  a32=(a32-a35);
-  a32=(a06*a32);
-  a33=(a33+a32);
-  a11=(a03-a11);
-  a11=(a11*a13);
-  a11=(-a11);
-  a11=tanh(a11);
-  a32=(a00+a11);
-  a32=(a12*a32);
-  a35=(a35-a32);
-  a32=(a23*a35);
-  a33=(a33+a32);
-  a32=(a24*a13);
-  a32=(-a32);
-  a32=tanh(a32);
-  a36=(a00+a32);
-  a36=(a12*a36);
-  a26=(a03-a26);
-  a26=(a26*a13);
-  a26=(-a26);
-  a26=tanh(a26);
-  a37=(a00+a26);
-  a37=(a12*a37);
-  a36=(a36-a37);
-  a38=(a28*a36);
-  a33=(a33+a38);
-  a38=(a30*a13);
-  a38=(-a38);
-  a38=tanh(a38);
-  a39=(a00+a38);
-  a39=(a12*a39);
-  a37=(a37-a39);
-  a37=(a06*a37);
-  a33=(a33+a37);
-  a03=(a03-a31);
-  a03=(a03*a13);
+  a10=12.;
+  a20=(a03<a10);
+  a04=(a04&&a20);
+  a20=-2.0000000000000000e-02;
+  a06=casadi_sq(a09);
+  a06=(a20*a06);
+  a06=exp(a06);
+  a22=(a00-a06);
+  a23=(a04?a22:0);
+  a24=(a10<=a03);
+  a25=24.;
+  a26=(a03<a25);
+  a24=(a24&&a26);
+  a26=5.1000000000000001e-01;
+  a24=(a24?a26:0);
+  a23=(a23+a24);
+  a24=(a25<=a03);
+  a27=30.;
+  a28=(a03<a27);
+  a24=(a24&&a28);
+  a25=(a03-a25);
+  a28=casadi_sq(a25);
+  a28=(a20*a28);
+  a28=exp(a28);
+  a29=4.8999999999999999e-01;
+  a30=(a28-a29);
+  a31=(a24?a30:0);
+  a23=(a23+a31);
+  a31=42.;
+  a32=(a31<=a03);
+  a33=48.;
+  a34=(a03<a33);
+  a32=(a32&&a34);
+  a31=(a03-a31);
+  a34=casadi_sq(a31);
+  a34=(a20*a34);
+  a34=exp(a34);
+  a35=(a00-a34);
+  a36=(a32?a35:0);
+  a23=(a23+a36);
+  a36=(a33<=a03);
+  a37=60.;
+  a38=(a03<a37);
+  a36=(a36&&a38);
+  a36=(a36?a26:0);
+  a23=(a23+a36);
+  a36=(a37<=a03);
+  a38=66.;
+  a39=(a03<a38);
+  a36=(a36&&a39);
+  a37=(a03-a37);
+  a39=casadi_sq(a37);
+  a20=(a20*a39);
+  a20=exp(a20);
+  a29=(a20-a29);
+  a39=(a36?a29:0);
+  a23=(a23+a39);
+  a23=(a02*a23);
+  a10=(a03-a10);
+  a10=(a10*a14);
+  a10=(-a10);
+  a10=tanh(a10);
+  a39=(a00+a10);
+  a39=(a13*a39);
+  a16=(a16-a39);
+  a40=(a22*a16);
+  a41=(a25*a14);
+  a41=(-a41);
+  a41=tanh(a41);
+  a42=(a00+a41);
+  a42=(a13*a42);
+  a39=(a39-a42);
+  a39=(a26*a39);
+  a40=(a40+a39);
+  a27=(a03-a27);
+  a27=(a27*a14);
+  a27=(-a27);
+  a27=tanh(a27);
+  a39=(a00+a27);
+  a39=(a13*a39);
+  a42=(a42-a39);
+  a39=(a30*a42);
+  a40=(a40+a39);
+  a39=(a31*a14);
+  a39=(-a39);
+  a39=tanh(a39);
+  a43=(a00+a39);
+  a43=(a13*a43);
+  a33=(a03-a33);
+  a33=(a33*a14);
+  a33=(-a33);
+  a33=tanh(a33);
+  a44=(a00+a33);
+  a44=(a13*a44);
+  a43=(a43-a44);
+  a45=(a35*a43);
+  a40=(a40+a45);
+  a45=(a37*a14);
+  a45=(-a45);
+  a45=tanh(a45);
+  a46=(a00+a45);
+  a46=(a13*a46);
+  a44=(a44-a46);
+  a44=(a26*a44);
+  a40=(a40+a44);
+  a03=(a03-a38);
+  a03=(a03*a14);
   a03=(-a03);
   a03=tanh(a03);
-  a31=(a00+a03);
-  a31=(a12*a31);
-  a39=(a39-a31);
-  a31=(a22*a39);
-  a33=(a33+a31);
-  a33=(a01*a33);
-  a18=(a18+a33);
-  a18=(a05*a18);
-  if (res[0]!=0) res[0][3]=a18;
-  a18=4.0000000000000001e-02;
-  a09=(a18*a09);
-  a33=(a17*a09);
-  a31=(a04?a33:0);
-  a19=(a18*a19);
-  a37=(a21*a19);
-  a40=(-a37);
-  a40=(a16?a40:0);
-  a31=(a31+a40);
-  a24=(a18*a24);
-  a40=(a27*a24);
-  a41=(a25?a40:0);
-  a31=(a31+a41);
-  a30=(a18*a30);
-  a41=(a07*a30);
-  a42=(-a41);
-  a42=(a29?a42:0);
-  a31=(a31+a42);
-  a31=(a02*a31);
-  a42=(a15*a33);
-  a43=casadi_sq(a08);
-  a43=(a00-a43);
-  a43=(a43*a13);
-  a44=(a12*a43);
-  a20=(a44-a20);
-  a45=(a10*a20);
-  a42=(a42+a45);
-  a45=casadi_sq(a34);
-  a45=(a00-a45);
-  a45=(a45*a13);
-  a46=(a12*a45);
-  a44=(a46-a44);
-  a44=(a06*a44);
-  a42=(a42+a44);
-  a44=casadi_sq(a11);
-  a44=(a00-a44);
-  a44=(a44*a13);
-  a47=(a12*a44);
-  a47=(a47-a46);
-  a46=(a23*a47);
-  a48=(a35*a37);
-  a46=(a46-a48);
-  a42=(a42+a46);
-  a46=(a36*a40);
-  a48=casadi_sq(a26);
-  a48=(a00-a48);
-  a48=(a48*a13);
-  a49=(a12*a48);
-  a50=casadi_sq(a32);
-  a50=(a00-a50);
-  a50=(a50*a13);
-  a51=(a12*a50);
-  a51=(a49-a51);
-  a52=(a28*a51);
-  a46=(a46+a52);
-  a42=(a42+a46);
-  a46=casadi_sq(a38);
-  a46=(a00-a46);
-  a46=(a46*a13);
-  a52=(a12*a46);
-  a49=(a52-a49);
-  a49=(a06*a49);
-  a42=(a42+a49);
-  a49=casadi_sq(a03);
-  a00=(a00-a49);
-  a00=(a00*a13);
-  a49=(a12*a00);
-  a49=(a49-a52);
-  a52=(a22*a49);
-  a53=(a39*a41);
-  a52=(a52-a53);
-  a42=(a42+a52);
-  a42=(a01*a42);
-  a31=(a31+a42);
-  a31=(a05*a31);
-  if (res[0]!=0) res[0][4]=a31;
-  a17=(a18*a17);
-  a09=(a09*a33);
-  a17=(a17-a09);
-  a04=(a04?a17:0);
-  a21=(a18*a21);
-  a19=(a19*a37);
-  a21=(a21-a19);
-  a19=(-a21);
-  a16=(a16?a19:0);
-  a04=(a04+a16);
-  a27=(a18*a27);
-  a24=(a24*a40);
-  a27=(a27-a24);
-  a25=(a25?a27:0);
-  a04=(a04+a25);
-  a18=(a18*a07);
-  a30=(a30*a41);
-  a18=(a18-a30);
-  a30=(-a18);
-  a29=(a29?a30:0);
-  a04=(a04+a29);
-  a02=(a02*a04);
-  a04=(a33*a20);
-  a15=(a15*a17);
-  a04=(a04+a15);
-  a20=(a20*a33);
-  a08=(2.*a08);
-  a08=(a08*a43);
-  a08=(a08*a13);
-  a08=(a12*a08);
-  a14=(a08-a14);
-  a10=(a10*a14);
-  a20=(a20+a10);
-  a04=(a04+a20);
-  a34=(2.*a34);
-  a34=(a34*a45);
-  a34=(a34*a13);
-  a34=(a12*a34);
-  a08=(a34-a08);
-  a08=(a06*a08);
-  a04=(a04+a08);
-  a11=(2.*a11);
-  a11=(a11*a44);
-  a11=(a11*a13);
-  a11=(a12*a11);
-  a11=(a11-a34);
-  a23=(a23*a11);
-  a11=(a47*a37);
-  a23=(a23-a11);
-  a37=(a37*a47);
-  a35=(a35*a21);
-  a37=(a37+a35);
+  a38=(a00+a03);
+  a38=(a13*a38);
+  a46=(a46-a38);
+  a38=(a29*a46);
+  a40=(a40+a38);
+  a40=(a01*a40);
+  a23=(a23+a40);
+  a23=(a07*a23);
+  a40=2.5500000000000000e-01;
+  a12=(a12*a09);
+  a38=cos(a12);
+  a44=(a00-a38);
+  a40=(a40*a44);
+  a44=(a02*a40);
+  a44=(a05?a44:0);
+  a40=(a01*a40);
+  a47=(a40*a18);
+  a44=(a44+a47);
+  a44=(a08*a44);
+  a23=(a23+a44);
+  a23=(a11*a23);
+  if (res[0]!=0) res[0][3]=a23;
+  a23=4.0000000000000001e-02;
+  a09=(a23*a09);
+  a44=(a06*a09);
+  a47=(a04?a44:0);
+  a25=(a23*a25);
+  a48=(a28*a25);
+  a49=(-a48);
+  a49=(a24?a49:0);
+  a47=(a47+a49);
+  a31=(a23*a31);
+  a49=(a34*a31);
+  a50=(a32?a49:0);
+  a47=(a47+a50);
+  a37=(a23*a37);
+  a50=(a20*a37);
+  a51=(-a50);
+  a51=(a36?a51:0);
+  a47=(a47+a51);
+  a47=(a02*a47);
+  a51=(a16*a44);
+  a52=casadi_sq(a10);
+  a52=(a00-a52);
+  a52=(a52*a14);
+  a53=(a13*a52);
+  a21=(a53-a21);
+  a54=(a22*a21);
+  a51=(a51+a54);
+  a54=casadi_sq(a41);
+  a54=(a00-a54);
+  a54=(a54*a14);
+  a55=(a13*a54);
+  a53=(a55-a53);
+  a53=(a26*a53);
+  a51=(a51+a53);
+  a53=casadi_sq(a27);
+  a53=(a00-a53);
+  a53=(a53*a14);
+  a56=(a13*a53);
+  a56=(a56-a55);
+  a55=(a30*a56);
+  a57=(a42*a48);
+  a55=(a55-a57);
+  a51=(a51+a55);
+  a55=(a43*a49);
+  a57=casadi_sq(a33);
+  a57=(a00-a57);
+  a57=(a57*a14);
+  a58=(a13*a57);
+  a59=casadi_sq(a39);
+  a59=(a00-a59);
+  a59=(a59*a14);
+  a60=(a13*a59);
+  a60=(a58-a60);
+  a61=(a35*a60);
+  a55=(a55+a61);
+  a51=(a51+a55);
+  a55=casadi_sq(a45);
+  a55=(a00-a55);
+  a55=(a55*a14);
+  a61=(a13*a55);
+  a58=(a61-a58);
+  a58=(a26*a58);
+  a51=(a51+a58);
+  a58=casadi_sq(a03);
+  a00=(a00-a58);
+  a00=(a00*a14);
+  a58=(a13*a00);
+  a58=(a58-a61);
+  a61=(a29*a58);
+  a62=(a46*a50);
+  a61=(a61-a62);
+  a51=(a51+a61);
+  a51=(a01*a51);
+  a47=(a47+a51);
+  a47=(a07*a47);
+  a51=5.1000000000000004e-02;
+  a12=sin(a12);
+  a51=(a51*a12);
+  a12=(a02*a51);
+  a12=(a05?a12:0);
+  a51=(a01*a51);
+  a61=(a18*a51);
+  a62=(a40*a19);
+  a61=(a61+a62);
+  a12=(a12+a61);
+  a12=(a08*a12);
+  a47=(a47+a12);
+  a47=(a11*a47);
+  if (res[0]!=0) res[0][4]=a47;
+  a06=(a23*a06);
+  a09=(a09*a44);
+  a06=(a06-a09);
+  a04=(a04?a06:0);
+  a28=(a23*a28);
+  a25=(a25*a48);
+  a28=(a28-a25);
+  a25=(-a28);
+  a24=(a24?a25:0);
+  a04=(a04+a24);
+  a34=(a23*a34);
+  a31=(a31*a49);
+  a34=(a34-a31);
+  a32=(a32?a34:0);
+  a04=(a04+a32);
+  a23=(a23*a20);
+  a37=(a37*a50);
   a23=(a23-a37);
-  a04=(a04+a23);
-  a23=(a40*a51);
-  a36=(a36*a27);
-  a23=(a23+a36);
-  a51=(a51*a40);
-  a26=(2.*a26);
-  a26=(a26*a48);
-  a26=(a26*a13);
-  a26=(a12*a26);
-  a32=(2.*a32);
-  a32=(a32*a50);
-  a32=(a32*a13);
-  a32=(a12*a32);
-  a32=(a26-a32);
-  a28=(a28*a32);
-  a51=(a51+a28);
-  a23=(a23+a51);
-  a04=(a04+a23);
-  a38=(2.*a38);
-  a38=(a38*a46);
-  a38=(a38*a13);
-  a38=(a12*a38);
-  a26=(a38-a26);
-  a06=(a06*a26);
-  a04=(a04+a06);
+  a37=(-a23);
+  a36=(a36?a37:0);
+  a04=(a04+a36);
+  a04=(a02*a04);
+  a36=(a44*a21);
+  a16=(a16*a06);
+  a36=(a36+a16);
+  a21=(a21*a44);
+  a10=(2.*a10);
+  a10=(a10*a52);
+  a10=(a10*a14);
+  a10=(a13*a10);
+  a15=(a10-a15);
+  a22=(a22*a15);
+  a21=(a21+a22);
+  a36=(a36+a21);
+  a41=(2.*a41);
+  a41=(a41*a54);
+  a41=(a41*a14);
+  a41=(a13*a41);
+  a10=(a41-a10);
+  a10=(a26*a10);
+  a36=(a36+a10);
+  a27=(2.*a27);
+  a27=(a27*a53);
+  a27=(a27*a14);
+  a27=(a13*a27);
+  a27=(a27-a41);
+  a30=(a30*a27);
+  a27=(a56*a48);
+  a30=(a30-a27);
+  a48=(a48*a56);
+  a42=(a42*a28);
+  a48=(a48+a42);
+  a30=(a30-a48);
+  a36=(a36+a30);
+  a30=(a49*a60);
+  a43=(a43*a34);
+  a30=(a30+a43);
+  a60=(a60*a49);
+  a33=(2.*a33);
+  a33=(a33*a57);
+  a33=(a33*a14);
+  a33=(a13*a33);
+  a39=(2.*a39);
+  a39=(a39*a59);
+  a39=(a39*a14);
+  a39=(a13*a39);
+  a39=(a33-a39);
+  a35=(a35*a39);
+  a60=(a60+a35);
+  a30=(a30+a60);
+  a36=(a36+a30);
+  a45=(2.*a45);
+  a45=(a45*a55);
+  a45=(a45*a14);
+  a45=(a13*a45);
+  a33=(a45-a33);
+  a26=(a26*a33);
+  a36=(a36+a26);
   a03=(2.*a03);
   a03=(a03*a00);
-  a03=(a03*a13);
-  a12=(a12*a03);
-  a12=(a12-a38);
-  a22=(a22*a12);
-  a12=(a49*a41);
-  a22=(a22-a12);
-  a41=(a41*a49);
-  a39=(a39*a18);
-  a41=(a41+a39);
-  a22=(a22-a41);
-  a04=(a04+a22);
+  a03=(a03*a14);
+  a13=(a13*a03);
+  a13=(a13-a45);
+  a29=(a29*a13);
+  a13=(a58*a50);
+  a29=(a29-a13);
+  a50=(a50*a58);
+  a46=(a46*a23);
+  a50=(a50+a46);
+  a29=(a29-a50);
+  a36=(a36+a29);
+  a36=(a01*a36);
+  a04=(a04+a36);
+  a07=(a07*a04);
+  a04=1.0200000000000001e-02;
+  a04=(a04*a38);
+  a02=(a02*a04);
+  a05=(a05?a02:0);
+  a02=(a51*a19);
   a01=(a01*a04);
-  a02=(a02+a01);
-  a05=(a05*a02);
-  if (res[0]!=0) res[0][5]=a05;
+  a18=(a18*a01);
+  a02=(a02+a18);
+  a19=(a19*a51);
+  a40=(a40*a17);
+  a19=(a19+a40);
+  a02=(a02+a19);
+  a05=(a05+a02);
+  a08=(a08*a05);
+  a07=(a07+a08);
+  a11=(a11*a07);
+  if (res[0]!=0) res[0][5]=a11;
   return 0;
 }
 
-/* cl_z1_r:(r[6],xp[7],pc[26])->(z1[7]) */
+/* cl_z1_r:(r[6],xp[7],pc[27])->(z1[7]) */
 static int casadi_f21(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a0, a1;
   a0=arg[1]? arg[1][0] : 0;
@@ -9402,7 +9445,7 @@ static int casadi_f21(const casadi_real** arg, casadi_real** res, casadi_int* iw
   return 0;
 }
 
-/* cl_z2_r:(r[6],sw1,xp[7],y1,pc[26],lat1[7x3],pm[16])->(z2[9]) */
+/* cl_z2_r:(r[6],sw1,xp[7],y1,pc[27],lat1[7x3],pm[16])->(z2[9]) */
 static int casadi_f22(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   a00=arg[4]? arg[4][0] : 0;
@@ -9489,7 +9532,7 @@ static int casadi_f22(const casadi_real** arg, casadi_real** res, casadi_int* iw
   return 0;
 }
 
-/* cl_core_r:(r[6],sw1,sw2,xp[7],y1,y2,pp[16],pc[26],lat1[7x3],lat2[9x3],pm[16])->(xp_dot[7],s1,s2,v1,v2) */
+/* cl_core_r:(r[6],sw1,sw2,xp[7],y1,y2,pp[16],pc[27],lat1[7x3],lat2[9x3],pm[16])->(xp_dot[7],s1,s2,v1,v2) */
 static int casadi_f23(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
@@ -9764,7 +9807,7 @@ static int casadi_f23(const casadi_real** arg, casadi_real** res, casadi_int* iw
   return 0;
 }
 
-/* heli_rhs:(t,x[21877],pp[16],pc[26],lat1[7x3],lat2[9x3],pm[16])->(xdot[21877],y[2]) */
+/* heli_rhs:(t,x[21877],pp[16],pc[27],lat1[7x3],lat2[9x3],pm[16])->(xdot[21877],y[2]) */
 static int casadi_f19(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real **res1=res+2, *rr, w00, *w02=w+6561, *w05=w+6567, w07, *w08=w+6574, *w09=w+6576, *w10=w+8763, *w11=w+10950, *w12=w+11679, *w13=w+11922;
@@ -10005,7 +10048,7 @@ CASADI_SYMBOL_EXPORT int heli_rhs_work_bytes(casadi_int *sz_arg, casadi_int* sz_
   return 0;
 }
 
-/* cl_aux_r:(r[6],xp[7],y1,y2,pp[16],pc[26],lat1[7x3],lat2[9x3],pm[16])->(aux[17]) */
+/* cl_aux_r:(r[6],xp[7],y1,y2,pp[16],pc[27],lat1[7x3],lat2[9x3],pm[16])->(aux[17]) */
 static int casadi_f25(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
@@ -10567,9 +10610,9 @@ static int casadi_f25(const casadi_real** arg, casadi_real** res, casadi_int* iw
   return 0;
 }
 
-/* heli_aux:(t,xp[7],y[2],pp[16],pc[26],lat1[7x3],lat2[9x3],pm[16])->(aux[17]) */
+/* heli_aux:(t,xp[7],y[2],pp[16],pc[27],lat1[7x3],lat2[9x3],pm[16])->(aux[17]) */
 static int casadi_f24(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
-  casadi_real **res1=res+1, *rr, w00, *w02=w+54, *w03=w+60, *w04=w+67, w05, *w10=w+69;
+  casadi_real **res1=res+1, *rr, w00, *w02=w+63, *w03=w+69, *w04=w+76, w05, *w10=w+78;
   const casadi_real **arg1=arg+8, *cs, *wr01, *wr06, *wr07, *wr08, *wr09;
   w00 = arg[0] ? arg[0][0] : 0;
   wr01 = arg[4] ? arg[4] : casadi_zeros;
@@ -10673,7 +10716,7 @@ CASADI_SYMBOL_EXPORT int heli_aux_work(casadi_int *sz_arg, casadi_int* sz_res, c
   if (sz_arg) *sz_arg = 17;
   if (sz_res) *sz_res = 2;
   if (sz_iw) *sz_iw = 0;
-  if (sz_w) *sz_w = 86;
+  if (sz_w) *sz_w = 95;
   return 0;
 }
 
@@ -10681,11 +10724,11 @@ CASADI_SYMBOL_EXPORT int heli_aux_work_bytes(casadi_int *sz_arg, casadi_int* sz_
   if (sz_arg) *sz_arg = 17*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 2*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
-  if (sz_w) *sz_w = 86*sizeof(casadi_real);
+  if (sz_w) *sz_w = 95*sizeof(casadi_real);
   return 0;
 }
 
-/* heli_fac1:(r[6],xp[7],pc[26],lat1[7x3])->(phi[21],sw) */
+/* heli_fac1:(r[6],xp[7],pc[27],lat1[7x3])->(phi[21],sw) */
 static int casadi_f26(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+2, *rr, *w0=w+2, *w1=w+8, *w3=w+15, *w5=w+22, w6, w7, *w8=w+43;
   const casadi_real **arg1=arg+4, *wr2, *wr4;
@@ -10796,7 +10839,7 @@ CASADI_SYMBOL_EXPORT int heli_fac1_work_bytes(casadi_int *sz_arg, casadi_int* sz
   return 0;
 }
 
-/* heli_fac2:(r[6],xp[7],y1,sw1,pc[26],lat1[7x3],lat2[9x3],pm[16])->(phi[27],sw) */
+/* heli_fac2:(r[6],xp[7],y1,sw1,pc[27],lat1[7x3],lat2[9x3],pm[16])->(phi[27],sw) */
 static int casadi_f27(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+2, *rr, *w00=w+12, w01, *w02=w+18, w03, *w07=w+25, *w09=w+34, *w10=w+61;
   const casadi_real **arg1=arg+8, *wr04, *wr05, *wr06, *wr08;
@@ -10901,7 +10944,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* heli_fac2_sparsity_in(casadi_int i) {
 
 CASADI_SYMBOL_EXPORT const casadi_int* heli_fac2_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s18;
+    case 0: return casadi_s9;
     case 1: return casadi_s0;
     default: return 0;
   }
@@ -10923,14 +10966,14 @@ CASADI_SYMBOL_EXPORT int heli_fac2_work_bytes(casadi_int *sz_arg, casadi_int* sz
   return 0;
 }
 
-/* heli_ref_lanes:(x[4],arg1[26])->(out[6x3]) */
+/* heli_ref_lanes:(x[4],arg1[27])->(out[6x3]) */
 static int casadi_f29(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real *out;
   const casadi_real *arg1, *x;
   x = *arg++;
   arg1 = *arg++;
   out = *res++;
-  casadi_real w0[4], w1[4], w2[4], w3[4], w4[4], w5[4], w6[4], w7[4], w8[4], w9[4], w10[4], w11[4], w12[4], w13[4], w14[4], w15[4], w16[4], w17[4], w18[4], w19[4], w20[4], w21[4], w22[4], w23[4], w24[4], w25[4], w26[4], w27[4], w28[4], w29[4], w30[4], w31[4], w32[4], w33[4], w34[4], w35[4], w36[4], w37[4], w38[4], w39[4], w40[4], w41[4], w42[4], w43[4], w44[4], w45[4], w46[4], w47[4], w48[4], w49[4], w50[4], w51[4], w52[4], w53[4];
+  casadi_real w0[4], w1[4], w2[4], w3[4], w4[4], w5[4], w6[4], w7[4], w8[4], w9[4], w10[4], w11[4], w12[4], w13[4], w14[4], w15[4], w16[4], w17[4], w18[4], w19[4], w20[4], w21[4], w22[4], w23[4], w24[4], w25[4], w26[4], w27[4], w28[4], w29[4], w30[4], w31[4], w32[4], w33[4], w34[4], w35[4], w36[4], w37[4], w38[4], w39[4], w40[4], w41[4], w42[4], w43[4], w44[4], w45[4], w46[4], w47[4], w48[4], w49[4], w50[4], w51[4], w52[4], w53[4], w54[4], w55[4], w56[4], w57[4], w58[4], w59[4], w60[4], w61[4], w62[4];
   casadi_int l;
   for (l = 0; l < 4; ++l) w0[l] = 1.0;
   for (l = 0; l < 4; ++l) w1[l] = arg1[22];
@@ -10955,15 +10998,15 @@ static int casadi_f29(const casadi_real** arg, casadi_real** res, casadi_int* iw
   for (l = 0; l < 4; ++l) w7[l] = w2[l] * w7[l];
   for (l = 0; l < 4; ++l) w12[l] = 0.2;
   for (l = 0; l < 4; ++l) w8[l] = w8[l] + w12[l];
-  for (l = 0; l < 4; ++l) w12[l] = 0.5;
-  for (l = 0; l < 4; ++l) w13[l] = -1.0;
-  for (l = 0; l < 4; ++l) w14[l] = arg1[23];
-  for (l = 0; l < 4; ++l) w13[l] = w13[l] / w14[l];
-  for (l = 0; l < 4; ++l) w14[l] = w9[l] * w13[l];
-  for (l = 0; l < 4; ++l) w14[l] = -w14[l];
+  for (l = 0; l < 4; ++l) w13[l] = 0.5;
+  for (l = 0; l < 4; ++l) w14[l] = -1.0;
+  for (l = 0; l < 4; ++l) w15[l] = arg1[23];
+  for (l = 0; l < 4; ++l) w14[l] = w14[l] / w15[l];
+  for (l = 0; l < 4; ++l) w15[l] = w9[l] * w14[l];
+  for (l = 0; l < 4; ++l) w15[l] = -w15[l];
   #pragma omp simd
   for (l = 0; l < 4; ++l) {
-    const casadi_real x0 = w14[l], a = -2 * fabs(x0); casadi_real m;
+    const casadi_real x0 = w15[l], a = -2 * fabs(x0); casadi_real m;
     {
         const casadi_real xc = a >= -708.0 ? a : -708.0;
         const casadi_real sh = 6755399441055744.0;                      /* 1.5 2^52 */
@@ -10978,17 +11021,17 @@ static int casadi_f29(const casadi_real** arg, casadi_real** res, casadi_int* iw
         sc.i = ((long long)kd + 1023) << 52;
         m = kd == 0 ? p * r : (p * r + 1.0) * sc.d - 1.0;
     }
-    w14[l] = x0 == x0 ? copysign(-m / (2 + m), x0) : x0;
+    w15[l] = x0 == x0 ? copysign(-m / (2 + m), x0) : x0;
   }
-  for (l = 0; l < 4; ++l) w15[l] = w0[l] + w14[l];
-  for (l = 0; l < 4; ++l) w15[l] = w12[l] * w15[l];
-  for (l = 0; l < 4; ++l) w16[l] = 1000000000.0;
-  for (l = 0; l < 4; ++l) w16[l] = w3[l] - w16[l];
-  for (l = 0; l < 4; ++l) w16[l] = w16[l] * w13[l];
-  for (l = 0; l < 4; ++l) w16[l] = -w16[l];
+  for (l = 0; l < 4; ++l) w16[l] = w0[l] + w15[l];
+  for (l = 0; l < 4; ++l) w16[l] = w13[l] * w16[l];
+  for (l = 0; l < 4; ++l) w17[l] = 1000000000.0;
+  for (l = 0; l < 4; ++l) w17[l] = w3[l] - w17[l];
+  for (l = 0; l < 4; ++l) w17[l] = w17[l] * w14[l];
+  for (l = 0; l < 4; ++l) w17[l] = -w17[l];
   #pragma omp simd
   for (l = 0; l < 4; ++l) {
-    const casadi_real x0 = w16[l], a = -2 * fabs(x0); casadi_real m;
+    const casadi_real x0 = w17[l], a = -2 * fabs(x0); casadi_real m;
     {
         const casadi_real xc = a >= -708.0 ? a : -708.0;
         const casadi_real sh = 6755399441055744.0;                      /* 1.5 2^52 */
@@ -11003,13 +11046,13 @@ static int casadi_f29(const casadi_real** arg, casadi_real** res, casadi_int* iw
         sc.i = ((long long)kd + 1023) << 52;
         m = kd == 0 ? p * r : (p * r + 1.0) * sc.d - 1.0;
     }
-    w16[l] = x0 == x0 ? copysign(-m / (2 + m), x0) : x0;
+    w17[l] = x0 == x0 ? copysign(-m / (2 + m), x0) : x0;
   }
-  for (l = 0; l < 4; ++l) w17[l] = w0[l] + w16[l];
-  for (l = 0; l < 4; ++l) w17[l] = w12[l] * w17[l];
-  for (l = 0; l < 4; ++l) w17[l] = w15[l] - w17[l];
-  for (l = 0; l < 4; ++l) w18[l] = w8[l] * w17[l];
-  for (l = 0; l < 4; ++l) w6[l] = w6[l] + w18[l];
+  for (l = 0; l < 4; ++l) w18[l] = w0[l] + w17[l];
+  for (l = 0; l < 4; ++l) w18[l] = w13[l] * w18[l];
+  for (l = 0; l < 4; ++l) w18[l] = w16[l] - w18[l];
+  for (l = 0; l < 4; ++l) w19[l] = w8[l] * w18[l];
+  for (l = 0; l < 4; ++l) w6[l] = w6[l] + w19[l];
   for (l = 0; l < 4; ++l) w6[l] = w1[l] * w6[l];
   for (l = 0; l < 4; ++l) w7[l] = w7[l] + w6[l];
   for (l = 0; l < 3; ++l) out[0 + 6 * l] = w7[l];
@@ -11019,56 +11062,58 @@ static int casadi_f29(const casadi_real** arg, casadi_real** res, casadi_int* iw
   for (l = 0; l < 4; ++l) w10[l] = w2[l] * w7[l];
   for (l = 0; l < 4; ++l) w10[l] = -w10[l];
   for (l = 0; l < 4; ++l) w10[l] = w5[l] ? w10[l] : 0;
-  for (l = 0; l < 4; ++l) w6[l] = w16[l] * w16[l];
+  for (l = 0; l < 4; ++l) w6[l] = w17[l] * w17[l];
   for (l = 0; l < 4; ++l) w6[l] = w0[l] - w6[l];
-  for (l = 0; l < 4; ++l) w6[l] = w6[l] * w13[l];
-  for (l = 0; l < 4; ++l) w18[l] = w12[l] * w6[l];
-  for (l = 0; l < 4; ++l) w19[l] = w14[l] * w14[l];
-  for (l = 0; l < 4; ++l) w19[l] = w0[l] - w19[l];
-  for (l = 0; l < 4; ++l) w19[l] = w19[l] * w13[l];
-  for (l = 0; l < 4; ++l) w20[l] = w12[l] * w19[l];
-  for (l = 0; l < 4; ++l) w18[l] = w18[l] - w20[l];
-  for (l = 0; l < 4; ++l) w21[l] = w8[l] * w18[l];
-  for (l = 0; l < 4; ++l) w22[l] = w17[l] * w7[l];
-  for (l = 0; l < 4; ++l) w21[l] = w21[l] - w22[l];
-  for (l = 0; l < 4; ++l) w21[l] = w1[l] * w21[l];
-  for (l = 0; l < 4; ++l) w10[l] = w10[l] + w21[l];
+  for (l = 0; l < 4; ++l) w6[l] = w6[l] * w14[l];
+  for (l = 0; l < 4; ++l) w19[l] = w13[l] * w6[l];
+  for (l = 0; l < 4; ++l) w20[l] = w15[l] * w15[l];
+  for (l = 0; l < 4; ++l) w20[l] = w0[l] - w20[l];
+  for (l = 0; l < 4; ++l) w20[l] = w20[l] * w14[l];
+  for (l = 0; l < 4; ++l) w21[l] = w13[l] * w20[l];
+  for (l = 0; l < 4; ++l) w19[l] = w19[l] - w21[l];
+  for (l = 0; l < 4; ++l) w22[l] = w8[l] * w19[l];
+  for (l = 0; l < 4; ++l) w23[l] = w18[l] * w7[l];
+  for (l = 0; l < 4; ++l) w22[l] = w22[l] - w23[l];
+  for (l = 0; l < 4; ++l) w22[l] = w1[l] * w22[l];
+  for (l = 0; l < 4; ++l) w10[l] = w10[l] + w22[l];
   for (l = 0; l < 3; ++l) out[1 + 6 * l] = w10[l];
   for (l = 0; l < 4; ++l) w10[l] = 0.0010000000000000002;
   for (l = 0; l < 4; ++l) w10[l] = w10[l] * w11[l];
   for (l = 0; l < 4; ++l) w11[l] = w2[l] * w10[l];
   for (l = 0; l < 4; ++l) w11[l] = -w11[l];
-  for (l = 0; l < 4; ++l) w5[l] = w5[l] ? w11[l] : 0;
-  for (l = 0; l < 4; ++l) w16[l] = w16[l] + w16[l];
-  for (l = 0; l < 4; ++l) w16[l] = w16[l] * w6[l];
-  for (l = 0; l < 4; ++l) w16[l] = w16[l] * w13[l];
-  for (l = 0; l < 4; ++l) w16[l] = w12[l] * w16[l];
-  for (l = 0; l < 4; ++l) w14[l] = w14[l] + w14[l];
-  for (l = 0; l < 4; ++l) w14[l] = w14[l] * w19[l];
-  for (l = 0; l < 4; ++l) w14[l] = w14[l] * w13[l];
-  for (l = 0; l < 4; ++l) w14[l] = w12[l] * w14[l];
-  for (l = 0; l < 4; ++l) w16[l] = w16[l] - w14[l];
-  for (l = 0; l < 4; ++l) w8[l] = w8[l] * w16[l];
-  for (l = 0; l < 4; ++l) w16[l] = w18[l] * w7[l];
-  for (l = 0; l < 4; ++l) w8[l] = w8[l] - w16[l];
-  for (l = 0; l < 4; ++l) w7[l] = w7[l] * w18[l];
-  for (l = 0; l < 4; ++l) w17[l] = w17[l] * w10[l];
-  for (l = 0; l < 4; ++l) w7[l] = w7[l] + w17[l];
+  for (l = 0; l < 4; ++l) w11[l] = w5[l] ? w11[l] : 0;
+  for (l = 0; l < 4; ++l) w17[l] = w17[l] + w17[l];
+  for (l = 0; l < 4; ++l) w17[l] = w17[l] * w6[l];
+  for (l = 0; l < 4; ++l) w17[l] = w17[l] * w14[l];
+  for (l = 0; l < 4; ++l) w17[l] = w13[l] * w17[l];
+  for (l = 0; l < 4; ++l) w15[l] = w15[l] + w15[l];
+  for (l = 0; l < 4; ++l) w15[l] = w15[l] * w20[l];
+  for (l = 0; l < 4; ++l) w15[l] = w15[l] * w14[l];
+  for (l = 0; l < 4; ++l) w15[l] = w13[l] * w15[l];
+  for (l = 0; l < 4; ++l) w17[l] = w17[l] - w15[l];
+  for (l = 0; l < 4; ++l) w8[l] = w8[l] * w17[l];
+  for (l = 0; l < 4; ++l) w20[l] = w19[l] * w7[l];
+  for (l = 0; l < 4; ++l) w8[l] = w8[l] - w20[l];
+  for (l = 0; l < 4; ++l) w7[l] = w7[l] * w19[l];
+  for (l = 0; l < 4; ++l) w10[l] = w18[l] * w10[l];
+  for (l = 0; l < 4; ++l) w7[l] = w7[l] + w10[l];
   for (l = 0; l < 4; ++l) w8[l] = w8[l] - w7[l];
   for (l = 0; l < 4; ++l) w8[l] = w1[l] * w8[l];
-  for (l = 0; l < 4; ++l) w5[l] = w5[l] + w8[l];
-  for (l = 0; l < 3; ++l) out[2 + 6 * l] = w5[l];
-  for (l = 0; l < 4; ++l) w5[l] = arg1[20];
+  for (l = 0; l < 4; ++l) w11[l] = w11[l] + w8[l];
+  for (l = 0; l < 3; ++l) out[2 + 6 * l] = w11[l];
+  for (l = 0; l < 4; ++l) w11[l] = arg1[20];
+  for (l = 0; l < 4; ++l) w8[l] = arg1[26];
+  for (l = 0; l < 4; ++l) w7[l] = w0[l] - w8[l];
   for (l = 0; l < 4; ++l) w4[l] = w4[l] <= w3[l];
-  for (l = 0; l < 4; ++l) w8[l] = 12.0;
-  for (l = 0; l < 4; ++l) w7[l] = w3[l] < w8[l];
-  for (l = 0; l < 4; ++l) w4[l] = w4[l] && w7[l];
-  for (l = 0; l < 4; ++l) w7[l] = -0.02;
-  for (l = 0; l < 4; ++l) w17[l] = w9[l] * w9[l];
-  for (l = 0; l < 4; ++l) w17[l] = w7[l] * w17[l];
+  for (l = 0; l < 4; ++l) w10[l] = 12.0;
+  for (l = 0; l < 4; ++l) w20[l] = w3[l] < w10[l];
+  for (l = 0; l < 4; ++l) w4[l] = w4[l] && w20[l];
+  for (l = 0; l < 4; ++l) w20[l] = -0.02;
+  for (l = 0; l < 4; ++l) w6[l] = w9[l] * w9[l];
+  for (l = 0; l < 4; ++l) w6[l] = w20[l] * w6[l];
   #pragma omp simd
   for (l = 0; l < 4; ++l) {
-    const casadi_real x0 = w17[l]; casadi_real e;
+    const casadi_real x0 = w6[l]; casadi_real e;
     {
         const casadi_real sh = 6755399441055744.0;                      /* 1.5 2^52 */
         const casadi_real kd = ((x0 >= -708.0 ? (x0 <= 709.782712893384 ? x0 : 709.782712893384) : -708.0) * 1.4426950408889634 + sh) - sh;      /* round(x / ln2) */
@@ -11082,27 +11127,27 @@ static int casadi_f29(const casadi_real** arg, casadi_real** res, casadi_int* iw
         sc.i = ((long long)kd + 1022) << 52;
         e = 2.0 * (p * r + 1.0) * sc.d;
     }
-    w17[l] = x0 >= -708.0 ? (x0 <= 709.782712893384 ? e : (x0 == x0 ? HUGE_VAL : x0)) : (x0 == x0 ? 0.0 : x0);
+    w6[l] = x0 >= -708.0 ? (x0 <= 709.782712893384 ? e : (x0 == x0 ? HUGE_VAL : x0)) : (x0 == x0 ? 0.0 : x0);
   }
-  for (l = 0; l < 4; ++l) w10[l] = w0[l] - w17[l];
-  for (l = 0; l < 4; ++l) w18[l] = w4[l] ? w10[l] : 0;
-  for (l = 0; l < 4; ++l) w16[l] = w8[l] <= w3[l];
-  for (l = 0; l < 4; ++l) w19[l] = 24.0;
-  for (l = 0; l < 4; ++l) w6[l] = w3[l] < w19[l];
-  for (l = 0; l < 4; ++l) w16[l] = w16[l] && w6[l];
-  for (l = 0; l < 4; ++l) w6[l] = 0.51;
-  for (l = 0; l < 4; ++l) w16[l] = w16[l] ? w6[l] : 0;
-  for (l = 0; l < 4; ++l) w18[l] = w18[l] + w16[l];
-  for (l = 0; l < 4; ++l) w16[l] = w19[l] <= w3[l];
-  for (l = 0; l < 4; ++l) w11[l] = 30.0;
-  for (l = 0; l < 4; ++l) w21[l] = w3[l] < w11[l];
-  for (l = 0; l < 4; ++l) w16[l] = w16[l] && w21[l];
-  for (l = 0; l < 4; ++l) w19[l] = w3[l] - w19[l];
-  for (l = 0; l < 4; ++l) w21[l] = w19[l] * w19[l];
-  for (l = 0; l < 4; ++l) w21[l] = w7[l] * w21[l];
+  for (l = 0; l < 4; ++l) w22[l] = w0[l] - w6[l];
+  for (l = 0; l < 4; ++l) w23[l] = w4[l] ? w22[l] : 0;
+  for (l = 0; l < 4; ++l) w24[l] = w10[l] <= w3[l];
+  for (l = 0; l < 4; ++l) w25[l] = 24.0;
+  for (l = 0; l < 4; ++l) w26[l] = w3[l] < w25[l];
+  for (l = 0; l < 4; ++l) w24[l] = w24[l] && w26[l];
+  for (l = 0; l < 4; ++l) w26[l] = 0.51;
+  for (l = 0; l < 4; ++l) w24[l] = w24[l] ? w26[l] : 0;
+  for (l = 0; l < 4; ++l) w23[l] = w23[l] + w24[l];
+  for (l = 0; l < 4; ++l) w24[l] = w25[l] <= w3[l];
+  for (l = 0; l < 4; ++l) w27[l] = 30.0;
+  for (l = 0; l < 4; ++l) w28[l] = w3[l] < w27[l];
+  for (l = 0; l < 4; ++l) w24[l] = w24[l] && w28[l];
+  for (l = 0; l < 4; ++l) w25[l] = w3[l] - w25[l];
+  for (l = 0; l < 4; ++l) w28[l] = w25[l] * w25[l];
+  for (l = 0; l < 4; ++l) w28[l] = w20[l] * w28[l];
   #pragma omp simd
   for (l = 0; l < 4; ++l) {
-    const casadi_real x0 = w21[l]; casadi_real e;
+    const casadi_real x0 = w28[l]; casadi_real e;
     {
         const casadi_real sh = 6755399441055744.0;                      /* 1.5 2^52 */
         const casadi_real kd = ((x0 >= -708.0 ? (x0 <= 709.782712893384 ? x0 : 709.782712893384) : -708.0) * 1.4426950408889634 + sh) - sh;      /* round(x / ln2) */
@@ -11116,23 +11161,23 @@ static int casadi_f29(const casadi_real** arg, casadi_real** res, casadi_int* iw
         sc.i = ((long long)kd + 1022) << 52;
         e = 2.0 * (p * r + 1.0) * sc.d;
     }
-    w21[l] = x0 >= -708.0 ? (x0 <= 709.782712893384 ? e : (x0 == x0 ? HUGE_VAL : x0)) : (x0 == x0 ? 0.0 : x0);
+    w28[l] = x0 >= -708.0 ? (x0 <= 709.782712893384 ? e : (x0 == x0 ? HUGE_VAL : x0)) : (x0 == x0 ? 0.0 : x0);
   }
-  for (l = 0; l < 4; ++l) w22[l] = 0.49;
-  for (l = 0; l < 4; ++l) w23[l] = w21[l] - w22[l];
-  for (l = 0; l < 4; ++l) w24[l] = w16[l] ? w23[l] : 0;
-  for (l = 0; l < 4; ++l) w18[l] = w18[l] + w24[l];
-  for (l = 0; l < 4; ++l) w24[l] = 42.0;
-  for (l = 0; l < 4; ++l) w25[l] = w24[l] <= w3[l];
-  for (l = 0; l < 4; ++l) w26[l] = 48.0;
-  for (l = 0; l < 4; ++l) w27[l] = w3[l] < w26[l];
-  for (l = 0; l < 4; ++l) w25[l] = w25[l] && w27[l];
-  for (l = 0; l < 4; ++l) w24[l] = w3[l] - w24[l];
-  for (l = 0; l < 4; ++l) w27[l] = w24[l] * w24[l];
-  for (l = 0; l < 4; ++l) w27[l] = w7[l] * w27[l];
+  for (l = 0; l < 4; ++l) w29[l] = 0.49;
+  for (l = 0; l < 4; ++l) w30[l] = w28[l] - w29[l];
+  for (l = 0; l < 4; ++l) w31[l] = w24[l] ? w30[l] : 0;
+  for (l = 0; l < 4; ++l) w23[l] = w23[l] + w31[l];
+  for (l = 0; l < 4; ++l) w31[l] = 42.0;
+  for (l = 0; l < 4; ++l) w32[l] = w31[l] <= w3[l];
+  for (l = 0; l < 4; ++l) w33[l] = 48.0;
+  for (l = 0; l < 4; ++l) w34[l] = w3[l] < w33[l];
+  for (l = 0; l < 4; ++l) w32[l] = w32[l] && w34[l];
+  for (l = 0; l < 4; ++l) w31[l] = w3[l] - w31[l];
+  for (l = 0; l < 4; ++l) w34[l] = w31[l] * w31[l];
+  for (l = 0; l < 4; ++l) w34[l] = w20[l] * w34[l];
   #pragma omp simd
   for (l = 0; l < 4; ++l) {
-    const casadi_real x0 = w27[l]; casadi_real e;
+    const casadi_real x0 = w34[l]; casadi_real e;
     {
         const casadi_real sh = 6755399441055744.0;                      /* 1.5 2^52 */
         const casadi_real kd = ((x0 >= -708.0 ? (x0 <= 709.782712893384 ? x0 : 709.782712893384) : -708.0) * 1.4426950408889634 + sh) - sh;      /* round(x / ln2) */
@@ -11146,27 +11191,27 @@ static int casadi_f29(const casadi_real** arg, casadi_real** res, casadi_int* iw
         sc.i = ((long long)kd + 1022) << 52;
         e = 2.0 * (p * r + 1.0) * sc.d;
     }
-    w27[l] = x0 >= -708.0 ? (x0 <= 709.782712893384 ? e : (x0 == x0 ? HUGE_VAL : x0)) : (x0 == x0 ? 0.0 : x0);
+    w34[l] = x0 >= -708.0 ? (x0 <= 709.782712893384 ? e : (x0 == x0 ? HUGE_VAL : x0)) : (x0 == x0 ? 0.0 : x0);
   }
-  for (l = 0; l < 4; ++l) w28[l] = w0[l] - w27[l];
-  for (l = 0; l < 4; ++l) w29[l] = w25[l] ? w28[l] : 0;
-  for (l = 0; l < 4; ++l) w18[l] = w18[l] + w29[l];
-  for (l = 0; l < 4; ++l) w29[l] = w26[l] <= w3[l];
-  for (l = 0; l < 4; ++l) w30[l] = 60.0;
-  for (l = 0; l < 4; ++l) w31[l] = w3[l] < w30[l];
-  for (l = 0; l < 4; ++l) w29[l] = w29[l] && w31[l];
-  for (l = 0; l < 4; ++l) w29[l] = w29[l] ? w6[l] : 0;
-  for (l = 0; l < 4; ++l) w18[l] = w18[l] + w29[l];
-  for (l = 0; l < 4; ++l) w29[l] = w30[l] <= w3[l];
-  for (l = 0; l < 4; ++l) w31[l] = 66.0;
-  for (l = 0; l < 4; ++l) w32[l] = w3[l] < w31[l];
-  for (l = 0; l < 4; ++l) w29[l] = w29[l] && w32[l];
-  for (l = 0; l < 4; ++l) w30[l] = w3[l] - w30[l];
-  for (l = 0; l < 4; ++l) w32[l] = w30[l] * w30[l];
-  for (l = 0; l < 4; ++l) w7[l] = w7[l] * w32[l];
+  for (l = 0; l < 4; ++l) w35[l] = w0[l] - w34[l];
+  for (l = 0; l < 4; ++l) w36[l] = w32[l] ? w35[l] : 0;
+  for (l = 0; l < 4; ++l) w23[l] = w23[l] + w36[l];
+  for (l = 0; l < 4; ++l) w36[l] = w33[l] <= w3[l];
+  for (l = 0; l < 4; ++l) w37[l] = 60.0;
+  for (l = 0; l < 4; ++l) w38[l] = w3[l] < w37[l];
+  for (l = 0; l < 4; ++l) w36[l] = w36[l] && w38[l];
+  for (l = 0; l < 4; ++l) w36[l] = w36[l] ? w26[l] : 0;
+  for (l = 0; l < 4; ++l) w23[l] = w23[l] + w36[l];
+  for (l = 0; l < 4; ++l) w36[l] = w37[l] <= w3[l];
+  for (l = 0; l < 4; ++l) w38[l] = 66.0;
+  for (l = 0; l < 4; ++l) w39[l] = w3[l] < w38[l];
+  for (l = 0; l < 4; ++l) w36[l] = w36[l] && w39[l];
+  for (l = 0; l < 4; ++l) w37[l] = w3[l] - w37[l];
+  for (l = 0; l < 4; ++l) w39[l] = w37[l] * w37[l];
+  for (l = 0; l < 4; ++l) w20[l] = w20[l] * w39[l];
   #pragma omp simd
   for (l = 0; l < 4; ++l) {
-    const casadi_real x0 = w7[l]; casadi_real e;
+    const casadi_real x0 = w20[l]; casadi_real e;
     {
         const casadi_real sh = 6755399441055744.0;                      /* 1.5 2^52 */
         const casadi_real kd = ((x0 >= -708.0 ? (x0 <= 709.782712893384 ? x0 : 709.782712893384) : -708.0) * 1.4426950408889634 + sh) - sh;      /* round(x / ln2) */
@@ -11180,18 +11225,18 @@ static int casadi_f29(const casadi_real** arg, casadi_real** res, casadi_int* iw
         sc.i = ((long long)kd + 1022) << 52;
         e = 2.0 * (p * r + 1.0) * sc.d;
     }
-    w7[l] = x0 >= -708.0 ? (x0 <= 709.782712893384 ? e : (x0 == x0 ? HUGE_VAL : x0)) : (x0 == x0 ? 0.0 : x0);
+    w20[l] = x0 >= -708.0 ? (x0 <= 709.782712893384 ? e : (x0 == x0 ? HUGE_VAL : x0)) : (x0 == x0 ? 0.0 : x0);
   }
-  for (l = 0; l < 4; ++l) w22[l] = w7[l] - w22[l];
-  for (l = 0; l < 4; ++l) w32[l] = w29[l] ? w22[l] : 0;
-  for (l = 0; l < 4; ++l) w18[l] = w18[l] + w32[l];
-  for (l = 0; l < 4; ++l) w18[l] = w2[l] * w18[l];
-  for (l = 0; l < 4; ++l) w8[l] = w3[l] - w8[l];
-  for (l = 0; l < 4; ++l) w8[l] = w8[l] * w13[l];
-  for (l = 0; l < 4; ++l) w8[l] = -w8[l];
+  for (l = 0; l < 4; ++l) w29[l] = w20[l] - w29[l];
+  for (l = 0; l < 4; ++l) w39[l] = w36[l] ? w29[l] : 0;
+  for (l = 0; l < 4; ++l) w23[l] = w23[l] + w39[l];
+  for (l = 0; l < 4; ++l) w23[l] = w2[l] * w23[l];
+  for (l = 0; l < 4; ++l) w10[l] = w3[l] - w10[l];
+  for (l = 0; l < 4; ++l) w10[l] = w10[l] * w14[l];
+  for (l = 0; l < 4; ++l) w10[l] = -w10[l];
   #pragma omp simd
   for (l = 0; l < 4; ++l) {
-    const casadi_real x0 = w8[l], a = -2 * fabs(x0); casadi_real m;
+    const casadi_real x0 = w10[l], a = -2 * fabs(x0); casadi_real m;
     {
         const casadi_real xc = a >= -708.0 ? a : -708.0;
         const casadi_real sh = 6755399441055744.0;                      /* 1.5 2^52 */
@@ -11206,17 +11251,17 @@ static int casadi_f29(const casadi_real** arg, casadi_real** res, casadi_int* iw
         sc.i = ((long long)kd + 1023) << 52;
         m = kd == 0 ? p * r : (p * r + 1.0) * sc.d - 1.0;
     }
-    w8[l] = x0 == x0 ? copysign(-m / (2 + m), x0) : x0;
+    w10[l] = x0 == x0 ? copysign(-m / (2 + m), x0) : x0;
   }
-  for (l = 0; l < 4; ++l) w32[l] = w0[l] + w8[l];
-  for (l = 0; l < 4; ++l) w32[l] = w12[l] * w32[l];
-  for (l = 0; l < 4; ++l) w15[l] = w15[l] - w32[l];
-  for (l = 0; l < 4; ++l) w33[l] = w10[l] * w15[l];
-  for (l = 0; l < 4; ++l) w34[l] = w19[l] * w13[l];
-  for (l = 0; l < 4; ++l) w34[l] = -w34[l];
+  for (l = 0; l < 4; ++l) w39[l] = w0[l] + w10[l];
+  for (l = 0; l < 4; ++l) w39[l] = w13[l] * w39[l];
+  for (l = 0; l < 4; ++l) w16[l] = w16[l] - w39[l];
+  for (l = 0; l < 4; ++l) w40[l] = w22[l] * w16[l];
+  for (l = 0; l < 4; ++l) w41[l] = w25[l] * w14[l];
+  for (l = 0; l < 4; ++l) w41[l] = -w41[l];
   #pragma omp simd
   for (l = 0; l < 4; ++l) {
-    const casadi_real x0 = w34[l], a = -2 * fabs(x0); casadi_real m;
+    const casadi_real x0 = w41[l], a = -2 * fabs(x0); casadi_real m;
     {
         const casadi_real xc = a >= -708.0 ? a : -708.0;
         const casadi_real sh = 6755399441055744.0;                      /* 1.5 2^52 */
@@ -11231,19 +11276,19 @@ static int casadi_f29(const casadi_real** arg, casadi_real** res, casadi_int* iw
         sc.i = ((long long)kd + 1023) << 52;
         m = kd == 0 ? p * r : (p * r + 1.0) * sc.d - 1.0;
     }
-    w34[l] = x0 == x0 ? copysign(-m / (2 + m), x0) : x0;
+    w41[l] = x0 == x0 ? copysign(-m / (2 + m), x0) : x0;
   }
-  for (l = 0; l < 4; ++l) w35[l] = w0[l] + w34[l];
-  for (l = 0; l < 4; ++l) w35[l] = w12[l] * w35[l];
-  for (l = 0; l < 4; ++l) w32[l] = w32[l] - w35[l];
-  for (l = 0; l < 4; ++l) w32[l] = w6[l] * w32[l];
-  for (l = 0; l < 4; ++l) w33[l] = w33[l] + w32[l];
-  for (l = 0; l < 4; ++l) w11[l] = w3[l] - w11[l];
-  for (l = 0; l < 4; ++l) w11[l] = w11[l] * w13[l];
-  for (l = 0; l < 4; ++l) w11[l] = -w11[l];
+  for (l = 0; l < 4; ++l) w42[l] = w0[l] + w41[l];
+  for (l = 0; l < 4; ++l) w42[l] = w13[l] * w42[l];
+  for (l = 0; l < 4; ++l) w39[l] = w39[l] - w42[l];
+  for (l = 0; l < 4; ++l) w39[l] = w26[l] * w39[l];
+  for (l = 0; l < 4; ++l) w40[l] = w40[l] + w39[l];
+  for (l = 0; l < 4; ++l) w27[l] = w3[l] - w27[l];
+  for (l = 0; l < 4; ++l) w27[l] = w27[l] * w14[l];
+  for (l = 0; l < 4; ++l) w27[l] = -w27[l];
   #pragma omp simd
   for (l = 0; l < 4; ++l) {
-    const casadi_real x0 = w11[l], a = -2 * fabs(x0); casadi_real m;
+    const casadi_real x0 = w27[l], a = -2 * fabs(x0); casadi_real m;
     {
         const casadi_real xc = a >= -708.0 ? a : -708.0;
         const casadi_real sh = 6755399441055744.0;                      /* 1.5 2^52 */
@@ -11258,18 +11303,18 @@ static int casadi_f29(const casadi_real** arg, casadi_real** res, casadi_int* iw
         sc.i = ((long long)kd + 1023) << 52;
         m = kd == 0 ? p * r : (p * r + 1.0) * sc.d - 1.0;
     }
-    w11[l] = x0 == x0 ? copysign(-m / (2 + m), x0) : x0;
+    w27[l] = x0 == x0 ? copysign(-m / (2 + m), x0) : x0;
   }
-  for (l = 0; l < 4; ++l) w32[l] = w0[l] + w11[l];
-  for (l = 0; l < 4; ++l) w32[l] = w12[l] * w32[l];
-  for (l = 0; l < 4; ++l) w35[l] = w35[l] - w32[l];
-  for (l = 0; l < 4; ++l) w32[l] = w23[l] * w35[l];
-  for (l = 0; l < 4; ++l) w33[l] = w33[l] + w32[l];
-  for (l = 0; l < 4; ++l) w32[l] = w24[l] * w13[l];
-  for (l = 0; l < 4; ++l) w32[l] = -w32[l];
+  for (l = 0; l < 4; ++l) w39[l] = w0[l] + w27[l];
+  for (l = 0; l < 4; ++l) w39[l] = w13[l] * w39[l];
+  for (l = 0; l < 4; ++l) w42[l] = w42[l] - w39[l];
+  for (l = 0; l < 4; ++l) w39[l] = w30[l] * w42[l];
+  for (l = 0; l < 4; ++l) w40[l] = w40[l] + w39[l];
+  for (l = 0; l < 4; ++l) w39[l] = w31[l] * w14[l];
+  for (l = 0; l < 4; ++l) w39[l] = -w39[l];
   #pragma omp simd
   for (l = 0; l < 4; ++l) {
-    const casadi_real x0 = w32[l], a = -2 * fabs(x0); casadi_real m;
+    const casadi_real x0 = w39[l], a = -2 * fabs(x0); casadi_real m;
     {
         const casadi_real xc = a >= -708.0 ? a : -708.0;
         const casadi_real sh = 6755399441055744.0;                      /* 1.5 2^52 */
@@ -11284,16 +11329,16 @@ static int casadi_f29(const casadi_real** arg, casadi_real** res, casadi_int* iw
         sc.i = ((long long)kd + 1023) << 52;
         m = kd == 0 ? p * r : (p * r + 1.0) * sc.d - 1.0;
     }
-    w32[l] = x0 == x0 ? copysign(-m / (2 + m), x0) : x0;
+    w39[l] = x0 == x0 ? copysign(-m / (2 + m), x0) : x0;
   }
-  for (l = 0; l < 4; ++l) w36[l] = w0[l] + w32[l];
-  for (l = 0; l < 4; ++l) w36[l] = w12[l] * w36[l];
-  for (l = 0; l < 4; ++l) w26[l] = w3[l] - w26[l];
-  for (l = 0; l < 4; ++l) w26[l] = w26[l] * w13[l];
-  for (l = 0; l < 4; ++l) w26[l] = -w26[l];
+  for (l = 0; l < 4; ++l) w43[l] = w0[l] + w39[l];
+  for (l = 0; l < 4; ++l) w43[l] = w13[l] * w43[l];
+  for (l = 0; l < 4; ++l) w33[l] = w3[l] - w33[l];
+  for (l = 0; l < 4; ++l) w33[l] = w33[l] * w14[l];
+  for (l = 0; l < 4; ++l) w33[l] = -w33[l];
   #pragma omp simd
   for (l = 0; l < 4; ++l) {
-    const casadi_real x0 = w26[l], a = -2 * fabs(x0); casadi_real m;
+    const casadi_real x0 = w33[l], a = -2 * fabs(x0); casadi_real m;
     {
         const casadi_real xc = a >= -708.0 ? a : -708.0;
         const casadi_real sh = 6755399441055744.0;                      /* 1.5 2^52 */
@@ -11308,18 +11353,18 @@ static int casadi_f29(const casadi_real** arg, casadi_real** res, casadi_int* iw
         sc.i = ((long long)kd + 1023) << 52;
         m = kd == 0 ? p * r : (p * r + 1.0) * sc.d - 1.0;
     }
-    w26[l] = x0 == x0 ? copysign(-m / (2 + m), x0) : x0;
+    w33[l] = x0 == x0 ? copysign(-m / (2 + m), x0) : x0;
   }
-  for (l = 0; l < 4; ++l) w37[l] = w0[l] + w26[l];
-  for (l = 0; l < 4; ++l) w37[l] = w12[l] * w37[l];
-  for (l = 0; l < 4; ++l) w36[l] = w36[l] - w37[l];
-  for (l = 0; l < 4; ++l) w38[l] = w28[l] * w36[l];
-  for (l = 0; l < 4; ++l) w33[l] = w33[l] + w38[l];
-  for (l = 0; l < 4; ++l) w38[l] = w30[l] * w13[l];
-  for (l = 0; l < 4; ++l) w38[l] = -w38[l];
+  for (l = 0; l < 4; ++l) w44[l] = w0[l] + w33[l];
+  for (l = 0; l < 4; ++l) w44[l] = w13[l] * w44[l];
+  for (l = 0; l < 4; ++l) w43[l] = w43[l] - w44[l];
+  for (l = 0; l < 4; ++l) w45[l] = w35[l] * w43[l];
+  for (l = 0; l < 4; ++l) w40[l] = w40[l] + w45[l];
+  for (l = 0; l < 4; ++l) w45[l] = w37[l] * w14[l];
+  for (l = 0; l < 4; ++l) w45[l] = -w45[l];
   #pragma omp simd
   for (l = 0; l < 4; ++l) {
-    const casadi_real x0 = w38[l], a = -2 * fabs(x0); casadi_real m;
+    const casadi_real x0 = w45[l], a = -2 * fabs(x0); casadi_real m;
     {
         const casadi_real xc = a >= -708.0 ? a : -708.0;
         const casadi_real sh = 6755399441055744.0;                      /* 1.5 2^52 */
@@ -11334,15 +11379,15 @@ static int casadi_f29(const casadi_real** arg, casadi_real** res, casadi_int* iw
         sc.i = ((long long)kd + 1023) << 52;
         m = kd == 0 ? p * r : (p * r + 1.0) * sc.d - 1.0;
     }
-    w38[l] = x0 == x0 ? copysign(-m / (2 + m), x0) : x0;
+    w45[l] = x0 == x0 ? copysign(-m / (2 + m), x0) : x0;
   }
-  for (l = 0; l < 4; ++l) w39[l] = w0[l] + w38[l];
-  for (l = 0; l < 4; ++l) w39[l] = w12[l] * w39[l];
-  for (l = 0; l < 4; ++l) w37[l] = w37[l] - w39[l];
-  for (l = 0; l < 4; ++l) w37[l] = w6[l] * w37[l];
-  for (l = 0; l < 4; ++l) w33[l] = w33[l] + w37[l];
-  for (l = 0; l < 4; ++l) w3[l] = w3[l] - w31[l];
-  for (l = 0; l < 4; ++l) w3[l] = w3[l] * w13[l];
+  for (l = 0; l < 4; ++l) w46[l] = w0[l] + w45[l];
+  for (l = 0; l < 4; ++l) w46[l] = w13[l] * w46[l];
+  for (l = 0; l < 4; ++l) w44[l] = w44[l] - w46[l];
+  for (l = 0; l < 4; ++l) w44[l] = w26[l] * w44[l];
+  for (l = 0; l < 4; ++l) w40[l] = w40[l] + w44[l];
+  for (l = 0; l < 4; ++l) w3[l] = w3[l] - w38[l];
+  for (l = 0; l < 4; ++l) w3[l] = w3[l] * w14[l];
   for (l = 0; l < 4; ++l) w3[l] = -w3[l];
   #pragma omp simd
   for (l = 0; l < 4; ++l) {
@@ -11363,190 +11408,232 @@ static int casadi_f29(const casadi_real** arg, casadi_real** res, casadi_int* iw
     }
     w3[l] = x0 == x0 ? copysign(-m / (2 + m), x0) : x0;
   }
-  for (l = 0; l < 4; ++l) w31[l] = w0[l] + w3[l];
-  for (l = 0; l < 4; ++l) w31[l] = w12[l] * w31[l];
-  for (l = 0; l < 4; ++l) w39[l] = w39[l] - w31[l];
-  for (l = 0; l < 4; ++l) w31[l] = w22[l] * w39[l];
-  for (l = 0; l < 4; ++l) w33[l] = w33[l] + w31[l];
-  for (l = 0; l < 4; ++l) w33[l] = w1[l] * w33[l];
-  for (l = 0; l < 4; ++l) w18[l] = w18[l] + w33[l];
-  for (l = 0; l < 4; ++l) w18[l] = w5[l] * w18[l];
-  for (l = 0; l < 3; ++l) out[3 + 6 * l] = w18[l];
-  for (l = 0; l < 4; ++l) w18[l] = 0.04;
-  for (l = 0; l < 4; ++l) w9[l] = w18[l] * w9[l];
-  for (l = 0; l < 4; ++l) w33[l] = w17[l] * w9[l];
-  for (l = 0; l < 4; ++l) w31[l] = w4[l] ? w33[l] : 0;
-  for (l = 0; l < 4; ++l) w19[l] = w18[l] * w19[l];
-  for (l = 0; l < 4; ++l) w37[l] = w21[l] * w19[l];
-  for (l = 0; l < 4; ++l) w40[l] = -w37[l];
-  for (l = 0; l < 4; ++l) w40[l] = w16[l] ? w40[l] : 0;
-  for (l = 0; l < 4; ++l) w31[l] = w31[l] + w40[l];
-  for (l = 0; l < 4; ++l) w24[l] = w18[l] * w24[l];
-  for (l = 0; l < 4; ++l) w40[l] = w27[l] * w24[l];
-  for (l = 0; l < 4; ++l) w41[l] = w25[l] ? w40[l] : 0;
-  for (l = 0; l < 4; ++l) w31[l] = w31[l] + w41[l];
-  for (l = 0; l < 4; ++l) w30[l] = w18[l] * w30[l];
-  for (l = 0; l < 4; ++l) w41[l] = w7[l] * w30[l];
-  for (l = 0; l < 4; ++l) w42[l] = -w41[l];
-  for (l = 0; l < 4; ++l) w42[l] = w29[l] ? w42[l] : 0;
-  for (l = 0; l < 4; ++l) w31[l] = w31[l] + w42[l];
-  for (l = 0; l < 4; ++l) w31[l] = w2[l] * w31[l];
-  for (l = 0; l < 4; ++l) w42[l] = w15[l] * w33[l];
-  for (l = 0; l < 4; ++l) w43[l] = w8[l] * w8[l];
-  for (l = 0; l < 4; ++l) w43[l] = w0[l] - w43[l];
-  for (l = 0; l < 4; ++l) w43[l] = w43[l] * w13[l];
-  for (l = 0; l < 4; ++l) w44[l] = w12[l] * w43[l];
-  for (l = 0; l < 4; ++l) w20[l] = w44[l] - w20[l];
-  for (l = 0; l < 4; ++l) w45[l] = w10[l] * w20[l];
-  for (l = 0; l < 4; ++l) w42[l] = w42[l] + w45[l];
-  for (l = 0; l < 4; ++l) w45[l] = w34[l] * w34[l];
-  for (l = 0; l < 4; ++l) w45[l] = w0[l] - w45[l];
-  for (l = 0; l < 4; ++l) w45[l] = w45[l] * w13[l];
-  for (l = 0; l < 4; ++l) w46[l] = w12[l] * w45[l];
-  for (l = 0; l < 4; ++l) w44[l] = w46[l] - w44[l];
-  for (l = 0; l < 4; ++l) w44[l] = w6[l] * w44[l];
-  for (l = 0; l < 4; ++l) w42[l] = w42[l] + w44[l];
-  for (l = 0; l < 4; ++l) w44[l] = w11[l] * w11[l];
-  for (l = 0; l < 4; ++l) w44[l] = w0[l] - w44[l];
-  for (l = 0; l < 4; ++l) w44[l] = w44[l] * w13[l];
-  for (l = 0; l < 4; ++l) w47[l] = w12[l] * w44[l];
-  for (l = 0; l < 4; ++l) w47[l] = w47[l] - w46[l];
-  for (l = 0; l < 4; ++l) w46[l] = w23[l] * w47[l];
-  for (l = 0; l < 4; ++l) w48[l] = w35[l] * w37[l];
-  for (l = 0; l < 4; ++l) w46[l] = w46[l] - w48[l];
-  for (l = 0; l < 4; ++l) w42[l] = w42[l] + w46[l];
-  for (l = 0; l < 4; ++l) w46[l] = w36[l] * w40[l];
-  for (l = 0; l < 4; ++l) w48[l] = w26[l] * w26[l];
-  for (l = 0; l < 4; ++l) w48[l] = w0[l] - w48[l];
-  for (l = 0; l < 4; ++l) w48[l] = w48[l] * w13[l];
-  for (l = 0; l < 4; ++l) w49[l] = w12[l] * w48[l];
-  for (l = 0; l < 4; ++l) w50[l] = w32[l] * w32[l];
-  for (l = 0; l < 4; ++l) w50[l] = w0[l] - w50[l];
-  for (l = 0; l < 4; ++l) w50[l] = w50[l] * w13[l];
-  for (l = 0; l < 4; ++l) w51[l] = w12[l] * w50[l];
-  for (l = 0; l < 4; ++l) w51[l] = w49[l] - w51[l];
-  for (l = 0; l < 4; ++l) w52[l] = w28[l] * w51[l];
-  for (l = 0; l < 4; ++l) w46[l] = w46[l] + w52[l];
-  for (l = 0; l < 4; ++l) w42[l] = w42[l] + w46[l];
-  for (l = 0; l < 4; ++l) w46[l] = w38[l] * w38[l];
-  for (l = 0; l < 4; ++l) w46[l] = w0[l] - w46[l];
-  for (l = 0; l < 4; ++l) w46[l] = w46[l] * w13[l];
-  for (l = 0; l < 4; ++l) w52[l] = w12[l] * w46[l];
-  for (l = 0; l < 4; ++l) w49[l] = w52[l] - w49[l];
-  for (l = 0; l < 4; ++l) w49[l] = w6[l] * w49[l];
-  for (l = 0; l < 4; ++l) w42[l] = w42[l] + w49[l];
-  for (l = 0; l < 4; ++l) w49[l] = w3[l] * w3[l];
-  for (l = 0; l < 4; ++l) w0[l] = w0[l] - w49[l];
-  for (l = 0; l < 4; ++l) w0[l] = w0[l] * w13[l];
-  for (l = 0; l < 4; ++l) w49[l] = w12[l] * w0[l];
-  for (l = 0; l < 4; ++l) w49[l] = w49[l] - w52[l];
-  for (l = 0; l < 4; ++l) w52[l] = w22[l] * w49[l];
-  for (l = 0; l < 4; ++l) w53[l] = w39[l] * w41[l];
-  for (l = 0; l < 4; ++l) w52[l] = w52[l] - w53[l];
-  for (l = 0; l < 4; ++l) w42[l] = w42[l] + w52[l];
-  for (l = 0; l < 4; ++l) w42[l] = w1[l] * w42[l];
-  for (l = 0; l < 4; ++l) w31[l] = w31[l] + w42[l];
-  for (l = 0; l < 4; ++l) w31[l] = w5[l] * w31[l];
-  for (l = 0; l < 3; ++l) out[4 + 6 * l] = w31[l];
-  for (l = 0; l < 4; ++l) w17[l] = w18[l] * w17[l];
-  for (l = 0; l < 4; ++l) w9[l] = w9[l] * w33[l];
-  for (l = 0; l < 4; ++l) w17[l] = w17[l] - w9[l];
-  for (l = 0; l < 4; ++l) w4[l] = w4[l] ? w17[l] : 0;
-  for (l = 0; l < 4; ++l) w21[l] = w18[l] * w21[l];
-  for (l = 0; l < 4; ++l) w19[l] = w19[l] * w37[l];
-  for (l = 0; l < 4; ++l) w21[l] = w21[l] - w19[l];
-  for (l = 0; l < 4; ++l) w19[l] = -w21[l];
-  for (l = 0; l < 4; ++l) w16[l] = w16[l] ? w19[l] : 0;
-  for (l = 0; l < 4; ++l) w4[l] = w4[l] + w16[l];
-  for (l = 0; l < 4; ++l) w27[l] = w18[l] * w27[l];
-  for (l = 0; l < 4; ++l) w24[l] = w24[l] * w40[l];
-  for (l = 0; l < 4; ++l) w27[l] = w27[l] - w24[l];
-  for (l = 0; l < 4; ++l) w25[l] = w25[l] ? w27[l] : 0;
-  for (l = 0; l < 4; ++l) w4[l] = w4[l] + w25[l];
-  for (l = 0; l < 4; ++l) w18[l] = w18[l] * w7[l];
-  for (l = 0; l < 4; ++l) w30[l] = w30[l] * w41[l];
-  for (l = 0; l < 4; ++l) w18[l] = w18[l] - w30[l];
-  for (l = 0; l < 4; ++l) w30[l] = -w18[l];
-  for (l = 0; l < 4; ++l) w29[l] = w29[l] ? w30[l] : 0;
-  for (l = 0; l < 4; ++l) w4[l] = w4[l] + w29[l];
-  for (l = 0; l < 4; ++l) w2[l] = w2[l] * w4[l];
-  for (l = 0; l < 4; ++l) w4[l] = w33[l] * w20[l];
-  for (l = 0; l < 4; ++l) w15[l] = w15[l] * w17[l];
-  for (l = 0; l < 4; ++l) w4[l] = w4[l] + w15[l];
-  for (l = 0; l < 4; ++l) w20[l] = w20[l] * w33[l];
-  for (l = 0; l < 4; ++l) w8[l] = w8[l] + w8[l];
-  for (l = 0; l < 4; ++l) w8[l] = w8[l] * w43[l];
-  for (l = 0; l < 4; ++l) w8[l] = w8[l] * w13[l];
-  for (l = 0; l < 4; ++l) w8[l] = w12[l] * w8[l];
-  for (l = 0; l < 4; ++l) w14[l] = w8[l] - w14[l];
-  for (l = 0; l < 4; ++l) w10[l] = w10[l] * w14[l];
-  for (l = 0; l < 4; ++l) w20[l] = w20[l] + w10[l];
-  for (l = 0; l < 4; ++l) w4[l] = w4[l] + w20[l];
-  for (l = 0; l < 4; ++l) w34[l] = w34[l] + w34[l];
-  for (l = 0; l < 4; ++l) w34[l] = w34[l] * w45[l];
-  for (l = 0; l < 4; ++l) w34[l] = w34[l] * w13[l];
-  for (l = 0; l < 4; ++l) w34[l] = w12[l] * w34[l];
-  for (l = 0; l < 4; ++l) w8[l] = w34[l] - w8[l];
-  for (l = 0; l < 4; ++l) w8[l] = w6[l] * w8[l];
-  for (l = 0; l < 4; ++l) w4[l] = w4[l] + w8[l];
-  for (l = 0; l < 4; ++l) w11[l] = w11[l] + w11[l];
-  for (l = 0; l < 4; ++l) w11[l] = w11[l] * w44[l];
-  for (l = 0; l < 4; ++l) w11[l] = w11[l] * w13[l];
-  for (l = 0; l < 4; ++l) w11[l] = w12[l] * w11[l];
-  for (l = 0; l < 4; ++l) w11[l] = w11[l] - w34[l];
-  for (l = 0; l < 4; ++l) w23[l] = w23[l] * w11[l];
-  for (l = 0; l < 4; ++l) w11[l] = w47[l] * w37[l];
-  for (l = 0; l < 4; ++l) w23[l] = w23[l] - w11[l];
-  for (l = 0; l < 4; ++l) w37[l] = w37[l] * w47[l];
-  for (l = 0; l < 4; ++l) w35[l] = w35[l] * w21[l];
-  for (l = 0; l < 4; ++l) w37[l] = w37[l] + w35[l];
+  for (l = 0; l < 4; ++l) w38[l] = w0[l] + w3[l];
+  for (l = 0; l < 4; ++l) w38[l] = w13[l] * w38[l];
+  for (l = 0; l < 4; ++l) w46[l] = w46[l] - w38[l];
+  for (l = 0; l < 4; ++l) w38[l] = w29[l] * w46[l];
+  for (l = 0; l < 4; ++l) w40[l] = w40[l] + w38[l];
+  for (l = 0; l < 4; ++l) w40[l] = w1[l] * w40[l];
+  for (l = 0; l < 4; ++l) w23[l] = w23[l] + w40[l];
+  for (l = 0; l < 4; ++l) w23[l] = w7[l] * w23[l];
+  for (l = 0; l < 4; ++l) w40[l] = 0.255;
+  for (l = 0; l < 4; ++l) w12[l] = w12[l] * w9[l];
+  for (l = 0; l < 4; ++l) w38[l] = cos(w12[l]);
+  for (l = 0; l < 4; ++l) w44[l] = w0[l] - w38[l];
+  for (l = 0; l < 4; ++l) w40[l] = w40[l] * w44[l];
+  for (l = 0; l < 4; ++l) w44[l] = w2[l] * w40[l];
+  for (l = 0; l < 4; ++l) w44[l] = w5[l] ? w44[l] : 0;
+  for (l = 0; l < 4; ++l) w40[l] = w1[l] * w40[l];
+  for (l = 0; l < 4; ++l) w47[l] = w40[l] * w18[l];
+  for (l = 0; l < 4; ++l) w44[l] = w44[l] + w47[l];
+  for (l = 0; l < 4; ++l) w44[l] = w8[l] * w44[l];
+  for (l = 0; l < 4; ++l) w23[l] = w23[l] + w44[l];
+  for (l = 0; l < 4; ++l) w23[l] = w11[l] * w23[l];
+  for (l = 0; l < 3; ++l) out[3 + 6 * l] = w23[l];
+  for (l = 0; l < 4; ++l) w23[l] = 0.04;
+  for (l = 0; l < 4; ++l) w9[l] = w23[l] * w9[l];
+  for (l = 0; l < 4; ++l) w44[l] = w6[l] * w9[l];
+  for (l = 0; l < 4; ++l) w47[l] = w4[l] ? w44[l] : 0;
+  for (l = 0; l < 4; ++l) w25[l] = w23[l] * w25[l];
+  for (l = 0; l < 4; ++l) w48[l] = w28[l] * w25[l];
+  for (l = 0; l < 4; ++l) w49[l] = -w48[l];
+  for (l = 0; l < 4; ++l) w49[l] = w24[l] ? w49[l] : 0;
+  for (l = 0; l < 4; ++l) w47[l] = w47[l] + w49[l];
+  for (l = 0; l < 4; ++l) w31[l] = w23[l] * w31[l];
+  for (l = 0; l < 4; ++l) w49[l] = w34[l] * w31[l];
+  for (l = 0; l < 4; ++l) w50[l] = w32[l] ? w49[l] : 0;
+  for (l = 0; l < 4; ++l) w47[l] = w47[l] + w50[l];
+  for (l = 0; l < 4; ++l) w37[l] = w23[l] * w37[l];
+  for (l = 0; l < 4; ++l) w50[l] = w20[l] * w37[l];
+  for (l = 0; l < 4; ++l) w51[l] = -w50[l];
+  for (l = 0; l < 4; ++l) w51[l] = w36[l] ? w51[l] : 0;
+  for (l = 0; l < 4; ++l) w47[l] = w47[l] + w51[l];
+  for (l = 0; l < 4; ++l) w47[l] = w2[l] * w47[l];
+  for (l = 0; l < 4; ++l) w51[l] = w16[l] * w44[l];
+  for (l = 0; l < 4; ++l) w52[l] = w10[l] * w10[l];
+  for (l = 0; l < 4; ++l) w52[l] = w0[l] - w52[l];
+  for (l = 0; l < 4; ++l) w52[l] = w52[l] * w14[l];
+  for (l = 0; l < 4; ++l) w53[l] = w13[l] * w52[l];
+  for (l = 0; l < 4; ++l) w21[l] = w53[l] - w21[l];
+  for (l = 0; l < 4; ++l) w54[l] = w22[l] * w21[l];
+  for (l = 0; l < 4; ++l) w51[l] = w51[l] + w54[l];
+  for (l = 0; l < 4; ++l) w54[l] = w41[l] * w41[l];
+  for (l = 0; l < 4; ++l) w54[l] = w0[l] - w54[l];
+  for (l = 0; l < 4; ++l) w54[l] = w54[l] * w14[l];
+  for (l = 0; l < 4; ++l) w55[l] = w13[l] * w54[l];
+  for (l = 0; l < 4; ++l) w53[l] = w55[l] - w53[l];
+  for (l = 0; l < 4; ++l) w53[l] = w26[l] * w53[l];
+  for (l = 0; l < 4; ++l) w51[l] = w51[l] + w53[l];
+  for (l = 0; l < 4; ++l) w53[l] = w27[l] * w27[l];
+  for (l = 0; l < 4; ++l) w53[l] = w0[l] - w53[l];
+  for (l = 0; l < 4; ++l) w53[l] = w53[l] * w14[l];
+  for (l = 0; l < 4; ++l) w56[l] = w13[l] * w53[l];
+  for (l = 0; l < 4; ++l) w56[l] = w56[l] - w55[l];
+  for (l = 0; l < 4; ++l) w55[l] = w30[l] * w56[l];
+  for (l = 0; l < 4; ++l) w57[l] = w42[l] * w48[l];
+  for (l = 0; l < 4; ++l) w55[l] = w55[l] - w57[l];
+  for (l = 0; l < 4; ++l) w51[l] = w51[l] + w55[l];
+  for (l = 0; l < 4; ++l) w55[l] = w43[l] * w49[l];
+  for (l = 0; l < 4; ++l) w57[l] = w33[l] * w33[l];
+  for (l = 0; l < 4; ++l) w57[l] = w0[l] - w57[l];
+  for (l = 0; l < 4; ++l) w57[l] = w57[l] * w14[l];
+  for (l = 0; l < 4; ++l) w58[l] = w13[l] * w57[l];
+  for (l = 0; l < 4; ++l) w59[l] = w39[l] * w39[l];
+  for (l = 0; l < 4; ++l) w59[l] = w0[l] - w59[l];
+  for (l = 0; l < 4; ++l) w59[l] = w59[l] * w14[l];
+  for (l = 0; l < 4; ++l) w60[l] = w13[l] * w59[l];
+  for (l = 0; l < 4; ++l) w60[l] = w58[l] - w60[l];
+  for (l = 0; l < 4; ++l) w61[l] = w35[l] * w60[l];
+  for (l = 0; l < 4; ++l) w55[l] = w55[l] + w61[l];
+  for (l = 0; l < 4; ++l) w51[l] = w51[l] + w55[l];
+  for (l = 0; l < 4; ++l) w55[l] = w45[l] * w45[l];
+  for (l = 0; l < 4; ++l) w55[l] = w0[l] - w55[l];
+  for (l = 0; l < 4; ++l) w55[l] = w55[l] * w14[l];
+  for (l = 0; l < 4; ++l) w61[l] = w13[l] * w55[l];
+  for (l = 0; l < 4; ++l) w58[l] = w61[l] - w58[l];
+  for (l = 0; l < 4; ++l) w58[l] = w26[l] * w58[l];
+  for (l = 0; l < 4; ++l) w51[l] = w51[l] + w58[l];
+  for (l = 0; l < 4; ++l) w58[l] = w3[l] * w3[l];
+  for (l = 0; l < 4; ++l) w0[l] = w0[l] - w58[l];
+  for (l = 0; l < 4; ++l) w0[l] = w0[l] * w14[l];
+  for (l = 0; l < 4; ++l) w58[l] = w13[l] * w0[l];
+  for (l = 0; l < 4; ++l) w58[l] = w58[l] - w61[l];
+  for (l = 0; l < 4; ++l) w61[l] = w29[l] * w58[l];
+  for (l = 0; l < 4; ++l) w62[l] = w46[l] * w50[l];
+  for (l = 0; l < 4; ++l) w61[l] = w61[l] - w62[l];
+  for (l = 0; l < 4; ++l) w51[l] = w51[l] + w61[l];
+  for (l = 0; l < 4; ++l) w51[l] = w1[l] * w51[l];
+  for (l = 0; l < 4; ++l) w47[l] = w47[l] + w51[l];
+  for (l = 0; l < 4; ++l) w47[l] = w7[l] * w47[l];
+  for (l = 0; l < 4; ++l) w51[l] = 0.051000000000000004;
+  for (l = 0; l < 4; ++l) w12[l] = sin(w12[l]);
+  for (l = 0; l < 4; ++l) w51[l] = w51[l] * w12[l];
+  for (l = 0; l < 4; ++l) w12[l] = w2[l] * w51[l];
+  for (l = 0; l < 4; ++l) w12[l] = w5[l] ? w12[l] : 0;
+  for (l = 0; l < 4; ++l) w51[l] = w1[l] * w51[l];
+  for (l = 0; l < 4; ++l) w61[l] = w18[l] * w51[l];
+  for (l = 0; l < 4; ++l) w62[l] = w40[l] * w19[l];
+  for (l = 0; l < 4; ++l) w61[l] = w61[l] + w62[l];
+  for (l = 0; l < 4; ++l) w12[l] = w12[l] + w61[l];
+  for (l = 0; l < 4; ++l) w12[l] = w8[l] * w12[l];
+  for (l = 0; l < 4; ++l) w47[l] = w47[l] + w12[l];
+  for (l = 0; l < 4; ++l) w47[l] = w11[l] * w47[l];
+  for (l = 0; l < 3; ++l) out[4 + 6 * l] = w47[l];
+  for (l = 0; l < 4; ++l) w6[l] = w23[l] * w6[l];
+  for (l = 0; l < 4; ++l) w9[l] = w9[l] * w44[l];
+  for (l = 0; l < 4; ++l) w6[l] = w6[l] - w9[l];
+  for (l = 0; l < 4; ++l) w4[l] = w4[l] ? w6[l] : 0;
+  for (l = 0; l < 4; ++l) w28[l] = w23[l] * w28[l];
+  for (l = 0; l < 4; ++l) w25[l] = w25[l] * w48[l];
+  for (l = 0; l < 4; ++l) w28[l] = w28[l] - w25[l];
+  for (l = 0; l < 4; ++l) w25[l] = -w28[l];
+  for (l = 0; l < 4; ++l) w24[l] = w24[l] ? w25[l] : 0;
+  for (l = 0; l < 4; ++l) w4[l] = w4[l] + w24[l];
+  for (l = 0; l < 4; ++l) w34[l] = w23[l] * w34[l];
+  for (l = 0; l < 4; ++l) w31[l] = w31[l] * w49[l];
+  for (l = 0; l < 4; ++l) w34[l] = w34[l] - w31[l];
+  for (l = 0; l < 4; ++l) w32[l] = w32[l] ? w34[l] : 0;
+  for (l = 0; l < 4; ++l) w4[l] = w4[l] + w32[l];
+  for (l = 0; l < 4; ++l) w23[l] = w23[l] * w20[l];
+  for (l = 0; l < 4; ++l) w37[l] = w37[l] * w50[l];
   for (l = 0; l < 4; ++l) w23[l] = w23[l] - w37[l];
-  for (l = 0; l < 4; ++l) w4[l] = w4[l] + w23[l];
-  for (l = 0; l < 4; ++l) w23[l] = w40[l] * w51[l];
-  for (l = 0; l < 4; ++l) w36[l] = w36[l] * w27[l];
-  for (l = 0; l < 4; ++l) w23[l] = w23[l] + w36[l];
-  for (l = 0; l < 4; ++l) w51[l] = w51[l] * w40[l];
-  for (l = 0; l < 4; ++l) w26[l] = w26[l] + w26[l];
-  for (l = 0; l < 4; ++l) w26[l] = w26[l] * w48[l];
-  for (l = 0; l < 4; ++l) w26[l] = w26[l] * w13[l];
-  for (l = 0; l < 4; ++l) w26[l] = w12[l] * w26[l];
-  for (l = 0; l < 4; ++l) w32[l] = w32[l] + w32[l];
-  for (l = 0; l < 4; ++l) w32[l] = w32[l] * w50[l];
-  for (l = 0; l < 4; ++l) w32[l] = w32[l] * w13[l];
-  for (l = 0; l < 4; ++l) w32[l] = w12[l] * w32[l];
-  for (l = 0; l < 4; ++l) w32[l] = w26[l] - w32[l];
-  for (l = 0; l < 4; ++l) w28[l] = w28[l] * w32[l];
-  for (l = 0; l < 4; ++l) w51[l] = w51[l] + w28[l];
-  for (l = 0; l < 4; ++l) w23[l] = w23[l] + w51[l];
-  for (l = 0; l < 4; ++l) w4[l] = w4[l] + w23[l];
-  for (l = 0; l < 4; ++l) w38[l] = w38[l] + w38[l];
-  for (l = 0; l < 4; ++l) w38[l] = w38[l] * w46[l];
-  for (l = 0; l < 4; ++l) w38[l] = w38[l] * w13[l];
-  for (l = 0; l < 4; ++l) w38[l] = w12[l] * w38[l];
-  for (l = 0; l < 4; ++l) w26[l] = w38[l] - w26[l];
-  for (l = 0; l < 4; ++l) w6[l] = w6[l] * w26[l];
-  for (l = 0; l < 4; ++l) w4[l] = w4[l] + w6[l];
+  for (l = 0; l < 4; ++l) w37[l] = -w23[l];
+  for (l = 0; l < 4; ++l) w36[l] = w36[l] ? w37[l] : 0;
+  for (l = 0; l < 4; ++l) w4[l] = w4[l] + w36[l];
+  for (l = 0; l < 4; ++l) w4[l] = w2[l] * w4[l];
+  for (l = 0; l < 4; ++l) w36[l] = w44[l] * w21[l];
+  for (l = 0; l < 4; ++l) w16[l] = w16[l] * w6[l];
+  for (l = 0; l < 4; ++l) w36[l] = w36[l] + w16[l];
+  for (l = 0; l < 4; ++l) w21[l] = w21[l] * w44[l];
+  for (l = 0; l < 4; ++l) w10[l] = w10[l] + w10[l];
+  for (l = 0; l < 4; ++l) w10[l] = w10[l] * w52[l];
+  for (l = 0; l < 4; ++l) w10[l] = w10[l] * w14[l];
+  for (l = 0; l < 4; ++l) w10[l] = w13[l] * w10[l];
+  for (l = 0; l < 4; ++l) w15[l] = w10[l] - w15[l];
+  for (l = 0; l < 4; ++l) w22[l] = w22[l] * w15[l];
+  for (l = 0; l < 4; ++l) w21[l] = w21[l] + w22[l];
+  for (l = 0; l < 4; ++l) w36[l] = w36[l] + w21[l];
+  for (l = 0; l < 4; ++l) w41[l] = w41[l] + w41[l];
+  for (l = 0; l < 4; ++l) w41[l] = w41[l] * w54[l];
+  for (l = 0; l < 4; ++l) w41[l] = w41[l] * w14[l];
+  for (l = 0; l < 4; ++l) w41[l] = w13[l] * w41[l];
+  for (l = 0; l < 4; ++l) w10[l] = w41[l] - w10[l];
+  for (l = 0; l < 4; ++l) w10[l] = w26[l] * w10[l];
+  for (l = 0; l < 4; ++l) w36[l] = w36[l] + w10[l];
+  for (l = 0; l < 4; ++l) w27[l] = w27[l] + w27[l];
+  for (l = 0; l < 4; ++l) w27[l] = w27[l] * w53[l];
+  for (l = 0; l < 4; ++l) w27[l] = w27[l] * w14[l];
+  for (l = 0; l < 4; ++l) w27[l] = w13[l] * w27[l];
+  for (l = 0; l < 4; ++l) w27[l] = w27[l] - w41[l];
+  for (l = 0; l < 4; ++l) w30[l] = w30[l] * w27[l];
+  for (l = 0; l < 4; ++l) w27[l] = w56[l] * w48[l];
+  for (l = 0; l < 4; ++l) w30[l] = w30[l] - w27[l];
+  for (l = 0; l < 4; ++l) w48[l] = w48[l] * w56[l];
+  for (l = 0; l < 4; ++l) w42[l] = w42[l] * w28[l];
+  for (l = 0; l < 4; ++l) w48[l] = w48[l] + w42[l];
+  for (l = 0; l < 4; ++l) w30[l] = w30[l] - w48[l];
+  for (l = 0; l < 4; ++l) w36[l] = w36[l] + w30[l];
+  for (l = 0; l < 4; ++l) w30[l] = w49[l] * w60[l];
+  for (l = 0; l < 4; ++l) w43[l] = w43[l] * w34[l];
+  for (l = 0; l < 4; ++l) w30[l] = w30[l] + w43[l];
+  for (l = 0; l < 4; ++l) w60[l] = w60[l] * w49[l];
+  for (l = 0; l < 4; ++l) w33[l] = w33[l] + w33[l];
+  for (l = 0; l < 4; ++l) w33[l] = w33[l] * w57[l];
+  for (l = 0; l < 4; ++l) w33[l] = w33[l] * w14[l];
+  for (l = 0; l < 4; ++l) w33[l] = w13[l] * w33[l];
+  for (l = 0; l < 4; ++l) w39[l] = w39[l] + w39[l];
+  for (l = 0; l < 4; ++l) w39[l] = w39[l] * w59[l];
+  for (l = 0; l < 4; ++l) w39[l] = w39[l] * w14[l];
+  for (l = 0; l < 4; ++l) w39[l] = w13[l] * w39[l];
+  for (l = 0; l < 4; ++l) w39[l] = w33[l] - w39[l];
+  for (l = 0; l < 4; ++l) w35[l] = w35[l] * w39[l];
+  for (l = 0; l < 4; ++l) w60[l] = w60[l] + w35[l];
+  for (l = 0; l < 4; ++l) w30[l] = w30[l] + w60[l];
+  for (l = 0; l < 4; ++l) w36[l] = w36[l] + w30[l];
+  for (l = 0; l < 4; ++l) w45[l] = w45[l] + w45[l];
+  for (l = 0; l < 4; ++l) w45[l] = w45[l] * w55[l];
+  for (l = 0; l < 4; ++l) w45[l] = w45[l] * w14[l];
+  for (l = 0; l < 4; ++l) w45[l] = w13[l] * w45[l];
+  for (l = 0; l < 4; ++l) w33[l] = w45[l] - w33[l];
+  for (l = 0; l < 4; ++l) w26[l] = w26[l] * w33[l];
+  for (l = 0; l < 4; ++l) w36[l] = w36[l] + w26[l];
   for (l = 0; l < 4; ++l) w3[l] = w3[l] + w3[l];
   for (l = 0; l < 4; ++l) w3[l] = w3[l] * w0[l];
-  for (l = 0; l < 4; ++l) w3[l] = w3[l] * w13[l];
-  for (l = 0; l < 4; ++l) w12[l] = w12[l] * w3[l];
-  for (l = 0; l < 4; ++l) w12[l] = w12[l] - w38[l];
-  for (l = 0; l < 4; ++l) w22[l] = w22[l] * w12[l];
-  for (l = 0; l < 4; ++l) w12[l] = w49[l] * w41[l];
-  for (l = 0; l < 4; ++l) w22[l] = w22[l] - w12[l];
-  for (l = 0; l < 4; ++l) w41[l] = w41[l] * w49[l];
-  for (l = 0; l < 4; ++l) w39[l] = w39[l] * w18[l];
-  for (l = 0; l < 4; ++l) w41[l] = w41[l] + w39[l];
-  for (l = 0; l < 4; ++l) w22[l] = w22[l] - w41[l];
-  for (l = 0; l < 4; ++l) w4[l] = w4[l] + w22[l];
+  for (l = 0; l < 4; ++l) w3[l] = w3[l] * w14[l];
+  for (l = 0; l < 4; ++l) w13[l] = w13[l] * w3[l];
+  for (l = 0; l < 4; ++l) w13[l] = w13[l] - w45[l];
+  for (l = 0; l < 4; ++l) w29[l] = w29[l] * w13[l];
+  for (l = 0; l < 4; ++l) w13[l] = w58[l] * w50[l];
+  for (l = 0; l < 4; ++l) w29[l] = w29[l] - w13[l];
+  for (l = 0; l < 4; ++l) w50[l] = w50[l] * w58[l];
+  for (l = 0; l < 4; ++l) w46[l] = w46[l] * w23[l];
+  for (l = 0; l < 4; ++l) w50[l] = w50[l] + w46[l];
+  for (l = 0; l < 4; ++l) w29[l] = w29[l] - w50[l];
+  for (l = 0; l < 4; ++l) w36[l] = w36[l] + w29[l];
+  for (l = 0; l < 4; ++l) w36[l] = w1[l] * w36[l];
+  for (l = 0; l < 4; ++l) w4[l] = w4[l] + w36[l];
+  for (l = 0; l < 4; ++l) w7[l] = w7[l] * w4[l];
+  for (l = 0; l < 4; ++l) w4[l] = 0.0102;
+  for (l = 0; l < 4; ++l) w4[l] = w4[l] * w38[l];
+  for (l = 0; l < 4; ++l) w2[l] = w2[l] * w4[l];
+  for (l = 0; l < 4; ++l) w5[l] = w5[l] ? w2[l] : 0;
+  for (l = 0; l < 4; ++l) w2[l] = w51[l] * w19[l];
   for (l = 0; l < 4; ++l) w1[l] = w1[l] * w4[l];
-  for (l = 0; l < 4; ++l) w2[l] = w2[l] + w1[l];
-  for (l = 0; l < 4; ++l) w5[l] = w5[l] * w2[l];
-  for (l = 0; l < 3; ++l) out[5 + 6 * l] = w5[l];
+  for (l = 0; l < 4; ++l) w18[l] = w18[l] * w1[l];
+  for (l = 0; l < 4; ++l) w2[l] = w2[l] + w18[l];
+  for (l = 0; l < 4; ++l) w19[l] = w19[l] * w51[l];
+  for (l = 0; l < 4; ++l) w40[l] = w40[l] * w17[l];
+  for (l = 0; l < 4; ++l) w19[l] = w19[l] + w40[l];
+  for (l = 0; l < 4; ++l) w2[l] = w2[l] + w19[l];
+  for (l = 0; l < 4; ++l) w5[l] = w5[l] + w2[l];
+  for (l = 0; l < 4; ++l) w8[l] = w8[l] * w5[l];
+  for (l = 0; l < 4; ++l) w7[l] = w7[l] + w8[l];
+  for (l = 0; l < 4; ++l) w11[l] = w11[l] * w7[l];
+  for (l = 0; l < 3; ++l) out[5 + 6 * l] = w11[l];
   return 0;
 }
 
-/* cl_zref:(r[6],pc[26])->(zr[6]) */
+/* cl_zref:(r[6],pc[27])->(zr[6]) */
 static int casadi_f30(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a0;
   a0=arg[0]? arg[0][0] : 0;
@@ -11654,12 +11741,12 @@ static int casadi_f32(const casadi_real** arg, casadi_real** res, casadi_int* iw
   return 0;
 }
 
-/* heli_stagefac:(t,h,pc[26],lat1[7x3],lat2[9x3])->(rs[6x3],R1[27x3],R2[27x3]) */
+/* heli_stagefac:(t,h,pc[27],lat1[7x3],lat2[9x3])->(rs[6x3],R1[27x3],R2[27x3]) */
 static int casadi_f28(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i, j;
   casadi_real **res1=res+3, *rr, w00, w01, w02, w03, w04, *w05=w+1, *w07=w+5, *w08=w+23, *w09=w+29, *w10=w+35;
-  casadi_real *w11=w+41, *w13=w+47, *w14=w+56, *w16=w+65, *w17=w+74, *w18=w+128, *w19=w+182, *w20=w+263;
-  const casadi_real **arg1=arg+5, *cs, *ct, *wr06, *wr12, *wr15;
+  casadi_real *w11=w+41, *w13=w+47, *w14=w+56, *w15=w+65, *w16=w+74, *w17=w+128, *w18=w+182, *w19=w+263;
+  const casadi_real **arg1=arg+5, *cs, *ct, *wr06, *wr12;
   w00 = arg[0] ? arg[0][0] : 0;
   w01 = 8.7173304301691801e-01;
   w02 = arg[1] ? arg[1][0] : 0;
@@ -11703,27 +11790,27 @@ static int casadi_f28(const casadi_real** arg, casadi_real** res, casadi_int* iw
   wr12 = arg[3] ? arg[3] : casadi_zeros;
   for (rr=w13, cs=wr12+0; cs!=wr12+21; cs+=7) for (ct=cs+4; ct!=cs+7; ct+=1) *rr++ = *ct;
   for (i=0, rr=w14, cs=w13; i<3; ++i) for (j=0; j<3; ++j) rr[i+j*3] = *cs++;
-  wr15 = arg[4] ? arg[4] : casadi_zeros;
-  for (rr=w13, cs=wr15+0; cs!=wr15+27; cs+=9) for (ct=cs+3; ct!=cs+6; ct+=1) *rr++ = *ct;
-  for (i=0, rr=w16, cs=w13; i<3; ++i) for (j=0; j<3; ++j) rr[i+j*3] = *cs++;
-  rr=w17;
+  wr06 = arg[4] ? arg[4] : casadi_zeros;
+  for (rr=w13, cs=wr06+0; cs!=wr06+27; cs+=9) for (ct=cs+3; ct!=cs+6; ct+=1) *rr++ = *ct;
+  for (i=0, rr=w15, cs=w13; i<3; ++i) for (j=0; j<3; ++j) rr[i+j*3] = *cs++;
+  rr=w16;
   for (i=0, cs=w14; i<9; ++i) *rr++ = *cs++;
-  for (i=0, cs=w16; i<9; ++i) *rr++ = *cs++;
+  for (i=0, cs=w15; i<9; ++i) *rr++ = *cs++;
   for (i=0, cs=w14; i<9; ++i) *rr++ = *cs++;
-  for (i=0, cs=w16; i<9; ++i) *rr++ = *cs++;
+  for (i=0, cs=w15; i<9; ++i) *rr++ = *cs++;
   for (i=0, cs=w14; i<9; ++i) *rr++ = *cs++;
-  for (i=0, cs=w16; i<9; ++i) *rr++ = *cs++;
-  for (i=0, rr=w18, cs=w17; i<18; ++i) for (j=0; j<3; ++j) rr[i+j*18] = *cs++;
+  for (i=0, cs=w15; i<9; ++i) *rr++ = *cs++;
+  for (i=0, rr=w17, cs=w16; i<18; ++i) for (j=0; j<3; ++j) rr[i+j*18] = *cs++;
   arg1[0]=w07;
-  arg1[1]=w18;
-  res1[0]=w17;
+  arg1[1]=w17;
+  res1[0]=w16;
   if (casadi_f31(arg1, res1, iw, w, 0)) return 1;
-  arg1[0]=w17;
-  res1[0]=w19;
-  res1[1]=w20;
+  arg1[0]=w16;
+  res1[0]=w18;
+  res1[1]=w19;
   if (casadi_f32(arg1, res1, iw, w, 0)) return 1;
-  casadi_copy(w19, 81, res[1]);
-  casadi_copy(w20, 81, res[2]);
+  casadi_copy(w18, 81, res[1]);
+  casadi_copy(w19, 81, res[2]);
   return 0;
 }
 
@@ -11810,9 +11897,9 @@ CASADI_SYMBOL_EXPORT int heli_stagefac_work_bytes(casadi_int *sz_arg, casadi_int
   return 0;
 }
 
-/* heli_ref:(t,pc[26])->(r[6]) */
+/* heli_ref:(t,pc[27])->(r[6]) */
 static int casadi_f33(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
-  casadi_real **res1=res+1, w0, *w2=w+54;
+  casadi_real **res1=res+1, w0, *w2=w+63;
   const casadi_real **arg1=arg+2, *wr1;
   w0 = arg[0] ? arg[0][0] : 0;
   wr1 = arg[1] ? arg[1] : casadi_zeros;
@@ -11885,7 +11972,7 @@ CASADI_SYMBOL_EXPORT int heli_ref_work(casadi_int *sz_arg, casadi_int* sz_res, c
   if (sz_arg) *sz_arg = 4;
   if (sz_res) *sz_res = 2;
   if (sz_iw) *sz_iw = 0;
-  if (sz_w) *sz_w = 60;
+  if (sz_w) *sz_w = 69;
   return 0;
 }
 
@@ -11893,7 +11980,7 @@ CASADI_SYMBOL_EXPORT int heli_ref_work_bytes(casadi_int *sz_arg, casadi_int* sz_
   if (sz_arg) *sz_arg = 4*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 2*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
-  if (sz_w) *sz_w = 60*sizeof(casadi_real);
+  if (sz_w) *sz_w = 69*sizeof(casadi_real);
   return 0;
 }
 
@@ -11973,9 +12060,9 @@ CASADI_SYMBOL_EXPORT const char* heli_contract1_name_out(casadi_int i) {
 
 CASADI_SYMBOL_EXPORT const casadi_int* heli_contract1_sparsity_in(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s19;
-    case 1: return casadi_s18;
-    case 2: return casadi_s20;
+    case 0: return casadi_s18;
+    case 1: return casadi_s9;
+    case 2: return casadi_s19;
     default: return 0;
   }
 }
@@ -12226,8 +12313,8 @@ CASADI_SYMBOL_EXPORT const casadi_int* heli_factors1_sparsity_in(casadi_int i) {
 
 CASADI_SYMBOL_EXPORT const casadi_int* heli_factors1_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s18;
-    case 1: return casadi_s20;
+    case 0: return casadi_s9;
+    case 1: return casadi_s19;
     default: return 0;
   }
 }
@@ -12324,9 +12411,9 @@ CASADI_SYMBOL_EXPORT const char* heli_contract2_name_out(casadi_int i) {
 
 CASADI_SYMBOL_EXPORT const casadi_int* heli_contract2_sparsity_in(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s21;
-    case 1: return casadi_s20;
-    case 2: return casadi_s22;
+    case 0: return casadi_s20;
+    case 1: return casadi_s19;
+    case 2: return casadi_s21;
     default: return 0;
   }
 }
@@ -12398,7 +12485,7 @@ CASADI_SYMBOL_EXPORT const char* heli_gauss2_name_out(casadi_int i) {
 
 CASADI_SYMBOL_EXPORT const casadi_int* heli_gauss2_sparsity_in(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s23;
+    case 0: return casadi_s22;
     case 1: return casadi_s11;
     default: return 0;
   }
@@ -12406,7 +12493,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* heli_gauss2_sparsity_in(casadi_int i) {
 
 CASADI_SYMBOL_EXPORT const casadi_int* heli_gauss2_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s18;
+    case 0: return casadi_s9;
     default: return 0;
   }
 }
@@ -12472,7 +12559,7 @@ CASADI_SYMBOL_EXPORT const char* heli_switch2_name_out(casadi_int i) {
 
 CASADI_SYMBOL_EXPORT const casadi_int* heli_switch2_sparsity_in(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s23;
+    case 0: return casadi_s22;
     case 1: return casadi_s11;
     case 2: return casadi_s4;
     default: return 0;
@@ -12574,15 +12661,15 @@ CASADI_SYMBOL_EXPORT const char* heli_factors2_name_out(casadi_int i) {
 
 CASADI_SYMBOL_EXPORT const casadi_int* heli_factors2_sparsity_in(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s18;
+    case 0: return casadi_s9;
     default: return 0;
   }
 }
 
 CASADI_SYMBOL_EXPORT const casadi_int* heli_factors2_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s20;
-    case 1: return casadi_s22;
+    case 0: return casadi_s19;
+    case 1: return casadi_s21;
     default: return 0;
   }
 }

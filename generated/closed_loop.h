@@ -10,7 +10,7 @@
 #define HELI_N1 2187
 #define HELI_N2 19683
 #define HELI_N_PP 16
-#define HELI_N_PC 26
+#define HELI_N_PC 27
 #define HELI_D1 7
 #define HELI_D2 9
 #define HELI_N_AUX 17
@@ -111,7 +111,7 @@ int heli_aux_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_i
 #define heli_aux_SZ_ARG 17
 #define heli_aux_SZ_RES 2
 #define heli_aux_SZ_IW 0
-#define heli_aux_SZ_W 86
+#define heli_aux_SZ_W 95
 int heli_fac1(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int heli_fac1_checkout(void);
 void heli_fac1_release(int mem);
@@ -183,7 +183,7 @@ int heli_ref_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_i
 #define heli_ref_SZ_ARG 4
 #define heli_ref_SZ_RES 2
 #define heli_ref_SZ_IW 0
-#define heli_ref_SZ_W 60
+#define heli_ref_SZ_W 69
 int heli_contract1(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int heli_contract1_checkout(void);
 void heli_contract1_release(int mem);

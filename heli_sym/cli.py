@@ -214,6 +214,10 @@ def cmd_learn(args) -> int:
     cfg = _sim_cfg(args)
     if cfg.controller.kind != "adaptive":
         raise ConfigError("controller.kind: heli-sym learn runs the adaptive controller")
+    if args.periods is not None:
+        return _learn_periods(cfg, args)
+    if args.average is not None:
+        raise ConfigError("--average: only with --periods (the number of last periods W_bar averages)")
     window = parse_window(args.window, cfg.simulation.t_final)[0] if args.window else None
     output_file(args.out)
     kn = learn(cfg, window, backend=args.backend, progress=not args.quiet)  # StepError 7, DivergedError 3
@@ -222,6 +226,26 @@ def cmd_learn(args) -> int:
         (a1, b1), (a2, b2) = kn.windows
         print(f"stored W1_bar over [{a1:.2f}, {b1:.2f}] s and W2_bar over [{a2:.2f}, {b2:.2f}] s "
               f"(|W1_bar| {abs(kn.W1).max():.3g}, |W2_bar| {abs(kn.W2).max():.3g}) -> {args.out}")
+    return 0
+
+
+def _learn_periods(cfg, args) -> int:
+    """``learn --periods N``: N whole periods of q1d after the 6 s hold, W_bar over the last
+    ``--average`` (docs/learning.md); prints the output's convergence by period."""
+    from .learning import learn_periods, periods_t_final
+
+    if args.window or args.t_final is not None:
+        raise ConfigError("--periods: sets the run's length and window itself; drop --t-final and --window")
+    average = args.average if args.average is not None else min(2, args.periods)
+    output_file(args.out)
+    pr = learn_periods(cfg, args.periods, average=average, backend=args.backend, progress=not args.quiet)
+    pr.knowledge().save(args.out)
+    if not args.quiet:
+        conv = pr.convergence()
+        last = {n: (c["output_change"][-1] if c["output_change"] else float("nan")) for n, c in conv.items()}
+        print(f"learned over {args.periods} periods ({periods_t_final(args.periods):.1f} s), W_bar over the last "
+              f"{pr.average}; output change in the last period: network 1 {last['n1']:.2%}, network 2 {last['n2']:.2%} "
+              f"-> {args.out}")
     return 0
 
 
@@ -474,6 +498,9 @@ def build_parser() -> argparse.ArgumentParser:
     ln.add_argument("--t-final", type=float, help="end time in s (default simulation.t_final, 78)")
     ln.add_argument("--window", metavar="TB:TC", help="averaging window in s for both networks (default: the last "
                     "full period of each network's reference: 62.8 s for W1, 36 s for W2)")
+    ln.add_argument("--periods", type=int, metavar="N", help="learn for N whole periods of q1d (62.8 s) after the "
+                    "6 s hold instead of --t-final; W_bar over the last --average periods (docs/learning.md)")
+    ln.add_argument("--average", type=int, metavar="M", help="with --periods: W_bar over the last M periods (default 2)")
     ln.add_argument("--backend", choices=("c", "numpy"), default="c", help="integration backend")
     ln.add_argument("--out", required=True, metavar="FILE", help="knowledge file to write (HDF5)")
     ln.add_argument("--quiet", action="store_true", help="no progress bar or summary line")

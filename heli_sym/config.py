@@ -89,6 +89,8 @@ SCHEMA: dict[str, dict[str, tuple]] = {
     "reference": {
         "variant": (str, ("'paper' or 'smoothed'", lambda v: v in ("paper", "smoothed")),
                     "eq. 63 as printed, or with its jumps at t = 12, 30, 48, 66 s smoothed"),
+        "q2d_shape": (str, ("'paper' or 'periodic'", lambda v: v in ("paper", "periodic")),
+                      "q2d as printed (two 36 s patterns, zero from 66 s), or periodic: 0.255 (1 - cos(0.2 (t - 6))) rad"),
         "q2d_scale": (float, ("finite", lambda v: True), "scale factor on q2d (similar trajectory)"),
         "q1d_phase": (float, ("finite", lambda v: True), "phase shift (rad) of the cosine of q1d"),
         "smooth_width": (float, _POS, "smoothing time of the 'smoothed' variant (s)"),
@@ -561,6 +563,7 @@ class Config:
             "model_based": 1.0 if c.kind == "model-based" else 0.0,
             "tau_f": self.filter.tau_f, "q2d_scale": ref.q2d_scale, "q1d_phase": ref.q1d_phase,
             "smooth": 1.0 if ref.variant == "smoothed" else 0.0, "smooth_width": ref.smooth_width,
+            "q2d_periodic": 1.0 if ref.q2d_shape == "periodic" else 0.0,
             "phase_freq": 2 * PARAMETERS["m22_k"][0],  # nominal rotor geometry, known to the designer
             "d_printed": 1.0 if self.plant.d_variant == "printed" else 0.0,
         }

@@ -74,26 +74,27 @@ def test_printed_lattice_in_raw_units_is_degenerate():
     assert S.max() < 1e-100
 
 
-def test_reference_derivatives_against_finite_differences():
+@pytest.mark.parametrize("periodic", [0.0, 1.0])
+def test_reference_derivatives_against_finite_differences(periodic):
     f = reference_function()
     h = 1e-5
-    for t in (3.0, 7.3, 15.0, 26.0, 44.0, 61.5, 70.0):
-        v = [float(a) for a in f(t, 1.0, 0.0, 0.0, 0.5)]
-        vp = [float(a) for a in f(t + h, 1.0, 0.0, 0.0, 0.5)]
-        vm = [float(a) for a in f(t - h, 1.0, 0.0, 0.0, 0.5)]
+    for t in (3.0, 7.3, 15.0, 26.0, 44.0, 61.5, 70.0, 200.0):
+        v = [float(a) for a in f(t, 1.0, 0.0, 0.0, 0.5, periodic)]
+        vp = [float(a) for a in f(t + h, 1.0, 0.0, 0.0, 0.5, periodic)]
+        vm = [float(a) for a in f(t - h, 1.0, 0.0, 0.0, 0.5, periodic)]
         for k in (0, 3):  # q1d, q2d: velocity and acceleration
             assert v[k + 1] == pytest.approx((vp[k] - vm[k]) / (2 * h), abs=1e-7)
             assert v[k + 2] == pytest.approx((vp[k + 1] - vm[k + 1]) / (2 * h), abs=1e-6)
 
 
-@pytest.mark.parametrize("variant", ["smoothed", "paper"])
-def test_stage_reference_lane_kernel_matches_the_symbolic_reference(variant, rng, cbackend):
+@pytest.mark.parametrize("variant,shape", [("smoothed", "paper"), ("paper", "paper"), ("paper", "periodic")])
+def test_stage_reference_lane_kernel_matches_the_symbolic_reference(variant, shape, rng, cbackend):
     """The reference at a step's three stage times as the generated step forms it (one lane
     kernel for the three times, its own exp and tanh) against the symbolic reference evaluated
     by CasADi (libm), near the breakpoints too, where tanh's argument is small."""
     from heli_sym.model.reference import BREAKS
 
-    cfg = config.load_config(sets=[f'reference.variant="{variant}"'])
+    cfg = config.load_config(sets=[f'reference.variant="{variant}"', f'reference.q2d_shape="{shape}"'])
     inp = cfg.packed
     ref = closed_loop(cfg.networks).ref_fn
     alpha = integrator.ros_transformed()["alpha"][1:]
@@ -108,12 +109,12 @@ def test_stage_reference_lane_kernel_matches_the_symbolic_reference(variant, rng
 
 def test_reference_jumps_at_12s_and_smoothed_variant_is_continuous():
     f = reference_function()
-    before = [float(a) for a in f(12 - 1e-9, 1.0, 0.0, 0.0, 0.5)]
-    after = [float(a) for a in f(12 + 1e-9, 1.0, 0.0, 0.0, 0.5)]
+    before = [float(a) for a in f(12 - 1e-9, 1.0, 0.0, 0.0, 0.5, 0.0)]
+    after = [float(a) for a in f(12 + 1e-9, 1.0, 0.0, 0.0, 0.5, 0.0)]
     assert after[3] - before[3] == pytest.approx(0.51 - (1 - np.exp(-36 / 50)), abs=1e-6)  # 0.0032 rad
     assert before[4] - after[4] == pytest.approx(6 / 25 * np.exp(-36 / 50), abs=1e-6)      # 0.117 rad/s
     ts = np.linspace(11, 13, 4001)
-    q2 = np.array([float(f(t, 1.0, 0.0, 1.0, 0.5)[3]) for t in ts])
+    q2 = np.array([float(f(t, 1.0, 0.0, 1.0, 0.5, 0.0)[3]) for t in ts])
     assert np.max(np.abs(np.diff(q2))) < 1e-3
 
 

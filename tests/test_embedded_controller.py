@@ -67,7 +67,9 @@ def test_exported_sources_compile_strictly_and_use_no_heap(adaptive):
     defined = {line.split()[-1] for line in syms.splitlines() if len(line.split()) == 3}
     undefined = {line.split()[-1] for line in syms.splitlines() if " U " in line} - defined
     assert not undefined & {"malloc", "calloc", "realloc", "free"}, undefined
-    assert undefined <= {"cos", "sin", "exp", "expm1", "tanh", "sqrt", "fabs", "memset", "memcpy", "pow", "fmax", "fmin"}
+    # libm only (gcc merges sin and cos of one argument into libm's sincos where the target's libm has it)
+    assert undefined <= {"cos", "sin", "sincos", "exp", "expm1", "tanh", "sqrt", "fabs", "memset", "memcpy", "pow", "fmax",
+                         "fmin"}
     # no static mutable data: nothing in .data or .bss (nm: d/D, b/B)
     assert not [line for line in syms.splitlines() if line.split()[-2:-1] and line.split()[-2] in "dDbB"], syms
     if shutil.which("make"):

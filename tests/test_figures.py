@@ -18,7 +18,8 @@ from heli_sym.reports import paper
 from heli_sym.reports.figures import layout_problems
 
 REPORT_PNGS = {"fig2_q1", "fig3_q2", "fig4_e1", "fig5_e2", "fig4_e1_zoom", "fig5_e2_zoom", "fig6_tau1", "fig7_tau2",
-               "fig8_dq3", "convergence", "approximation", "global", "gain_study", "reuse", "weight_sign"}
+               "fig8_dq3", "convergence", "approximation", "global", "gain_study", "reuse", "weight_sign",
+               "dl_spectrum", "dl_convergence", "dl_approximation", "dl_reuse"}
 
 
 @pytest.fixture(scope="module")
@@ -168,3 +169,50 @@ def test_report_table_has_one_word_verdicts_and_captions(quick):
     for i, line in enumerate(lines):
         if line.startswith("!["):
             assert lines[i + 1] == "" and lines[i + 2].startswith("*") and lines[i + 2].endswith("*"), line
+
+
+def test_dl_claims_have_the_documented_fields_and_verdicts_follow_the_numbers(quick):
+    """claims.json's "dl" block (docs/learning.md): the fields of each variant, and each verdict
+    flips with the numbers it is decided from."""
+    from heli_sym.reports import learning as R
+
+    runs, claims, _ = quick
+    dl = claims["dl"]
+    assert set(dl["verdict"]) == {"convergence", "approximation", "reuse"}
+    assert all(v in paper.VERDICTS for v in dl["verdict"].values())
+    b = dl["variants"]["designed"]
+    for key in ("periods", "t_learn", "pe", "epsilon_star", "approximation", "approximation_over_epsilon_star",
+                "output_change_last_period", "reuse"):
+        assert key in b, key
+    assert set(b["pe"]["n1"]) >= {"directions_above_1e-3", "eig_ratio_5"}
+    assert set(b["reuse"]) == {"adaptive", "learned", "feedback", "warm"}
+    for r in b["reuse"].values():
+        assert set(r) >= {"e1_rms_by_period", "e2_rms_by_period", "settle_s", "effort", "states", "wall_s"}
+    assert b["reuse"]["adaptive"]["states"] == 7 + sum(b["pe"][n]["nodes"] for n in ("n1", "n2"))
+    assert b["reuse"]["learned"]["states"] == 7
+    plan = R.QUICK_PLAN
+    # convergence: decided by the last period's output change
+    r2 = copy.deepcopy(runs)
+    conv = r2["dl/designed/learn"]["convergence"]
+    for n in ("n1", "n2"):
+        conv[n]["output_change"][-1] = 1e-4
+    assert R.dl_claims(r2, plan)["verdict"]["convergence"] == "holds"
+    conv["n2"]["output_change"][-1] = 0.5
+    assert R.dl_claims(r2, plan)["verdict"]["convergence"] == "partly"
+    # approximation: within 10 eps*
+    d = r2["dl/designed/learn"]["diagnostics"]
+    for n in ("n1", "n2"):
+        d[n]["approximation_over_epsilon_star"] = 2.0
+    assert R.dl_claims(r2, plan)["verdict"]["approximation"] == "holds"
+    d["n1"]["approximation_over_epsilon_star"] = 50.0
+    assert R.dl_claims(r2, plan)["verdict"]["approximation"] == "partly"
+    # reuse: the learned controller's first period below adaptation from zero and the feedback alone
+    cell = R.cell_name("designed", "same", 1.0, 1.0, "learned")
+    for e in ("e1", "e2"):
+        r2[cell][f"{e}_rms_by_period"][0] = 1e-3 * min(r2[R.cell_name("designed", "same", 1.0, 1.0, c)][f"{e}_rms_by_period"][0]
+                                                     for c in ("adaptive", "feedback"))
+    assert R.dl_claims(r2, plan)["verdict"]["reuse"] == "holds"
+    r2[cell]["e2_rms_by_period"][0] *= 1e6
+    assert R.dl_claims(r2, plan)["verdict"]["reuse"] == "does not hold"
+    r2[cell]["e2_rms_by_period"][0] = float("nan")
+    assert R.dl_claims(r2, plan)["verdict"]["reuse"] == "not testable"

@@ -14,7 +14,7 @@ PKG = Path(__file__).resolve().parents[1] / "heli_sym"
 
 # lowest first; a module may import from its own layer or a lower one
 LAYERS = (("errors", "io", "version", "configs"), ("model",), ("control",), ("config",), ("integrator",), ("codegen",),
-          ("sim",), ("knowledge",), ("embedded",), ("sweep",), ("reports",), ("api", "__init__"), ("cli",))
+          ("sim",), ("knowledge",), ("learning",), ("embedded",), ("sweep",), ("reports",), ("api", "__init__"), ("cli",))
 ENTRY_POINTS = ("__main__",)  # `python -m ...` files: above everything
 
 

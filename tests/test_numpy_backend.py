@@ -54,17 +54,18 @@ def nb():
 
 
 # --- reference -------------------------------------------------------------------------------
+@pytest.mark.parametrize("periodic", [0.0, 1.0])
 @pytest.mark.parametrize("smooth", [0.0, 1.0])
-def test_reference_matches_symbolic(smooth):
+def test_reference_matches_symbolic(smooth, periodic):
     from heli_sym.model.reference import BREAKS, reference_function
 
     f = reference_function()
     rng = np.random.default_rng(3)
-    ts = np.r_[rng.uniform(0, 78, 40), BREAKS, np.array(BREAKS) - 1e-9, 0.0, 78.0]
+    ts = np.r_[rng.uniform(0, 78, 40), BREAKS, np.array(BREAKS) - 1e-9, 0.0, 78.0, 6.0 + 1e-9, 345.6]
     for t in ts:
         for scale, phase in ((1.0, 0.0), (0.7, 0.3)):
-            want = np.array([float(v) for v in f(t, scale, phase, smooth, 0.5)])
-            got = np.array(reference(t, scale, phase, smooth, 0.5))
+            want = np.array([float(v) for v in f(t, scale, phase, smooth, 0.5, periodic)])
+            got = np.array(reference(t, scale, phase, smooth, 0.5, periodic))
             np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-14, err_msg=f"t={t}")
 
 
@@ -76,6 +77,7 @@ CASES = {
     "d_printed": ("default", ["plant.d_variant='printed'"]),
     "printed": ("printed", []),
     "smoothed": ("default", ["reference.variant='smoothed'", "reference.q2d_scale=0.8"]),
+    "periodic": ("default", ["reference.q2d_shape='periodic'", "reference.variant='smoothed'"]),
     "learned-printed-law": ("default", ["controller.kind='learned'", "controller.weight_law='printed'"]),
 }
 

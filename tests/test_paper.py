@@ -31,6 +31,12 @@ def test_paper_quick_writes_report_claims_and_figures(tmp_path):
         assert (tmp_path / f"{png}.png").read_bytes()[:4] == b"\x89PNG", png
         assert f"{png}.png" in report
     assert (tmp_path / "knowledge.h5").exists()
+    # deterministic learning as the theory states it (docs/learning.md): the quick plan's variant
+    dl = c["dl"]
+    assert set(dl["variants"]) == {"designed"} and "Deterministic learning, tested as the theory states it" in report
+    assert set(dl["variants"]["designed"]["reuse"]) == {"adaptive", "learned", "feedback", "warm"}
+    for png in ("dl_spectrum", "dl_convergence", "dl_approximation", "dl_reuse"):
+        assert (tmp_path / f"{png}.png").read_bytes()[:4] == b"\x89PNG", png
     # the coverage diagnostic (docs/controller.md#lattices): the default ranges cover the orbit;
     # the printed q3' range [-100, -50] rad/s misses the rotor speed (-124.7 rad/s) all the time
     cov = c["coverage"]

@@ -84,7 +84,7 @@ class ClosedLoop:
     def reference(self) -> ca.SX:
         """The reference values REF as SX expressions of t and the controller scalars."""
         c = self.c
-        r = reference(self.sym.t, c("q2d_scale"), c("q1d_phase"), c("smooth"), c("smooth_width"))
+        r = reference(self.sym.t, c("q2d_scale"), c("q1d_phase"), c("smooth"), c("smooth_width"), c("q2d_periodic"))
         return ca.vertcat(*(r[k] for k in REF))
 
     def signals(self, r: dict, tau1=None) -> dict[str, ca.SX]:

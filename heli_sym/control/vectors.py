@@ -15,7 +15,7 @@ from __future__ import annotations
 N_XP = 7
 CTRL = ("k1", "k2", "gamma1", "gamma2", "Gamma1", "Gamma2", "sigma1", "sigma2", "f1U", "f2U",
         "omega1", "omega2", "r11", "r12", "r21", "r22", "wsign", "adapt", "model_based",
-        "tau_f", "q2d_scale", "q1d_phase", "smooth", "smooth_width", "phase_freq", "d_printed")
+        "tau_f", "q2d_scale", "q1d_phase", "smooth", "smooth_width", "phase_freq", "d_printed", "q2d_periodic")
 REF = ("q1d", "dq1d", "ddq1d", "q2d", "dq2d", "ddq2d")
 AUX = ("q1d", "dq1d", "ddq1d", "q2d", "dq2d", "ddq2d", "e1", "e2", "s1", "s2", "tau1", "tau2",
        "v1", "v2", "y1", "y2", "ddq3_hat")

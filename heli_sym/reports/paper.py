@@ -23,14 +23,15 @@ from ..control.closed_loop import closed_loop
 from ..control.networks import NetworkSpec
 from ..io import atomic_write_text
 from ..knowledge import Q1D_PERIOD, Q2D_PERIOD, Knowledge, default_windows, window_mean
+from ..learning import lattice_bounds, network_output, orbit_inputs  # noqa: F401  (the studies use them from here)
 from ..model.signals import labels
 from ..sim.metrics import E_CLEAN_S, S_CLEAN_S, error_metrics, finite_or_none, masked_rms, steady_mask, time_weights
+from . import learning as dl_report
 from .figures import figure_legend, legend_above, new_figure, savefig_atomic, unit_scale
 
-# Runs that isolate the network: start on the reference (no initial transient) and use the
-# smoothed reference (the printed one jumps by 0.0032 rad, which dominates e2 for every controller).
-ON_REF = ["initial.q=[-0.2, 0.0, -3.141592653589793]", "initial.dq=[0.0, 0.0, -124.711]", 'reference.variant="smoothed"']
-SIMILAR = ["reference.q2d_scale=0.8", "reference.q1d_phase=0.7853981633974483"]
+# Runs that isolate the network (on the reference at hover, smoothed reference; reports.learning)
+ON_REF = dl_report.ON_REF
+SIMILAR = dl_report.SIMILAR   # q2d x 0.8, q1d's phase + pi/4
 GAINS = (1.0, 0.1, 0.01, 0.001)
 FAR = {"q2=+3pi": "initial.q=[-0.15, 9.42477796076938, -3.141592653589793]",
        "q2=-3pi": "initial.q=[-0.15, -9.42477796076938, -3.141592653589793]",
@@ -56,24 +57,12 @@ def _backend(spec: NetworkSpec, name: str = "c"):
     return _BACKEND[(name, spec)]
 
 
-def _gain_sets(k: float) -> list[str]:
-    return [f"controller.k1={k!r}", f"controller.k2={k!r}", "controller.remark3_strict=false"]
+_gain_sets = dl_report.gain_sets
 
 
 # --- one run in a worker --------------------------------------------------------------------
 def _rms(t, e, t0=STEADY):
     return error_metrics(t, e, t0)
-
-
-def orbit_inputs(res) -> tuple[np.ndarray, np.ndarray]:
-    """z1 (N x m1) and z2 (N x m2), the networks' inputs (``res.cfg.networks``), at the logged
-    samples of a run, from the symbolic controller."""
-    cl = closed_loop(res.cfg.networks)
-    inp = res.cfg.packed
-    n = res.t.size
-    z1 = np.asarray(cl.z1_fn.map(n)(res.t[None, :], res.xp.T, inp["pc"])).T
-    z2 = np.asarray(cl.z2_fn.map(n)(res.t[None, :], res.xp.T, res.y[:, 0][None, :], inp["pc"], inp["lat1"], inp["pm"])).T
-    return z1, z2
 
 
 def _orbit_outputs(res, W1, W2):
@@ -89,37 +78,10 @@ def _orbit_outputs(res, W1, W2):
             f1, f2)
 
 
-def network_output(W: np.ndarray, Z: np.ndarray, lat: np.ndarray, centres, chunk: int = 400) -> np.ndarray:
-    """W^T S(z) for each row of Z (N x m), by Kronecker contraction (node order: first input
-    slowest); ``lat`` (m x 3) the lattice ``[lo, spacing, Gaussian length]`` per input and
-    ``centres`` (m) the centres per input (``Network.centres``): input j's Gaussians sit at
-    ``lo + k spacing``, k = 0 .. centres[j] - 1."""
-    centres = tuple(int(c) for c in centres)
-    m = Z.shape[1]
-    if len(centres) != m or lat.shape != (m, 3) or W.size != math.prod(centres):
-        raise ValueError(f"network_output: {m} inputs, lattice {lat.shape}, centres {centres}, {W.size} weights")
-    out = np.empty(Z.shape[0])
-    for a in range(0, Z.shape[0], chunk):
-        z = Z[a:a + chunk]
-        v = np.broadcast_to(W, (z.shape[0], W.size))
-        for d, c in enumerate(centres):  # contract the slowest remaining dimension
-            phi = np.exp(-(((z[:, d, None] - (lat[d, 0] + np.arange(c) * lat[d, 1])) / lat[d, 2]) ** 2))
-            v = np.einsum("nkr,nk->nr", v.reshape(z.shape[0], c, -1), phi)
-        out[a:a + chunk] = v[:, 0]
-    return out
-
-
 def z_names(spec: NetworkSpec) -> tuple[tuple[str, ...], tuple[str, ...]]:
     """The labels of each network's inputs (model.signals.labels), in lattice order."""
     return tuple(labels(net.inputs) for net in spec.nets)
 
-
-
-def lattice_bounds(lat: np.ndarray, centres) -> tuple[np.ndarray, np.ndarray]:
-    """``(lo, hi)`` per input of a lattice ``[lo, spacing, length]``: the first and the last
-    centre, hi = lo + (centres - 1) spacing."""
-    lo = lat[:, 0]
-    return lo, lo + (np.asarray(centres, dtype=float) - 1) * lat[:, 1]
 
 
 def coverage(res) -> dict:
@@ -159,6 +121,8 @@ def job(spec: dict) -> dict:
     from ..sim.run import run
     if "rate_k" in spec:
         return rate_job(spec)
+    if "dl" in spec:
+        return dl_report.job(spec)
     cfg = load_config(spec.get("config", "default"), spec.get("sets", []))
     kn = spec.get("knowledge")
     if kn is not None:
@@ -287,7 +251,7 @@ def plan_specs(jobs: list[dict]) -> set[NetworkSpec]:
 
 def _run_all(jobs: list[dict], pool, bar) -> dict:
     # the low-gain runs take the most steps: start them first so the two workers stay busy
-    jobs = sorted(jobs, key=lambda j: not j["name"].startswith("gain/"))
+    jobs = sorted(jobs, key=lambda j: (not j["name"].startswith("dl/"), not j["name"].startswith("gain/")))
     futs = {pool.submit(job, j): j["name"] for j in jobs}
     out = {}
     for f in as_completed(futs):
@@ -332,7 +296,9 @@ def collect(workers: int = 2, progress: bool = True, quick: bool = False, config
     t0 = time.perf_counter()
     tf, gains, far_tf, gain_tf = (14.0, (1.0, 0.01), 3.0, 14.0) if quick else (None, GAINS, FAR_TF, GAIN_TF)
     config = str(Path(config).resolve()) if config not in NAMED else config   # the workers' cwd may differ
+    dl_plan = dl_report.QUICK_PLAN if quick else dl_report.OUTPUT_PLAN
     j1 = with_base(phase1(tf, gains, far_tf, gain_tf, rate_tf=2.0 if quick else RATE_TF), config, backend)
+    j1 += dl_report.learn_jobs(dl_plan, backend)
     # compile once per specification before the workers start; they load the cached libraries
     if backend == "c":
         for spec in sorted(plan_specs(j1), key=NetworkSpec.tag):
@@ -342,7 +308,8 @@ def collect(workers: int = 2, progress: bool = True, quick: bool = False, config
     bar = None
     if progress and sys.stderr.isatty():
         from tqdm import tqdm
-        bar = tqdm(total=len(j1) + 2 + 2 * len(gains), desc="paper", unit="run", file=sys.stderr)
+        n_dl = dl_report.compare_count(dl_plan)   # the learning jobs are in j1
+        bar = tqdm(total=len(j1) + 2 + 2 * len(gains) + n_dl, desc="paper", unit="run", file=sys.stderr)
     ctx = None
     try:
         import multiprocessing as mp
@@ -354,7 +321,8 @@ def collect(workers: int = 2, progress: bool = True, quick: bool = False, config
         if r1.get("adaptive", {}).get("status") != "ok" or "knowledge" not in r1["adaptive"]:
             from ..errors import DivergedError
             raise DivergedError(f"the adaptive run of the reproduction did not finish: {r1.get('adaptive', {}).get('reason', r1.get('adaptive', {}).get('status'))}")
-        r2 = _run_all(with_base(phase2(r1, tf, gains, gain_tf, config), config, backend), pool, bar)
+        j2 = with_base(phase2(r1, tf, gains, gain_tf, config), config, backend) + dl_report.compare_jobs(dl_plan, r1, backend)
+        r2 = _run_all(j2, pool, bar)
     if bar is not None:
         bar.close()
     runs = r1 | r2
@@ -364,6 +332,7 @@ def collect(workers: int = 2, progress: bool = True, quick: bool = False, config
     P = plant()
     ana = analyze(P, P.pvec())
     claims = build_claims(runs, ana, gains, config)
+    claims["dl"] = dl_report.dl_claims(runs, dl_plan)
     claims["quick"] = quick
     claims["backend"] = backend
     claims["wall_s"] = time.perf_counter() - t0
@@ -677,6 +646,7 @@ def figure_list(runs: dict, claims: dict):
     figure_legend(fig, axs[0])
     fig.suptitle("Reuse of the stored knowledge: above 1 worse than adaptive, below 1 better", fontsize=11)
     yield "reuse.png", fig
+    yield from dl_report.figure_list(runs, claims.get("dl", {"variants": {}}))
 
 
 def _ratio(a, b) -> float:
@@ -1185,6 +1155,7 @@ def report(runs: dict, c: dict, ana: dict) -> str:
                       "growing with it is the instability of claim 10.")]
             if _has_series(runs, "printed-sign") else []),
           *_rate_section(c),
+          *(dl_report.section(c["dl"], _figure) + [""] if c.get("dl", {}).get("variants") else []),
           "## Deviations from the paper", "",
           "All corrections and our choices are listed with their reasons in `docs/deviations.md` (weight-law sign, "
           "switching radii, Christoffel D, lattice ranges and q3 phase input, derivative filter for q3'', the "

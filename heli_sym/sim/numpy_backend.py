@@ -131,9 +131,22 @@ def _window(t: float, a: float, b: float, w: float) -> tuple[float, float, float
     return sa[0] - sb[0], sa[1] - sb[1], sa[2] - sb[2]
 
 
+def _periodic_q2d(t: float, smooth: float, width: float) -> tuple[float, float, float]:
+    """The periodic yaw shape A (1 - cos(w (t - 6))) and its derivatives, from 6 s (printed) or
+    times the smooth window from 6 s (smoothed)."""
+    A, w = 0.255, 0.2
+    c, s_ = np.cos(w * (t - 6.0)), np.sin(w * (t - 6.0))
+    g = (A * (1 - c), A * w * s_, A * w * w * c)
+    if smooth == 0:
+        return g if t > 6.0 else (0.0, 0.0, 0.0)
+    W = _window(t, 6.0, _FAR, width)
+    return g[0] * W[0], g[1] * W[0] + g[0] * W[1], g[2] * W[0] + 2 * g[1] * W[1] + g[0] * W[2]
+
+
 def reference(t: float, q2d_scale: float = 1.0, q1d_phase: float = 0.0, smooth: float = 0.0,
-              width: float = 0.5) -> tuple[float, float, float, float, float, float]:
-    """(q1d, q1d', q1d'', q2d, q2d', q2d'') at time t (s)."""
+              width: float = 0.5, q2d_periodic: float = 0.0) -> tuple[float, float, float, float, float, float]:
+    """(q1d, q1d', q1d'', q2d, q2d', q2d'') at time t (s); ``q2d_periodic`` 1: the periodic yaw
+    shape (docs/learning.md#periods-and-the-orbit) instead of the paper's q2d."""
     t = float(t)
     ph = 0.1 * (t - 6.0) + q1d_phase
     after = (0.1 * np.cos(ph) - 0.3, -0.01 * np.sin(ph), -0.001 * np.cos(ph))
@@ -158,6 +171,10 @@ def reference(t: float, q2d_scale: float = 1.0, q1d_phase: float = 0.0, smooth: 
         q2 = tuple(v)
     else:
         raise ConfigError(f"reference smooth flag: must be 0 or 1, got {smooth!r}")
+    if q2d_periodic == 1:
+        q2 = _periodic_q2d(t, smooth, width)
+    elif q2d_periodic != 0:
+        raise ConfigError(f"reference q2d_periodic flag: must be 0 or 1, got {q2d_periodic!r}")
     return (float(q1[0]), float(q1[1]), float(q1[2]),
             float(q2d_scale * q2[0]), float(q2d_scale * q2[1]), float(q2d_scale * q2[2]))
 
@@ -270,7 +287,7 @@ class _Problem:
         r = self._ref_cache.get(t)
         if r is None:
             c = self.c
-            r = reference(t, c["q2d_scale"], c["q1d_phase"], c["smooth"], c["smooth_width"])
+            r = reference(t, c["q2d_scale"], c["q1d_phase"], c["smooth"], c["smooth_width"], c["q2d_periodic"])
             if len(self._ref_cache) > 64:
                 self._ref_cache.clear()
             self._ref_cache[t] = r
