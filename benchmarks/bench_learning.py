@@ -5,8 +5,8 @@
 For each configuration, one learning run (heli_sym.learning.learn_periods, C backend, one
 process, one core) of N periods of q1d after the 6 s hold (N = 20: 1,263 s simulated), started on
 the reference at hover as the paper reproduction's learning section: its integration wall time,
-the steps it took, the time per step, and the steps per simulated second in the first and the
-last period. Targets: default <= 20 s, sincos <= 3x default. The sincos/default ratio is measured
+the steps it took, the time per step, and the steps per simulated second over the whole run and
+over a run of the first period alone (which includes the 6 s hold). Targets: default <= 20 s, sincos <= 3x default. The sincos/default ratio is measured
 in the same process, back to back, so the machine's load affects both alike.
 """
 

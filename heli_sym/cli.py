@@ -242,10 +242,11 @@ def _learn_periods(cfg, args) -> int:
     pr.knowledge().save(args.out)
     if not args.quiet:
         conv = pr.convergence()
-        last = {n: (c["output_change"][-1] if c["output_change"] else float("nan")) for n, c in conv.items()}
-        print(f"learned over {args.periods} periods ({periods_t_final(args.periods):.1f} s), W_bar over the last "
-              f"{pr.average}; output change in the last period: network 1 {last['n1']:.2%}, network 2 {last['n2']:.2%} "
-              f"-> {args.out}")
+        change = ("output change in the last period: " + ", ".join(
+            f"network {n[1]} {c['output_change'][-1]:.2%}" for n, c in conv.items())
+            if args.periods > 1 else "output change: n/a (one period)")
+        print(f"learned over {args.periods} period{'s' * (args.periods > 1)} ({periods_t_final(args.periods):.1f} s), "
+              f"W_bar over the last {pr.average}; {change} -> {args.out}")
     return 0
 
 
@@ -500,7 +501,8 @@ def build_parser() -> argparse.ArgumentParser:
                     "full period of each network's reference: 62.8 s for W1, 36 s for W2)")
     ln.add_argument("--periods", type=int, metavar="N", help="learn for N whole periods of q1d (62.8 s) after the "
                     "6 s hold instead of --t-final; W_bar over the last --average periods (docs/learning.md)")
-    ln.add_argument("--average", type=int, metavar="M", help="with --periods: W_bar over the last M periods (default 2)")
+    ln.add_argument("--average", type=int, metavar="M", help="with --periods: W_bar over the last M periods "
+                    "(default 2, or 1 with one period)")
     ln.add_argument("--backend", choices=("c", "numpy"), default="c", help="integration backend")
     ln.add_argument("--out", required=True, metavar="FILE", help="knowledge file to write (HDF5)")
     ln.add_argument("--quiet", action="store_true", help="no progress bar or summary line")

@@ -10,15 +10,17 @@ Three pieces, each from the symbolic closed loop and the logged orbit, never ret
   the relative RMS of the best ridge fit of the true ``f_i`` along the orbit by the lattice
   (fitted on half the samples, judged on the other half).
 - **Learning runs of N periods** (:func:`learn_periods`): the weights' mean over each period
-  of the reference, kept as the run goes (constant memory), ``W_bar`` over the last whole
-  periods, and convergence judged by the network *output* along the orbit.
+  of the reference, accumulated as the run goes (one vector per period and network, not the
+  weight history), ``W_bar`` over the last whole periods, and convergence judged by the network
+  *output* along the orbit.
 - **The comparison the theory means** (:func:`compare`): from the same initial state with the
   same gains, adaptive from zero weights, the learned constant ``W_bar``, feedback and robust
   term only, and adaptive started from ``W_bar``, with error statistics per period.
 
 Periods are counted from ``T0`` = 6 s, where ``q1d`` starts its cosine of period
-``T = 20 pi`` s. The paper's ``q2d`` is two 36 s patterns and then zero from 66 s, so from the
-second period on the joint reference is periodic with ``T`` (no commensurability question).
+``T = 20 pi`` s. The paper's ``q2d`` is zero from 66 s, which leaves network 2 a degenerate
+orbit; the test uses the periodic yaw shape (``reference.q2d_shape = "periodic"``, period T/2),
+so the joint reference recurs with ``T`` (docs/learning.md#periods-and-the-orbit).
 """
 
 from __future__ import annotations
@@ -36,11 +38,11 @@ from .knowledge import Q1D_PERIOD, Knowledge, WindowMean
 from .sim.results import MemorySink
 
 T0 = 6.0                 # s, the start of the periodic part of q1d
-PERIOD = Q1D_PERIOD      # s, the period of q1d (and of the joint reference from the second period)
+PERIOD = Q1D_PERIOD      # s, the period of q1d (and of the joint reference with the periodic yaw shape)
 PE_LEVEL = 1e-3          # directions of Psi counted above this share of the largest
 OUTPUT_SETTLED = 0.01    # converged: W^T S along the orbit changes by less than 1 % per period
 GRAM_SAMPLES = 2400      # samples of the orbit for the Gram matrix (half fit eps*, half judge it)
-RIDGE = (1e-10, 1e-8, 1e-6, 1e-4, 1e-2)  # ridge levels tried, relative to the Gram's mean diagonal
+RIDGE = (1e-14, 1e-12, 1e-10, 1e-8, 1e-6, 1e-4, 1e-2)  # ridge levels tried, relative to the Gram's mean diagonal
 REPORT_PERIODS = (1, 2, 3, 5, 10)
 
 
@@ -188,9 +190,10 @@ def diagnose(orbit, W_bar=None, samples: int = GRAM_SAMPLES, t_learn: float | No
     eigenvalues of Psi over the larger half of the samples, descending), ``epsilon_star`` (relative
     RMS of the best ridge fit of f_i), ``f_rms``, and with ``W_bar`` = (W1, W2): ``approximation``
     (relative RMS of f_i - W_bar^T S along the orbit) and its ratio to ``epsilon_star``. With
-    ``t_learn`` (s): ``epsilon_reach``, the ridge fit at the level ``k / (Gamma t_learn)``, which
-    keeps only the directions the weight law can converge along within ``t_learn`` (gradient
-    flow stopped at ``t`` acts as ridge regression at level ``1 / t``).
+    ``t_learn`` (s): ``epsilon_reach``, the ridge fit at the level ``k / (Gamma t_learn) + k sigma``,
+    which keeps only the directions the weight law can converge along within ``t_learn`` (gradient
+    flow stopped at ``t`` acts as ridge regression at level ``1 / t``, and the leak sigma settles
+    the weights at the ridge level ``k sigma``).
     """
     cfg = orbit.cfg
     spec = cfg.networks
@@ -215,7 +218,8 @@ def diagnose(orbit, W_bar=None, samples: int = GRAM_SAMPLES, t_learn: float | No
              "epsilon_star": fit["rel_rms"], "ridge": fit["ridge"], "f_rms": float(np.sqrt(np.mean(fs[n] ** 2))),
              "f_std": float(np.std(fs[n])), "nodes": spec[n].nodes}
         if t_learn:
-            d["epsilon_reach"] = ridge_at(G_tr, fs[n][tr], gram(pb, pa, v[te], v[tr]), fs[n][te], k / (Gamma * t_learn))
+            d["epsilon_reach"] = ridge_at(G_tr, fs[n][tr], gram(pb, pa, v[te], v[tr]), fs[n][te],
+                                          k / (Gamma * t_learn) + k * sigma)
         if W_bar is not None:
             y = v * network_output(np.asarray(W_bar[n]), zs[n], lat, centres)
             d["approximation"] = float(np.sqrt(np.mean((y - fs[n]) ** 2)) / max(d["f_rms"], 1e-300))
@@ -248,6 +252,8 @@ class _PeriodSink(MemorySink):
                 for m in self.means[n]:
                     if m.tb - self.margin <= wt <= m.tc + self.margin:
                         m.add(wt, W)
+                    elif wt > m.tc + self.margin:
+                        m.prev = None   # closed: keep its sum only
 
 
 @dataclass
@@ -312,6 +318,10 @@ def learn_periods(cfg, periods: int, average: int = 2, backend="c", progress: bo
         raise ConfigError(f"periods: need a whole number >= 1, got {periods!r}")
     if not (isinstance(average, int) and 1 <= average <= periods):
         raise ConfigError(f"average: need a whole number in [1, periods = {periods}], got {average!r}")
+    mb = 8 * periods * sum(cfg.networks.nodes) / 1e6   # one mean vector per period and network
+    if mb > cfg.network.max_weight_mb:
+        raise ConfigError(f"periods: {periods} periods keep {mb:.0f} MB of per-period mean weights, more than "
+                          f"network.max_weight_mb = {cfg.network.max_weight_mb:g}")
     sink = _PeriodSink(periods, weight_dt)
     t0 = time.perf_counter()
     res = run(cfg, backend, t_final=periods_t_final(periods), progress=progress, sync_dt=weight_dt, sink=sink)

@@ -1,6 +1,7 @@
 """Deterministic learning tested as the theory states it, on the wide grid (docs/learning.md).
 
     python studies/study_dl.py [--quick] [--workers 2] [--periods 20] [--compare-periods 10]
+    python studies/study_dl.py --render | --scan-only | --relearn   (from the last run's runs.json)
 
 The same jobs as the paper reproduction's section (heli_sym/reports/learning.py), on more
 gains, two adaptation gains and two trajectories: for each variant (the named configurations
@@ -60,6 +61,9 @@ def main(argv=None) -> int:
     ap.add_argument("--compare-periods", type=int, default=None, help="periods of the comparison runs (default 10)")
     ap.add_argument("--scan-only", action="store_true", help="run only the Gamma scan's learning runs and add them "
                     "to the runs.json of the last run, then render")
+    ap.add_argument("--relearn", action="store_true", help="rerun every learning run (with the scan) and replace them "
+                    "in the runs.json of the last run, keeping its comparison runs (their W_bar is the same: the "
+                    "runs are deterministic), then render")
     ap.add_argument("--render", action="store_true", help="no runs: rewrite README.md, summary.json and the figures "
                     "from the runs.json of the last run")
     args = ap.parse_args(argv)
@@ -81,16 +85,17 @@ def main(argv=None) -> int:
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     log = lambda s: print(f"[{time.perf_counter() - t0:7.1f} s] {s}", file=sys.stderr, flush=True)  # noqa: E731
-    if args.render or args.scan_only:
+    if args.render or args.scan_only or args.relearn:
         saved = json.loads((out / "runs.json").read_text())
         runs, wall = saved["runs"], saved["wall_s"]
         plan = {**{k: (tuple(tuple(x) if isinstance(x, list) else x for x in v) if isinstance(v, list) else v)
                    for k, v in saved["plan"].items()}, "gamma_scan": plan.get("gamma_scan", {})}
-        if args.scan_only:
-            for v in plan["gamma_scan"]:
+        if args.scan_only or args.relearn:
+            jobs = R.scan_jobs(plan) + (R.learn_jobs(plan) if args.relearn else [])
+            for v in plan["variants"]:
                 build_library(load_config(v).networks)
             with ProcessPoolExecutor(args.workers, mp_context=mp.get_context("spawn")) as pool:
-                _run(pool, R.scan_jobs(plan), runs, log)
+                _run(pool, sorted(jobs, key=lambda j: j["variant"] != "sincos"), runs, log)
             wall += time.perf_counter() - t0
             keep = {n: {k: v for k, v in r.items() if k != "W_bar"} for n, r in runs.items()}
             atomic_write_text(out / "runs.json", json.dumps(finite_or_none({"runs": keep, "plan": plan, "wall_s": wall})) + "\n")

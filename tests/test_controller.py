@@ -74,20 +74,22 @@ def test_printed_lattice_in_raw_units_is_degenerate():
     assert S.max() < 1e-100
 
 
+@pytest.mark.parametrize("smooth", [0.0, 1.0])
 @pytest.mark.parametrize("periodic", [0.0, 1.0])
-def test_reference_derivatives_against_finite_differences(periodic):
+def test_reference_derivatives_against_finite_differences(periodic, smooth):
     f = reference_function()
     h = 1e-5
     for t in (3.0, 7.3, 15.0, 26.0, 44.0, 61.5, 70.0, 200.0):
-        v = [float(a) for a in f(t, 1.0, 0.0, 0.0, 0.5, periodic)]
-        vp = [float(a) for a in f(t + h, 1.0, 0.0, 0.0, 0.5, periodic)]
-        vm = [float(a) for a in f(t - h, 1.0, 0.0, 0.0, 0.5, periodic)]
+        v = [float(a) for a in f(t, 1.0, 0.0, smooth, 0.5, periodic)]
+        vp = [float(a) for a in f(t + h, 1.0, 0.0, smooth, 0.5, periodic)]
+        vm = [float(a) for a in f(t - h, 1.0, 0.0, smooth, 0.5, periodic)]
         for k in (0, 3):  # q1d, q2d: velocity and acceleration
             assert v[k + 1] == pytest.approx((vp[k] - vm[k]) / (2 * h), abs=1e-7)
             assert v[k + 2] == pytest.approx((vp[k + 1] - vm[k + 1]) / (2 * h), abs=1e-6)
 
 
-@pytest.mark.parametrize("variant,shape", [("smoothed", "paper"), ("paper", "paper"), ("paper", "periodic")])
+@pytest.mark.parametrize("variant,shape", [("smoothed", "paper"), ("paper", "paper"), ("paper", "periodic"),
+                                           ("smoothed", "periodic")])
 def test_stage_reference_lane_kernel_matches_the_symbolic_reference(variant, shape, rng, cbackend):
     """The reference at a step's three stage times as the generated step forms it (one lane
     kernel for the three times, its own exp and tanh) against the symbolic reference evaluated

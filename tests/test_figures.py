@@ -3,7 +3,8 @@ units, nothing outside the canvas, no overlapping texts, legends clear of the da
 itself fails on a bad figure, and the claims table's verdicts follow the measured numbers.
 
 The report's figures are drawn from the quick plan run in-process once per module (about
-15 s on two cores), not read back from PNG files: the check needs the matplotlib artists."""
+20 s on two cores, its learning test included), not read back from PNG files: the check needs
+the matplotlib artists."""
 
 import copy
 import re
@@ -214,5 +215,15 @@ def test_dl_claims_have_the_documented_fields_and_verdicts_follow_the_numbers(qu
     assert R.dl_claims(r2, plan)["verdict"]["reuse"] == "holds"
     r2[cell]["e2_rms_by_period"][0] *= 1e6
     assert R.dl_claims(r2, plan)["verdict"]["reuse"] == "does not hold"
+    # a stable learned controller beats adaptation from zero that diverged (if it beats the feedback alone)
+    r2[cell]["e2_rms_by_period"][0] /= 1e6
+    r2[R.cell_name("designed", "same", 1.0, 1.0, "adaptive")]["status"] = "diverged"
+    assert R.dl_claims(r2, plan)["verdict"]["reuse"] == "holds"
+    r2[cell]["status"] = "diverged"
+    assert R.dl_claims(r2, plan)["verdict"]["reuse"] == "does not hold"
+    r2[cell]["status"] = "ok"
     r2[cell]["e2_rms_by_period"][0] = float("nan")
     assert R.dl_claims(r2, plan)["verdict"]["reuse"] == "not testable"
+    # a NaN output change (one learning period) is not testable, not a failure
+    conv["n1"]["output_change"][-1] = conv["n2"]["output_change"][-1] = float("nan")
+    assert R.dl_claims(r2, plan)["verdict"]["convergence"] == "not testable"

@@ -73,6 +73,20 @@ def test_dual_ridge_fit_equals_the_primal_one(orbit):
     assert exact["rel_rms"] < 1e-3
 
 
+def test_ridge_at_a_level_in_units_of_psi_is_the_primal_ridge(orbit):
+    """ridge_at's level is in units of Psi = Phi^T Phi / M: (Psi + level I) w = Phi^T f / M."""
+    t, Z = orbit
+    Phi = _regressor(Z)
+    f = np.cos(t) + 0.3
+    tr, te = np.arange(0, 400, 2), np.arange(1, 400, 2)
+    phis = L.input_gaussians(Z, LAT, CENTRES)
+    pa, pb = [p[tr] for p in phis], [p[te] for p in phis]
+    A, M, level = Phi[tr], tr.size, 1e-3
+    w = np.linalg.solve(A.T @ A / M + level * np.eye(A.shape[1]), A.T @ f[tr] / M)
+    err = np.sqrt(np.mean((Phi[te] @ w - f[te]) ** 2)) / np.sqrt(np.mean(f[te] ** 2))
+    assert L.ridge_at(L.gram(pa, pa), f[tr], L.gram(pb, pa), f[te], level) == pytest.approx(err, rel=1e-8)
+
+
 def test_pe_summary_counts_and_time_constants():
     ev = np.array([2.0, 1.0, 1e-2, 1.5e-3, 5e-4, 1e-8])
     s = L.pe_summary(ev, Gamma=4.0, k=0.5, sigma=1e-3)
@@ -155,7 +169,7 @@ def test_learn_periods_from_the_command_line(tmp_path):
     cmd = [sys.executable, "-m", "heli_sym.cli", "learn", "--config", "designed", "--periods", "1", "--out", str(out)]
     r = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr[-2000:]
-    assert "learned over 1 periods" in r.stdout and "W_bar over the last 1" in r.stdout
+    assert "learned over 1 period (" in r.stdout and "W_bar over the last 1" in r.stdout and "n/a (one period)" in r.stdout
     kn = Knowledge.load(out, load_config("designed"))
     assert kn.windows[0] == pytest.approx(L.period_window(1)) and np.any(kn.W1 != 0)
     for bad, field in ((["--periods", "0"], "periods"), (["--periods", "2", "--average", "3"], "average"),

@@ -218,9 +218,16 @@ def variant_claims(runs: dict, plan: dict, v: str) -> dict | None:
     return out
 
 
-def _first_period(cell: dict, controller: str) -> list | None:
+def _first_period(cell: dict, controller: str):
+    """The first period's RMS (e1, e2) of one controller; ``"diverged"`` if its run stopped
+    (diverged, or the step size or budget gave out); None if the run is missing or the value is not finite."""
+    r = cell.get(controller)
+    if not r:
+        return None
+    if r.get("status") not in (None, "ok"):
+        return "diverged"
     try:
-        v = [float(cell[controller][f"{e}_rms_by_period"][0]) for e in ("e1", "e2")]
+        v = [float(r[f"{e}_rms_by_period"][0]) for e in ("e1", "e2")]
     except (KeyError, IndexError, TypeError, ValueError):
         return None
     return v if all(np.isfinite(x) for x in v) else None
@@ -228,13 +235,28 @@ def _first_period(cell: dict, controller: str) -> list | None:
 
 def _helps(cell: dict, controller: str, against: tuple[str, ...]) -> bool | None:
     """Is ``controller``'s first-period error more than 5 % below each of ``against`` in one
-    channel, and not more than 5 % above the best of them in the other? None if a run is missing."""
+    channel, and not more than 5 % above the best of them in the other? A controller whose run
+    diverged loses to one that did not; None if a run is missing or every one diverged."""
     me = _first_period(cell, controller)
     others = [_first_period(cell, c) for c in against]
     if me is None or any(o is None for o in others):
         return None
+    if me == "diverged":
+        return None if all(o == "diverged" for o in others) else False
+    others = [o for o in others if o != "diverged"]
+    if not others:
+        return True   # stable where every competitor diverged
     best = [min(o[i] for o in others) for i in (0, 1)]
     return any(me[i] < (1 - BETTER) * best[i] for i in (0, 1)) and not any(me[i] > (1 + BETTER) * best[i] for i in (0, 1))
+
+
+def _flag(x, test) -> bool | None:
+    """``test(x)`` for a finite number, None (not testable) otherwise."""
+    try:
+        x = float(x)
+    except (TypeError, ValueError):
+        return None
+    return bool(test(x)) if math.isfinite(x) else None
 
 
 def _learned_helps(cell: dict) -> bool | None:
@@ -252,19 +274,21 @@ def _word(flags: list) -> str:
 def dl_claims(runs: dict, plan: dict) -> dict:
     """The ``dl`` block of claims.json: per variant, and one verdict per claim with its reason."""
     variants = {v: b for v in plan["variants"] if (b := variant_claims(runs, plan, v)) is not None}
-    conv = {f"{v}/{n}": b["output_change_last_period"][n] < OUTPUT_SETTLED for v, b in variants.items() for n in ("n1", "n2")}
-    appr = {f"{v}/{f}": b["approximation_over_epsilon_star"][f] <= APPROX_REACH for v, b in variants.items()
-            for f in ("f1", "f2")}
+    conv = {f"{v}/{n}": _flag(b["output_change_last_period"][n], lambda x: x < OUTPUT_SETTLED)
+            for v, b in variants.items() for n in ("n1", "n2")}
+    appr = {f"{v}/{f}": _flag(b["approximation_over_epsilon_star"][f], lambda x: x <= APPROX_REACH)
+            for v, b in variants.items() for f in ("f1", "f2")}
     reuse = {f"{v}/{cell}": _learned_helps(c) for v, b in variants.items() for cell, c in b["reuse_grid"].items()}
     warm = {f"{v}/{cell}": _helps(c, "warm", ("adaptive",)) for v, b in variants.items() for cell, c in b["reuse_grid"].items()}
     say = lambda flags: ", ".join(k for k, f in flags.items() if f) or "none"  # noqa: E731
+    of = lambda flags, what: f"of {sum(f is not None for f in flags.values())} {what} testable"  # noqa: E731
     verdict = {"convergence": _word(list(conv.values())), "approximation": _word(list(appr.values())),
                "reuse": _word(list(reuse.values()))}
     reasons = {"convergence": f"W^T S along the orbit changed by < 1 % in the last period for: {say(conv)} "
-                              f"(of {len(conv)} networks)",
-               "approximation": f"||f - W_bar^T S|| within {APPROX_REACH:g} eps* for: {say(appr)} (of {len(appr)})",
+                              f"({of(conv, 'networks')})",
+               "approximation": f"||f - W_bar^T S|| within {APPROX_REACH:g} eps* for: {say(appr)} ({of(appr, 'functions')})",
                "reuse": f"the learned controller beat adaptation from zero and the feedback alone in the first "
-                        f"period for: {say(reuse)} (of {len(reuse)} cells)"}
+                        f"period (or stayed stable where they diverged) for: {say(reuse)} ({of(reuse, 'cells')})"}
     scan = {}
     for v, factors in plan.get("gamma_scan", {}).items():
         rows = []
@@ -282,7 +306,7 @@ def dl_claims(runs: dict, plan: dict) -> dict:
     # not a claim of the paper, but what the knowledge does do where it is tested: W_bar as the start of adaptation
     findings = {"warm_start": {"verdict": _word(list(warm.values())),
                                "reason": f"adaptation started from W_bar beat adaptation from zero in the first period "
-                                         f"for: {say(warm)} (of {len(warm)} cells)"}}
+                                         f"for: {say(warm)} ({of(warm, 'cells')})"}}
     return {"variants": variants, "verdict": verdict, "reasons": reasons, "findings": findings, "gamma_scan": scan,
             "plan": {k: (list(v) if isinstance(v, tuple) else v) for k, v in plan.items()}}
 
@@ -405,7 +429,7 @@ def section(dl: dict, figure) -> list[str]:
                  f"{_g(b['output_change_last_period']['n1'], '.2%')}, {_g(b['output_change_last_period']['n2'], '.2%')} |")
     L += ["", "Errors are relative RMS along the last period (of RMS f_i); *eps\\** is the lattice's best ridge fit, "
           "*eps\\* reachable* the fit with only the directions the weight law converges along within the learning run "
-          "(ridge level k / (Gamma t_learn)); *best constant* is what the mean of f_i alone achieves. Variants: " + "; ".join(f"**{v}**: {VARIANTS[v]}" for v in V) + ".", ""]
+          "(ridge level k / (Gamma t_learn) + k sigma); *best constant* is what the mean of f_i alone achieves. Variants: " + "; ".join(f"**{v}**: {VARIANTS[v]}" for v in V) + ".", ""]
     for v, rows in dl.get("gamma_scan", {}).items():
         if len(rows) < 2:
             continue
@@ -429,7 +453,7 @@ def section(dl: dict, figure) -> list[str]:
                 "The true f_i along the last period against the stored W_bar^T S; each title gives eps* and the "
                 "error, both relative to RMS f_i.")
     L += ["", "| variant | cell | controller | e1 RMS by period (m) | e2 RMS by period (rad) | settle (s) | "
-          "effort int tau^2 dt | states | wall (s) |", "|---|---|---|---|---|---|---|---|---|"]
+          "effort int tau^2 dt | adapting states | wall (s) |", "|---|---|---|---|---|---|---|---|---|"]
     for v, b in V.items():
         for cell, cs in b["reuse_grid"].items():
             for c in CONTROLLERS:
@@ -443,7 +467,9 @@ def section(dl: dict, figure) -> list[str]:
     L += ["", f"Periods reported: {periods} (those the runs have); period 1 includes the 6 s hold. *settle*: the time "
           "after which both errors stay within twice their last period's maximum. *learned*: constant W_bar; "
           "*feedback*: zero weights (feedback and robust term only); *warm*: adaptation started from W_bar "
-          "(an upper bound); *states*: the integrated states of the controller and plant.", ""]
+          "(an upper bound); *adapting states*: the plant's 7 and the weights that adapt (heli-sym's integrator carries "
+          "the frozen weights of learned and feedback too, so their wall time is not what a controller without "
+          "weight states would cost).", ""]
     L += figure("Per-period comparison", "dl_reuse.png",
                 "Error RMS per period of the four controllers at the lowest gain of the plan; where adaptation from zero "
                 "has a transient, the learned controller should be below it in period 1.")

@@ -272,8 +272,9 @@ def reproduce(out_dir: Path, workers: int = 2, progress: bool = True, quick: boo
 
     ``quick`` runs the same plan on 14 s horizons with two gains: a smoke check of the
     pipeline, not the reproduction. ``config`` is the base configuration of every run but the
-    printed setup's (a name or a TOML file; its networks are used throughout), ``backend`` the
-    backend ('c', or 'numpy': about 200 times slower)."""
+    printed setup's (a name or a TOML file; its networks are used throughout) and of the learning
+    section's (which tests the named variants default, sincos and designed, docs/learning.md),
+    ``backend`` the backend ('c', or 'numpy': about 200 times slower)."""
     out_dir.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     runs, claims, ana = collect(workers, progress, quick, config, backend)
