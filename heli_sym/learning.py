@@ -230,8 +230,9 @@ def diagnose(orbit, W_bar=None, samples: int = GRAM_SAMPLES, t_learn: float | No
 
 # --- learning runs of N periods ------------------------------------------------------------
 class _PeriodSink(MemorySink):
-    """Keeps the weights' mean over each period (:class:`WindowMean`, two vectors per period and
-    network) and the logged samples of the last period only: memory independent of N."""
+    """Keeps the weights' mean over each period (:class:`WindowMean`: one sum per closed period
+    and network, two vectors while a period is open) and the logged samples of the last period
+    only, never the weight history."""
 
     def __init__(self, periods: int, weight_dt: float = 0.5):
         self.periods = periods
@@ -248,12 +249,13 @@ class _PeriodSink(MemorySink):
             self.rows.append((t[keep], xp[keep], y[keep], aux[keep]))
         if weights is not None:
             wt, W1, W2 = weights
+            p = int((wt - T0) // PERIOD)   # the period wt is in (0-based; -1 in the hold)
             for n, W in enumerate((W1, W2)):
-                for m in self.means[n]:
+                if 0 <= p - 2 < len(self.means[n]):
+                    self.means[n][p - 2].prev = None   # closed: keep its sum only
+                for m in self.means[n][max(0, p - 1):max(0, p + 2)]:   # the windows that can bracket wt
                     if m.tb - self.margin <= wt <= m.tc + self.margin:
                         m.add(wt, W)
-                    elif wt > m.tc + self.margin:
-                        m.prev = None   # closed: keep its sum only
 
 
 @dataclass

@@ -116,6 +116,7 @@ def test_period_sink_keeps_the_mean_of_each_period_and_the_last_period_only():
         assert np.allclose(sink.means[1][p - 1].mean(), -m)
     kept = np.concatenate([r[0] for r in sink.rows])
     assert kept.min() >= L.period_window(3)[0] - 1e-9
+    assert sink.means[0][0].prev is None and sink.means[1][0].prev is None   # closed periods keep their sum only
 
 
 def test_settle_time_and_period_statistics():
