@@ -28,6 +28,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 
@@ -35,6 +36,7 @@ from .control.closed_loop import closed_loop
 from .control.vectors import AUX, N_XP
 from .errors import ConfigError
 from .knowledge import Q1D_PERIOD, Knowledge, WindowMean
+from .sim.metrics import masked_rms, time_weights
 from .sim.results import MemorySink
 
 T0 = 6.0                 # s, the start of the periodic part of q1d
@@ -182,7 +184,8 @@ def ridge_at(G_tr: np.ndarray, f_tr: np.ndarray, G_te: np.ndarray, f_te: np.ndar
     return float(np.sqrt(np.mean((G_te @ a - f_te) ** 2)) / max(np.sqrt(np.mean(f_te ** 2)), 1e-300))
 
 
-def diagnose(orbit, W_bar=None, samples: int = GRAM_SAMPLES, t_learn: float | None = None) -> dict:
+def diagnose(orbit, W_bar=None, samples: int = GRAM_SAMPLES, t_learn: float | None = None,
+             inputs=None, truth=None) -> dict:
     """Diagnostics of both networks along one period of a logged orbit (a Result of that period:
     ``t``, ``xp``, ``y``, ``aux`` and its ``cfg``).
 
@@ -193,14 +196,15 @@ def diagnose(orbit, W_bar=None, samples: int = GRAM_SAMPLES, t_learn: float | No
     ``t_learn`` (s): ``epsilon_reach``, the ridge fit at the level ``k / (Gamma t_learn) + k sigma``,
     which keeps only the directions the weight law can converge along within ``t_learn`` (gradient
     flow stopped at ``t`` acts as ridge regression at level ``1 / t``, and the leak sigma settles
-    the weights at the ridge level ``k sigma``).
+    the weights at the ridge level ``k sigma``). ``inputs`` and ``truth``: the orbit's
+    :func:`orbit_inputs` and :func:`orbit_truth` where the caller has them.
     """
     cfg = orbit.cfg
     spec = cfg.networks
     inp = cfg.packed
     c = cfg.controller
-    zs = orbit_inputs(orbit)
-    fs = orbit_truth(orbit)
+    zs = orbit_inputs(orbit) if inputs is None else inputs
+    fs = orbit_truth(orbit) if truth is None else truth
     tr, te = _split(orbit.t.size, samples)
     out = {}
     for n in range(2):
@@ -209,17 +213,16 @@ def diagnose(orbit, W_bar=None, samples: int = GRAM_SAMPLES, t_learn: float | No
         phis = input_gaussians(zs[n], lat, centres)
         pa = [p[tr] for p in phis]
         pb = [p[te] for p in phis]
-        G_tr = gram(pa, pa, v[tr], v[tr])
+        G_tr, G_te = gram(pa, pa, v[tr], v[tr]), gram(pb, pa, v[te], v[tr])
         ev = pe_spectrum(G_tr)
         k, Gamma, sigma = (getattr(c, f"{name}{n + 1}") for name in ("k", "Gamma", "sigma"))
         # eps*: the network's output is v W^T S; fit f by it
-        fit = ridge_fit(G_tr, fs[n][tr], gram(pb, pa, v[te], v[tr]), fs[n][te])
+        fit = ridge_fit(G_tr, fs[n][tr], G_te, fs[n][te])
         d = {"pe": pe_summary(ev, Gamma, k, sigma), "spectrum": ev[:200].tolist(),
              "epsilon_star": fit["rel_rms"], "ridge": fit["ridge"], "f_rms": float(np.sqrt(np.mean(fs[n] ** 2))),
              "f_std": float(np.std(fs[n])), "nodes": spec[n].nodes}
         if t_learn:
-            d["epsilon_reach"] = ridge_at(G_tr, fs[n][tr], gram(pb, pa, v[te], v[tr]), fs[n][te],
-                                          k / (Gamma * t_learn) + k * sigma)
+            d["epsilon_reach"] = ridge_at(G_tr, fs[n][tr], G_te, fs[n][te], k / (Gamma * t_learn) + k * sigma)
         if W_bar is not None:
             y = v * network_output(np.asarray(W_bar[n]), zs[n], lat, centres)
             d["approximation"] = float(np.sqrt(np.mean((y - fs[n]) ** 2)) / max(d["f_rms"], 1e-300))
@@ -276,6 +279,25 @@ class PeriodRun:
     def __post_init__(self):
         self.W_bar = tuple(np.mean(self.means[n][-self.average:], axis=0) for n in range(2))
 
+    @cached_property
+    def inputs(self) -> tuple[np.ndarray, np.ndarray]:
+        """The networks' inputs along the last period (:func:`orbit_inputs`)."""
+        return orbit_inputs(self.orbit)
+
+    @cached_property
+    def truth(self) -> tuple[np.ndarray, np.ndarray]:
+        """The true f1, f2 along the last period (:func:`orbit_truth`)."""
+        return orbit_truth(self.orbit)
+
+    def output(self, n: int, W: np.ndarray) -> np.ndarray:
+        """The output ``v W^T S`` of network ``n`` (0, 1) with weights ``W`` along the last period."""
+        net = self.cfg.networks[n]
+        return self.orbit.sig(f"v{n + 1}") * network_output(W, self.inputs[n], self.cfg.packed[f"lat{n + 1}"], net.centres)
+
+    def diagnose(self) -> dict:
+        """:func:`diagnose` of the last period with ``W_bar`` and the run's length."""
+        return diagnose(self.orbit, self.W_bar, t_learn=self.t_learn, inputs=self.inputs, truth=self.truth)
+
     @property
     def t_learn(self) -> float:
         """The simulated length (s) of the run."""
@@ -290,12 +312,9 @@ class PeriodRun:
         """Per network and period p >= 2: the change of the output ``v W_p^T S`` along the last
         period's orbit from period p - 1 (relative RMS) and the change of the mean weights
         (relative norm), ``W_p`` the weights' mean over period p."""
-        spec, inp = self.cfg.networks, self.cfg.packed
-        zs = orbit_inputs(self.orbit)
         out = {}
         for n in range(2):
-            v = self.orbit.sig(f"v{n + 1}")
-            ys = [v * network_output(W, zs[n], inp[f"lat{n + 1}"], spec[n].centres) for W in self.means[n]]
+            ys = [self.output(n, W) for W in self.means[n]]
             rel = lambda a, b: float(np.sqrt(np.mean((a - b) ** 2)) / max(np.sqrt(np.mean(a ** 2)), 1e-300))  # noqa: E731
             out[f"n{n + 1}"] = {
                 "output_change": [rel(ys[p], ys[p - 1]) for p in range(1, len(ys))],
@@ -346,8 +365,6 @@ class _NoWeights(MemorySink):
 
 def _by_period(t: np.ndarray, x: np.ndarray, periods: int) -> tuple[list, list]:
     """RMS and max |x| per period; period 1 includes the 6 s hold (``[0, T0 + T]``)."""
-    from .sim.metrics import masked_rms
-
     rms, mx = [], []
     for p in range(1, periods + 1):
         a, b = period_window(p)
@@ -395,8 +412,7 @@ def compare_one(cfg, controller: str, W_bar, periods: int, backend="c") -> dict:
         return out
     t = res.t
     tau = res.aux[:, [AUX.index("tau1"), AUX.index("tau2")]]
-    w = np.diff(t)
-    out["effort"] = float(np.sum(0.5 * w[:, None] * (tau[1:] ** 2 + tau[:-1] ** 2)))
+    out["effort"] = float(time_weights(t) @ np.sum(tau ** 2, axis=1))   # trapezoidal
     settle = []
     for name in ("e1", "e2"):
         e = res.sig(name)

@@ -156,14 +156,14 @@ def tracking(res, t_from=T_STEADY) -> dict:
 def z_inputs(res) -> tuple[np.ndarray, np.ndarray]:
     """z1 (N x m1) and z2 (N x m2), the networks' inputs (``res.cfg.networks``), from the logged
     samples, formed by the symbolic controller."""
-    from heli_sym.reports.paper import orbit_inputs
+    from heli_sym.learning import orbit_inputs
     return orbit_inputs(res)
 
 
 def net_output(W: np.ndarray, lat: np.ndarray, Z: np.ndarray, centres, chunk: int = 400) -> np.ndarray:
     """W^T S(z) for every row z of Z, ``centres`` per input (``cfg.networks[n].centres``;
-    heli_sym.reports.paper.network_output)."""
-    from heli_sym.reports.paper import network_output
+    heli_sym.learning.network_output)."""
+    from heli_sym.learning import network_output
     return network_output(W, Z, lat, centres, chunk)
 
 
@@ -180,8 +180,8 @@ def azimuth_input(cfg) -> str:
 
 
 def lattice_bounds(lat: np.ndarray, centres):
-    """``(lo, hi)`` per input: the first and the last centre (heli_sym.reports.paper.lattice_bounds)."""
-    from heli_sym.reports.paper import lattice_bounds as lb
+    """``(lo, hi)`` per input: the first and the last centre (heli_sym.learning.lattice_bounds)."""
+    from heli_sym.learning import lattice_bounds as lb
     return lb(lat, centres)
 
 

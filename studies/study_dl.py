@@ -23,7 +23,7 @@ import json
 import os
 import sys
 import time
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 sys.path.insert(1, str(Path(__file__).resolve().parent.parent))
@@ -38,18 +38,24 @@ QUICK = {"periods": 2, "average": 1, "compare_periods": 1, "gains": (1.0, 0.01),
          "trajectories": ("same",), "variants": ("designed",), "probe_periods": 1, "adapt_limit": 1.0}
 
 
-def _run(pool, jobs: list[dict], done: dict, log) -> dict:
-    from heli_sym.reports import learning as R
+class _Log:
+    """The progress of the paper's job runner as one line per finished run (the study's log)."""
 
-    futs = {pool.submit(R.job, j): j["name"] for j in jobs}
-    for f in as_completed(futs):
-        name = futs[f]
-        try:
-            done[name] = f.result()
-        except Exception as exc:  # one failed run is a result of the study, not its end
-            done[name] = {"name": name, "status": "failed", "reason": f"{type(exc).__name__}: {exc}"}
-        r = done[name]
-        log(f"{len(done):4d} {name}: {r.get('status')} ({r.get('job_s', 0):.1f} s)")
+    def __init__(self, log):
+        self.log, self.n = log, 0
+
+    def update(self, k: int) -> None:
+        self.n += k
+
+    def set_postfix_str(self, name: str) -> None:
+        self.log(f"{self.n:4d} {name}")
+
+
+def _run(pool, jobs: list[dict], done: dict, log) -> dict:
+    """Run ``jobs`` with the paper's runner (a failed run is recorded, not raised) into ``done``."""
+    from heli_sym.reports.paper import _run_all
+
+    done.update(_run_all(jobs, pool, _Log(log)))
     return done
 
 

@@ -53,7 +53,7 @@ def test_study_helpers_follow_the_network_specification(monkeypatch):
 
 
 def test_network_output_contracts_lattices_of_any_centres(monkeypatch, rng):
-    """W^T S(z) by Kronecker contraction (heli_sym.reports.paper.network_output, the studies'
+    """W^T S(z) by Kronecker contraction (heli_sym.learning.network_output, the studies'
     net_output) against the sum over every node, for centres that differ per input."""
     import itertools
 

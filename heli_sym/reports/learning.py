@@ -13,8 +13,8 @@ import numpy as np
 
 from ..config import load_config
 from ..learning import (CONTROLLERS, OUTPUT_SETTLED, PE_LEVEL, PERIOD, REPORT_PERIODS, compare_one, diagnose,
-                        learn_periods, network_output, orbit_inputs, orbit_truth, pick_periods)
-from .figures import figure_legend, new_figure
+                        learn_periods, pick_periods)
+from .figures import figure_legend, new_figure, unit_scale
 
 # The variants (named configurations): the paper's networks, with both phase embeddings, and
 # a network designed as the deterministic-learning literature designs one.
@@ -86,16 +86,13 @@ def learn_job(spec: dict) -> dict:
     ad = {k: (_sig2(v * g) if k.startswith("Gamma") else v) for k, v in ad.items()}
     lcfg = cfg.replace({f"controller.{k}": v for k, v in ad.items()})
     pr = learn_periods(lcfg, spec["periods"], average=spec["average"], backend=spec.get("backend", "c"))
-    diag = diagnose(pr.orbit, pr.W_bar, t_learn=pr.t_learn)
+    diag = pr.diagnose()
     conv = pr.convergence()
-    o = pr.orbit
-    zs, fs = orbit_inputs(o), orbit_truth(o)
-    step = max(1, o.t.size // 1500)
-    series = {"t": o.t[::step].tolist()}
+    step = max(1, pr.orbit.t.size // 1500)
+    series = {"t": pr.orbit.t[::step].tolist()}
     for n in range(2):
-        y = o.sig(f"v{n + 1}") * network_output(pr.W_bar[n], zs[n], lcfg.packed[f"lat{n + 1}"], lcfg.networks[n].centres)
-        series[f"f{n + 1}"] = fs[n][::step].tolist()
-        series[f"y{n + 1}"] = y[::step].tolist()
+        series[f"f{n + 1}"] = pr.truth[n][::step].tolist()
+        series[f"y{n + 1}"] = pr.output(n, pr.W_bar[n])[::step].tolist()
     return {"name": spec["name"], "status": "ok", "variant": spec["variant"], "adaptation": ad, "periods": pr.periods,
             "average": pr.average, "t_learn": pr.t_learn, "steps": pr.steps, "wall_s": pr.wall_s,
             "learn_wall_s": pr.wall_s, "job_s": time.perf_counter() - t0, "diagnostics": diag, "convergence": conv,
@@ -149,13 +146,14 @@ def compare_jobs(plan: dict, learned: dict, backend: str = "c") -> list[dict]:
 
 def compare_count(plan: dict) -> int:
     """The number of comparison jobs of ``plan`` (every variant learning)."""
-    learned = {f"dl/{v}/learn": {"status": "ok", "adaptation": {}, "W_bar": None} for v in plan["variants"]}
-    return sum(1 for _ in _cells(plan, learned))
+    return sum(1 for _ in _cells(plan))
 
 
-def _cells(plan: dict, learned: dict):
+def _cells(plan: dict, learned: dict | None = None):
+    """(variant, trajectory, k, Gamma factor, controller) of each comparison run of ``plan``, for
+    the variants whose learning run in ``learned`` is ok (every variant without ``learned``)."""
     for v in plan["variants"]:
-        if learned.get(f"dl/{v}/learn", {}).get("status") != "ok":
+        if learned is not None and learned.get(f"dl/{v}/learn", {}).get("status") != "ok":
             continue
         for traj in plan["trajectories"]:
             for k in plan["gains"]:
@@ -354,14 +352,13 @@ def figure_list(runs: dict, dl: dict):
         t = np.asarray(s["t"])
         for ax, i in zip(row, (1, 2)):
             f, y = np.asarray(s[f"f{i}"]), np.asarray(s[f"y{i}"])
-            p = int(np.floor(np.log10(max(np.max(np.abs(np.r_[f, y])), 1e-300))))
-            sc = 10.0 ** -p
+            sc, unit = unit_scale(np.r_[f, y], "1")
             ax.plot(t, f * sc, "k-", lw=0.8, label="f_i (true)")
             ax.plot(t, y * sc, "C1-", lw=0.8, label="W_bar^T S")
             es = V[v]["epsilon_star"][f"f{i}"]
             ax.set_title(f"{v}: f{i}, eps* = {es:.2g}, error {V[v]['approximation'][f'f{i}']:.2g} (of RMS f{i})",
                          fontsize=8, loc="left")
-            ax.set_ylabel(f"f{i} (x1e{p})")
+            ax.set_ylabel(f"f{i} ({unit})")
             ax.set_xlabel("t (s)")
             ax.grid(alpha=0.3)
     figure_legend(fig, axs[0][0])

@@ -19,19 +19,16 @@ import numpy as np
 
 from ..version import __version__
 from ..config import NAMED, load_config
-from ..control.closed_loop import closed_loop
 from ..control.networks import NetworkSpec
 from ..io import atomic_write_text
 from ..knowledge import Q1D_PERIOD, Q2D_PERIOD, Knowledge, default_windows, window_mean
-from ..learning import lattice_bounds, network_output, orbit_inputs  # noqa: F401  (the studies use them from here)
+from ..learning import lattice_bounds, network_output, orbit_inputs, orbit_truth
 from ..model.signals import labels
 from ..sim.metrics import E_CLEAN_S, S_CLEAN_S, error_metrics, finite_or_none, masked_rms, steady_mask, time_weights
 from . import learning as dl_report
+from .learning import ON_REF, SIMILAR, gain_sets as _gain_sets
 from .figures import figure_legend, legend_above, new_figure, savefig_atomic, unit_scale
 
-# Runs that isolate the network (on the reference at hover, smoothed reference; reports.learning)
-ON_REF = dl_report.ON_REF
-SIMILAR = dl_report.SIMILAR   # q2d x 0.8, q1d's phase + pi/4
 GAINS = (1.0, 0.1, 0.01, 0.001)
 FAR = {"q2=+3pi": "initial.q=[-0.15, 9.42477796076938, -3.141592653589793]",
        "q2=-3pi": "initial.q=[-0.15, -9.42477796076938, -3.141592653589793]",
@@ -57,9 +54,6 @@ def _backend(spec: NetworkSpec, name: str = "c"):
     return _BACKEND[(name, spec)]
 
 
-_gain_sets = dl_report.gain_sets
-
-
 # --- one run in a worker --------------------------------------------------------------------
 def _rms(t, e, t0=STEADY):
     return error_metrics(t, e, t0)
@@ -68,12 +62,9 @@ def _rms(t, e, t0=STEADY):
 def _orbit_outputs(res, W1, W2):
     """W^T S(z) and the true f_i along the logged samples of a run (chunked NumPy)."""
     spec = res.cfg.networks
-    cl = closed_loop(spec)
     inp = res.cfg.packed
-    n = res.t.size
     z1, z2 = orbit_inputs(res)
-    f = cl.truth_fn.map(n)(res.t[None, :], res.xp.T, res.y[:, 0][None, :], inp["pp"], inp["pc"], inp["lat1"], inp["pm"])
-    f1, f2 = (np.asarray(v).ravel() for v in f)
+    f1, f2 = orbit_truth(res)
     return (network_output(W1, z1, inp["lat1"], spec[0].centres), network_output(W2, z2, inp["lat2"], spec[1].centres),
             f1, f2)
 

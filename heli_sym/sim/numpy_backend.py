@@ -43,6 +43,7 @@ from ..control.vectors import CTRL, N_XP
 from ..errors import ConfigError
 from ..integrator import ros_transformed
 from ..model.plant import PARAMETERS
+from ..model.reference import PERIODIC_A, PERIODIC_W
 
 _PI = {k: i for i, k in enumerate(PARAMETERS)}
 _CI = {k: i for i, k in enumerate(CTRL)}
@@ -134,7 +135,7 @@ def _window(t: float, a: float, b: float, w: float) -> tuple[float, float, float
 def _periodic_q2d(t: float, smooth: float, width: float) -> tuple[float, float, float]:
     """The periodic yaw shape A (1 - cos(w (t - 6))) and its derivatives, from 6 s (printed) or
     times the smooth window from 6 s (smoothed)."""
-    A, w = 0.255, 0.2
+    A, w = PERIODIC_A, PERIODIC_W
     c, s_ = np.cos(w * (t - 6.0)), np.sin(w * (t - 6.0))
     g = (A * (1 - c), A * w * s_, A * w * w * c)
     if smooth == 0:
