@@ -103,7 +103,8 @@ SCHEMA: dict[str, dict[str, tuple]] = {
         "t_final": (float, _POS, "end time (s)"),
         "rtol": (float, _POS, "relative tolerance of the step-size control (plant states)"),
         "atol": (float, _POS, "absolute tolerance of the step-size control on the plant states"),
-        "atol_dq": (float, _POS, "absolute tolerance on the velocities q1', q2' (m/s, rad/s)"),
+        "atol_dq": (float, _POS, "absolute tolerance on the velocities q1', q2' (m/s, rad/s); 1e-8 where the learned "
+                               "weights are the result (docs/integration.md#tolerances-and-the-learned-weights)"),
         "atol_w": (float, _POS, "absolute tolerance on the network weights (their error is controlled in absolute terms)"),
         "h_max": (float, _POS, "largest step (s)"),
         "h0": (float, _POS, "first step (s)"),

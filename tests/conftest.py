@@ -41,6 +41,16 @@ def _cache_dir(tmp_path_factory):
 
 
 @pytest.fixture(scope="session")
+def paper_quick():
+    """(runs, claims, analysis) of the reproduction's quick plan (heli_sym.reports.paper.collect,
+    14 s horizons, two gains), run once per session: the figure checks and the CLI's report
+    writing (tests/test_figures.py, tests/test_paper.py) share it."""
+    from heli_sym.reports import paper
+
+    return paper.collect(workers=2, progress=False, quick=True)
+
+
+@pytest.fixture(scope="session")
 def cbackend(backend_for):
     from heli_sym.config import load_config
     return backend_for(load_config().networks)

@@ -95,15 +95,25 @@ def _portable_library_matches_native(tmp_path, native):
     np.testing.assert_allclose(xb[N_XP:], xa[N_XP:], rtol=0, atol=1e-6 * np.max(np.abs(xa[N_XP:])))
 
 
+def _seed_cache(cache: Path) -> Path:
+    """A cache holding the session's build of the default library (as if compiled there
+    before): the tests below need a cached library, not another compile."""
+    lib, _ = codegen.build_library()
+    cache.mkdir(parents=True, exist_ok=True)
+    for f in (lib, lib.with_suffix(".json")):
+        shutil.copy2(f, cache / f.name)
+    return cache / lib.name
+
+
 def test_second_build_is_cached_and_corruption_is_rebuilt(tmp_path, monkeypatch):
+    seeded = _seed_cache(tmp_path)
     monkeypatch.setenv("HELI_SYM_CACHE", str(tmp_path))
     lib, info = codegen.build_library()
-    assert not info["cached"] and info["compile_s"] > 0
-    lib2, info2 = codegen.build_library()
-    assert info2["cached"] and lib2 == lib
+    assert info["cached"] and lib == seeded
     lib.write_bytes(lib.read_bytes()[: lib.stat().st_size // 2])  # truncate
     lib3, info3 = codegen.build_library()
-    assert not info3["cached"] and lib3.stat().st_size > 0
+    assert not info3["cached"] and info3["compile_s"] > 0 and lib3.stat().st_size > 0
+    assert codegen.build_library()[1]["cached"]   # the rebuilt one is cached in turn
     meta = json.loads(lib3.with_suffix(".json").read_text())
     assert meta["sha256"] == _sha256_file(lib3)
 
@@ -120,12 +130,9 @@ def test_missing_compiler_is_a_clear_error(tmp_path):
 def test_cached_library_is_used_without_a_compiler(tmp_path):
     """Compiled once and cached: a machine that has lost its compiler still runs from the cache."""
     cache = tmp_path / "c"
+    _seed_cache(cache)
     run = ["simulate", "--t-final", "0.01", "--quiet"]
-    base = dict(os.environ, HELI_SYM_CACHE=str(cache))
-    first = subprocess.run([sys.executable, "-m", "heli_sym.cli", *run, "--out", str(tmp_path / "a")],
-                           capture_output=True, text=True, env=base)
-    assert first.returncode == 0, first.stderr
-    env = dict(base, PATH=str(tmp_path), CC="")
+    env = dict(os.environ, HELI_SYM_CACHE=str(cache), PATH=str(tmp_path), CC="")
     out = subprocess.run([sys.executable, "-m", "heli_sym.cli", *run, "--out", str(tmp_path / "b")],
                          capture_output=True, text=True, env=env)
     assert out.returncode == 0, out.stderr

@@ -2,9 +2,10 @@
 units, nothing outside the canvas, no overlapping texts, legends clear of the data), the check
 itself fails on a bad figure, and the claims table's verdicts follow the measured numbers.
 
-The report's figures are drawn from the quick plan run in-process once per module (about
-20 s on two cores, its learning test included), not read back from PNG files: the check needs
-the matplotlib artists."""
+The report's figures are drawn from the quick plan run in-process once per session (the
+``paper_quick`` fixture of conftest.py, which tests/test_paper.py shares; about 20 s on two cores,
+its learning test included), not read back from PNG files: the check needs the matplotlib
+artists."""
 
 import copy
 import re
@@ -23,10 +24,10 @@ REPORT_PNGS = {"fig2_q1", "fig3_q2", "fig4_e1", "fig5_e2", "fig4_e1_zoom", "fig5
                "dl_spectrum", "dl_convergence", "dl_approximation", "dl_reuse"}
 
 
-@pytest.fixture(scope="module")
-def quick():
+@pytest.fixture
+def quick(paper_quick):
     """(runs, claims, analysis) of the quick plan (14 s horizons, two gains)."""
-    return paper.collect(workers=2, progress=False, quick=True)
+    return paper_quick
 
 
 def _check(fig, dimensionless=()):

@@ -1,14 +1,24 @@
-"""The reproduction pipeline end to end, on the quick plan (14 s horizons)."""
+"""The reproduction pipeline end to end, on the quick plan (14 s horizons): `heli-sym paper
+--quick` in-process, its runs those of the session's ``paper_quick`` (conftest.py; the figure
+checks of tests/test_figures.py draw from the same), so that the plan runs once per session."""
 
+import copy
 import json
-import subprocess
-import sys
+
+from heli_sym import cli
+from heli_sym.reports import paper
 
 
-def test_paper_quick_writes_report_claims_and_figures(tmp_path):
-    out = subprocess.run([sys.executable, "-m", "heli_sym.cli", "paper", "--quick", "--out", str(tmp_path), "--quiet"],
-                         capture_output=True, text=True, timeout=900)
-    assert out.returncode == 0, out.stderr[-2000:]
+def test_paper_quick_writes_report_claims_and_figures(tmp_path, paper_quick, monkeypatch, capsys):
+    asked = []
+
+    def collect(workers=2, progress=True, quick=False, config="default", backend="c"):
+        asked.append((quick, config, backend))
+        return copy.deepcopy(paper_quick)
+
+    monkeypatch.setattr(paper, "collect", collect)
+    assert cli.main(["paper", "--quick", "--out", str(tmp_path), "--quiet"]) == 0, capsys.readouterr().err[-2000:]
+    assert asked == [(True, "default", "c")]
     c = json.loads((tmp_path / "claims.json").read_text())
     for traj in ("same", "similar"):
         for e in ("e1_rms", "e2_rms"):

@@ -67,3 +67,26 @@ def test_network_output_contracts_lattices_of_any_centres(monkeypatch, rng):
     np.testing.assert_allclose(C.net_output(W, lat, Z, centres, chunk=4), ref, rtol=1e-12, atol=1e-15)
     with pytest.raises(ValueError, match="centres"):
         C.net_output(W, lat, Z, (3, 3, 3))
+
+
+def test_tolerance_study_compares_with_its_own_shapes_reference(monkeypatch):
+    """study_tolerance: the period means pick each period's samples, and every run's weights are
+    compared with the reference run of its own yaw shape (relative 2-norm)."""
+    monkeypatch.syspath_prepend(str(STUDIES))
+    T = _load("study_tolerance")
+    from heli_sym.learning import period_window
+
+    w_t = np.arange(0.0, period_window(2)[1] + 1.0, 1.0)
+    W = np.where((w_t >= period_window(2)[0])[:, None], 3.0, 1.0) * np.ones((w_t.size, 4))
+    m1, m2 = T._period_means(w_t, W, 2)
+    assert np.allclose(m2, 3.0) and 1.0 <= m1[0] < 1.1   # period 1 ends where period 2 starts
+
+    def row(shape, tol, w):
+        w = np.asarray(w, dtype=float)
+        return {"shape": shape, "tol": tol, "e1_rms_78": 1.0, "e2_rms_78": 2.0,
+                "series": {k: w for k in ("W1_78", "W2_78", "W1_end", "W2_end", "W2_mean_last")}}
+    rows = [row("paper", "reference", [1, 0]), row("paper", "default", [1, 1]),
+            row("periodic", "reference", [0, 2]), row("periodic", "default", [0, 3])]
+    T.compare(rows)
+    assert rows[1]["err_W2_end"] == pytest.approx(1.0) and rows[3]["err_W2_end"] == pytest.approx(0.5)
+    assert rows[0]["err_W2_end"] == 0.0 and rows[1]["dev_e2_rms_78"] == 0.0
