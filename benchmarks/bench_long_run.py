@@ -35,8 +35,10 @@ from heli_sym.sim.run import make_backend, run  # noqa: E402
 def child(args: list[str], interrupt_after: float | None = None) -> tuple[int, float, float]:
     """Run ``heli-sym ARGS`` as a child; return (exit status, peak RSS in MB, wall s)."""
     t0 = time.perf_counter()
+    # SIGINT at its default in the child: a shell without job control starts background jobs with it
+    # ignored, and Python then installs no handler (the interrupt of the 1e9 s run would go unseen)
     p = subprocess.Popen([sys.executable, "-m", "heli_sym.cli", *args], stdout=subprocess.DEVNULL,
-                         stderr=subprocess.DEVNULL)
+                         stderr=subprocess.DEVNULL, preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     if interrupt_after is not None:
         time.sleep(interrupt_after)
         p.send_signal(signal.SIGINT)
