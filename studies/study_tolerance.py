@@ -130,7 +130,7 @@ def compare(rows) -> None:
 
 
 def plots(rows, d):
-    compare(rows)
+    compare(rows)   # first: C.run_study writes summary.json and the README after the figures, from these rows
     fig, ax = C.figure(1, 2, figsize=(12, 4.2))
     for r in rows:
         if r.get("shape") == "paper" and "series" in r:
