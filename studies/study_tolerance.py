@@ -5,14 +5,13 @@ constant from 66 s), the yaw's filtered error s2 is about 2e-7 rad/s RMS, below 
 absolute tolerance ``simulation.atol_dq = 1e-6``. Whatever the integrator leaves in q2' then
 enters W2's law, and an error that is correlated with the regressor along the rotor ripple does
 not average out: W2 drifts. This study measures how far, against a reference run with all
-tolerances 100x tighter (1000x did not finish: one such run took over 12 minutes where this one
-takes 23 s).
+tolerances 100x tighter, and how far that reference is from a run 1000x tighter.
 
 Grid: the paper's reference and the periodic yaw shape (``reference.q2d_shape = "periodic"``, the
 learning runs' orbit, docs/learning.md), five periods of the altitude reference (320 s), at
 the default tolerances, at ``atol_dq`` 10x and 100x tighter (the rest default), at all tolerances
-10x tighter, and the reference (all 100x tighter). ``atol_dq/100`` against the reference says how
-well the yardstick itself is settled.
+10x tighter, the reference (all 100x tighter) and all 1000x tighter (against the reference: how
+well the yardstick itself is settled).
 
 Measured per run: attempts and wall time; |W1|, |W2| along the run; W1, W2 at 78 s (the paper's
 horizon) and at the end against the reference's; the change of the period-mean weights between
@@ -44,8 +43,9 @@ TOLS = {  # name: the overrides of simulation (rtol, atol, atol_dq, atol_w)
     "atol_dq/10": [f"simulation.atol_dq={DEFAULTS.atol_dq / 10!r}"],
     "atol_dq/100": [f"simulation.atol_dq={DEFAULTS.atol_dq / 100!r}"],
     "all/10": [f"simulation.{k}={getattr(DEFAULTS, k) / 10!r}" for k in ("rtol", "atol", "atol_dq", "atol_w")],
-    # the yardstick (atol_dq/100 against it says how well it is settled)
+    # the yardstick, and a run 10x tighter still that says how well it is settled
     "reference": [f"simulation.{k}={getattr(DEFAULTS, k) / 100!r}" for k in ("rtol", "atol", "atol_dq", "atol_w")],
+    "all/1000": [f"simulation.{k}={getattr(DEFAULTS, k) / 1000!r}" for k in ("rtol", "atol", "atol_dq", "atol_w")],
 }
 SHAPES = {"paper": [], "periodic": ["reference.q2d_shape=\"periodic\""]}
 PAPER_T = 78.0
@@ -141,7 +141,9 @@ def plots(rows, d):
     ax[0].legend(fontsize=8, loc="upper left")
     for shape, mk in (("paper", "o-"), ("periodic", "s--")):
         pts = sorted((r["attempts"], r["err_W2_end"], r["tol"]) for r in rows
-                     if r.get("shape") == shape and r.get("err_W2_end") is not None and r["tol"] != "reference")
+                     # the yardstick and its own check (all/1000 against it) are not points of this curve
+                     if r.get("shape") == shape and r.get("err_W2_end") is not None
+                     and r["tol"] not in ("reference", "all/1000"))
         if pts:
             ax[1].loglog([p[0] for p in pts], [p[1] for p in pts], mk, label=f"{shape}: W2 at the end")
             for a, e, name in pts:
@@ -219,8 +221,8 @@ def conclusion(rows) -> str:
             f"{pct(v(shape, 'default', 'err_W1_end'))}. `atol_dq` 10x tighter: {pct(v(shape, 'atol_dq/10', 'err_W2_end'))} "
             f"(all tolerances 10x: {pct(v(shape, 'all/10', 'err_W2_end'))}); 100x: "
             f"{pct(v(shape, 'atol_dq/100', 'err_W2_end'))} at "
-            f"{g(v(shape, 'atol_dq/100', 'attempts') / v(shape, 'default', 'attempts'))}x the attempts (so the "
-            "reference run itself is settled to about that). "
+            f"{g(v(shape, 'atol_dq/100', 'attempts') / v(shape, 'default', 'attempts'))}x the attempts; the reference "
+            f"run itself is {pct(v(shape, 'all/1000', 'err_W2_end'))} off a run with all tolerances 1000x tighter. "
             f"The yaw's filtered error s2 after 70 s is {g(v(shape, 'reference', 's2_rms_rest'))} rad/s RMS in the "
             f"reference run and {g(v(shape, 'default', 's2_rms_rest'))} at the default tolerances (`atol_dq` = "
             f"{g(DEFAULTS.atol_dq)} rad/s): what the integrator leaves in q2' is a share of W2's learning signal.")

@@ -331,6 +331,29 @@ def test_nan_state_returns_1(nb):
     assert st == 1 and stats[5] == 1 and stats[0] == 0 and stats[1] > 0 and h < 1e-14
 
 
+def test_a_retry_is_never_snapped_back_to_the_landing_it_replaces(nb, monkeypatch):
+    """A step lands on a breakpoint when it comes within 1e-13 |target| of it. A rejected landing's
+    retry, shorter by the controller's factor, came that close again and was lengthened back to the
+    rejected size: an endless loop where the landing's error falls too slowly (the reference jumps
+    at 12 s; seen with all tolerances 1000x tighter). Here an attempt's error is its size over
+    6.6e-12 s, from 7.73e-12 s before the breakpoint: the retry halves the rest and the loop ends."""
+    cfg = config.load_config("default")
+    sizes = []
+
+    def step(self, P, t, h, x, atol, rtol, x_new, U, Xs):
+        sizes.append(h)
+        if len(sizes) > 100:
+            raise RuntimeError(f"endless retries of a {h:.3g} s step")
+        np.copyto(x_new, x)
+        return h / 6.6e-12, (0.0, 0.0)
+
+    monkeypatch.setattr(NumpyBackend, "_step", step)
+    x, stats = initial_full_state(cfg), np.zeros(6)
+    st, _ = _advance(nb, cfg, 12.0 - 7.729e-12, 12.0, x, 7.729e-12, Log(), stats, breaks=[12.0])
+    assert st == 0 and stats[4] == 12.0 and stats[1] == 1 and len(sizes) == 3
+    assert sizes[1] < sizes[0] and sizes[1] + sizes[2] == pytest.approx(sizes[0], rel=1e-3)
+
+
 def test_step_budget_returns_2(nb):
     """The budget is on the cumulative accepted steps: status 2 with detail 2 once stats[0]
     reaches it (before or during the span); the run reports it as step_budget, not diverged."""

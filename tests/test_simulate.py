@@ -213,3 +213,18 @@ def test_configuration_doc_lists_every_signal():
         row = f"| `{name}` | {meaning}{' (network 2 only)' if name in OUTPUT_SIGNALS else ''} | {unit} |"
         assert row in doc, f"docs/configuration.md is stale: no row {row}"
     assert "network.q3_input` is removed" in doc and "heli-sym config signals" in doc
+
+
+def test_tight_tolerances_pass_the_yaw_jump(tmp_path):
+    """All tolerances 1000x tighter, chunks of 0.5 s: the landing on the q2d jump at 12 s was
+    rejected, and its retries were snapped back to the rejected size for ever (driver.c: plan).
+    The run now ends (about 100k steps); a timeout here is that loop."""
+    sets = [f"simulation.{k}={v!r}" for k, v in (("rtol", 1e-10), ("atol", 1e-11), ("atol_dq", 1e-9),
+                                                 ("atol_w", 1e-11), ("weight_log_dt", 0.5))]
+    args = [sys.executable, "-m", "heli_sym.cli", "simulate", "--t-final", "12.5", "--out", str(tmp_path / "o"), "--quiet"]
+    for a in sets:
+        args += ["--set", a]
+    out = subprocess.run(args, capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    doc = json.loads((tmp_path / "o" / "summary.json").read_text())
+    assert doc["status"] == "ok" and doc["t_reached"] == 12.5

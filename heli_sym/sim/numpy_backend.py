@@ -561,6 +561,7 @@ class NumpyBackend:
         Xs = np.empty((2, n))
         t, status, rejected_last = t0, 0, False
         h_ceil, since_rej = math.inf, 0  # the step ceiling learnt from rejections
+        h_cap = math.inf  # a retry stays shorter than the attempt it replaces (driver.c: plan)
         for b in breaks:
             if abs(t0 - b) <= 1e-12 * (1 + abs(t0)) and h > h_restart:
                 h = h_restart
@@ -576,7 +577,7 @@ class NumpyBackend:
                 if h > h_max:
                     h = h_max
                 h_keep, hit_break = h, False
-                if t + h >= target - 1e-13 * abs(target):
+                if t + h >= target - 1e-13 * abs(target) and target - t < h_cap:
                     h, hit_break = target - t, True
                 elif t + 2 * h > target:
                     h = 0.5 * (target - t)
@@ -615,11 +616,12 @@ class NumpyBackend:
                         h_ceil = math.inf if since_rej > 50 else 1.01 * h_ceil
                     h = min(h, h_ceil)
                     rejected_last = False
+                    h_cap = math.inf
                     if hit_break and target < t1 and h > h_restart:
                         h, h_ceil = h_restart, math.inf
                 else:
                     fac = max(0.9 * err ** (-1.0 / 3.0), 0.1)
-                    h_ceil, since_rej = 0.85 * h, 0
+                    h_ceil, since_rej, h_cap = 0.85 * h, 0, h
                     h = h * fac
                     stats[1] += 1
                     rejected_last = True

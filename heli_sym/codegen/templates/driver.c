@@ -792,10 +792,14 @@ static int out_of_bounds(const double *x, const double *bounds) {
 
 /* The size of the attempt from t for the controller's step size h: at most h_max, landing
    exactly on the next breakpoint (or t_end), and halving the rest where a full step would
-   leave a sliver before it. Sets the target, whether the attempt hits it, and h_keep (the
-   size before landing: the controller's basis after a landing step). */
-static double plan(double t, double h, double t_end, double h_max, const double *breaks, int n_breaks,
-                   double *target, int *hit_break, double *h_keep) {
+   leave a sliver before it. A retry stays shorter than h_cap, the attempt it replaces: the
+   landing snaps within 1e-13 |target|, which could lengthen a retry back to the rejected
+   landing, an endless loop where the landing's error falls too slowly (the reference jumps
+   at the breakpoint; seen at tolerances 1000x tighter than the defaults). Sets the target,
+   whether the attempt hits it, and h_keep (the size before landing: the controller's basis
+   after a landing step). */
+static double plan(double t, double h, double h_cap, double t_end, double h_max, const double *breaks,
+                   int n_breaks, double *target, int *hit_break, double *h_keep) {
   double tg = t_end;
   int k;
   for (k = 0; k < n_breaks; k++)
@@ -803,7 +807,7 @@ static double plan(double t, double h, double t_end, double h_max, const double 
   if (h > h_max) h = h_max;
   *h_keep = h;
   *hit_break = 0;
-  if (t + h >= tg - 1e-13 * fabs(tg)) { h = tg - t; *hit_break = 1; }
+  if (t + h >= tg - 1e-13 * fabs(tg) && tg - t < h_cap) { h = tg - t; *hit_break = 1; }
   else if (t + 2 * h > tg) h = 0.5 * (tg - t);
   *target = tg;
   return h;
@@ -812,6 +816,7 @@ static double plan(double t, double h, double t_end, double h_max, const double 
 int heli_advance(heli_work *w, const heli_params *p, const heli_control *c, double t0, double t_end, double *x,
                  double *h_io, heli_log *log, heli_stats *stats) {
   double t = t0, h = *h_io, err, h_keep, atmin[2], wmax[2], ws[2], xp_new[HELI_N_XP], h_ceil = HUGE_VAL;
+  double h_cap = HUGE_VAL;  /* a retry's bound: the rejected attempt's size (plan) */
   const double h_max = c->h_max, h_restart = c->h_restart;
   const double *breaks = c->breaks;
   const int n_breaks = c->n_breaks;
@@ -827,7 +832,7 @@ int heli_advance(heli_work *w, const heli_params *p, const heli_control *c, doub
   while (t < t_end) {
     double target, t_new, h_step;
     if ((long long)stats->accepted >= c->max_steps) { status = HELI_STEP_FAIL; stats->detail = 2; break; }
-    h = plan(t, h, t_end, h_max, breaks, n_breaks, &target, &hit_break, &h_keep);
+    h = plan(t, h, h_cap, t_end, h_max, breaks, n_breaks, &target, &hit_break, &h_keep);
     if (attempt(w, p, t, h, x, ws, c->atol, atmin, wmax, c->rtol, xp_new, &err)) err = 1e10;
     if (!isfinite(err)) err = 1e10;
     if (err <= 1.0) {
@@ -861,13 +866,14 @@ int heli_advance(heli_work *w, const heli_params *p, const heli_control *c, doub
         if (h > h_ceil) h = h_ceil;
       }
       rejected_last = 0;
+      h_cap = HUGE_VAL;
       /* the reference is not smooth at a breakpoint: restart with a small step */
       if (hit_break && target < t_end && h > h_restart) { h = h_restart; h_ceil = HUGE_VAL; }
       {
         /* the next attempt's size is known now: its contractions are formed in the update's pass */
         double tg_next, hk_next;
         int hb_next;
-        const double h_next = plan(t_new, h, t_end, h_max, breaks, n_breaks, &tg_next, &hb_next, &hk_next);
+        const double h_next = plan(t_new, h, HUGE_VAL, t_end, h_max, breaks, n_breaks, &tg_next, &hb_next, &hk_next);
         accept(w, p, t, h_step, t_new, h_next, x, xp_new, ws, wmax);
       }
       t = t_new;
@@ -877,6 +883,7 @@ int heli_advance(heli_work *w, const heli_params *p, const heli_control *c, doub
       double fac = 0.9 * pow(err, -1.0 / 3.0);
       if (fac < 0.1) fac = 0.1;
       h_ceil = 0.85 * h;
+      h_cap = h;
       since_rej = 0;
       h = h * fac;
       stats->rejected += 1;
