@@ -34,7 +34,9 @@ import _common as C  # noqa: E402
 import numpy as np  # noqa: E402
 
 from heli_sym.control.vectors import N_XP  # noqa: E402
+from heli_sym.knowledge import window_mean  # noqa: E402
 from heli_sym.learning import period_window, periods_t_final  # noqa: E402
+from heli_sym.reports import learning as L  # noqa: E402
 
 NAME = "tolerance"
 DEFAULTS = C.load_cfg("default").simulation
@@ -53,28 +55,23 @@ REST_FROM = 70.0   # s: the paper's q2d is constant from 66 s (the jump's transi
 
 
 def _period_means(w_t, W, periods: int) -> list[np.ndarray]:
-    """The mean of the weight samples within each period 1..periods."""
-    out = []
-    for p in range(1, periods + 1):
-        a, b = period_window(p)
-        m = (w_t >= a - 1e-9) & (w_t <= b + 1e-9)
-        out.append(W[m].mean(axis=0))
-    return out
+    """The time mean of the weights over each period 1..periods (knowledge.window_mean, as the
+    learning runs average them)."""
+    return [window_mean(w_t, W, *period_window(p)) for p in range(1, periods + 1)]
 
 
-LEARN_PERIODS = 12   # as the main job's plan (heli_sym.reports.learning.OUTPUT_PLAN)
+LEARN_PLAN = {k: L.OUTPUT_PLAN[k] for k in ("periods", "average")}   # the main job's learning runs
+LEARN_PERIODS = LEARN_PLAN["periods"]
 LEARN_TOLS = ("default", "atol_dq/100")
 
 
 def learn_work(variant: str, tol: str) -> dict:
     """The learning test's run of ``variant`` (heli_sym.reports.learning: Gamma from the probe,
     the periodic yaw shape) at the tolerances ``tol``: its approximation and convergence."""
-    from heli_sym.reports import learning as L
     from heli_sym.reports import paper
 
-    r = paper.job({"name": f"dl/{variant}/learn", "dl": "learn", "variant": variant, "config": variant,
-                   "sets": L.DL_SETUP + TOLS[tol], "periods": LEARN_PERIODS, "average": 2, "probe_periods": 2,
-                   "adapt_limit": L.ADAPT_LIMIT, "backend": "c"})
+    (job,) = L.learn_jobs(LEARN_PLAN | {"variants": (variant,)})
+    r = paper.job(job | {"sets": job["sets"] + TOLS[tol]})
     out = {"learn": variant, "tol": tol, "status": r.get("status"), "steps": r.get("steps")}
     if r.get("status") == "ok":
         d, c = r["diagnostics"], r["convergence"]

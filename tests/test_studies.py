@@ -77,7 +77,8 @@ def test_tolerance_study_compares_with_its_own_shapes_reference(monkeypatch):
     from heli_sym.learning import period_window
 
     w_t = np.arange(0.0, period_window(2)[1] + 1.0, 1.0)
-    W = np.where((w_t >= period_window(2)[0])[:, None], 3.0, 1.0) * np.ones((w_t.size, 4))
+    # 3 from the last sample before period 2 on: period 2 sees only 3, period 1 its last 2 s
+    W = np.where((w_t >= np.floor(period_window(2)[0]))[:, None], 3.0, 1.0) * np.ones((w_t.size, 4))
     m1, m2 = T._period_means(w_t, W, 2)
     assert np.allclose(m2, 3.0) and 1.0 <= m1[0] < 1.1   # period 1 ends where period 2 starts
 
